@@ -1,0 +1,29 @@
+cmake_minimum_required(VERSION 3.18...3.30)
+project(bccmesh_core LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release)
+endif()
+
+find_package(Python 3.10 COMPONENTS Interpreter Development.Module REQUIRED)
+find_package(Threads REQUIRED)
+execute_process(
+  COMMAND "${Python_EXECUTABLE}" -m nanobind --cmake_dir
+  OUTPUT_STRIP_TRAILING_WHITESPACE OUTPUT_VARIABLE nanobind_ROOT)
+find_package(nanobind CONFIG REQUIRED)
+
+# The meshing core: a plain static library that knows nothing of Python.
+file(GLOB CORE_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/mesher/src/core/*.cpp)
+add_library(bcccore STATIC ${CORE_SOURCES})
+target_include_directories(bcccore PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/mesher/src/core)
+target_link_libraries(bcccore PUBLIC Threads::Threads)
+target_compile_options(bcccore PRIVATE -O3 -Wall -Wextra -Wno-unused-parameter)
+
+# The binding: one thin module, private to the mesher package.
+file(GLOB BIND_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/mesher/src/bind/*.cpp)
+nanobind_add_module(_core NB_STATIC ${BIND_SOURCES})
+target_link_libraries(_core PRIVATE bcccore)
+install(TARGETS _core LIBRARY DESTINATION mesher)

@@ -1,0 +1,113 @@
+"""The one options model of bccmesh (DESIGN §5: the same names on the CLI, in the Python API and
+in the HTTP ``options`` object). Lengths are in the physical units of the input (voxel spacing
+for volumes, the CSG spec's own units). ``None`` means "derive a default from the input".
+
+The model is pure Python (pydantic) so that the service can validate options without the core.
+"""
+from __future__ import annotations
+
+from typing import Literal, Optional, Union
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+PositiveLength = Field(default=None, gt=0)
+
+
+class MeshOptions(BaseModel):
+    """Every option of a meshing run. Unknown names are refused (so a typo is a clear error)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=False)
+
+    # --- sizing (paper §3.2, §4) -----------------------------------------------------------
+    h_max: Optional[float] = Field(
+        None, gt=0, description="Edge a of the initial BCC cell = largest tet diameter. "
+        "Default: 8 voxels for volumes, 1/8 of the box's largest extent for CSG.")
+    h_min: Optional[float] = Field(
+        None, gt=0, description="Smallest tet diameter refinement may reach. "
+        "Default: 1 voxel for volumes, h_max/8 for CSG.")
+    h_surface: Optional[float] = Field(
+        None, gt=0, description="Target diameter of surface-crossing tets. Default: h_min.")
+    grading: float = Field(
+        1.0, gt=0, description="How fast the target diameter grows with distance d from the "
+        "surface: h(d) = h_surface + grading * d (the 2:1 rule bounds it further).")
+    roughness: Optional[float] = Field(
+        None, gt=0, description="Refine a surface tet while its local surface roughness sigma "
+        "exceeds roughness * its diameter (paper §4). Off by default.")
+    roughness_voxel: Optional[float] = Field(
+        None, gt=0, description="Voxel size v of the roughness sample. Default: the scan's "
+        "voxel size, h_min/4 for CSG.")
+
+    # --- lattice, conformity, smoothing (paper §3.1, §3.3, §3.4) ----------------------------
+    orientation: Literal["aligned", "rotated"] = Field(
+        "aligned", description="BCC lattice parallel to the box, or turned 45 degrees about y "
+        "so that only the two y faces need splitting (paper §3.1).")
+    material: Literal["inside", "outside", "both"] = Field(
+        "inside", description="Keep the object, its complement in the box, or both as two "
+        "regions sharing the interface.")
+    shift_quality: float = Field(
+        0.2, ge=0, lt=0.9, description="Pass 1 shifts a node onto the surface only if no "
+        "incident tet falls below this q.")
+    smooth_iterations: int = Field(4, ge=0, le=100, description="Smoothing sweeps (0 = none).")
+    smooth_exponent: float = Field(3.0, ge=1, le=10, description="m in P = sum 1/q^m.")
+    threads: int = Field(0, ge=0, le=256, description="Threads of the core; 0 = all cores.")
+
+    # --- volume inputs (DESIGN §3) ----------------------------------------------------------
+    threshold: Optional[Union[float, Literal["otsu"]]] = Field(
+        None, description="Grey-value threshold, or 'otsu'. Needs phase.")
+    phase: Optional[Literal["above", "below"]] = Field(
+        None, description="Inside where value >= threshold (above) or <= threshold (below).")
+    interval: Optional[tuple[float, float]] = Field(
+        None, description="Interval volume: inside where lo <= value <= hi.")
+    labels: Optional[list[int]] = Field(
+        None, min_length=1, description="Segmented image: inside where the voxel's label is one "
+        "of these (nearest voxel, not interpolated).")
+    level_set: bool = Field(False, description="Level set / signed distance: inside where value <= 0.")
+    spacing: Optional[tuple[float, float, float]] = Field(
+        None, description="Voxel size (sx, sy, sz); default from the file header, else 1.")
+    origin: Optional[tuple[float, float, float]] = Field(
+        None, description="Physical position of the first voxel's corner; default header or 0.")
+    array: Optional[str] = Field(None, description="Name of the array inside an .npz file.")
+    shape: Optional[tuple[int, int, int]] = Field(None, description="Raw files: shape (Z, Y, X).")
+    dtype: Optional[str] = Field(None, description="Raw files: numpy dtype name, e.g. uint8.")
+    byte_order: Literal["little", "big"] = Field("little", description="Raw files: byte order.")
+    crop: Optional[tuple[int, int, int, int, int, int]] = Field(
+        None, description="Voxel index crop Z0 Z1 Y0 Y1 X0 X1 (half-open).")
+    keep_largest: bool = Field(False, description="Keep only the largest connected inside component.")
+    min_component_voxels: Optional[int] = Field(
+        None, ge=1, description="Drop inside components smaller than this many voxels.")
+    gaussian_sigma: Optional[float] = Field(
+        None, gt=0, description="Gaussian pre-filter of grey data, sigma in voxels.")
+
+    # --- outputs (channel set-up, paper Fig. 11) --------------------------------------------
+    flow_axis: Optional[Literal["x", "y", "z"]] = Field(
+        None, description="Pad the sample with empty channel sections along this axis. "
+        "Default with inlet/outlet lengths: y for rotated orientation, else x.")
+    inlet_length: float = Field(0.0, ge=0, description="Length of the empty inlet section.")
+    outlet_length: float = Field(0.0, ge=0, description="Length of the empty outlet section.")
+
+    # --- limits -----------------------------------------------------------------------------
+    max_tets: Optional[int] = Field(None, ge=1, description="Refuse when the estimate exceeds this.")
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "MeshOptions":
+        if self.h_max is not None and self.h_min is not None and self.h_min > self.h_max:
+            raise ValueError(f"h_min ({self.h_min}) must not exceed h_max ({self.h_max})")
+        rules = [self.threshold is not None, self.interval is not None,
+                 self.labels is not None, self.level_set]
+        if sum(rules) > 1:
+            raise ValueError("give at most one inside rule: threshold, interval, labels or level_set")
+        if self.threshold is not None and self.phase is None:
+            raise ValueError("threshold needs phase (above or below)")
+        if self.interval is not None and self.interval[0] > self.interval[1]:
+            raise ValueError("interval: lo must not exceed hi")
+        if self.spacing is not None and min(self.spacing) <= 0:
+            raise ValueError("spacing must be positive")
+        return self
+
+    def core_dict(self) -> dict:
+        """The subset the C++ core takes (mesher/src/core/options.hpp), with defaults resolved
+        by the caller beforehand."""
+        keys = ("h_max", "h_min", "h_surface", "grading", "orientation", "smooth_iterations",
+                "smooth_exponent", "shift_quality", "roughness", "roughness_voxel", "material",
+                "max_tets", "threads")
+        return {k: getattr(self, k) for k in keys}

@@ -1,0 +1,22 @@
+// The indicator function (paper §1): every input formalism converts into it.
+// Convention: value(p) < 0 inside the object, > 0 outside, == 0 exactly on the surface.
+// Only the sign is ever used by the mesher (bisection, IN/OUT flags); no derivatives of it.
+#pragma once
+#include <cstddef>
+
+#include "common.hpp"
+
+namespace bcc {
+
+class Indicator {
+ public:
+  virtual ~Indicator() = default;
+  // Thread-safe: may be called concurrently from several threads.
+  virtual double value(const Vec3& p) const = 0;
+  // Batched evaluation: pts is n by 3 (x, y, z), out is n. Default loops over value().
+  virtual void values(const double* pts, std::size_t n, double* out) const;
+  // Natural sampling size of the input (voxel size for scans), 0 when it has none (CSG).
+  virtual double voxel_size() const { return 0.0; }
+};
+
+}  // namespace bcc
