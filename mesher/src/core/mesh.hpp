@@ -22,3 +22,25 @@ struct TetMesh {
 };
 
 }  // namespace bcc
+
+namespace bcc {
+
+// The template mesh (paper §1 step 2): the red-green refined BCC lattice, not yet boundary
+// conforming. Produced by build_template (refine.hpp), consumed by conform (conform.hpp).
+struct TemplateMesh {
+  std::vector<double> points;      // #nodes by 3, physical units
+  std::vector<int32_t> tets;       // #tets by 4 node ids, positively oriented
+  std::vector<double> node_value;  // #nodes: the object's indicator at the node (evaluated once)
+  std::vector<uint8_t> node_box;   // #nodes: bit f set when the node lies exactly on box face f
+                                   // (bit 0 xmin, 1 xmax, 2 ymin, 3 ymax, 4 zmin, 5 zmax)
+  std::vector<int8_t> tet_level;   // #tets: red refinement level (0 = initial BCC tet)
+  double a = 0;                    // cell edge of the initial lattice
+  int levels = 0;                  // number n of refinement levels
+  std::map<std::string, double> timings_s;
+  std::map<std::string, double> info;
+
+  std::size_t n_points() const { return points.size() / 3; }
+  std::size_t n_tets() const { return tets.size() / 4; }
+};
+
+}  // namespace bcc
