@@ -1,7 +1,11 @@
 // The private extension mesher._core. Never imported outside the mesher package.
 #include <nanobind/nanobind.h>
+#include <nanobind/ndarray.h>
+
+#include <vector>
 
 #include "common.hpp"
+#include "indicator.hpp"
 #include "registry.hpp"
 
 namespace nb = nanobind;
@@ -11,5 +15,23 @@ NB_MODULE(_core, m) {
   nb::exception<bcc::InputError>(m, "CoreInputError", PyExc_ValueError);
   nb::exception<bcc::LimitError>(m, "CoreLimitError", PyExc_ValueError);
   nb::exception<bcc::Cancelled>(m, "CoreCancelled", PyExc_RuntimeError);
+
+  // The base of every indicator, bound here so that the parts may derive from it in any order.
+  nb::class_<bcc::Indicator>(m, "Indicator")
+      .def(
+          "values",
+          [](const bcc::Indicator& ind, nb::ndarray<const double, nb::shape<-1, 3>, nb::c_contig, nb::device::cpu> pts) {
+            const std::size_t n = pts.shape(0);
+            auto* out = new std::vector<double>(n);
+            {
+              nb::gil_scoped_release release;
+              ind.values(pts.data(), n, out->data());
+            }
+            nb::capsule owner(out, [](void* p) noexcept { delete static_cast<std::vector<double>*>(p); });
+            return nb::ndarray<nb::numpy, double, nb::ndim<1>>(out->data(), {n}, owner);
+          },
+          nb::arg("points"), "Indicator values at n by 3 points: < 0 inside, > 0 outside, 0 on the surface.")
+      .def_prop_ro("voxel_size", &bcc::Indicator::voxel_size);
+
   for (auto& bind : bccbind::binders()) bind(m);
 }
