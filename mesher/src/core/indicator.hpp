@@ -8,6 +8,15 @@
 
 namespace bcc {
 
+// What an indicator knows about an axis-aligned box without sampling it: used by the
+// refinement to find surface features smaller than the tets (a pore between lattice nodes).
+enum class BoxClass : int {
+  Unknown = 0,  // no information: callers rely on the signs sampled at nodes
+  Inside = 1,   // the whole box is inside (value < 0 everywhere in it)
+  Outside = 2,  // the whole box is outside (value > 0 everywhere in it)
+  Mixed = 3,    // the surface may cross the box (conservative: never wrong about crossing)
+};
+
 class Indicator {
  public:
   virtual ~Indicator() = default;
@@ -15,6 +24,8 @@ class Indicator {
   virtual double value(const Vec3& p) const = 0;
   // Batched evaluation: pts is n by 3 (x, y, z), out is n. Default loops over value().
   virtual void values(const double* pts, std::size_t n, double* out) const;
+  // Conservative classification of the box [lo, hi]; the default knows nothing.
+  virtual BoxClass classify_box(const Vec3& lo, const Vec3& hi) const { return BoxClass::Unknown; }
   // Natural sampling size of the input (voxel size for scans), 0 when it has none (CSG).
   virtual double voxel_size() const { return 0.0; }
 };
