@@ -1,0 +1,377 @@
+#include "csg.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <functional>
+#include <limits>
+#include <mutex>
+#include <exception>
+#include <string>
+#include <thread>
+
+namespace bcc {
+
+namespace {
+
+constexpr double kInf = std::numeric_limits<double>::infinity();
+constexpr int kMaxStack = 256;
+
+Vec3 load3(const double* p) { return {p[0], p[1], p[2]}; }
+
+// 2-D signed distance of (x, y) to the rectangle-like region {x <= 0, y <= 0} offsets:
+// exact for a box in the meridian plane given the per-axis excesses.
+double sd_excess(double dx, double dy) {
+  return std::min(std::max(dx, dy), 0.0) + std::hypot(std::max(dx, 0.0), std::max(dy, 0.0));
+}
+
+// Radial and axial coordinates of p relative to the segment p0 -> p0 + axis*len (axis unit).
+void meridian(const Vec3& p, const Vec3& p0, const Vec3& axis, double& rho, double& z) {
+  Vec3 d = p - p0;
+  z = dot(d, axis);
+  Vec3 radial = d - z * axis;
+  rho = norm(radial);
+}
+
+double sd_sphere(const Vec3& p, const double* q) { return norm(p - load3(q)) - q[3]; }
+
+double sd_box(const Vec3& p, const double* q) {
+  double e[3];
+  for (int i = 0; i < 3; ++i) {
+    double c = 0.5 * (q[i] + q[3 + i]), h = 0.5 * (q[3 + i] - q[i]);
+    e[i] = std::abs(p[i] - c) - h;
+  }
+  double out = std::sqrt(std::max(e[0], 0.0) * std::max(e[0], 0.0) + std::max(e[1], 0.0) * std::max(e[1], 0.0) +
+                         std::max(e[2], 0.0) * std::max(e[2], 0.0));
+  return out + std::min(std::max(e[0], std::max(e[1], e[2])), 0.0);
+}
+
+double sd_cylinder(const Vec3& p, const double* q) {
+  Vec3 p0 = load3(q), p1 = load3(q + 3);
+  Vec3 ax = p1 - p0;
+  double len = norm(ax);
+  ax = (1.0 / len) * ax;
+  double rho, z;
+  meridian(p, p0, ax, rho, z);
+  return sd_excess(rho - q[6], std::abs(z - 0.5 * len) - 0.5 * len);
+}
+
+// Exact signed distance in the meridian half plane to the trapezoid (0,0) (r0,0) (r1,L) (0,L);
+// rotating it about the axis gives the capped frustum, and the nearest point lies in the same
+// half plane, so the 2-D distance is the 3-D one.
+double sd_cone(const Vec3& p, const double* q) {
+  Vec3 p0 = load3(q), p1 = load3(q + 3);
+  Vec3 ax = p1 - p0;
+  double len = norm(ax);
+  ax = (1.0 / len) * ax;
+  double rho, z;
+  meridian(p, p0, ax, rho, z);
+  const double r0 = q[6], r1 = q[7];
+  const double vx[4] = {0.0, r0, r1, 0.0};
+  const double vy[4] = {0.0, 0.0, len, len};
+  double d2 = kInf;
+  bool inside = true;  // convex polygon, counter-clockwise: inside iff left of every edge
+  for (int i = 0; i < 4; ++i) {
+    int j = (i + 1) % 4;
+    double ex = vx[j] - vx[i], ey = vy[j] - vy[i];
+    double wx = rho - vx[i], wy = z - vy[i];
+    double ee = ex * ex + ey * ey;
+    double t = ee > 0 ? std::clamp((wx * ex + wy * ey) / ee, 0.0, 1.0) : 0.0;
+    double dx = wx - t * ex, dy = wy - t * ey;
+    d2 = std::min(d2, dx * dx + dy * dy);
+    if (ee > 0 && ex * wy - ey * wx < 0) inside = false;
+  }
+  double d = std::sqrt(d2);
+  return inside ? -d : d;
+}
+
+double sd_torus(const Vec3& p, const double* q) {
+  double rho, z;
+  meridian(p, load3(q), load3(q + 3), rho, z);
+  return std::hypot(rho - q[6], z) - q[7];
+}
+
+// (|p/r| - 1) * min(r): zero exactly on the ellipsoid, negative inside, and Lipschitz-1 because
+// |grad |p/r|| <= 1/min(r); hence a conservative distance bound (exact for a sphere).
+double sd_ellipsoid(const Vec3& p, const double* q) {
+  double s = 0;
+  for (int i = 0; i < 3; ++i) {
+    double u = (p[i] - q[i]) / q[3 + i];
+    s += u * u;
+  }
+  return (std::sqrt(s) - 1.0) * std::min(q[3], std::min(q[4], q[5]));
+}
+
+double sd_halfspace(const Vec3& p, const double* q) { return dot(p - load3(q), load3(q + 3)); }
+
+}  // namespace
+
+void parallel_for_chunks(std::size_t n, int threads, std::size_t min_chunk,
+                         const std::function<void(std::size_t, std::size_t)>& f) {
+  std::size_t nt = static_cast<std::size_t>(thread_count(threads));
+  if (min_chunk == 0) min_chunk = 1;
+  nt = std::min(nt, (n + min_chunk - 1) / min_chunk);
+  if (nt <= 1) {
+    if (n) f(0, n);
+    return;
+  }
+  std::vector<std::thread> pool;
+  pool.reserve(nt - 1);
+  std::size_t per = (n + nt - 1) / nt;
+  std::exception_ptr error;
+  std::mutex error_mutex;
+  auto run = [&](std::size_t b, std::size_t e) {
+    try {
+      f(b, e);
+    } catch (...) {
+      std::lock_guard<std::mutex> lock(error_mutex);
+      if (!error) error = std::current_exception();
+    }
+  };
+  for (std::size_t t = 1; t < nt; ++t) {
+    std::size_t b = t * per, e = std::min(n, b + per);
+    if (b < e) pool.emplace_back(run, b, e);
+  }
+  run(0, std::min(n, per));
+  for (auto& th : pool) th.join();
+  if (error) std::rethrow_exception(error);
+}
+
+// ---------------------------------------------------------------------------------------------
+// Sphere packs
+
+SpherePack::SpherePack(const double* centers, const double* radii, std::size_t n)
+    : c_(centers, centers + 3 * n), r_(radii, radii + n) {
+  if (n == 0) throw InputError("spheres: a pack needs at least one sphere");
+  if (n > (std::size_t(1) << 31)) throw InputError("spheres: too many spheres in one pack");
+  Vec3 lo(kInf, kInf, kInf), hi(-kInf, -kInf, -kInf);
+  double rsum = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    double r = r_[i];
+    if (!(r > 0) || !std::isfinite(r)) throw InputError("spheres: radii must be finite and > 0");
+    for (int a = 0; a < 3; ++a) {
+      double x = c_[3 * i + a];
+      if (!std::isfinite(x)) throw InputError("spheres: centers must be finite");
+      lo[a] = std::min(lo[a], x - r);
+      hi[a] = std::max(hi[a], x + r);
+    }
+    rsum += r;
+  }
+  lo_ = lo;
+  Vec3 ext = hi - lo;
+  double vol = std::max(ext.x, 1e-300) * std::max(ext.y, 1e-300) * std::max(ext.z, 1e-300);
+  // A cell about one sphere diameter wide (each sphere in at most 8 cells), but no more cells
+  // than spheres (a sparse pack in a big box).
+  double h = std::max(2.0 * rsum / double(n), std::cbrt(vol / double(n)));
+  for (int attempt = 0;; ++attempt) {
+    std::size_t total = 1;
+    for (int a = 0; a < 3; ++a) {
+      dim_[a] = std::max(1, static_cast<int>(std::ceil(ext[a] / h)));
+      total *= static_cast<std::size_t>(dim_[a]);
+    }
+    // Count the entries before filling, so that a very uneven pack coarsens the grid instead of
+    // exhausting memory.
+    std::size_t entries = 0;
+    for (std::size_t i = 0; i < n; ++i) {
+      std::size_t m = 1;
+      for (int a = 0; a < 3; ++a) {
+        int i0 = std::clamp(int(std::floor((c_[3 * i + a] - r_[i] - lo_[a]) / h)), 0, dim_[a] - 1);
+        int i1 = std::clamp(int(std::floor((c_[3 * i + a] + r_[i] - lo_[a]) / h)), 0, dim_[a] - 1);
+        m *= std::size_t(i1 - i0 + 1);
+      }
+      entries += m;
+    }
+    if ((entries <= 32 * n + 1024 && total <= 8 * n + 1024) || attempt > 40) {
+      h_ = h;
+      cell_start_.assign(total + 1, 0);
+      auto for_cells = [&](std::size_t i, auto&& fn) {
+        int i0[3], i1[3];
+        for (int a = 0; a < 3; ++a) {
+          i0[a] = std::clamp(int(std::floor((c_[3 * i + a] - r_[i] - lo_[a]) / h)), 0, dim_[a] - 1);
+          i1[a] = std::clamp(int(std::floor((c_[3 * i + a] + r_[i] - lo_[a]) / h)), 0, dim_[a] - 1);
+        }
+        for (int z = i0[2]; z <= i1[2]; ++z)
+          for (int y = i0[1]; y <= i1[1]; ++y)
+            for (int x = i0[0]; x <= i1[0]; ++x)
+              fn((std::size_t(z) * dim_[1] + y) * dim_[0] + x);
+      };
+      for (std::size_t i = 0; i < n; ++i) for_cells(i, [&](std::size_t c) { ++cell_start_[c + 1]; });
+      for (std::size_t c = 0; c < total; ++c) cell_start_[c + 1] += cell_start_[c];
+      cell_items_.resize(cell_start_[total]);
+      std::vector<uint32_t> fill(cell_start_.begin(), cell_start_.end() - 1);
+      for (std::size_t i = 0; i < n; ++i)
+        for_cells(i, [&](std::size_t c) { cell_items_[fill[c]++] = static_cast<uint32_t>(i); });
+      return;
+    }
+    h *= 1.5;
+  }
+}
+
+double SpherePack::value(const Vec3& p) const {
+  int c[3];
+  for (int a = 0; a < 3; ++a) c[a] = std::clamp(int(std::floor((p[a] - lo_[a]) / h_)), 0, dim_[a] - 1);
+  double best = kInf;
+  // All spheres lie in the grid's box: its distance bounds theirs from below.
+  double out2 = 0;
+  for (int a = 0; a < 3; ++a) {
+    double e = std::max(lo_[a] - p[a], p[a] - (lo_[a] + dim_[a] * h_));
+    if (e > 0) out2 += e * e;
+  }
+  const double outside = std::sqrt(out2);
+  const int max_rings = 3;
+  for (int k = 0; k <= max_rings; ++k) {
+    int b0[3], b1[3];
+    for (int a = 0; a < 3; ++a) {
+      b0[a] = std::max(0, c[a] - k);
+      b1[a] = std::min(dim_[a] - 1, c[a] + k);
+    }
+    for (int z = b0[2]; z <= b1[2]; ++z)
+      for (int y = b0[1]; y <= b1[1]; ++y)
+        for (int x = b0[0]; x <= b1[0]; ++x) {
+          // only the shell of ring k: inner cells were visited by earlier rings
+          if (std::abs(x - c[0]) != k && std::abs(y - c[1]) != k && std::abs(z - c[2]) != k) continue;
+          std::size_t cell = (std::size_t(z) * dim_[1] + y) * dim_[0] + x;
+          for (uint32_t it = cell_start_[cell]; it < cell_start_[cell + 1]; ++it) {
+            uint32_t s = cell_items_[it];
+            const double* q = &c_[3 * s];
+            double dx = p.x - q[0], dy = p.y - q[1], dz = p.z - q[2];
+            double d = std::sqrt(dx * dx + dy * dy + dz * dz) - r_[s];
+            best = std::min(best, d);
+          }
+        }
+    // Unvisited spheres overlap only cells outside the block b0..b1, hence lie in one of the
+    // half spaces beyond its faces: their distance is at least the distance to that region.
+    double bound = kInf;
+    for (int a = 0; a < 3; ++a) {
+      if (b0[a] > 0) bound = std::min(bound, std::max(0.0, p[a] - (lo_[a] + b0[a] * h_)));
+      if (b1[a] < dim_[a] - 1) bound = std::min(bound, std::max(0.0, (lo_[a] + (b1[a] + 1) * h_) - p[a]));
+    }
+    if (best <= bound) return best;
+    if (k == max_rings) return std::max(std::min(best, bound), outside);
+  }
+  return best;
+}
+
+// ---------------------------------------------------------------------------------------------
+// The program
+
+CsgIndicator::CsgIndicator(std::vector<int64_t> ops, std::vector<double> params, std::vector<SpherePack> packs,
+                           int threads)
+    : ops_(std::move(ops)), params_(std::move(params)), packs_(std::move(packs)), threads_(threads) {
+  if (ops_.size() % 2 != 0 || ops_.empty()) throw InputError("csg: the program is empty or malformed");
+  for (double v : params_)
+    if (!std::isfinite(v)) throw InputError("csg: parameters must be finite");
+  // Check the whole program once, so that value() needs no checks: parameter ranges, stack
+  // balance and depth.
+  auto need = [&](int64_t off, int64_t count) {
+    if (off < 0 || off + count > static_cast<int64_t>(params_.size()))
+      throw InputError("csg: parameter offset out of range");
+  };
+  int depth = 0, xdepth = 0, max_depth = 0;
+  for (std::size_t i = 0; i < ops_.size(); i += 2) {
+    int64_t op = ops_[i], arg = ops_[i + 1];
+    switch (op) {
+      case CSG_SPHERE: need(arg, 4); ++depth; break;
+      case CSG_BOX: need(arg, 6); ++depth; break;
+      case CSG_CYLINDER: need(arg, 7); ++depth; break;
+      case CSG_CONE: need(arg, 8); ++depth; break;
+      case CSG_TORUS: need(arg, 8); ++depth; break;
+      case CSG_ELLIPSOID: need(arg, 6); ++depth; break;
+      case CSG_HALFSPACE: need(arg, 6); ++depth; break;
+      case CSG_SPHERES:
+        if (arg < 0 || arg >= static_cast<int64_t>(packs_.size())) throw InputError("csg: pack index out of range");
+        ++depth;
+        break;
+      case CSG_EMPTY: ++depth; break;
+      case CSG_MIN: case CSG_MAX: case CSG_MAXNEG:
+        if (depth < 2) throw InputError("csg: operator without two operands");
+        --depth;
+        break;
+      case CSG_NEG:
+        if (depth < 1) throw InputError("csg: complement without operand");
+        break;
+      case CSG_XFORM_PUSH: need(arg, 12); ++xdepth; break;
+      case CSG_XFORM_POP:
+        need(arg, 1);
+        if (xdepth < 1 || depth < 1) throw InputError("csg: unbalanced transform");
+        --xdepth;
+        break;
+      default: throw InputError("csg: unknown opcode " + std::to_string(op));
+    }
+    max_depth = std::max(max_depth, std::max(depth, xdepth));
+    if (max_depth >= kMaxStack) throw InputError("csg: the tree is too deep");
+  }
+  if (depth != 1 || xdepth != 0) throw InputError("csg: the program does not leave exactly one value");
+  // Primitive parameters that would make a value undefined.
+  for (std::size_t i = 0; i < ops_.size(); i += 2) {
+    const double* q = params_.data() + (ops_[i + 1] >= 0 ? ops_[i + 1] : 0);
+    switch (ops_[i]) {
+      case CSG_SPHERE: if (!(q[3] > 0)) throw InputError("sphere: radius must be > 0"); break;
+      case CSG_CYLINDER:
+      case CSG_CONE:
+        if (!(norm(load3(q + 3) - load3(q)) > 0)) throw InputError("cylinder/cone: p0 and p1 must differ");
+        break;
+      case CSG_ELLIPSOID:
+        if (!(q[3] > 0 && q[4] > 0 && q[5] > 0)) throw InputError("ellipsoid: radii must be > 0");
+        break;
+      default: break;
+    }
+  }
+}
+
+double CsgIndicator::value(const Vec3& p0) const {
+  double st[kMaxStack];
+  Vec3 pts[kMaxStack];
+  int sp = 0, xp = 0;
+  Vec3 p = p0;
+  const double* P = params_.data();
+  const std::size_t n = ops_.size();
+  for (std::size_t i = 0; i < n; i += 2) {
+    const int64_t arg = ops_[i + 1];
+    switch (ops_[i]) {
+      case CSG_SPHERE: st[sp++] = sd_sphere(p, P + arg); break;
+      case CSG_BOX: st[sp++] = sd_box(p, P + arg); break;
+      case CSG_CYLINDER: st[sp++] = sd_cylinder(p, P + arg); break;
+      case CSG_CONE: st[sp++] = sd_cone(p, P + arg); break;
+      case CSG_TORUS: st[sp++] = sd_torus(p, P + arg); break;
+      case CSG_ELLIPSOID: st[sp++] = sd_ellipsoid(p, P + arg); break;
+      case CSG_HALFSPACE: st[sp++] = sd_halfspace(p, P + arg); break;
+      case CSG_SPHERES: st[sp++] = packs_[arg].value(p); break;
+      case CSG_EMPTY: st[sp++] = kInf; break;
+      case CSG_MIN: --sp; st[sp - 1] = std::min(st[sp - 1], st[sp]); break;
+      case CSG_MAX: --sp; st[sp - 1] = std::max(st[sp - 1], st[sp]); break;
+      case CSG_MAXNEG: --sp; st[sp - 1] = std::max(st[sp - 1], -st[sp]); break;
+      case CSG_NEG: st[sp - 1] = -st[sp - 1]; break;
+      case CSG_XFORM_PUSH: {
+        const double* m = P + arg;
+        pts[xp++] = p;
+        Vec3 d(p.x - m[9], p.y - m[10], p.z - m[11]);
+        p = Vec3(m[0] * d.x + m[1] * d.y + m[2] * d.z, m[3] * d.x + m[4] * d.y + m[5] * d.z,
+                 m[6] * d.x + m[7] * d.y + m[8] * d.z);
+        break;
+      }
+      case CSG_XFORM_POP:
+        st[sp - 1] *= P[arg];
+        p = pts[--xp];
+        break;
+      default: break;  // unreachable: checked in the constructor
+    }
+  }
+  return st[0];
+}
+
+void CsgIndicator::values(const double* pts, std::size_t n, double* out) const {
+  parallel_for_chunks(n, threads_, 4096, [&](std::size_t b, std::size_t e) {
+    for (std::size_t i = b; i < e; ++i) out[i] = value(Vec3(pts[3 * i], pts[3 * i + 1], pts[3 * i + 2]));
+  });
+}
+
+BoxClass CsgIndicator::classify_box(const Vec3& lo, const Vec3& hi) const {
+  Vec3 c = 0.5 * (lo + hi);
+  double half_diag = 0.5 * norm(hi - lo);
+  double v = value(c);
+  if (v < -half_diag) return BoxClass::Inside;
+  if (v > half_diag) return BoxClass::Outside;
+  return BoxClass::Mixed;
+}
+
+}  // namespace bcc

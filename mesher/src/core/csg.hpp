@@ -1,0 +1,82 @@
+// CSG indicator (DESIGN §3): a CSG tree compiled by mesher/csg.py into a flat postfix program
+// that is evaluated per point by a small stack machine, never by recursion into Python.
+//
+// Values are signed distances or conservative bounds of them: |value(p)| <= distance from p to
+// the surface, with the right sign (< 0 inside). min/max/negation keep that property, so
+// classify_box may decide from the value at a box centre and the half diagonal.
+#pragma once
+#include <cstddef>
+#include <cstdint>
+#include <functional>
+#include <vector>
+
+#include "indicator.hpp"
+
+namespace bcc {
+
+// Opcodes of the flat program. Each instruction is (opcode, arg): for primitives arg is the
+// offset of their parameters in the params array, for packs the pack index, for transforms
+// the offset of their parameters; binary operators ignore arg.
+enum CsgOp : int64_t {
+  CSG_SPHERE = 1,     // params: cx cy cz r
+  CSG_BOX = 2,        // params: lo(3) hi(3)
+  CSG_CYLINDER = 3,   // params: p0(3) p1(3) r                (finite, capped)
+  CSG_CONE = 4,       // params: p0(3) p1(3) r0 r1            (frustum, capped)
+  CSG_TORUS = 5,      // params: c(3) unit axis(3) major minor
+  CSG_ELLIPSOID = 6,  // params: c(3) radii(3)
+  CSG_HALFSPACE = 7,  // params: point(3) unit outward normal(3); inside where (x-point).n <= 0
+  CSG_SPHERES = 8,    // arg: pack index (union of many spheres, spatially indexed)
+  CSG_EMPTY = 9,      // nothing (value +inf): the union of no shapes
+  CSG_MIN = 20,       // pop b, a; push min(a, b)        union
+  CSG_MAX = 21,       // pop b, a; push max(a, b)        intersection
+  CSG_MAXNEG = 22,    // pop b, a; push max(a, -b)       difference a \ b
+  CSG_NEG = 23,       // negate the top                  complement
+  CSG_XFORM_PUSH = 30,  // params: M(9, row-major) t(3): point <- M (point - t); old point saved
+  CSG_XFORM_POP = 31,   // params: f: top <- f * top; point restored
+};
+
+// A union of many spheres with a uniform grid: a query visits the cell of the point and rings
+// of cells around it until no unvisited sphere can be nearer than the best one found.
+class SpherePack {
+ public:
+  // centers: n by 3, radii: n (> 0).
+  SpherePack(const double* centers, const double* radii, std::size_t n);
+  // Signed distance to the union: exact when the nearest sphere is within a few rings of cells,
+  // else (far outside) a positive lower bound of it.
+  double value(const Vec3& p) const;
+  std::size_t size() const { return r_.size(); }
+  std::size_t cells() const { return cell_start_.empty() ? 0 : cell_start_.size() - 1; }
+
+ private:
+  std::vector<double> c_;   // n by 3
+  std::vector<double> r_;   // n
+  Vec3 lo_;                 // grid origin
+  double h_ = 1;            // cell edge
+  int dim_[3] = {1, 1, 1};  // cells per axis
+  std::vector<uint32_t> cell_start_;  // CSR: cells()+1 offsets into cell_items_
+  std::vector<uint32_t> cell_items_;  // sphere ids per cell
+};
+
+class CsgIndicator : public Indicator {
+ public:
+  // ops: n_ops by 2 (opcode, arg); params: flat parameters; packs: sphere packs.
+  CsgIndicator(std::vector<int64_t> ops, std::vector<double> params, std::vector<SpherePack> packs,
+               int threads = 0);
+  double value(const Vec3& p) const override;
+  void values(const double* pts, std::size_t n, double* out) const override;
+  // Inside/Outside when |value(centre)| exceeds the half diagonal, else Mixed.
+  BoxClass classify_box(const Vec3& lo, const Vec3& hi) const override;
+  std::size_t size() const { return ops_.size() / 2; }
+
+ private:
+  std::vector<int64_t> ops_;
+  std::vector<double> params_;
+  std::vector<SpherePack> packs_;
+  int threads_ = 0;
+};
+
+// Runs f(begin, end) over [0, n) on up to `threads` std::threads (0: all cores), in chunks.
+void parallel_for_chunks(std::size_t n, int threads, std::size_t min_chunk,
+                         const std::function<void(std::size_t, std::size_t)>& f);
+
+}  // namespace bcc
