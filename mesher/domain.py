@@ -9,7 +9,8 @@ natural voxel size, default sizes and an ``info`` dict for the statistics.
 """
 from __future__ import annotations
 
-from typing import Any, Optional, Sequence
+from dataclasses import dataclass
+from typing import Any, Literal, Optional, Sequence, Union
 
 import numpy as np
 
@@ -83,3 +84,293 @@ class CsgDomain:
 
     def __repr__(self) -> str:
         return f"CsgDomain(box={self.box}, ops={self.info['csg_ops']})"
+
+
+# --- voxel volumes -----------------------------------------------------------------------------
+
+RuleKind = Literal["bool", "threshold", "interval", "labels", "level_set"]
+
+
+@dataclass(frozen=True)
+class InsideRule:
+    """Which voxels are the object (DESIGN §3, paper §1 formalisms 1-4).
+
+    * ``bool``: inside where the interpolated value >= 0.5 (boolean or 0/1 arrays);
+    * ``threshold`` with ``phase='above'`` (inside where v >= threshold) or ``'below'``
+      (v <= threshold); ``threshold='otsu'`` picks Otsu's threshold of the array;
+    * ``interval``: inside where lo <= v <= hi (interval volume);
+    * ``labels``: inside where the nearest voxel's label is one of ``labels`` (segmented image,
+      not interpolated);
+    * ``level_set``: inside where the interpolated value <= 0 (signed distance); NaN refused.
+    """
+
+    kind: RuleKind = "bool"
+    threshold: Optional[Union[float, str]] = None
+    phase: Optional[Literal["above", "below"]] = None
+    lo: Optional[float] = None
+    hi: Optional[float] = None
+    labels: Optional[tuple] = None
+
+    @classmethod
+    def from_options(cls, options: Any, dtype: Any = None) -> "InsideRule":
+        """The rule named by a ``MeshOptions`` (threshold/phase, interval, labels, level_set);
+        with none given, boolean arrays are inside where true and other arrays need a rule."""
+        if getattr(options, "threshold", None) is not None:
+            return cls("threshold", threshold=options.threshold, phase=options.phase)
+        if getattr(options, "interval", None) is not None:
+            lo, hi = options.interval
+            return cls("interval", lo=lo, hi=hi)
+        if getattr(options, "labels", None) is not None:
+            return cls("labels", labels=tuple(options.labels))
+        if getattr(options, "level_set", False):
+            return cls("level_set")
+        if dtype is not None and np.dtype(dtype) != np.bool_:
+            raise InputError(f"a {np.dtype(dtype).name} volume needs an inside rule: threshold "
+                             "(with phase), interval, labels or level_set", field="threshold")
+        return cls("bool")
+
+    def describe(self) -> dict:
+        d: dict = {"kind": self.kind}
+        for k in ("threshold", "phase", "lo", "hi", "labels"):
+            v = getattr(self, k)
+            if v is not None:
+                d[k] = list(v) if isinstance(v, tuple) else v
+        return d
+
+
+_SUPPORTED = {np.dtype(t) for t in ("uint8", "int8", "uint16", "int16", "uint32", "int32",
+                                     "uint64", "int64", "float32", "float64")}
+
+
+def _core_array(array: Any) -> np.ndarray:
+    """The array as the core reads it, without a copy when dtype and byte order allow."""
+    if not isinstance(array, np.ndarray):
+        try:
+            array = np.asarray(array)
+        except Exception:
+            raise InputError("must be a numeric 3-D array", field="array") from None
+    if array.ndim != 3:
+        raise InputError(f"must be 3-D [z, y, x], got {array.ndim}-D shape {array.shape}",
+                         field="array")
+    if min(array.shape) < 1:
+        raise InputError(f"has an empty axis: shape {array.shape}", field="array")
+    dt = array.dtype
+    if dt == np.bool_:
+        return array.view(np.uint8)
+    if dt.kind not in "uif" or dt.fields is not None:
+        raise InputError(f"unsupported dtype {dt} (use bool, integers, float32 or float64)",
+                         field="array")
+    if dt.kind == "f" and dt.itemsize < 4:
+        return array.astype(np.float32)
+    if not dt.isnative:
+        return array.astype(dt.newbyteorder("="))
+    if dt not in _SUPPORTED:
+        raise InputError(f"unsupported dtype {dt}", field="array")
+    return array
+
+
+class VoxelDomain:
+    """A voxel volume [z, y, x] with spacing (sx, sy, sz), origin (x, y, z) and an inside rule.
+
+    The default box is the array extent [origin, origin + (nx, ny, nz) s]; ``box=`` sets
+    another one (the meshed region is object ∩ box). The array is not copied (booleans are
+    viewed as uint8); keep it unchanged while the domain lives."""
+
+    kind = "volume"
+
+    def __init__(self, array: Any, spacing: Sequence[float] = (1.0, 1.0, 1.0),
+                 origin: Sequence[float] = (0.0, 0.0, 0.0), rule: Optional[InsideRule] = None,
+                 *, box: Optional[tuple] = None, info: Optional[dict] = None, threads: int = 0):
+        raw = array if isinstance(array, np.ndarray) else None
+        self.array = _core_array(array)
+        self.source_dtype = (raw.dtype if raw is not None else self.array.dtype)
+        self.spacing = _triple(spacing, "spacing", positive=True)
+        self.origin = _triple(origin, "origin")
+        self._rule_info: dict = {}
+        self.rule = self._resolve(rule if rule is not None else
+                                  InsideRule.from_options(None, self.source_dtype))
+        nz, ny, nx = self.array.shape
+        extent_hi = tuple(o + n * s for o, n, s in zip(self.origin, (nx, ny, nz), self.spacing))
+        if box is None:
+            self._box = (self.origin, extent_hi)
+        else:
+            lo, hi = _triple(box[0], "box.min"), _triple(box[1], "box.max")
+            if not all(a < b for a, b in zip(lo, hi)):
+                raise InputError(f"empty or inverted box {lo} .. {hi}", field="box")
+            self._box = (lo, hi)
+        self.info: dict = dict(info or {})
+        self.info.setdefault("input_kind", "volume")
+        self.info.update(shape=list(self.array.shape), dtype=str(self.source_dtype),
+                         spacing=list(self.spacing), origin=list(self.origin),
+                         inside_rule=self.rule.describe())
+        self._threads = threads
+        self._indicator = self._build()
+
+    # -- rule ---------------------------------------------------------------------------------
+    def _resolve(self, rule: InsideRule) -> InsideRule:
+        k = rule.kind
+        if k == "bool":
+            return rule
+        if k == "threshold":
+            t = rule.threshold
+            if t is None:
+                raise InputError("the threshold rule needs a threshold", field="threshold")
+            if rule.phase not in ("above", "below"):
+                raise InputError("the threshold rule needs phase 'above' or 'below'", field="phase")
+            if isinstance(t, str):
+                if t != "otsu":
+                    raise InputError(f"must be a number or 'otsu', got {t!r}", field="threshold")
+                from skimage.filters import threshold_otsu
+                if np.ptp(self.array) == 0:
+                    raise InputError("Otsu's threshold needs at least two grey values",
+                                     field="threshold")
+                t = float(threshold_otsu(self.array))
+                self._rule_info["otsu_threshold"] = t
+            if not np.isfinite(float(t)):
+                raise InputError("must be finite", field="threshold")
+            return InsideRule("threshold", threshold=float(t), phase=rule.phase)
+        if k == "interval":
+            if rule.lo is None or rule.hi is None:
+                raise InputError("the interval rule needs lo and hi", field="interval")
+            if not (np.isfinite(rule.lo) and np.isfinite(rule.hi)) or rule.lo > rule.hi:
+                raise InputError(f"needs finite lo <= hi, got {rule.lo} .. {rule.hi}",
+                                 field="interval")
+            return InsideRule("interval", lo=float(rule.lo), hi=float(rule.hi))
+        if k == "labels":
+            if not rule.labels:
+                raise InputError("give at least one label", field="labels")
+            return InsideRule("labels", labels=tuple(float(x) for x in rule.labels))
+        if k == "level_set":
+            return rule
+        raise InputError(f"unknown inside rule {k!r}", field="rule")
+
+    def _build(self):
+        from . import _core
+        r = self.rule
+        kw: dict = {}
+        if r.kind == "threshold":
+            name = r.phase
+            kw["threshold"] = r.threshold
+        elif r.kind == "interval":
+            name = "interval"
+            kw.update(lo=r.lo, hi=r.hi)
+        elif r.kind == "labels":
+            name = "labels"
+            kw["labels"] = list(r.labels)
+        else:
+            name = r.kind
+        try:
+            ind = _core.VoxelIndicator(self.array, self.spacing, self.origin, name,
+                                       threads=self._threads, **kw)
+        except ValueError as e:
+            msg = str(e)
+            field = "array" if "NaN" in msg or "dtype" in msg else "rule"
+            raise InputError(msg.replace("voxel array: ", ""), field=field) from None
+        self.info.update(self._rule_info)
+        return ind
+
+    # -- domain interface -----------------------------------------------------------------------
+    @property
+    def box(self) -> tuple[Triple, Triple]:
+        return self._box
+
+    @property
+    def voxel_size(self) -> float:
+        return float(min(self.spacing))
+
+    def indicator(self):
+        """The C++ indicator (built once; keeps the array alive; thread-safe to evaluate)."""
+        return self._indicator
+
+    def default_sizes(self) -> tuple[float, float]:
+        """(h_max, h_min) = (8 voxels, 1 voxel), with the smallest spacing as the voxel."""
+        return 8.0 * self.voxel_size, self.voxel_size
+
+    def inside_voxels(self) -> np.ndarray:
+        """Boolean [z, y, x]: the voxels whose centre value is inside under the rule."""
+        a, r = self.array, self.rule
+        if r.kind == "bool":
+            return a >= 0.5
+        if r.kind == "threshold":
+            return a >= r.threshold if r.phase == "above" else a <= r.threshold
+        if r.kind == "interval":
+            return (a >= r.lo) & (a <= r.hi)
+        if r.kind == "labels":
+            return np.isin(a, np.asarray(r.labels))
+        return a <= 0
+
+    def voxel_fraction(self) -> float:
+        """Fraction of the voxels inside under the rule (the volume a mesh should match)."""
+        return float(np.count_nonzero(self.inside_voxels())) / self.array.size
+
+    def not_solid_fill(self) -> float:
+        """A value that is outside the object under the rule, used to pad the array:
+        bool 0; threshold above: the dtype's minimum (floats: below the data and t); below: the
+        maximum; interval: a value beyond it; labels: the smallest non-negative integer not a
+        label; level set: above the data's maximum (and > 0)."""
+        a, r = self.array, self.rule
+        dt = a.dtype
+        info = np.iinfo(dt) if dt.kind in "iu" else None
+        if r.kind == "bool":
+            return 0.0
+        if r.kind == "threshold":
+            if r.phase == "above":
+                v = float(info.min) if info else min(float(a.min()), r.threshold) - 1.0
+                ok = v < r.threshold
+            else:
+                v = float(info.max) if info else max(float(a.max()), r.threshold) + 1.0
+                ok = v > r.threshold
+        elif r.kind == "interval":
+            if info:
+                v = float(info.min) if info.min < r.lo else float(info.max)
+            else:
+                v = r.lo - max(1.0, r.hi - r.lo)
+            ok = v < r.lo or v > r.hi
+        elif r.kind == "labels":
+            labels = set(r.labels)
+            v = float(next(i for i in range(len(labels) + 1) if float(i) not in labels))
+            ok = info is None or v <= info.max
+        else:
+            v = max(float(a.max()), 0.0) + 1.0
+            ok = True
+        if not ok:
+            raise InputError(f"no {dt} value is outside the object under rule "
+                             f"{r.describe()}: give a fill value", field="fill")
+        return v
+
+    def with_box(self, lo: Sequence[float], hi: Sequence[float],
+                 fill: Optional[float] = None) -> "VoxelDomain":
+        """This volume in the box [lo, hi]: where the box leaves the array, the array is padded
+        with ``fill`` (default ``not_solid_fill()``: empty channel) by whole voxels, so that
+        the padded array covers the box."""
+        lo_t, hi_t = _triple(lo, "box.min"), _triple(hi, "box.max")
+        if not all(a < b for a, b in zip(lo_t, hi_t)):
+            raise InputError(f"empty or inverted box {lo_t} .. {hi_t}", field="box")
+        nz, ny, nx = self.array.shape
+        n = (nx, ny, nz)
+        pad_lo, pad_hi = [], []
+        for a in range(3):
+            s, o = self.spacing[a], self.origin[a]
+            pad_lo.append(max(0, int(np.ceil((o - lo_t[a]) / s - 1e-9))))
+            pad_hi.append(max(0, int(np.ceil((hi_t[a] - (o + n[a] * s)) / s - 1e-9))))
+        if fill is None:
+            fill = self.not_solid_fill()
+        dt = self.array.dtype
+        if dt.kind in "iu":
+            info = np.iinfo(dt)
+            if not (float(fill) == int(fill) and info.min <= fill <= info.max):
+                raise InputError(f"fill {fill} is not a {dt} value", field="fill")
+        widths = [(pad_lo[2], pad_hi[2]), (pad_lo[1], pad_hi[1]), (pad_lo[0], pad_hi[0])]
+        arr = self.array
+        if any(w != (0, 0) for w in widths):
+            arr = np.pad(self.array, widths, mode="constant", constant_values=dt.type(fill))
+        origin = tuple(self.origin[a] - pad_lo[a] * self.spacing[a] for a in range(3))
+        info = dict(self.info)
+        info["padding_voxels"] = {"lo_xyz": pad_lo, "hi_xyz": pad_hi, "fill": float(fill)}
+        src = arr.view(np.bool_) if self.source_dtype == np.bool_ else arr
+        return VoxelDomain(src, self.spacing, origin, self.rule, box=(lo_t, hi_t), info=info,
+                           threads=self._threads)
+
+    def __repr__(self) -> str:
+        return (f"VoxelDomain(shape={self.array.shape}, dtype={self.source_dtype}, "
+                f"spacing={self.spacing}, rule={self.rule.describe()})")
