@@ -27,7 +27,7 @@ from typing import Annotated, Any, Literal, Optional, Union
 
 import numpy as np
 from pydantic import (BaseModel, ConfigDict, Discriminator, Field, Tag, ValidationError,
-                      field_validator, model_validator)
+                      field_serializer, field_validator, model_validator)
 from pydantic.json_schema import WithJsonSchema
 
 from .errors import InputError
@@ -58,11 +58,15 @@ def _nonzero(v: Point, what: str) -> Point:
 # --- primitives --------------------------------------------------------------------------------
 
 class Sphere(_Model):
+    """Ball of the given radius."""
+
     center: Point
     radius: Positive
 
 
 class Box(_Model):
+    """Axis-aligned box [min, max]; min < max on every axis."""
+
     min: Point
     max: Point
 
@@ -75,6 +79,8 @@ class Box(_Model):
 
 
 class Cylinder(_Model):
+    """Finite cylinder with flat caps, axis from p0 to p1."""
+
     p0: Point
     p1: Point
     radius: Positive
@@ -87,6 +93,8 @@ class Cylinder(_Model):
 
 
 class Cone(_Model):
+    """Cone frustum with flat caps: radius r0 at p0, r1 at p1 (one of them may be 0)."""
+
     p0: Point
     p1: Point
     r0: NonNegative
@@ -102,6 +110,9 @@ class Cone(_Model):
 
 
 class Torus(_Model):
+    """Torus around the axis through center: major = radius of the centre circle, minor =
+    radius of the tube."""
+
     center: Point
     axis: Point
     major: Positive
@@ -114,11 +125,15 @@ class Torus(_Model):
 
 
 class Ellipsoid(_Model):
+    """Axis-aligned ellipsoid with semi-axes radii (use transform to turn it)."""
+
     center: Point
     radii: tuple[Positive, Positive, Positive]
 
 
 class Halfspace(_Model):
+    """The half space (x - point) . normal <= 0: the normal points out of the solid."""
+
     point: Point
     normal: Point
 
@@ -184,12 +199,18 @@ class Spheres(_Model):
             raise ValueError(f"radii: {self.radii.shape[0]} radii for {n} centers")
         return self
 
+    @field_serializer("centers", "radii")
+    def _as_lists(self, v: np.ndarray) -> list:
+        return v.tolist()
+
     def radii_full(self) -> np.ndarray:
         n = self.centers.shape[0]
         return np.ascontiguousarray(np.broadcast_to(self.radii, (n,)), dtype=np.float64)
 
 
 class Rotate(_Model):
+    """Right-handed rotation by angle_deg degrees about axis (through the origin)."""
+
     axis: Point
     angle_deg: Finite
 
@@ -200,6 +221,9 @@ class Rotate(_Model):
 
 
 class Transform(_Model):
+    """shape scaled about the origin (one factor or one per axis), then rotated, then
+    translated."""
+
     translate: Point = (0.0, 0.0, 0.0)
     rotate: Optional[Rotate] = None
     scale: Union[Positive, tuple[Positive, Positive, Positive]] = 1.0
@@ -241,18 +265,26 @@ class SpheresNode(_Model):
 
 
 class UnionNode(_Model):
+    """Points in any of the shapes."""
+
     union: list["Node"] = Field(min_length=1)
 
 
 class IntersectionNode(_Model):
+    """Points in all of the shapes."""
+
     intersection: list["Node"] = Field(min_length=1)
 
 
 class DifferenceNode(_Model):
+    """Points in the first shape and in none of the others."""
+
     difference: list["Node"] = Field(min_length=1)
 
 
 class ComplementNode(_Model):
+    """Points not in the shape (within the domain box)."""
+
     complement: "Node"
 
 

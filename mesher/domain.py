@@ -226,6 +226,8 @@ class VoxelDomain:
                                      field="threshold")
                 t = float(threshold_otsu(self.array))
                 self._rule_info["otsu_threshold"] = t
+                if rule.phase == "above":  # Otsu's foreground is v > t, and 'above' means v >= t
+                    t = float(np.nextafter(t, np.inf))
             if not np.isfinite(float(t)):
                 raise InputError("must be finite", field="threshold")
             return InsideRule("threshold", threshold=float(t), phase=rule.phase)

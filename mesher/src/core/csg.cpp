@@ -77,7 +77,7 @@ double sd_cone(const Vec3& p, const double* q) {
     double ee = ex * ex + ey * ey;
     double t = ee > 0 ? std::clamp((wx * ex + wy * ey) / ee, 0.0, 1.0) : 0.0;
     double dx = wx - t * ex, dy = wy - t * ey;
-    d2 = std::min(d2, dx * dx + dy * dy);
+    if (i != 3) d2 = std::min(d2, dx * dx + dy * dy);  // edge 3 is the axis: not surface
     if (ee > 0 && ex * wy - ey * wx < 0) inside = false;
   }
   double d = std::sqrt(d2);

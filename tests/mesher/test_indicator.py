@@ -1,0 +1,247 @@
+"""Voxel indicator: the voxel conventions of DESIGN §3 (centre values, extents, anisotropic
+spacing), trilinear interpolation, every inside rule, conservative box classification, no copy of
+the array, and bad volume input."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from mesher import InputError, _core
+from mesher.domain import InsideRule, VoxelDomain
+
+SPACING = (0.5, 1.25, 2.0)
+ORIGIN = (-1.0, 3.0, 0.25)
+
+
+def centres(shape, spacing=SPACING, origin=ORIGIN):
+    """Physical centres of every voxel of an array [z, y, x], as (nz, ny, nx, 3) in x y z."""
+    nz, ny, nx = shape
+    z, y, x = np.meshgrid(np.arange(nz), np.arange(ny), np.arange(nx), indexing="ij")
+    return np.stack([origin[0] + (x + 0.5) * spacing[0], origin[1] + (y + 0.5) * spacing[1],
+                     origin[2] + (z + 0.5) * spacing[2]], -1)
+
+
+def rows(a):
+    return np.ascontiguousarray(np.asarray(a, dtype=float).reshape(-1, 3))
+
+
+def smooth_noise(shape, seed, lo=0, hi=255, dtype=np.uint8, sigma=2.0):
+    from scipy.ndimage import gaussian_filter
+    f = gaussian_filter(np.random.default_rng(seed).random(shape), sigma)
+    f = (f - f.min()) / (f.max() - f.min())
+    return (lo + f * (hi - lo)).astype(dtype)
+
+
+# --- conventions --------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("dtype", ["uint8", "uint16", "int16", "float32", "float64", "bool"])
+def test_voxel_value_sits_at_its_centre_and_extents_are_shape_times_spacing(dtype):
+    rng = np.random.default_rng(1)
+    a = rng.integers(0, 2 if dtype == "bool" else 100, size=(5, 6, 7)).astype(dtype)
+    rule = InsideRule("bool") if dtype == "bool" else InsideRule("threshold", threshold=50, phase="above")
+    d = VoxelDomain(a, SPACING, ORIGIN, rule)
+    assert d.box == (ORIGIN, (ORIGIN[0] + 7 * 0.5, ORIGIN[1] + 6 * 1.25, ORIGIN[2] + 5 * 2.0))
+    assert d.voxel_size == 0.5 and d.indicator().voxel_size == 0.5
+    assert d.default_sizes() == (4.0, 0.5)
+    s = d.indicator().samples(rows(centres(a.shape)))
+    np.testing.assert_array_equal(s, a.astype(float).ravel())
+    assert np.shares_memory(d.array, a)  # kept in its own dtype, not copied
+
+
+def test_trilinear_is_exact_on_a_linear_field_and_clamped_outside_the_centres():
+    shape = (6, 7, 9)
+    c = centres(shape)
+    lin = lambda p: 0.3 * p[..., 0] - 1.7 * p[..., 1] + 0.45 * p[..., 2] + 2.0  # noqa: E731
+    a = lin(c)
+    ind = VoxelDomain(a, SPACING, ORIGIN, InsideRule("level_set")).indicator()
+    lo, hi = c[0, 0, 0], c[-1, -1, -1]
+    rng = np.random.default_rng(2)
+    p = rng.uniform(lo, hi, size=(5000, 3))
+    np.testing.assert_allclose(ind.samples(rows(p)), lin(p), atol=1e-12)
+    np.testing.assert_allclose(ind.values(rows(p)), lin(p), atol=1e-12)  # level set: value = v
+    # in the outer half voxel (and beyond) the value is that of the nearest centre plane
+    box_lo, box_hi = np.array(ORIGIN), np.array(ORIGIN) + np.array(SPACING) * [9, 7, 6]
+    q = rng.uniform(box_lo - 1.0, box_hi + 1.0, size=(5000, 3))
+    np.testing.assert_allclose(ind.samples(rows(q)), lin(np.clip(q, lo, hi)), atol=1e-12)
+
+
+def test_trilinear_between_two_voxels_and_single_voxel_axes():
+    a = np.zeros((1, 1, 2), np.float32)
+    a[0, 0, 1] = 1.0
+    ind = VoxelDomain(a, (1, 1, 1), (0, 0, 0), InsideRule("threshold", threshold=0.5, phase="above")).indicator()
+    x = np.linspace(0, 2, 21)
+    p = rows(np.stack([x, np.full_like(x, 0.3), np.full_like(x, 0.9)], 1))
+    np.testing.assert_allclose(ind.samples(p), np.clip(x - 0.5, 0, 1), atol=1e-7)
+    np.testing.assert_allclose(ind.values(p), 0.5 - np.clip(x - 0.5, 0, 1), atol=1e-7)
+
+
+def test_array_is_shared_not_copied():
+    a = np.zeros((4, 4, 4), np.uint16)
+    d = VoxelDomain(a, rule=InsideRule("threshold", threshold=10, phase="above"))
+    p = rows([[1.5, 1.5, 1.5]])
+    assert d.indicator().values(p)[0] == 10.0
+    a[1, 1, 1] = 30  # the indicator reads the caller's array
+    assert d.indicator().values(p)[0] == -20.0
+    # a non-contiguous view works in place too
+    big = np.arange(8 * 8 * 8, dtype=np.float64).reshape(8, 8, 8)
+    view = big[::2, 1::2, ::-1]
+    dv = VoxelDomain(view, rule=InsideRule("level_set"))
+    assert np.shares_memory(dv.array, big)
+    np.testing.assert_array_equal(dv.indicator().samples(rows(centres(view.shape, (1, 1, 1), (0, 0, 0)))),
+                                  view.ravel())
+
+
+# --- inside rules ------------------------------------------------------------------------------
+
+def test_every_inside_rule_at_voxel_centres():
+    a = smooth_noise((12, 13, 14), seed=3)
+    c = rows(centres(a.shape))
+    v = a.astype(float).ravel()
+    cases = [
+        (InsideRule("threshold", threshold=120, phase="above"), v >= 120, 120 - v),
+        (InsideRule("threshold", threshold=120, phase="below"), v <= 120, v - 120),
+        (InsideRule("interval", lo=80, hi=160), (v >= 80) & (v <= 160), np.maximum(80 - v, v - 160)),
+        (InsideRule("level_set"), v <= 0, v),
+    ]
+    for rule, inside, value in cases:
+        d = VoxelDomain(a, SPACING, ORIGIN, rule)
+        got = d.indicator().values(c)
+        np.testing.assert_allclose(got, value, atol=1e-9)
+        assert d.voxel_fraction() == pytest.approx(inside.mean())
+    b = a > 120
+    d = VoxelDomain(b, SPACING, ORIGIN)  # booleans need no rule
+    assert d.rule.kind == "bool"
+    np.testing.assert_array_equal(d.indicator().values(c) < 0, b.ravel())
+
+
+def test_labels_are_nearest_voxel_not_interpolated():
+    rng = np.random.default_rng(4)
+    a = rng.integers(0, 5, size=(6, 7, 8)).astype(np.int16)
+    d = VoxelDomain(a, SPACING, ORIGIN, InsideRule("labels", labels=(1, 3)))
+    # any point in voxel (i, j, k)'s cube is inside iff its label is 1 or 3
+    i, j, k = rng.integers(0, 6, 3000), rng.integers(0, 7, 3000), rng.integers(0, 8, 3000)
+    f = rng.uniform(0.001, 0.999, size=(3000, 3))
+    p = np.array(ORIGIN) + (np.stack([k, j, i], 1) + f) * SPACING
+    want = np.isin(a[i, j, k], [1, 3])
+    np.testing.assert_array_equal(d.indicator().values(rows(p)) < 0, want)
+    assert d.voxel_fraction() == pytest.approx(np.isin(a, [1, 3]).mean())
+    # float labels and wide integer labels go through the sorted set, not the lookup table
+    d32 = VoxelDomain(a.astype(np.int32), SPACING, ORIGIN, InsideRule("labels", labels=[3, 1]))
+    np.testing.assert_array_equal(d32.indicator().values(rows(p)) < 0, want)
+
+
+def test_otsu_threshold_is_resolved_and_reported():
+    noise = np.random.default_rng(9).integers(-5, 6, size=(10, 10, 10))
+    a = np.where(np.arange(10) >= 5, 200, 20)[None, None, :] + noise
+    a = a.astype(np.uint8)
+    d = VoxelDomain(a, rule=InsideRule("threshold", threshold="otsu", phase="above"))
+    assert 20 <= d.info["otsu_threshold"] < 195
+    assert d.voxel_fraction() == 0.5
+    d = VoxelDomain(a, rule=InsideRule("threshold", threshold="otsu", phase="below"))
+    assert d.voxel_fraction() == 0.5
+
+
+def test_level_set_of_a_sphere_has_the_sphere_volume():
+    n, h = 64, 1.0 / 64
+    c = centres((n, n, n), (h, h, h), (0, 0, 0))
+    sdf = (np.linalg.norm(c - 0.5, axis=-1) - 0.3).astype(np.float32)
+    ind = VoxelDomain(sdf, (h, h, h), (0, 0, 0), InsideRule("level_set")).indicator()
+    p = np.random.default_rng(5).random((1_000_000, 3))
+    frac = np.count_nonzero(ind.values(p) < 0) / len(p)
+    assert frac == pytest.approx(4 / 3 * math.pi * 0.3 ** 3, rel=0.01)
+
+
+# --- classify_box is conservative ------------------------------------------------------------
+
+@pytest.mark.parametrize("rule", [
+    InsideRule("threshold", threshold=127, phase="above"),
+    InsideRule("threshold", threshold=127, phase="below"),
+    InsideRule("interval", lo=40, hi=127),
+    InsideRule("labels", labels=(2,)),
+], ids=["above", "below", "interval", "labels"])
+def test_classify_box_never_says_inside_or_outside_for_a_crossed_box(rule):
+    rng = np.random.default_rng(6)
+    a = smooth_noise((40, 36, 32), seed=7, sigma=3.0)
+    if rule.kind == "labels":
+        a = (a // 64).astype(np.uint8)  # labels 0..3 in blobs
+    d = VoxelDomain(a, SPACING, ORIGIN, rule)
+    ind = d.indicator()
+    lo_b, hi_b = np.array(d.box[0]), np.array(d.box[1])
+    u = np.linspace(0, 1, 6)
+    grid = np.stack(np.meshgrid(u, u, u, indexing="ij"), -1).reshape(-1, 3)
+    counts = {1: 0, 2: 0, 3: 0}
+    for t in range(1500):
+        size = np.array(SPACING) * rng.uniform(0.2, 6 if t % 3 else 20, 3)
+        lo = rng.uniform(lo_b - 1, hi_b - size + 1)
+        hi = lo + size
+        cls = ind.classify_box(tuple(lo), tuple(hi))
+        counts[cls] += 1
+        if cls == _core.BOX_MIXED:
+            continue
+        pts = rows(lo + np.concatenate([grid, rng.random((200, 3))]) * size)
+        v = ind.values(pts)
+        if cls == _core.BOX_INSIDE:
+            assert np.all(v < 0), (lo, hi)
+        else:
+            assert cls == _core.BOX_OUTSIDE and np.all(v > 0), (lo, hi)
+    assert counts[1] > 30 and counts[2] > 30 and counts[3] > 30, counts
+
+
+# --- with_box: the channel set-up pads with a fill that is not solid ---------------------------
+
+def test_with_box_pads_with_not_solid_fill():
+    a = smooth_noise((10, 12, 14), seed=8)
+    rule = InsideRule("threshold", threshold=100, phase="above")
+    d = VoxelDomain(a, (1, 1, 1), (0, 0, 0), rule)
+    big = d.with_box((-3, 0, 0), (17, 12, 10))
+    assert big.box == ((-3.0, 0.0, 0.0), (17.0, 12.0, 10.0))
+    assert big.array.shape == (10, 12, 20)
+    assert big.info["padding_voxels"]["lo_xyz"] == [3, 0, 0]
+    assert big.voxel_fraction() * 20 == pytest.approx(d.voxel_fraction() * 14)
+    p = rows(centres(a.shape, (1, 1, 1), (0, 0, 0)))
+    np.testing.assert_array_equal(big.indicator().values(p), d.indicator().values(p))
+    assert np.all(big.indicator().values(rows([[-2.5, 5, 5], [16.5, 5, 5]])) > 0)
+    # each rule has a fill outside the object
+    for r in [InsideRule("threshold", threshold=100, phase="below"), InsideRule("interval", lo=50, hi=90),
+              InsideRule("labels", labels=(0, 1)), InsideRule("level_set")]:
+        dd = VoxelDomain(a.astype(np.float32) if r.kind == "level_set" else a, (1, 1, 1), (0, 0, 0), r)
+        pad = dd.with_box((-2, 0, 0), (14, 12, 10))
+        assert np.all(pad.indicator().values(rows([[-1.5, 6, 5]])) > 0), r
+    b = VoxelDomain(a > 100).with_box((0, 0, -1), (14, 12, 10))
+    assert b.source_dtype == np.bool_ and b.indicator().values(rows([[7, 6, -0.5]]))[0] > 0
+    with pytest.raises(InputError) as e:  # nothing in uint8 is below a threshold of 0
+        VoxelDomain(a, rule=InsideRule("threshold", threshold=0, phase="above")).with_box((-1, 0, 0), (14, 12, 10))
+    assert e.value.field == "fill"
+
+
+# --- bad input ---------------------------------------------------------------------------------
+
+def test_nan_in_a_level_set_is_an_input_error():
+    a = np.ones((8, 8, 8), np.float32)
+    a[3, 4, 5] = np.nan
+    with pytest.raises(InputError) as e:
+        VoxelDomain(a, rule=InsideRule("level_set"))
+    assert e.value.field == "array" and "NaN" in str(e.value)
+
+
+def test_other_bad_volumes():
+    with pytest.raises(InputError) as e:
+        VoxelDomain(np.zeros((4, 4)), rule=InsideRule("level_set"))
+    assert e.value.field == "array"
+    with pytest.raises(InputError) as e:
+        VoxelDomain(np.zeros((4, 4, 4), np.complex64), rule=InsideRule("level_set"))
+    assert e.value.field == "array"
+    with pytest.raises(InputError) as e:
+        VoxelDomain(np.zeros((4, 4, 4), np.uint8))  # numeric data need a rule
+    assert e.value.field == "threshold"
+    with pytest.raises(InputError) as e:
+        VoxelDomain(np.zeros((4, 4, 4), np.uint8), spacing=(1, 0, 1), rule=InsideRule("level_set"))
+    assert e.value.field == "spacing"
+    with pytest.raises(InputError) as e:
+        VoxelDomain(np.zeros((4, 4, 4), np.uint8), rule=InsideRule("interval", lo=5, hi=1))
+    assert e.value.field == "interval"
+    with pytest.raises(InputError) as e:
+        VoxelDomain(np.zeros((4, 4, 4), np.uint8), rule=InsideRule("threshold", threshold=3))
+    assert e.value.field == "phase"
