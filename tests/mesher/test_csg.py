@@ -161,6 +161,20 @@ def test_sphere_pack_is_the_exact_union():
     np.testing.assert_array_equal(one < 0, ex1 < 0)
 
 
+def test_packed_bed_values_are_exact_everywhere_in_the_pack():
+    rng = np.random.default_rng(31)
+    c = disjoint_pack(8000, 0.024, seed=3)
+    r = rng.uniform(0.02, 0.024, size=len(c))
+    ind = CsgDomain({"box": {"min": [0, 0, 0], "max": [1, 1, 1]},
+                     "shape": {"spheres": {"centers": c, "radii": r}}}).indicator()
+    p = np.ascontiguousarray(rng.uniform(0.05, 0.95, size=(1500, 3)))
+    exact = np.full(len(p), np.inf)
+    for i in range(0, len(c), 1000):
+        d = np.sqrt(((p[:, None, :] - c[None, i:i + 1000]) ** 2).sum(-1)) - r[i:i + 1000]
+        exact = np.minimum(exact, d.min(axis=1))
+    np.testing.assert_allclose(ind.values(p), exact, atol=1e-12)
+
+
 # --- volumes against exact formulas (dense sampling in C++) ----------------------------------
 
 def _tight(shape, lo, hi):

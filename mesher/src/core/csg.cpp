@@ -18,6 +18,12 @@ constexpr int kMaxStack = 256;
 
 Vec3 load3(const double* p) { return {p[0], p[1], p[2]}; }
 
+// The float nearest below v (a bound that never grows by rounding).
+float down(double v) {
+  float f = static_cast<float>(v);
+  return static_cast<double>(f) > v ? std::nextafter(f, -std::numeric_limits<float>::infinity()) : f;
+}
+
 // 2-D signed distance of (x, y) to the rectangle-like region {x <= 0, y <= 0} offsets:
 // exact for a box in the meridian plane given the per-axis excesses.
 double sd_excess(double dx, double dy) {
@@ -200,15 +206,100 @@ SpherePack::SpherePack(const double* centers, const double* radii, std::size_t n
       std::vector<uint32_t> fill(cell_start_.begin(), cell_start_.end() - 1);
       for (std::size_t i = 0; i < n; ++i)
         for_cells(i, [&](std::size_t c) { cell_items_[fill[c]++] = static_cast<uint32_t>(i); });
+      build_candidates();
       return;
     }
     h *= 1.5;
   }
 }
 
+// For every cell: U = an upper bound of the distance to the union at every point of the cell
+// (|centre - c_s| + half diagonal - r_s for the spheres found near it); the nearest sphere of any
+// point in the cell comes within U of the cell, so the spheres that do are the candidates.
+void SpherePack::build_candidates() {
+  constexpr std::size_t kMaxCandidates = 48;
+  constexpr int kMaxReach = 2;
+  const std::size_t total = cells();
+  const double half_diag = 0.5 * std::sqrt(3.0) * h_;
+  std::vector<std::vector<std::pair<float, uint32_t>>> lists(total);
+  parallel_for_chunks(total, 0, 256, [&](std::size_t b, std::size_t e) {
+    std::vector<uint32_t> found;
+    for (std::size_t cell = b; cell < e; ++cell) {
+      int c[3] = {int(cell % dim_[0]), int((cell / dim_[0]) % dim_[1]), int(cell / (std::size_t(dim_[0]) * dim_[1]))};
+      Vec3 lo(lo_.x + c[0] * h_, lo_.y + c[1] * h_, lo_.z + c[2] * h_);
+      Vec3 mid = lo + Vec3(0.5 * h_, 0.5 * h_, 0.5 * h_);
+      auto gather = [&](int k) {
+        found.clear();
+        for (int z = std::max(0, c[2] - k); z <= std::min(dim_[2] - 1, c[2] + k); ++z)
+          for (int y = std::max(0, c[1] - k); y <= std::min(dim_[1] - 1, c[1] + k); ++y)
+            for (int x = std::max(0, c[0] - k); x <= std::min(dim_[0] - 1, c[0] + k); ++x) {
+              std::size_t q = (std::size_t(z) * dim_[1] + y) * dim_[0] + x;
+              found.insert(found.end(), cell_items_.begin() + cell_start_[q], cell_items_.begin() + cell_start_[q + 1]);
+            }
+        std::sort(found.begin(), found.end());
+        found.erase(std::unique(found.begin(), found.end()), found.end());
+      };
+      gather(1);
+      if (found.empty()) continue;  // ring search
+      double U = kInf;
+      for (uint32_t s : found) U = std::min(U, norm(mid - Vec3(c_[3 * s], c_[3 * s + 1], c_[3 * s + 2])) + half_diag - r_[s]);
+      // spheres within U of the cell overlap cells within ceil(U / h) rings of it
+      int reach = std::max(1, int(std::ceil(std::max(U, 0.0) / h_)));
+      if (reach > kMaxReach) continue;
+      if (reach > 1) gather(reach);
+      auto& out = lists[cell];
+      for (uint32_t s : found) {
+        double d2 = 0;
+        for (int a = 0; a < 3; ++a) {
+          double x = c_[3 * s + a], e2 = std::max(lo[a] - x, x - (lo[a] + h_));
+          if (e2 > 0) d2 += e2 * e2;
+        }
+        double L = std::sqrt(d2) - r_[s];  // the sphere's value anywhere in the cell is >= L
+        if (L <= U) out.emplace_back(down(L), s);
+      }
+      if (out.size() > kMaxCandidates) out.clear();
+      // nearest first: a query stops at the first candidate whose bound exceeds its best value
+      std::sort(out.begin(), out.end());
+    }
+  });
+  near_start_.assign(total + 1, 0);
+  for (std::size_t c = 0; c < total; ++c) near_start_[c + 1] = near_start_[c] + uint32_t(lists[c].size());
+  near_items_.resize(near_start_[total]);
+  near_bound_.resize(near_start_[total]);
+  for (std::size_t c = 0; c < total; ++c)
+    for (std::size_t i = 0; i < lists[c].size(); ++i) {
+      near_bound_[near_start_[c] + i] = lists[c][i].first;
+      near_items_[near_start_[c] + i] = lists[c][i].second;
+    }
+}
+
 double SpherePack::value(const Vec3& p) const {
   int c[3];
-  for (int a = 0; a < 3; ++a) c[a] = std::clamp(int(std::floor((p[a] - lo_[a]) / h_)), 0, dim_[a] - 1);
+  bool in_grid = true;
+  for (int a = 0; a < 3; ++a) {
+    double u = std::floor((p[a] - lo_[a]) / h_);
+    if (!(u >= 0 && u < dim_[a])) in_grid = false;
+    c[a] = std::clamp(int(u), 0, dim_[a] - 1);
+  }
+  if (in_grid) {
+    std::size_t cell = (std::size_t(c[2]) * dim_[1] + c[1]) * dim_[0] + c[0];
+    uint32_t b = near_start_[cell], e = near_start_[cell + 1];
+    if (b < e) {
+      double best = kInf;
+      for (uint32_t it = b; it < e; ++it) {
+        if (best <= near_bound_[it]) break;
+        uint32_t s = near_items_[it];
+        const double* q = &c_[3 * s];
+        double dx = p.x - q[0], dy = p.y - q[1], dz = p.z - q[2];
+        best = std::min(best, std::sqrt(dx * dx + dy * dy + dz * dz) - r_[s]);
+      }
+      return best;
+    }
+  }
+  return ring_search(p, c);
+}
+
+double SpherePack::ring_search(const Vec3& p, const int* c) const {
   double best = kInf;
   // All spheres lie in the grid's box: its distance bounds theirs from below.
   double out2 = 0;

@@ -35,8 +35,11 @@ enum CsgOp : int64_t {
   CSG_XFORM_POP = 31,   // params: f: top <- f * top; point restored
 };
 
-// A union of many spheres with a uniform grid: a query visits the cell of the point and rings
-// of cells around it until no unvisited sphere can be nearer than the best one found.
+// A union of many spheres with a uniform grid. Each cell keeps the spheres that can be the
+// nearest for some point of the cell (those within the cell's upper bound U of the distance), so
+// a query is one short list, exact. Cells whose list would be long (sparse packs) and points
+// outside the grid use a ring search instead: the cell of the point and rings of cells around it
+// until no unvisited sphere can be nearer than the best one found.
 class SpherePack {
  public:
   // centers: n by 3, radii: n (> 0).
@@ -55,6 +58,11 @@ class SpherePack {
   int dim_[3] = {1, 1, 1};  // cells per axis
   std::vector<uint32_t> cell_start_;  // CSR: cells()+1 offsets into cell_items_
   std::vector<uint32_t> cell_items_;  // sphere ids per cell
+  std::vector<uint32_t> near_start_;  // CSR: candidates per cell; empty list = ring search
+  std::vector<uint32_t> near_items_;
+  std::vector<float> near_bound_;     // per candidate: lower bound of its distance in the cell (sorted)
+  double ring_search(const Vec3& p, const int* c) const;
+  void build_candidates();
 };
 
 class CsgIndicator : public Indicator {
