@@ -1,0 +1,712 @@
+// Boundary conformity, paper §3.3 (pass 1 shifting §3.3.1, pass 2 splitting §3.3.2, Fig. 7).
+//
+// One clip routine runs once per boundary piece: the six box planes (exact crossing points; a
+// plane no tet straddles costs one scan) and then the object (bisection of the indicator). Each
+// clip labels the nodes IN / OUT / NIO, shifts candidates onto their nearest crossing point in
+// order of ascending distance when no incident tet falls below shift_quality, forces a shift
+// when a crossing point falls numerically on a vertex, and splits what still crosses.
+#include "conform.hpp"
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <limits>
+#include <numeric>
+
+#include "quality.hpp"
+
+namespace bcc {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+// A crossing point closer than this fraction of its edge to a vertex makes that vertex NIO
+// (forced shift): splitting there would leave slivers of numerically zero volume.
+constexpr double FORCE_EPS = 1e-3;
+
+struct Work {
+  std::vector<double> P;      // #nodes by 3
+  std::vector<int32_t> T;     // #tets by 4
+  std::vector<int8_t> R;      // #tets region (0 inside, 1 outside; -1 not yet assigned)
+  std::vector<uint8_t> flag;  // #nodes constraint bits (conform.hpp)
+  std::vector<double> val;    // #nodes object indicator; NaN when stale (node moved or new)
+  Vec3 p(int32_t i) const { return {P[3 * i], P[3 * i + 1], P[3 * i + 2]}; }
+  void set(int32_t i, const Vec3& v) { P[3 * i] = v.x; P[3 * i + 1] = v.y; P[3 * i + 2] = v.z; }
+  int32_t add(const Vec3& v, uint8_t f, double value) {
+    P.push_back(v.x); P.push_back(v.y); P.push_back(v.z);
+    flag.push_back(f);
+    val.push_back(value);
+    return int32_t(flag.size() - 1);
+  }
+  std::size_t nn() const { return flag.size(); }
+  std::size_t nt() const { return R.size(); }
+};
+
+struct Counters {
+  double shifted = 0, forced = 0, split = 0, steiner = 0, centre = 0, crossing = 0, pieces = 0;
+  double degenerate = 0;
+};
+
+// What the clip is clipped by: a box plane (axis, value, side) or the object's indicator.
+struct Surface {
+  bool is_plane = false;
+  int face = -1;     // box face 0..5 for planes
+  int axis = 0;
+  double c = 0;      // plane coordinate
+  bool lo = true;    // inside is x_axis > c (lo face) or x_axis < c (hi face)
+  const Indicator* obj = nullptr;
+  uint8_t bit() const { return is_plane ? uint8_t(1u << face) : NODE_SURFACE; }
+};
+
+inline uint64_t edge_key(int32_t a, int32_t b) {
+  if (a > b) std::swap(a, b);
+  return (uint64_t(uint32_t(a)) << 32) | uint32_t(b);
+}
+
+constexpr int TET_EDGES[6][2] = {{0, 1}, {0, 2}, {0, 3}, {1, 2}, {1, 3}, {2, 3}};
+
+// Shorter diagonal of the planar quad p0 p1 p2 p3 (cyclic order); ties go to the diagonal
+// through the smallest node id, so that both tets sharing the quad choose the same one.
+inline bool diag02(const Work& w, int32_t p0, int32_t p1, int32_t p2, int32_t p3) {
+  const Vec3 d02 = w.p(p2) - w.p(p0), d13 = w.p(p3) - w.p(p1);
+  const double l02 = dot(d02, d02), l13 = dot(d13, d13);
+  if (l02 < l13) return true;
+  if (l13 < l02) return false;
+  const int32_t m = std::min(std::min(p0, p1), std::min(p2, p3));
+  return m == p0 || m == p2;
+}
+
+class Clipper {
+ public:
+  Clipper(Work& w, Counters& cnt, const Surface& s, const MeshOptions& opt, int threads, bool keep_in,
+          bool keep_out)
+      : w_(w), cnt_(cnt), s_(s), opt_(opt), threads_(threads), keep_in_(keep_in), keep_out_(keep_out) {}
+
+  void run() {
+    classify();
+    find_crossing();
+    if (cross_tets_.empty() && !any_out_) return;  // nothing straddles, nothing to drop
+    compute_points();
+    shift_pass();
+    force_pass();
+    split_pass();
+  }
+
+ private:
+  Work& w_;
+  Counters& cnt_;
+  const Surface& s_;
+  const MeshOptions& opt_;
+  int threads_;
+  bool keep_in_, keep_out_;
+  std::vector<int8_t> side_;          // -1 IN, +1 OUT, 0 NIO
+  bool any_out_ = false;
+  std::vector<int32_t> cross_tets_;   // tets with an IN and an OUT vertex
+  std::vector<uint64_t> edges_;       // sorted unique crossing edges
+  std::vector<double> et_;            // crossing parameter from the lower id end
+  std::vector<Vec3> ep_;              // crossing point
+  std::vector<int32_t> enode_;        // node created for the edge in pass 2 (-1)
+  // incident tets of candidate nodes (CSR)
+  std::vector<int32_t> cand_of_;      // node -> candidate index or -1
+  std::vector<int32_t> cand_nodes_;
+  std::vector<int64_t> inc_off_;
+  std::vector<int32_t> inc_;
+
+  int8_t side_of_value(double v) const { return v < 0 ? -1 : (v > 0 ? 1 : 0); }
+
+  void classify() {
+    const std::size_t n = w_.nn();
+    side_.assign(n, 0);
+    std::atomic<bool> any_out(false);
+    parallel_for(n, threads_, [&](std::size_t b, std::size_t e) {
+      bool out = false;
+      for (std::size_t i = b; i < e; ++i) {
+        int8_t s;
+        if (w_.flag[i] & s_.bit()) {
+          s = 0;
+        } else if (s_.is_plane) {
+          const double x = w_.P[3 * i + s_.axis];
+          s = x == s_.c ? 0 : ((s_.lo ? x > s_.c : x < s_.c) ? -1 : 1);
+          if (s == 0) w_.flag[i] |= s_.bit();
+        } else {
+          s = side_of_value(w_.val[i]);
+          if (s == 0) w_.flag[i] |= NODE_SURFACE;
+        }
+        side_[i] = s;
+        out |= s > 0;
+      }
+      if (out) any_out = true;
+    });
+    any_out_ = any_out;
+  }
+
+  void find_crossing() {
+    const std::size_t m = w_.nt();
+    // per-thread lists, concatenated in order (deterministic)
+    const int nt = std::max(1, threads_);
+    std::vector<std::vector<int32_t>> part(nt);
+    std::atomic<int> next(0);
+    std::vector<std::pair<std::size_t, std::size_t>> ranges(nt);
+    parallel_for(m, nt, [&](std::size_t b, std::size_t e) {
+      // find which slot this range is: ranges are contiguous, record by begin
+      std::vector<int32_t> local;
+      for (std::size_t t = b; t < e; ++t) {
+        const int32_t* v = &w_.T[4 * t];
+        int ni = 0, no = 0;
+        for (int k = 0; k < 4; ++k) {
+          ni += side_[v[k]] < 0;
+          no += side_[v[k]] > 0;
+        }
+        if (ni && no) local.push_back(int32_t(t));
+      }
+      const int slot = next++;
+      ranges[slot] = {b, e};
+      part[slot] = std::move(local);
+    }, 1 << 14);
+    std::vector<int> order(next.load());
+    std::iota(order.begin(), order.end(), 0);
+    std::sort(order.begin(), order.end(), [&](int a, int b) { return ranges[a].first < ranges[b].first; });
+    cross_tets_.clear();
+    for (int k : order) cross_tets_.insert(cross_tets_.end(), part[k].begin(), part[k].end());
+    edges_.clear();
+    for (int32_t t : cross_tets_) {
+      const int32_t* v = &w_.T[4 * t];
+      for (auto& ed : TET_EDGES) {
+        const int32_t a = v[ed[0]], b = v[ed[1]];
+        if (side_[a] * side_[b] < 0) edges_.push_back(edge_key(a, b));
+      }
+    }
+    std::sort(edges_.begin(), edges_.end());
+    edges_.erase(std::unique(edges_.begin(), edges_.end()), edges_.end());
+    cnt_.crossing += double(edges_.size());
+  }
+
+  std::size_t edge_index(int32_t a, int32_t b) const {
+    const uint64_t k = edge_key(a, b);
+    return std::size_t(std::lower_bound(edges_.begin(), edges_.end(), k) - edges_.begin());
+  }
+
+  // Crossing point of the edge (a, b) with side(a) < 0 < side(b): parameter t from a.
+  double crossing(int32_t a, int32_t b, Vec3& out) const {
+    const Vec3 pa = w_.p(a), pb = w_.p(b), d = pb - pa;
+    if (s_.is_plane) {
+      double t = (s_.c - pa[s_.axis]) / (pb[s_.axis] - pa[s_.axis]);
+      t = std::min(1.0, std::max(0.0, t));
+      out = pa + t * d;
+      out[s_.axis] = s_.c;  // exactly on the plane
+      return t;
+    }
+    double lo = 0, hi = 1;
+    for (int k = 0; k < BISECTION_STEPS; ++k) {
+      const double mid = 0.5 * (lo + hi);
+      const double v = s_.obj->value(pa + mid * d);
+      if (v < 0) lo = mid;
+      else if (v > 0) hi = mid;
+      else { lo = hi = mid; break; }
+    }
+    const double t = 0.5 * (lo + hi);
+    out = pa + t * d;
+    return t;
+  }
+
+  void compute_points() {
+    const std::size_t ne = edges_.size();
+    et_.assign(ne, 0);
+    ep_.assign(ne, Vec3());
+    enode_.assign(ne, -1);
+    parallel_for(ne, s_.is_plane ? 1 : threads_, [&](std::size_t b, std::size_t e) {
+      for (std::size_t i = b; i < e; ++i) {
+        const int32_t u = int32_t(edges_[i] >> 32), v = int32_t(edges_[i] & 0xffffffffu);
+        Vec3 p;
+        if (side_[u] < 0) {
+          et_[i] = crossing(u, v, p);
+        } else {
+          et_[i] = 1.0 - crossing(v, u, p);
+        }
+        ep_[i] = p;
+      }
+    }, 256);
+  }
+
+  // min q of the tets incident to candidate ci with node x at position p; 0 if any inverts
+  double min_q_with(int32_t x, int32_t ci, const Vec3& p) const {
+    double qmin = 1e300;
+    for (int64_t k = inc_off_[ci]; k < inc_off_[ci + 1]; ++k) {
+      const int32_t* v = &w_.T[4 * inc_[k]];
+      Vec3 q[4];
+      for (int j = 0; j < 4; ++j) q[j] = v[j] == x ? p : w_.p(v[j]);
+      qmin = std::min(qmin, tet_quality(q[0], q[1], q[2], q[3]));
+      if (qmin <= 0) return 0;
+    }
+    return qmin;
+  }
+
+  void build_candidate_incidence() {
+    const std::size_t n = w_.nn();
+    cand_of_.assign(n, -1);
+    cand_nodes_.clear();
+    for (uint64_t k : edges_) {
+      for (int32_t x : {int32_t(k >> 32), int32_t(k & 0xffffffffu)}) {
+        if (cand_of_[x] < 0) {
+          cand_of_[x] = int32_t(cand_nodes_.size());
+          cand_nodes_.push_back(x);
+        }
+      }
+    }
+    const std::size_t nc = cand_nodes_.size();
+    inc_off_.assign(nc + 1, 0);
+    const std::size_t m = w_.nt();
+    for (std::size_t t = 0; t < m; ++t)
+      for (int j = 0; j < 4; ++j) {
+        const int32_t c = cand_of_[w_.T[4 * t + j]];
+        if (c >= 0) ++inc_off_[c + 1];
+      }
+    for (std::size_t c = 0; c < nc; ++c) inc_off_[c + 1] += inc_off_[c];
+    inc_.assign(inc_off_[nc], 0);
+    std::vector<int64_t> pos(inc_off_.begin(), inc_off_.end() - 1);
+    for (std::size_t t = 0; t < m; ++t)
+      for (int j = 0; j < 4; ++j) {
+        const int32_t c = cand_of_[w_.T[4 * t + j]];
+        if (c >= 0) inc_[pos[c]++] = int32_t(t);
+      }
+  }
+
+  // May node x move along the edge to y without leaving the faces it is constrained to?
+  bool may_move(int32_t x, int32_t y) const {
+    const uint8_t c = w_.flag[x] & uint8_t(NODE_BOX_BITS | NODE_SURFACE) & uint8_t(~s_.bit());
+    return (w_.flag[y] & c) == c;
+  }
+
+  void move_to_surface(int32_t x, const Vec3& p) {
+    w_.set(x, p);
+    side_[x] = 0;
+    w_.flag[x] |= s_.bit();
+    if (s_.is_plane) w_.val[x] = std::numeric_limits<double>::quiet_NaN();
+    else w_.val[x] = 0.0;
+  }
+
+  // Pass 1 (§3.3.1): candidates in ascending distance to their nearest crossing point.
+  void shift_pass() {
+    build_candidate_incidence();
+    struct Entry { double d; int32_t node; int32_t edge; };
+    std::vector<Entry> entries;
+    entries.reserve(2 * edges_.size());
+    for (std::size_t i = 0; i < edges_.size(); ++i) {
+      const int32_t u = int32_t(edges_[i] >> 32), v = int32_t(edges_[i] & 0xffffffffu);
+      entries.push_back({norm(ep_[i] - w_.p(u)), u, int32_t(i)});
+      entries.push_back({norm(ep_[i] - w_.p(v)), v, int32_t(i)});
+    }
+    std::sort(entries.begin(), entries.end(), [](const Entry& a, const Entry& b) {
+      return a.d < b.d || (a.d == b.d && (a.node < b.node || (a.node == b.node && a.edge < b.edge)));
+    });
+    std::vector<uint8_t> tried(cand_nodes_.size(), 0);
+    for (const Entry& e : entries) {
+      const int32_t x = e.node, ci = cand_of_[x];
+      if (tried[ci] || side_[x] == 0) continue;
+      const uint64_t k = edges_[e.edge];
+      const int32_t u = int32_t(k >> 32), v = int32_t(k & 0xffffffffu);
+      const int32_t y = x == u ? v : u;
+      if (side_[y] == 0) continue;  // the other end moved: this edge no longer crosses
+      if (!may_move(x, y)) continue;
+      tried[ci] = 1;
+      if (min_q_with(x, ci, ep_[e.edge]) >= opt_.shift_quality) {
+        move_to_surface(x, ep_[e.edge]);
+        cnt_.shifted += 1;
+      }
+    }
+  }
+
+  // A crossing point that falls (numerically) on a vertex: that vertex becomes NIO.
+  void force_pass() {
+    for (std::size_t i = 0; i < edges_.size(); ++i) {
+      const int32_t u = int32_t(edges_[i] >> 32), v = int32_t(edges_[i] & 0xffffffffu);
+      if (side_[u] * side_[v] >= 0) continue;
+      const double t = et_[i];
+      int32_t x = -1, y = -1;
+      if (t < FORCE_EPS) { x = u; y = v; }
+      else if (t > 1.0 - FORCE_EPS) { x = v; y = u; }
+      else continue;
+      const int32_t ci = cand_of_[x];
+      if (may_move(x, y) && min_q_with(x, ci, ep_[i]) > 0) {
+        move_to_surface(x, ep_[i]);
+      } else if (s_.is_plane) {
+        // must lie exactly on the plane: keep the node where it is and split normally
+        continue;
+      } else {
+        side_[x] = 0;  // within FORCE_EPS of the surface: NIO where it stands
+        w_.flag[x] |= NODE_SURFACE;
+        w_.val[x] = 0.0;
+      }
+      cnt_.forced += 1;
+    }
+  }
+
+  // ---- pass 2 (§3.3.2) -------------------------------------------------------------------
+  std::vector<int32_t> out_T_;
+  std::vector<int8_t> out_R_;
+  int8_t parent_region_ = 0;
+
+  int32_t cut(int32_t a, int32_t b) {
+    const std::size_t i = edge_index(a, b);
+    if (enode_[i] < 0) {
+      const uint8_t f = uint8_t((w_.flag[a] & w_.flag[b] & NODE_BOX_BITS) | s_.bit());
+      enode_[i] = w_.add(ep_[i], f, s_.is_plane ? std::numeric_limits<double>::quiet_NaN() : 0.0);
+    }
+    return enode_[i];
+  }
+
+  void emit(int32_t a, int32_t b, int32_t c, int32_t d, int sd) {
+    if (sd < 0 ? !keep_in_ : !keep_out_) return;
+    const double vol = signed_volume(w_.p(a), w_.p(b), w_.p(c), w_.p(d));
+    if (vol == 0) cnt_.degenerate += 1;
+    if (vol < 0) std::swap(c, d);
+    out_T_.insert(out_T_.end(), {a, b, c, d});
+    out_R_.push_back(s_.is_plane ? parent_region_ : int8_t(sd < 0 ? 0 : 1));
+    cnt_.pieces += 1;
+  }
+
+  // pyramid apex over the planar quad q0 q1 q2 q3 (cyclic)
+  void emit_pyramid(int32_t apex, int32_t q0, int32_t q1, int32_t q2, int32_t q3, int sd) {
+    if (diag02(w_, q0, q1, q2, q3)) {
+      emit(apex, q0, q1, q2, sd);
+      emit(apex, q0, q2, q3, sd);
+    } else {
+      emit(apex, q1, q2, q3, sd);
+      emit(apex, q1, q3, q0, sd);
+    }
+  }
+
+  // wedge: triangle b0 b1 b2 and triangle t0 t1 t2, bi joined to ti; quads (bi, bj, tj, ti)
+  void emit_wedge(const int32_t bt[3], const int32_t tp[3], int sd) {
+    if (sd < 0 ? !keep_in_ : !keep_out_) return;
+    // diagonal of quad k (pairs k, k+1): true = b_k–t_{k+1}, false = b_{k+1}–t_k
+    bool dg[3];
+    for (int k = 0; k < 3; ++k) {
+      const int j = (k + 1) % 3;
+      dg[k] = diag02(w_, bt[k], bt[j], tp[j], tp[k]);
+    }
+    // a vertex where two diagonals meet: b_k if dg[k] and !dg[k-1] (quad k-1 joins b_k–t_{k-1})
+    for (int k = 0; k < 3; ++k) {
+      const int j = (k + 1) % 3, i = (k + 2) % 3;  // pairs in order i, k, j
+      // quads touching vertex pair k: quad k (pairs k,j) and quad i (pairs i,k)
+      const bool bk = dg[k] && !dg[i];   // b_k–t_j and b_k–t_i
+      const bool tk = !dg[k] && dg[i];   // t_k–b_j and t_k–b_i
+      if (bk) {
+        emit(bt[k], tp[0], tp[1], tp[2], sd);
+        emit_pyramid(bt[k], bt[j], bt[i], tp[i], tp[j], sd);
+        return;
+      }
+      if (tk) {
+        emit(tp[k], bt[0], bt[1], bt[2], sd);
+        emit_pyramid(tp[k], bt[j], bt[i], tp[i], tp[j], sd);
+        return;
+      }
+    }
+    // cyclic diagonals: Steiner point at the centroid, 8 tets
+    Vec3 c(0, 0, 0);
+    for (int k = 0; k < 3; ++k) c = c + w_.p(bt[k]) + w_.p(tp[k]);
+    c = (1.0 / 6.0) * c;
+    const int32_t s = w_.add(c, 0, std::numeric_limits<double>::quiet_NaN());
+    cnt_.steiner += 1;
+    emit(s, bt[0], bt[1], bt[2], sd);
+    emit(s, tp[0], tp[1], tp[2], sd);
+    for (int k = 0; k < 3; ++k) emit_pyramid(s, bt[k], bt[(k + 1) % 3], tp[(k + 1) % 3], tp[k], sd);
+  }
+
+  // centre M of the four crossing points (case 2,2,0), on the surface when bisection finds it
+  int32_t centre(const int32_t c[4], int32_t i1, int32_t i2, int32_t o1, int32_t o2) {
+    Vec3 m(0, 0, 0);
+    for (int k = 0; k < 4; ++k) m = m + w_.p(c[k]);
+    m = 0.25 * m;
+    uint8_t f = s_.bit();
+    if (s_.is_plane) {
+      m[s_.axis] = s_.c;
+    } else {
+      // project along the segment between points near the IN edge and the OUT edge midpoints
+      const Vec3 a = 0.5 * (w_.p(i1) + w_.p(i2)), b = 0.5 * (w_.p(o1) + w_.p(o2));
+      const Vec3 pa = m + 0.9 * (a - m), pb = m + 0.9 * (b - m);
+      const double vm = s_.obj->value(m);
+      Vec3 lo_p, hi_p;
+      bool ok = false;
+      if (vm < 0 && s_.obj->value(pb) > 0) { lo_p = m; hi_p = pb; ok = true; }
+      else if (vm > 0 && s_.obj->value(pa) < 0) { lo_p = pa; hi_p = m; ok = true; }
+      if (ok) {
+        double lo = 0, hi = 1;
+        const Vec3 d = hi_p - lo_p;
+        for (int k = 0; k < BISECTION_STEPS; ++k) {
+          const double mid = 0.5 * (lo + hi);
+          const double v = s_.obj->value(lo_p + mid * d);
+          if (v < 0) lo = mid;
+          else if (v > 0) hi = mid;
+          else { lo = hi = mid; break; }
+        }
+        m = lo_p + (0.5 * (lo + hi)) * d;
+      }
+    }
+    cnt_.centre += 1;
+    return w_.add(m, f, s_.is_plane ? std::numeric_limits<double>::quiet_NaN() : 0.0);
+  }
+
+  void split_tet(int32_t t) {
+    const int32_t* v0 = &w_.T[4 * t];
+    int32_t I[4], O[4], N[4];
+    int ni = 0, no = 0, nn = 0;
+    for (int k = 0; k < 4; ++k) {
+      const int32_t x = v0[k];
+      if (side_[x] < 0) I[ni++] = x;
+      else if (side_[x] > 0) O[no++] = x;
+      else N[nn++] = x;
+    }
+    parent_region_ = w_.R[t];
+    if (ni == 1 && no == 3) {
+      const int32_t c[3] = {cut(I[0], O[0]), cut(I[0], O[1]), cut(I[0], O[2])};
+      emit(I[0], c[0], c[1], c[2], -1);
+      emit_wedge(c, O, +1);
+    } else if (ni == 3 && no == 1) {
+      const int32_t c[3] = {cut(I[0], O[0]), cut(I[1], O[0]), cut(I[2], O[0])};
+      emit(O[0], c[0], c[1], c[2], +1);
+      emit_wedge(c, I, -1);
+    } else if (ni == 1 && no == 2) {
+      const int32_t a = cut(I[0], O[0]), b = cut(I[0], O[1]);
+      emit(I[0], a, b, N[0], -1);
+      emit_pyramid(N[0], a, b, O[1], O[0], +1);
+    } else if (ni == 2 && no == 1) {
+      const int32_t a = cut(I[0], O[0]), b = cut(I[1], O[0]);
+      emit(O[0], a, b, N[0], +1);
+      emit_pyramid(N[0], a, b, I[1], I[0], -1);
+    } else if (ni == 1 && no == 1) {
+      const int32_t a = cut(I[0], O[0]);
+      emit(I[0], a, N[0], N[1], -1);
+      emit(O[0], a, N[0], N[1], +1);
+    } else {  // 2, 2, 0
+      const int32_t c11 = cut(I[0], O[0]), c12 = cut(I[0], O[1]), c21 = cut(I[1], O[0]), c22 = cut(I[1], O[1]);
+      const int32_t cc[4] = {c11, c12, c21, c22};
+      const int32_t m = centre(cc, I[0], I[1], O[0], O[1]);
+      // inside: triangles (I1 c11 c12), (I2 c21 c22); quads (I1 I2 c21 c11), (I1 I2 c22 c12)
+      emit(m, I[0], c11, c12, -1);
+      emit(m, I[1], c21, c22, -1);
+      emit_pyramid(m, I[0], I[1], c21, c11, -1);
+      emit_pyramid(m, I[0], I[1], c22, c12, -1);
+      // outside: triangles (O1 c11 c21), (O2 c12 c22); quads (O1 O2 c12 c11), (O1 O2 c22 c21)
+      emit(m, O[0], c11, c21, +1);
+      emit(m, O[1], c12, c22, +1);
+      emit_pyramid(m, O[0], O[1], c12, c11, +1);
+      emit_pyramid(m, O[0], O[1], c22, c21, +1);
+    }
+    cnt_.split += 1;
+  }
+
+  // all-NIO tet: inside or outside by the indicator at its centroid (planes: cannot happen)
+  int8_t all_nio_side(const int32_t* v) const {
+    if (s_.is_plane) return -1;
+    const Vec3 c = 0.25 * (w_.p(v[0]) + w_.p(v[1]) + w_.p(v[2]) + w_.p(v[3]));
+    return s_.obj->value(c) <= 0 ? -1 : 1;
+  }
+
+  void split_pass() {
+    out_T_.clear();
+    out_R_.clear();
+    std::vector<uint8_t> crossing_now(cross_tets_.size(), 0);
+    for (std::size_t k = 0; k < cross_tets_.size(); ++k) {
+      const int32_t t = cross_tets_[k];
+      int ni = 0, no = 0;
+      for (int j = 0; j < 4; ++j) {
+        ni += side_[w_.T[4 * t + j]] < 0;
+        no += side_[w_.T[4 * t + j]] > 0;
+      }
+      if (ni && no) {
+        crossing_now[k] = 1;
+        split_tet(t);
+      }
+    }
+    // keep / drop / label the rest in place, then append the pieces
+    const std::size_t m = w_.nt();
+    std::size_t wpos = 0, ck = 0;
+    for (std::size_t t = 0; t < m; ++t) {
+      if (ck < cross_tets_.size() && cross_tets_[ck] == int32_t(t)) {
+        const bool replaced = crossing_now[ck++];
+        if (replaced) continue;
+      }
+      const int32_t* v = &w_.T[4 * t];
+      int ni = 0, no = 0;
+      for (int j = 0; j < 4; ++j) {
+        ni += side_[v[j]] < 0;
+        no += side_[v[j]] > 0;
+      }
+      int8_t sd = ni ? -1 : (no ? 1 : all_nio_side(v));
+      if (sd < 0 ? !keep_in_ : !keep_out_) continue;
+      int8_t r = s_.is_plane ? w_.R[t] : int8_t(sd < 0 ? 0 : 1);
+      if (wpos != t) std::copy(v, v + 4, &w_.T[4 * wpos]);
+      w_.R[wpos] = r;
+      ++wpos;
+    }
+    w_.T.resize(4 * wpos);
+    w_.R.resize(wpos);
+    w_.T.insert(w_.T.end(), out_T_.begin(), out_T_.end());
+    w_.R.insert(w_.R.end(), out_R_.begin(), out_R_.end());
+  }
+};
+
+void refresh_values(Work& w, const Indicator& obj, int threads) {
+  std::vector<int32_t> stale;
+  for (std::size_t i = 0; i < w.nn(); ++i)
+    if (std::isnan(w.val[i])) stale.push_back(int32_t(i));
+  parallel_for(stale.size(), threads, [&](std::size_t b, std::size_t e) {
+    for (std::size_t k = b; k < e; ++k) w.val[stale[k]] = obj.value(w.p(stale[k]));
+  }, 512);
+}
+
+// Boundary triangles of each region (patch by the box face all three nodes lie on, else
+// interface), outward for their region; the interface between two regions appears once.
+void extract_faces(const Work& w, TetMesh& out) {
+  static const int F[4][3] = {{1, 2, 3}, {0, 3, 2}, {0, 1, 3}, {0, 2, 1}};  // outward faces
+  struct Face { int32_t k[3]; int32_t tet; int8_t local; };
+  std::vector<Face> faces;
+  const std::size_t m = w.nt();
+  for (std::size_t t = 0; t < m; ++t) {
+    const int32_t* v = &w.T[4 * t];
+    for (int f = 0; f < 4; ++f) {
+      const int32_t a = v[F[f][0]], b = v[F[f][1]], c = v[F[f][2]];
+      if (!w.flag[a] || !w.flag[b] || !w.flag[c]) continue;
+      Face fc{{a, b, c}, int32_t(t), int8_t(f)};
+      std::sort(fc.k, fc.k + 3);
+      faces.push_back(fc);
+    }
+  }
+  std::sort(faces.begin(), faces.end(), [](const Face& x, const Face& y) {
+    if (x.k[0] != y.k[0]) return x.k[0] < y.k[0];
+    if (x.k[1] != y.k[1]) return x.k[1] < y.k[1];
+    if (x.k[2] != y.k[2]) return x.k[2] < y.k[2];
+    return x.tet < y.tet;
+  });
+  auto push = [&](const Face& fc, int8_t patch, int8_t region) {
+    const int32_t* v = &w.T[4 * fc.tet];
+    for (int j = 0; j < 3; ++j) out.faces.push_back(v[F[fc.local][j]]);
+    out.face_patch.push_back(patch);
+    out.face_region.push_back(region);
+  };
+  double nonmanifold = 0;
+  for (std::size_t i = 0; i < faces.size();) {
+    std::size_t j = i + 1;
+    while (j < faces.size() && std::equal(faces[j].k, faces[j].k + 3, faces[i].k)) ++j;
+    if (j - i == 1) {
+      const Face& fc = faces[i];
+      const uint8_t common = w.flag[fc.k[0]] & w.flag[fc.k[1]] & w.flag[fc.k[2]] & NODE_BOX_BITS;
+      int8_t patch = PATCH_INTERFACE;
+      if (common) {
+        int b = 0;
+        while (!(common & (1u << b))) ++b;
+        patch = int8_t(PATCH_XMIN + b);
+      }
+      push(fc, patch, w.R[fc.tet]);
+    } else if (j - i == 2) {
+      const int8_t r0 = w.R[faces[i].tet], r1 = w.R[faces[i + 1].tet];
+      if (r0 != r1) push(r0 == 0 ? faces[i] : faces[i + 1], PATCH_INTERFACE, 0);
+    } else {
+      nonmanifold += 1;
+    }
+    i = j;
+  }
+  out.info["nonmanifold_faces"] = nonmanifold;
+}
+
+}  // namespace
+
+TetMesh conform(TemplateMesh&& tmpl, const Indicator& obj, const Box& box, const MeshOptions& opt,
+                const Progress& progress) {
+  const auto t0 = Clock::now();
+  const int threads = thread_count(opt.threads);
+  const std::size_t n0 = tmpl.n_points(), m0 = tmpl.n_tets();
+  if (tmpl.node_value.size() != n0) throw InputError("template mesh: node_value has the wrong length");
+  if (!tmpl.node_box.empty() && tmpl.node_box.size() != n0)
+    throw InputError("template mesh: node_box has the wrong length");
+  for (int32_t id : tmpl.tets)
+    if (id < 0 || std::size_t(id) >= n0) throw InputError("template mesh: tet node id out of range");
+
+  Work w;
+  w.P = std::move(tmpl.points);
+  w.T = std::move(tmpl.tets);
+  w.val = std::move(tmpl.node_value);
+  w.flag.assign(n0, 0);
+  if (!tmpl.node_box.empty())
+    for (std::size_t i = 0; i < n0; ++i) w.flag[i] = tmpl.node_box[i] & NODE_BOX_BITS;
+  w.R.assign(m0, 0);
+  {
+    std::vector<uint8_t>().swap(tmpl.node_box);
+    std::vector<int8_t>().swap(tmpl.tet_level);
+  }
+  // nodes flagged on a box face lie exactly on it
+  const double planes[6] = {box.lo.x, box.hi.x, box.lo.y, box.hi.y, box.lo.z, box.hi.z};
+  for (std::size_t i = 0; i < n0; ++i)
+    if (w.flag[i])
+      for (int f = 0; f < 6; ++f)
+        if (w.flag[i] & (1u << f)) {
+          double& x = w.P[3 * i + f / 2];
+          if (x != planes[f]) { x = planes[f]; w.val[i] = std::numeric_limits<double>::quiet_NaN(); }
+        }
+  progress("conform", 0.0);
+
+  Counters cnt;
+  for (int f = 0; f < 6; ++f) {
+    Surface s;
+    s.is_plane = true;
+    s.face = f;
+    s.axis = f / 2;
+    s.c = planes[f];
+    s.lo = (f % 2) == 0;
+    Clipper(w, cnt, s, opt, threads, true, false).run();
+    progress("conform", 0.1 * (f + 1));
+  }
+  refresh_values(w, obj, threads);
+  progress("conform", 0.65);
+  {
+    Surface s;
+    s.obj = &obj;
+    const bool keep_in = opt.material != Material::Outside;
+    const bool keep_out = opt.material != Material::Inside;
+    Clipper(w, cnt, s, opt, threads, keep_in, keep_out).run();
+  }
+  progress("conform", 0.9);
+
+  // compact: only used nodes, in their original order
+  TetMesh out;
+  {
+    std::vector<int32_t> remap(w.nn(), -1);
+    for (int32_t id : w.T) remap[id] = 0;
+    int32_t next = 0;
+    for (std::size_t i = 0; i < w.nn(); ++i)
+      if (remap[i] == 0) remap[i] = next++;
+    Work c;
+    c.P.resize(3 * std::size_t(next));
+    c.flag.resize(next);
+    for (std::size_t i = 0; i < w.nn(); ++i)
+      if (remap[i] >= 0) {
+        const int32_t j = remap[i];
+        std::copy(&w.P[3 * i], &w.P[3 * i] + 3, &c.P[3 * std::size_t(j)]);
+        c.flag[j] = w.flag[i];
+        if (w.val[i] == 0) c.flag[j] |= NODE_SURFACE;
+      }
+    for (int32_t& id : w.T) id = remap[id];
+    c.T = std::move(w.T);
+    c.R = std::move(w.R);
+    w = Work();
+    extract_faces(c, out);
+    out.points = std::move(c.P);
+    out.tets = std::move(c.T);
+    out.region = std::move(c.R);
+  }
+  out.info["nodes_shifted"] = cnt.shifted;
+  out.info["nodes_forced"] = cnt.forced;
+  out.info["tets_split"] = cnt.split;
+  out.info["split_pieces"] = cnt.pieces;
+  out.info["steiner_points"] = cnt.steiner;
+  out.info["centre_points"] = cnt.centre;
+  out.info["crossing_edges"] = cnt.crossing;
+  out.info["degenerate_pieces"] = cnt.degenerate;
+  out.timings_s["conform"] = std::chrono::duration<double>(Clock::now() - t0).count();
+  progress("conform", 1.0);
+  return out;
+}
+
+}  // namespace bcc

@@ -1,0 +1,54 @@
+// Boundary conformity (paper §3.3): pass 1 shifts nodes onto the boundary, pass 2 splits the
+// tetrahedra still crossing it (Fig. 7; our table of its cases in DESIGN §2 item 4).
+//
+// The boundary of the meshed region is (object surface) ∪ (box faces): the template is clipped
+// by the six box planes first (exact analytic crossing points), then by the object's indicator
+// (crossing points by bisection, never a derivative). Each clip runs both passes.
+#pragma once
+#include <algorithm>
+#include <cstdint>
+#include <thread>
+#include <vector>
+
+#include "common.hpp"
+#include "indicator.hpp"
+#include "mesh.hpp"
+#include "options.hpp"
+
+namespace bcc {
+
+// Node constraint bits used by conform and smooth: bits 0..5 = the node lies exactly on box face
+// f (0 xmin, 1 xmax, 2 ymin, 3 ymax, 4 zmin, 5 zmax, as TemplateMesh.node_box), bit 6 = on the
+// object surface (NIO for the indicator).
+constexpr uint8_t NODE_BOX_BITS = 0x3F;
+constexpr uint8_t NODE_SURFACE = 0x40;
+
+// Bisection of the indicator along a segment: fixed number of halvings (relative tolerance
+// 2^-BISECTION_STEPS of the segment).
+constexpr int BISECTION_STEPS = 20;
+
+// The final, boundary-conforming mesh of (object ∩ box) for opt.material: points (compacted,
+// only used nodes), positively oriented tets, region per tet (0 inside, 1 outside), boundary
+// triangles with patch tags, outward for their region (the interface of material both appears
+// once, face_region 0). info: counters (nodes_shifted, nodes_forced, tets_split, steiner_points,
+// centre_points, crossing_edges). Consumes the template.
+TetMesh conform(TemplateMesh&& tmpl, const Indicator& obj, const Box& box, const MeshOptions& opt,
+                const Progress& progress);
+
+// Runs fn(begin, end) over [0, n) split into contiguous chunks on `threads` std::threads
+// (inline below a grain size). Used by conform and smooth for independent per-item work.
+template <class Fn>
+void parallel_for(std::size_t n, int threads, Fn&& fn, std::size_t grain = 2048) {
+  const std::size_t nt = std::min<std::size_t>(std::max(1, threads), (n + grain - 1) / std::max<std::size_t>(grain, 1));
+  if (nt <= 1) {
+    if (n) fn(std::size_t(0), n);
+    return;
+  }
+  std::vector<std::thread> pool;
+  pool.reserve(nt);
+  for (std::size_t k = 0; k < nt; ++k)
+    pool.emplace_back([&, k] { fn(n * k / nt, n * (k + 1) / nt); });
+  for (auto& t : pool) t.join();
+}
+
+}  // namespace bcc
