@@ -1,0 +1,486 @@
+#include "refine.hpp"
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <exception>
+#include <limits>
+#include <mutex>
+#include <stdexcept>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "hashset.hpp"
+#include "lattice.hpp"
+#include "quality.hpp"
+#include "roughness.hpp"
+#include "sizing.hpp"
+
+namespace bcc {
+namespace {
+
+using Tet = std::array<uint32_t, 4>;
+using Clock = std::chrono::steady_clock;
+
+// Edges by id (bit e of a half-point mask) and faces by vertex triple.
+constexpr int kEdge[6][2] = {{0, 1}, {0, 2}, {0, 3}, {1, 2}, {1, 3}, {2, 3}};
+constexpr int kFaceVerts[4][3] = {{0, 1, 2}, {0, 1, 3}, {0, 2, 3}, {1, 2, 3}};
+constexpr int kFaceEdges[4][3] = {{0, 1, 3}, {0, 2, 4}, {1, 2, 5}, {3, 4, 5}};
+constexpr uint8_t kFaceMask[4] = {0x0B, 0x15, 0x26, 0x38};
+constexpr double kSqrt3Half = 0.86602540378443864676;
+
+int edge_id(int a, int b) {
+  if (a > b) std::swap(a, b);
+  for (int e = 0; e < 6; ++e)
+    if (kEdge[e][0] == a && kEdge[e][1] == b) return e;
+  return -1;
+}
+
+// Green closability of a half-point pattern H (6 bits) with the repertoire {(a), (d)}.
+enum : uint8_t { kKeep = 0, kExtend = 1, kRed = 2 };
+struct ClosabilityTable {
+  uint8_t action[64];
+  uint8_t add[64];
+  int8_t face[64];  // for patterns (d): the face
+  ClosabilityTable() {
+    for (int h = 0; h < 64; ++h) {
+      const int pc = __builtin_popcount(h);
+      action[h] = kRed;
+      add[h] = 0;
+      face[h] = -1;
+      if (pc <= 1) {
+        action[h] = kKeep;
+        continue;
+      }
+      for (int f = 0; f < 4; ++f) {
+        if (h == kFaceMask[f]) {
+          action[h] = kKeep;
+          face[h] = int8_t(f);
+        } else if (pc == 2 && (h & ~kFaceMask[f]) == 0) {
+          action[h] = kExtend;  // two midpoints of one face: add the third
+          add[h] = uint8_t(kFaceMask[f] & ~h);
+        }
+      }
+    }
+  }
+};
+const ClosabilityTable kClose;
+
+template <class F>
+void parallel_for(std::size_t n, int threads, std::size_t grain, F&& f) {
+  if (n == 0) return;
+  const std::size_t chunks = (n + grain - 1) / grain;
+  const int nt = int(std::min<std::size_t>(std::size_t(std::max(1, threads)), chunks));
+  if (nt <= 1) {
+    f(std::size_t(0), n, 0);
+    return;
+  }
+  std::atomic<std::size_t> next{0};
+  std::exception_ptr err;
+  std::mutex mu;
+  std::vector<std::thread> pool;
+  for (int t = 0; t < nt; ++t)
+    pool.emplace_back([&, t] {
+      try {
+        for (;;) {
+          const std::size_t b = next.fetch_add(grain);
+          if (b >= n) break;
+          f(b, std::min(n, b + grain), t);
+        }
+      } catch (...) {
+        std::lock_guard<std::mutex> lock(mu);
+        if (!err) err = std::current_exception();
+        next.store(n);
+      }
+    });
+  for (auto& th : pool) th.join();
+  if (err) std::rethrow_exception(err);
+}
+
+double seconds_since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
+
+class Refiner {
+ public:
+  Refiner(const Indicator& obj, const Box& box, const MeshOptions& opt, const Progress& progress)
+      : obj_(obj),
+        progress_(progress),
+        sz_(resolve_sizing(opt, obj, box)),
+        frame_(box, sz_.h_max, sz_.levels(sz_.h_max), opt.orientation),
+        threads_(thread_count(opt.threads)),
+        max_tets_(opt.max_tets) {}
+
+  TemplateMesh run();
+
+ private:
+  uint32_t node(uint64_t key) {
+    const auto r = V_.insert(key, uint32_t(nkey_.size()));
+    if (r.second) {
+      if (nkey_.size() >= std::size_t(std::numeric_limits<int32_t>::max()))
+        throw LimitError("the template mesh exceeds 2^31 nodes");
+      nkey_.push_back(key);
+    }
+    return r.first;
+  }
+  double diameter(int level) const { return frame_.a() / double(int64_t(1) << level); }
+  void evaluate_new_nodes();
+  void red(uint32_t ti, const uint64_t m[6]);
+  uint8_t half_mask(const Tet& t, uint64_t m[6]) const;
+  bool has_quarter_point(const Tet& t, const uint64_t m[6]) const;
+  int check(uint32_t ti, int l);
+  void refine_level(int l);
+  void closure_loop(int l);
+  void check_limit() const {
+    if (max_tets_ > 0 && int64_t(T_.size()) > max_tets_)
+      throw LimitError("the template mesh has " + std::to_string(T_.size()) + " tets, more than max_tets = " +
+                       std::to_string(max_tets_) + "; raise h_min or h_surface, or max_tets");
+  }
+  void report(int l, double f) const {
+    const int n = std::max(1, frame_.levels());
+    progress_("refine", std::min(1.0, (double(l - 1) + f) / double(n + 1)));
+  }
+  TemplateMesh output();
+
+  const Indicator& obj_;
+  const Progress& progress_;
+  Sizing sz_;
+  LatticeFrame frame_;
+  int threads_;
+  int64_t max_tets_;
+
+  KeyIndexMap V_;                // node key -> node index
+  std::vector<uint64_t> nkey_;   // node index -> key
+  std::vector<double> npos_;     // 3 per evaluated node, physical
+  std::vector<double> nval_;     // indicator per evaluated node
+  std::size_t n_evaluated_ = 0;
+  std::vector<Tet> T_;           // red tets (node indices), long edges (0,1) and (2,3)
+  std::vector<int8_t> L_;        // their levels
+  std::vector<float> dist_;
+  double t_indicator_ = 0, t_sizing_ = 0, t_rules_ = 0;
+  double n_toobig_ = 0, n_rule_red_ = 0, n_extended_ = 0, n_sweeps_ = 0, n_sigma_ = 0;
+};
+
+void Refiner::evaluate_new_nodes() {
+  const std::size_t N = nkey_.size(), b0 = n_evaluated_;
+  if (N == b0) return;
+  const auto t0 = Clock::now();
+  npos_.resize(3 * N);
+  nval_.resize(N);
+  parallel_for(N - b0, threads_, 16384, [&](std::size_t b, std::size_t e, int) {
+    for (std::size_t i = b0 + b; i < b0 + e; ++i) {
+      const Vec3 p = frame_.point(nkey_[i]);
+      npos_[3 * i] = p.x;
+      npos_[3 * i + 1] = p.y;
+      npos_[3 * i + 2] = p.z;
+    }
+    obj_.values(&npos_[3 * (b0 + b)], e - b, &nval_[b0 + b]);
+  });
+  n_evaluated_ = N;
+  t_indicator_ += seconds_since(t0);
+}
+
+void Refiner::red(uint32_t ti, const uint64_t mk[6]) {
+  uint32_t m[6];
+  for (int e = 0; e < 6; ++e) m[e] = node(mk[e]);
+  const Tet t = T_[ti];
+  const int8_t lev = int8_t(L_[ti] + 1);
+  // Corner tets and the inner octahedron split along m01-m23 (the long-edge midpoints), so every
+  // child is a BCC tet again with its long edges first: (v, m_long, m, m) and (m01, m23, m, m).
+  T_[ti] = {t[0], m[0], m[1], m[2]};
+  L_[ti] = lev;
+  const Tet kids[7] = {{t[1], m[0], m[3], m[4]}, {t[2], m[5], m[1], m[3]}, {t[3], m[5], m[2], m[4]},
+                       {m[0], m[5], m[1], m[3]}, {m[0], m[5], m[3], m[4]}, {m[0], m[5], m[4], m[2]},
+                       {m[0], m[5], m[2], m[1]}};
+  for (const Tet& k : kids) {
+    T_.push_back(k);
+    L_.push_back(lev);
+  }
+}
+
+uint8_t Refiner::half_mask(const Tet& t, uint64_t m[6]) const {
+  const uint64_t k[4] = {nkey_[t[0]], nkey_[t[1]], nkey_[t[2]], nkey_[t[3]]};
+  uint8_t h = 0;
+  for (int e = 0; e < 6; ++e) {
+    m[e] = morton::mid(k[kEdge[e][0]], k[kEdge[e][1]]);
+    if (V_.contains(m[e])) h |= uint8_t(1u << e);
+  }
+  return h;
+}
+
+bool Refiner::has_quarter_point(const Tet& t, const uint64_t m[6]) const {
+  for (int e = 0; e < 6; ++e) {
+    if (V_.contains(morton::mid(nkey_[t[kEdge[e][0]]], m[e]))) return true;
+    if (V_.contains(morton::mid(nkey_[t[kEdge[e][1]]], m[e]))) return true;
+  }
+  for (const auto& fe : kFaceEdges) {
+    if (V_.contains(morton::mid(m[fe[0]], m[fe[1]]))) return true;
+    if (V_.contains(morton::mid(m[fe[0]], m[fe[2]]))) return true;
+    if (V_.contains(morton::mid(m[fe[1]], m[fe[2]]))) return true;
+  }
+  return false;
+}
+
+// One tet in the 2:1 / closability iteration of level l: 0 unchanged, 1 V extended, 2 red.
+int Refiner::check(uint32_t ti, int l) {
+  uint64_t m[6];
+  const uint8_t h = half_mask(T_[ti], m);
+  // No midpoint in V means nothing finer touches the tet, so no quarter point either.
+  if (h == 0) return 0;
+  uint8_t act = kClose.action[h];
+  // Quarter points exist only at granularity of level l+1 or coarser: tets of level <= l-2.
+  if (act != kRed && L_[ti] <= l - 2 && has_quarter_point(T_[ti], m)) act = kRed;
+  if (act == kKeep) return 0;
+  if (act == kExtend) {
+    for (int e = 0; e < 6; ++e)
+      if (kClose.add[h] & (1u << e)) node(m[e]);
+    ++n_extended_;
+    return 1;
+  }
+  red(ti, m);
+  ++n_rule_red_;
+  return 2;
+}
+
+void Refiner::refine_level(int l) {
+  const int jf = l - 1;
+  const double D = diameter(jf);
+  evaluate_new_nodes();
+  const auto t0 = Clock::now();
+  std::vector<uint32_t> F;
+  for (uint32_t ti = 0; ti < T_.size(); ++ti)
+    if (L_[ti] == jf) F.push_back(ti);
+  const double reach = sz_.reach(D);
+  const bool big = D > sz_.h_max * (1 + Sizing::kTol);
+  const bool rough = sz_.roughness > 0 && D > sz_.h_min * (1 + Sizing::kTol);
+  std::vector<uint8_t> flag(F.size(), 0);  // 1 meets box, 2 sign crossing, 4 classify Mixed, 8 refine
+  if (big || reach >= 0 || rough) {
+    const Box& box = frame_.box();
+    parallel_for(F.size(), threads_, 4096, [&](std::size_t b, std::size_t e, int) {
+      for (std::size_t k = b; k < e; ++k) {
+        const Tet& t = T_[F[k]];
+        Vec3 p[4], lo, hi;
+        bool neg = false, pos = false, zero = false;
+        for (int i = 0; i < 4; ++i) {
+          p[i] = Vec3(npos_[3 * t[i]], npos_[3 * t[i] + 1], npos_[3 * t[i] + 2]);
+          const double v = nval_[t[i]];
+          neg |= v < 0;
+          pos |= v > 0;
+          zero |= v == 0;
+        }
+        lo = hi = p[0];
+        for (int i = 1; i < 4; ++i)
+          for (int d = 0; d < 3; ++d) {
+            lo[d] = std::min(lo[d], p[i][d]);
+            hi[d] = std::max(hi[d], p[i][d]);
+          }
+        bool inside_box = true, overlap = true;
+        for (int d = 0; d < 3; ++d) {
+          inside_box &= lo[d] >= box.lo[d] && hi[d] <= box.hi[d];
+          overlap &= lo[d] < box.hi[d] && hi[d] > box.lo[d];
+        }
+        if (!overlap || (!inside_box && !frame_.tet_meets_box(p))) continue;
+        uint8_t f = 1;
+        if ((neg && pos) || zero) f |= 2;
+        else if (obj_.classify_box(lo, hi) == BoxClass::Mixed) f |= 4;
+        flag[k] = f;
+      }
+    });
+    if (big || (reach >= 0 && std::isinf(reach))) {
+      for (auto& f : flag)
+        if (f & 1) f |= 8;
+    } else if (reach >= 0) {
+      const float inf = std::numeric_limits<float>::infinity();
+      dist_.assign(nkey_.size(), inf);
+      for (std::size_t k = 0; k < F.size(); ++k)
+        if (flag[k] & 6)
+          for (uint32_t v : T_[F[k]]) dist_[v] = 0;
+      edge_path_distance(T_, F, D, D * kSqrt3Half, reach, dist_);
+      for (std::size_t k = 0; k < F.size(); ++k) {
+        if (!(flag[k] & 1)) continue;
+        const Tet& t = T_[F[k]];
+        const double d = (flag[k] & 6) ? 0.0 : std::min(std::min(dist_[t[0]], dist_[t[1]]), std::min(dist_[t[2]], dist_[t[3]]));
+        if (sz_.too_big(D, d)) flag[k] |= 8;
+      }
+    }
+    if (rough) {
+      // Surface tets not refined for size: refine where the local roughness is large (§4).
+      std::vector<uint32_t> S;
+      for (std::size_t k = 0; k < F.size(); ++k)
+        if ((flag[k] & 2) && !(flag[k] & 8)) S.push_back(uint32_t(k));
+      n_sigma_ += double(S.size());
+      const Vec3 g0 = frame_.box().lo + 0.5 * Vec3(sz_.roughness_voxel, sz_.roughness_voxel, sz_.roughness_voxel);
+      std::vector<std::vector<double>> scratch(std::size_t(std::max(1, threads_)));
+      parallel_for(S.size(), threads_, 16, [&](std::size_t b, std::size_t e, int tid) {
+        for (std::size_t s = b; s < e; ++s) {
+          const std::size_t k = S[s];
+          const Tet& t = T_[F[k]];
+          Vec3 p[4];
+          double v[4];
+          for (int i = 0; i < 4; ++i) {
+            p[i] = Vec3(npos_[3 * t[i]], npos_[3 * t[i] + 1], npos_[3 * t[i] + 2]);
+            v[i] = nval_[t[i]];
+          }
+          const auto r = surface_roughness(obj_, p, v, sz_.roughness_voxel, g0, scratch[tid]);
+          if (r.sigma > sz_.roughness * D) flag[k] |= 8;
+        }
+      });
+    }
+  }
+  t_sizing_ += seconds_since(t0);
+  report(l, 0.4);
+  const auto t1 = Clock::now();
+  uint64_t m[6];
+  for (std::size_t k = 0; k < F.size(); ++k) {
+    if (!(flag[k] & 8)) continue;
+    const Tet& t = T_[F[k]];
+    for (int e = 0; e < 6; ++e) m[e] = morton::mid(nkey_[t[kEdge[e][0]]], nkey_[t[kEdge[e][1]]]);
+    red(F[k], m);
+    ++n_toobig_;
+  }
+  check_limit();
+  report(l, 0.5);
+  closure_loop(l);
+  t_rules_ += seconds_since(t1);
+  check_limit();
+}
+
+void Refiner::closure_loop(int l) {
+  std::vector<uint32_t> C, next;
+  for (uint32_t ti = 0; ti < T_.size(); ++ti)
+    if (L_[ti] <= l - 1) C.push_back(ti);
+  for (int sweep = 0;; ++sweep) {
+    bool changed = false;
+    next.clear();
+    for (std::size_t c = 0; c < C.size(); ++c) {
+      const uint32_t ti = C[c];
+      const int r = check(ti, l);
+      if (r == 2) {
+        changed = true;
+        if (L_[ti] <= l - 1) {
+          next.push_back(ti);
+          for (uint32_t k = uint32_t(T_.size() - 7); k < T_.size(); ++k) next.push_back(k);
+        }
+      } else {
+        changed |= r == 1;
+        next.push_back(ti);
+      }
+    }
+    C.swap(next);
+    ++n_sweeps_;
+    report(l, 0.5 + 0.5 * (1.0 - 1.0 / (sweep + 2)));
+    if (!changed) break;
+  }
+}
+
+TemplateMesh Refiner::output() {
+  evaluate_new_nodes();
+  const auto t0 = Clock::now();
+  TemplateMesh M;
+  M.a = frame_.a();
+  M.levels = frame_.levels();
+  const std::size_t N = nkey_.size();
+  M.node_box.resize(N);
+  parallel_for(N, threads_, 16384, [&](std::size_t b, std::size_t e, int) {
+    for (std::size_t i = b; i < e; ++i) {
+      const auto c = frame_.coords(nkey_[i]);
+      M.node_box[i] = frame_.box_bits(c, frame_.point_of(c));
+    }
+  });
+  const int n = frame_.levels();
+  M.tets.reserve(T_.size() * 4 * 5 / 4);
+  M.tet_level.reserve(T_.size() * 5 / 4);
+  double n_green_a = 0, n_green_d = 0;
+  auto P = [&](uint32_t i) { return Vec3(npos_[3 * i], npos_[3 * i + 1], npos_[3 * i + 2]); };
+  auto emit = [&](uint32_t a, uint32_t b, uint32_t c, uint32_t d, int8_t lev) {
+    const double vol = signed_volume(P(a), P(b), P(c), P(d));
+    if (vol == 0) throw std::logic_error("internal: zero-volume tet in the template mesh");
+    if (vol < 0) std::swap(c, d);
+    M.tets.insert(M.tets.end(), {int32_t(a), int32_t(b), int32_t(c), int32_t(d)});
+    M.tet_level.push_back(lev);
+  };
+  uint64_t mk[6];
+  for (std::size_t ti = 0; ti < T_.size(); ++ti) {
+    const Tet& t = T_[ti];
+    const int8_t lev = L_[ti];
+    const uint8_t h = lev < n ? half_mask(t, mk) : 0;
+    if (h == 0) {
+      emit(t[0], t[1], t[2], t[3], lev);
+    } else if (__builtin_popcount(h) == 1) {  // (a): bisect one edge
+      const int e = __builtin_ctz(h);
+      const uint32_t mi = V_.find(mk[e]);
+      Tet c1 = t, c2 = t;
+      c1[kEdge[e][0]] = mi;
+      c2[kEdge[e][1]] = mi;
+      emit(c1[0], c1[1], c1[2], c1[3], lev);
+      emit(c2[0], c2[1], c2[2], c2[3], lev);
+      ++n_green_a;
+    } else if (kClose.face[h] >= 0) {  // (d): the three midpoints of one face
+      const int f = kClose.face[h];
+      const int i = kFaceVerts[f][0], j = kFaceVerts[f][1], k = kFaceVerts[f][2], o = 6 - i - j - k;
+      const uint32_t mij = V_.find(mk[edge_id(i, j)]), mik = V_.find(mk[edge_id(i, k)]), mjk = V_.find(mk[edge_id(j, k)]);
+      emit(t[i], mij, mik, t[o], lev);
+      emit(t[j], mij, mjk, t[o], lev);
+      emit(t[k], mik, mjk, t[o], lev);
+      emit(mij, mjk, mik, t[o], lev);
+      ++n_green_d;
+    } else {
+      throw std::logic_error("internal: a tet is left with a midpoint pattern outside the green repertoire");
+    }
+  }
+  M.points = std::move(npos_);
+  M.node_value = std::move(nval_);
+  M.info["n_nodes"] = double(N);
+  M.info["n_tets"] = double(M.n_tets());
+  M.info["n_red_tets"] = double(T_.size());
+  M.info["n_green_a"] = n_green_a;
+  M.info["n_green_d"] = n_green_d;
+  M.info["n_refined_toobig"] = n_toobig_;
+  M.info["n_refined_rules"] = n_rule_red_;
+  M.info["n_closability_extensions"] = n_extended_;
+  M.info["n_rule_sweeps"] = n_sweeps_;
+  M.info["n_sigma_evaluations"] = n_sigma_;
+  M.info["h_max"] = sz_.h_max;
+  M.info["h_min"] = sz_.h_min;
+  M.info["h_surface"] = sz_.h_surface;
+  M.info["roughness_voxel"] = sz_.roughness_voxel;
+  M.info["hash_bytes"] = double(V_.memory_bytes());
+  M.timings_s["refine_closure"] = seconds_since(t0);
+  return M;
+}
+
+TemplateMesh Refiner::run() {
+  const auto t_start = Clock::now();
+  progress_("refine", 0.0);
+  std::vector<KeyTet> init = frame_.initial_tets();
+  if (max_tets_ > 0 && int64_t(init.size()) > max_tets_)
+    throw LimitError("the initial lattice has " + std::to_string(init.size()) + " tets, more than max_tets = " +
+                     std::to_string(max_tets_) + "; raise h_max");
+  V_.reserve(init.size() / 2 + 1024);
+  T_.reserve(init.size() * 2);
+  L_.reserve(init.size() * 2);
+  for (const KeyTet& k : init) {
+    T_.push_back({node(k[0]), node(k[1]), node(k[2]), node(k[3])});
+    L_.push_back(0);
+  }
+  std::vector<KeyTet>().swap(init);
+  const double t_lattice = seconds_since(t_start);
+  for (int l = 1; l <= frame_.levels(); ++l) refine_level(l);
+  TemplateMesh M = output();
+  M.timings_s["refine_lattice"] = t_lattice;
+  M.timings_s["refine_indicator"] = t_indicator_;
+  M.timings_s["refine_sizing"] = t_sizing_;
+  M.timings_s["refine_rules"] = t_rules_;
+  M.timings_s["refine"] = seconds_since(t_start);
+  progress_("refine", 1.0);
+  return M;
+}
+
+}  // namespace
+
+TemplateMesh build_template(const Indicator& obj, const Box& box, const MeshOptions& opt, const Progress& progress) {
+  Refiner r(obj, box, opt, progress);
+  return r.run();
+}
+
+}  // namespace bcc
