@@ -1,5 +1,5 @@
 // Binding of the whole pipeline: _core.generate(indicator, box_lo, box_hi, options, progress)
-// and, for tests on hand-made templates, _core._conform_template(...) and _SphereIndicator.
+// and, for tests on hand-made templates, _core._conform_template(...) and _SpheresIndicator.
 #include <nanobind/nanobind.h>
 #include <nanobind/ndarray.h>
 #include <nanobind/stl/string.h>
@@ -13,52 +13,13 @@
 #include "conform.hpp"
 #include "pipeline.hpp"
 #include "registry.hpp"
-#if __has_include("options_dict.hpp")
 #include "options_dict.hpp"
-#define BCC_HAVE_OPTIONS_DICT 1
-#endif
 
 namespace nb = nanobind;
 
 namespace {
 
-#ifndef BCC_HAVE_OPTIONS_DICT
-// Fallback parser of MeshOptions.core_dict() until bind/options_dict.hpp (refine) is merged.
-bcc::MeshOptions options_from_dict(const nb::dict& d) {
-  bcc::MeshOptions o;
-  auto num = [&](const char* k, double& dst) {
-    if (d.contains(k) && !d[k].is_none()) dst = nb::cast<double>(d[k]);
-  };
-  auto integer = [&](const char* k, auto& dst) {
-    if (d.contains(k) && !d[k].is_none()) dst = nb::cast<std::decay_t<decltype(dst)>>(d[k]);
-  };
-  num("h_max", o.h_max);
-  num("h_min", o.h_min);
-  num("h_surface", o.h_surface);
-  num("grading", o.grading);
-  num("smooth_exponent", o.smooth_exponent);
-  num("shift_quality", o.shift_quality);
-  num("roughness", o.roughness);
-  num("roughness_voxel", o.roughness_voxel);
-  integer("smooth_iterations", o.smooth_iterations);
-  integer("max_tets", o.max_tets);
-  integer("threads", o.threads);
-  if (d.contains("orientation") && !d["orientation"].is_none()) {
-    const std::string s = nb::cast<std::string>(d["orientation"]);
-    if (s == "aligned") o.orientation = bcc::Orientation::Aligned;
-    else if (s == "rotated") o.orientation = bcc::Orientation::Rotated;
-    else throw bcc::InputError("orientation: expected 'aligned' or 'rotated', got '" + s + "'");
-  }
-  if (d.contains("material") && !d["material"].is_none()) {
-    const std::string s = nb::cast<std::string>(d["material"]);
-    if (s == "inside") o.material = bcc::Material::Inside;
-    else if (s == "outside") o.material = bcc::Material::Outside;
-    else if (s == "both") o.material = bcc::Material::Both;
-    else throw bcc::InputError("material: expected 'inside', 'outside' or 'both', got '" + s + "'");
-  }
-  return o;
-}
-#endif
+using bccbind::options_from_dict;
 
 // A Python progress callable (stage, fraction) -> bool | None as the core's Progress. The core
 // calls it with the GIL released; it re-acquires the GIL. A Python exception inside cancels the
@@ -133,11 +94,11 @@ nb::dict run_core(nb::object progress, Fn&& fn) {
 }
 
 // Test-only analytic indicator: union of spheres (or its complement).
-class SphereIndicator : public bcc::Indicator {
+class SpheresIndicator : public bcc::Indicator {
  public:
-  SphereIndicator(std::vector<double> centers, std::vector<double> radii, bool invert)
+  SpheresIndicator(std::vector<double> centers, std::vector<double> radii, bool invert)
       : c_(std::move(centers)), r_(std::move(radii)), sign_(invert ? -1.0 : 1.0) {
-    if (c_.size() != 3 * r_.size() || r_.empty()) throw bcc::InputError("_SphereIndicator: need 3 coordinates per radius");
+    if (c_.size() != 3 * r_.size() || r_.empty()) throw bcc::InputError("_SpheresIndicator: need 3 coordinates per radius");
   }
   double value(const bcc::Vec3& p) const override {
     double v = 1e300;
@@ -194,7 +155,7 @@ static bccbind::Registrar reg([](nb::module_& m) {
       nb::arg("box_hi"), nb::arg("options"), nb::arg("progress") = nb::none(),
       "Test entry: conform and smooth a given template mesh (same result dict as generate).");
 
-  nb::class_<SphereIndicator, bcc::Indicator>(m, "_SphereIndicator")
+  nb::class_<SpheresIndicator, bcc::Indicator>(m, "_SpheresIndicator")
       .def(nb::init<std::vector<double>, std::vector<double>, bool>(), nb::arg("centers"), nb::arg("radii"),
            nb::arg("invert") = false,
            "Test-only indicator: union of spheres (flat centers x,y,z,...), or its complement.");

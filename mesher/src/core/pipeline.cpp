@@ -7,10 +7,7 @@
 
 #include "conform.hpp"
 #include "smooth.hpp"
-#if __has_include("refine.hpp")
 #include "refine.hpp"
-#define BCC_HAVE_REFINE 1
-#endif
 
 namespace bcc {
 
@@ -41,7 +38,6 @@ TetMesh conform_and_smooth(TemplateMesh&& tmpl, const Indicator& obj, const Box&
 
 TetMesh generate(const Indicator& obj, const Box& box, const MeshOptions& opt, const Progress& progress) {
   check_box(box);
-#ifdef BCC_HAVE_REFINE
   const auto t0 = std::chrono::steady_clock::now();
   TemplateMesh tmpl = build_template(obj, box, opt, progress);
   const double t_refine = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
@@ -49,10 +45,6 @@ TetMesh generate(const Indicator& obj, const Box& box, const MeshOptions& opt, c
   mesh.timings_s["refine"] = t_refine;
   mesh.timings_s["total"] = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return mesh;
-#else
-  (void)obj; (void)opt; (void)progress;
-  throw InputError("this build has no refinement stage (core/refine.hpp missing)");
-#endif
 }
 
 }  // namespace bcc

@@ -1,0 +1,249 @@
+"""Boundary conformity (paper §3.3): shifting, splitting by the cases of Fig. 7 (DESIGN §2 item 4),
+regions, box clipping and patches, on hand-made BCC templates (uniform lattices built here) and
+on single tetrahedra cut by a plane."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial import ConvexHull
+
+from mesher import _core
+from mesher.domain import CsgDomain
+
+from meshcheck_helpers import (bcc_template, check_mesh, mesh_volume, patch_area, quality_summary,
+                               tet_quality, tet_volumes)
+
+UNIT = ([0.0, 0.0, 0.0], [1.0, 1.0, 1.0])
+
+
+def conform(domain_or_ind, box, a, rotated=False, **opts):
+    ind = domain_or_ind.indicator() if hasattr(domain_or_ind, "indicator") else domain_or_ind
+    p, t, nb = bcc_template(box[0], box[1], a, rotated=rotated)
+    opts.setdefault("smooth_iterations", 0)
+    m = _core._conform_template(p, t, nb, ind, list(box[0]), list(box[1]), opts)
+    return m, ind
+
+
+def csg(shape, box=UNIT):
+    return CsgDomain({"box": {"min": box[0], "max": box[1]}, "shape": shape})
+
+
+# --- box clipping --------------------------------------------------------------------------
+
+@pytest.mark.parametrize("rotated", [False, True])
+def test_unit_box_inside_the_object_has_volume_one(rotated):
+    dom = csg({"sphere": {"center": [0.5, 0.5, 0.5], "radius": 5.0}})
+    m, ind = conform(dom, UNIT, 0.1, rotated=rotated)
+    check_mesh(m, ind, UNIT)
+    assert mesh_volume(m) == pytest.approx(1.0, abs=1e-6)
+    # the six box faces, each of area 1, and no interface
+    for patch in range(1, 7):
+        assert patch_area(m, patch) == pytest.approx(1.0, abs=1e-9)
+    assert not np.any(m["face_patch"] == 0)
+
+
+def test_box_faces_that_are_lattice_planes_need_no_split():
+    # aligned lattice whose nodes lie on the box faces: nothing straddles, nothing is split
+    box = ([0.0, 0.0, 0.0], [0.8, 0.8, 0.8])
+    dom = csg({"sphere": {"center": [0.4, 0.4, 0.4], "radius": 5.0}}, box)
+    p, t, nb = bcc_template([0.1, 0.1, 0.1], [0.7, 0.7, 0.7], 0.2)  # node planes every 0.2 from -0.2
+    pts = p.copy()
+    m = _core._conform_template(pts, t, nb, dom.indicator(), box[0], box[1], {"smooth_iterations": 0})
+    check_mesh(m, dom.indicator(), box)
+    assert mesh_volume(m) == pytest.approx(0.8 ** 3, abs=1e-12)
+
+
+# --- the object --------------------------------------------------------------------------
+
+def test_sphere_volume_area_and_quality():
+    r = 0.3
+    dom = csg({"sphere": {"center": [0.5, 0.5, 0.5], "radius": r}})
+    m, ind = conform(dom, UNIT, r / 12, smooth_iterations=4)
+    check_mesh(m, ind, UNIT)
+    assert mesh_volume(m) == pytest.approx(4 / 3 * np.pi * r ** 3, rel=5e-3)
+    assert patch_area(m, 0) == pytest.approx(4 * np.pi * r ** 2, rel=1e-2)
+    s = quality_summary(m)
+    assert s["mean_q"] >= 0.72
+    assert s["min_dihedral"] >= 5.0
+    assert m["info"]["nodes_shifted"] > 0 and m["info"]["tets_split"] > 0
+    assert set(np.unique(m["region"])) == {0}
+
+
+def test_torus_volume():
+    R, r = 0.3, 0.1
+    dom = csg({"torus": {"center": [0.5, 0.5, 0.5], "axis": [0, 0, 1], "major": R, "minor": r}})
+    m, ind = conform(dom, UNIT, 0.025)
+    check_mesh(m, ind, UNIT)
+    assert mesh_volume(m) == pytest.approx(2 * np.pi ** 2 * R * r * r, rel=1e-2)
+
+
+HOLES = {"difference": [
+    {"box": {"min": [-1, -1, -1], "max": [2, 2, 2]}},
+    {"spheres": {"centers": [[0, 0.5, 0.5], [0.5, 0.5, 0.5], [1, 1, 1]], "radii": [0.25, 0.2, 0.3]}}]}
+# half of the sphere on the face x = 0, the whole central one, an eighth of the corner one
+HOLES_VOLUME = 1 - 4 / 3 * np.pi * (0.25 ** 3 / 2 + 0.2 ** 3 + 0.3 ** 3 / 8)
+
+
+@pytest.mark.parametrize("rotated", [False, True])
+def test_box_with_holes_touching_the_faces(rotated):
+    dom = csg(HOLES)
+    m, ind = conform(dom, UNIT, 0.04, rotated=rotated)
+    check_mesh(m, ind, UNIT)
+    assert mesh_volume(m) == pytest.approx(HOLES_VOLUME, rel=1e-2)
+    # the face x = 0 lost the half disc of the sphere of radius 0.25
+    assert patch_area(m, 1) == pytest.approx(1 - np.pi * 0.25 ** 2, rel=1e-2)
+
+
+def test_material_both_fills_the_box_and_shares_the_interface():
+    dom = csg(HOLES)
+    m, ind = conform(dom, UNIT, 0.04, material="both", smooth_iterations=2)
+    check_mesh(m, ind, UNIT)
+    v0, v1 = mesh_volume(m, 0), mesh_volume(m, 1)
+    assert v0 + v1 == pytest.approx(1.0, abs=1e-6)
+    assert v0 == pytest.approx(HOLES_VOLUME, rel=1e-2)
+    # interface triangles: once, region 0, and they are faces of tets of both regions
+    inter = m["faces"][m["face_patch"] == 0]
+    assert np.all(m["face_region"][m["face_patch"] == 0] == 0)
+    tets, reg = m["tets"], m["region"]
+
+    def face_set(sel):
+        f = tets[sel][:, [[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]]].reshape(-1, 3)
+        return {tuple(x) for x in np.sort(f, axis=1)}
+
+    keys = {tuple(x) for x in np.sort(inter, axis=1)}
+    assert keys <= face_set(reg == 0) and keys <= face_set(reg == 1)
+    # the box patches of both regions together cover each box face
+    for patch in range(1, 7):
+        assert patch_area(m, patch) == pytest.approx(1.0, abs=1e-9)
+
+
+def test_material_outside_is_box_minus_object():
+    r = 0.3
+    dom = csg({"sphere": {"center": [0.5, 0.5, 0.5], "radius": r}})
+    m, ind = conform(dom, UNIT, r / 8, material="outside")
+    check_mesh(m, ind, UNIT)
+    assert set(np.unique(m["region"])) == {1}
+    assert mesh_volume(m) == pytest.approx(1 - 4 / 3 * np.pi * r ** 3, rel=1e-3)
+    assert patch_area(m, 0) == pytest.approx(4 * np.pi * r ** 2, rel=1e-2)
+
+
+# --- the splitting cases of Fig. 7 on single tets --------------------------------------------
+
+def _cut_volume(tet_pts, inside):
+    """Exact volume of {x in tet : plane value(x) < 0} for a plane given by value = inside(x)."""
+    v = np.array([inside(p) for p in tet_pts])
+    pts = [p for p, s in zip(tet_pts, v) if s <= 0]
+    for i in range(4):
+        for j in range(i + 1, 4):
+            if v[i] * v[j] < 0:
+                t = v[i] / (v[i] - v[j])
+                pts.append(tet_pts[i] + t * (tet_pts[j] - tet_pts[i]))
+    pts = np.array(pts)
+    if len(pts) < 4:
+        return 0.0
+    try:
+        return ConvexHull(pts).volume
+    except Exception:  # flat
+        return 0.0
+
+
+def _best_shift_q(p, vol):
+    """Best q the tet reaches when one vertex moves to a crossing point with z = 0.5."""
+    order = np.array([[0, 1, 2, 3] if vol > 0 else [0, 1, 3, 2]])
+    best = 0.0
+    for i in range(4):
+        for j in range(4):
+            if (p[i, 2] - 0.5) * (p[j, 2] - 0.5) < 0:
+                t = (0.5 - p[i, 2]) / (p[j, 2] - p[i, 2])
+                moved = p.copy()
+                moved[i] = p[i] + t * (p[j] - p[i])
+                best = max(best, tet_quality(moved, order)[0])
+    return best
+
+
+@pytest.mark.parametrize("heights,case", [
+    ((-1, 1, 1, 1), "1,3,0"), ((-1, -1, -1, 1), "3,1,0"), ((-1, -1, 1, 1), "2,2,0"),
+    ((-1, 1, 1, 0), "1,2,1"), ((-1, -1, 1, 0), "2,1,1"), ((-1, 1, 0, 0), "1,1,2")])
+def test_splitting_cases_on_single_tets(heights, case):
+    """Many random tets whose vertices have the given signs for the plane z = 0.5 (0 = exactly on
+    it): the inside and outside parts have the exact volumes and counts of the case."""
+    rng = np.random.default_rng(7)
+    pts, tets = [], []
+    for k in range(60):
+        while True:
+            xy = rng.uniform(0.1, 0.9, (4, 2))
+            z = np.array([0.5 + h * rng.uniform(0.05, 0.35) if h else 0.5 for h in heights])
+            p = np.column_stack([xy, z])
+            vol = np.dot(np.cross(p[1] - p[0], p[2] - p[0]), p[3] - p[0]) / 6
+            if abs(vol) > 2e-3 and _best_shift_q(p, vol) < 0.85:  # pass 1 shifts nothing
+                break
+        order = [0, 1, 2, 3] if vol > 0 else [0, 1, 3, 2]
+        tets.append([4 * k + i for i in order])
+        pts.extend(p)
+    pts, tets = np.array(pts), np.array(tets, np.int32)
+    box = ([0.0, 0.0, 0.0], [1.0, 1.0, 1.0])
+    plane = _core._PlaneIndicator([0.5, 0.5, 0.5], [0, 0, 1])
+    # with a quality limit of 0.89 for shifts nothing shifts: every tet is split
+    m = _core._conform_template(pts, tets, np.zeros(len(pts), np.uint8), plane, box[0], box[1],
+                                {"material": "both", "smooth_iterations": 0, "shift_quality": 0.89})
+    # (isolated tets: their outer faces are no boundary of the box, so no full check_mesh)
+    assert np.all(tet_volumes(m["points"], m["tets"]) > 0)
+    inter = np.unique(m["faces"][m["face_patch"] == 0])
+    assert np.allclose(m["points"][inter, 2], 0.5, atol=1e-6)
+    assert len(m["faces"]) == {"1,3,0": 60, "3,1,0": 60, "2,2,0": 240, "1,2,1": 60, "2,1,1": 60,
+                               "1,1,2": 60}[case]
+    vin = sum(_cut_volume(pts[t], lambda x: x[2] - 0.5) for t in tets)
+    vall = tet_volumes(pts, tets).sum()
+    assert mesh_volume(m, 0) == pytest.approx(vin, rel=1e-5)
+    assert mesh_volume(m, 0) + mesh_volume(m, 1) == pytest.approx(vall, rel=1e-12)
+    n_in, n_out = np.bincount(m["region"], minlength=2)
+    info = m["info"]
+    assert info["nodes_shifted"] == 0
+    steiner = info["steiner_points"]
+    expect = {"1,3,0": (60, 180 + 5 * steiner), "3,1,0": (180 + 5 * steiner, 60), "2,2,0": (360, 360),
+              "1,2,1": (60, 120), "2,1,1": (120, 60), "1,1,2": (60, 60)}[case]
+    assert (n_in, n_out) == expect
+    if case == "2,2,0":
+        assert info["centre_points"] == 60
+
+
+def test_wedge_with_cyclic_diagonals_gets_a_steiner_point():
+    # the shorter diagonals of the three quads of this wedge form a cycle: no 3-tet split exists
+    I = [0.5751084860760564, 0.42543788194391663, 0.2074776944128006]
+    O = [[0.01625971012975136, 0.7684094251077606, 0.5913411164231237],
+         [0.905795103060842, 0.6593803573497996, 0.8268890690320194],
+         [0.5630147567025565, 0.8920545605360195, 0.8313665469181224]]
+    p = np.array([I] + O)
+    t = np.array([[0, 1, 2, 3]], np.int32)
+    if np.dot(np.cross(p[1] - p[0], p[2] - p[0]), p[3] - p[0]) < 0:
+        t = t[:, [0, 1, 3, 2]]
+    plane = _core._PlaneIndicator([0.5, 0.5, 0.5], [0, 0, 1])
+    m = _core._conform_template(p, t, np.zeros(4, np.uint8), plane, [0, 0, 0], [1, 1, 1],
+                                {"material": "both", "smooth_iterations": 0, "shift_quality": 0.89})
+    assert m["info"]["steiner_points"] == 1
+    assert np.bincount(m["region"]).tolist() == [1, 8]
+    assert np.all(tet_volumes(m["points"], m["tets"]) > 0)
+    assert mesh_volume(m, 0) + mesh_volume(m, 1) == pytest.approx(tet_volumes(p, t)[0], rel=1e-12)
+    assert mesh_volume(m, 0) == pytest.approx(_cut_volume(p, lambda x: x[2] - 0.5), rel=1e-5)
+
+
+def test_crossing_point_on_a_vertex_makes_it_nio():
+    # a vertex 1e-9 below the plane: it is forced onto the surface, no sliver is made
+    p = np.array([[0.2, 0.2, 0.5 - 1e-9], [0.8, 0.3, 0.8], [0.3, 0.8, 0.8], [0.5, 0.5, 0.95]])
+    t = np.array([[0, 1, 2, 3]], np.int32)
+    if np.dot(np.cross(p[1] - p[0], p[2] - p[0]), p[3] - p[0]) < 0:
+        t = t[:, [0, 1, 3, 2]]
+    plane = _core._PlaneIndicator([0.5, 0.5, 0.5], [0, 0, 1])
+    m = _core._conform_template(p, t, np.zeros(4, np.uint8), plane, [0, 0, 0], [1, 1, 1],
+                                {"material": "both", "smooth_iterations": 0, "shift_quality": 0.89})
+    assert m["info"]["nodes_forced"] == 1
+    assert len(m["tets"]) == 1 and m["region"][0] == 1  # the whole tet is outside, one face on z = 0.5
+    assert np.all(tet_volumes(m["points"], m["tets"]) > 0)
+
+
+def test_bad_template_is_refused():
+    p, t, nb = bcc_template([0, 0, 0], [1, 1, 1], 0.5)
+    t = t.copy()
+    t[0, 0] = len(p) + 5
+    with pytest.raises(ValueError, match="out of range"):
+        _core._conform_template(p, t, nb, _core._SpheresIndicator([0.5, 0.5, 0.5], [0.3]), [0, 0, 0], [1, 1, 1], {})
