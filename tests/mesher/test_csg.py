@@ -362,3 +362,7 @@ def test_other_bad_specs():
         assert e.value.field is not None and e.value.field.startswith(field), (spec, e.value.field)
     with pytest.raises(InputError):
         parse_spec("{not json")
+    many = {"union": [{"sphere": {"center": [0, 0, 0], "radius": 1}}] * 10_001}
+    with pytest.raises(InputError) as e:
+        parse_spec({"box": BOX, "shape": many})
+    assert "more than 10000 CSG nodes" in str(e.value)
