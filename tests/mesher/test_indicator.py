@@ -84,6 +84,11 @@ def test_array_is_shared_not_copied():
     assert d.indicator().values(p)[0] == 10.0
     a[1, 1, 1] = 30  # the indicator reads the caller's array
     assert d.indicator().values(p)[0] == -20.0
+    # read-only and memory-mapped arrays are read in place
+    ro = np.arange(64, dtype=np.int16).reshape(4, 4, 4)
+    ro.flags.writeable = False
+    dr = VoxelDomain(ro, rule=InsideRule("threshold", threshold=31.5, phase="above"))
+    assert np.shares_memory(dr.array, ro) and dr.voxel_fraction() == 0.5
     # a non-contiguous view works in place too
     big = np.arange(8 * 8 * 8, dtype=np.float64).reshape(8, 8, 8)
     view = big[::2, 1::2, ::-1]

@@ -120,7 +120,7 @@ static bccbind::Registrar reg([](nb::module_& m) {
       "'labels' (nearest voxel in labels), 'level_set' (v <= 0).")
       .def(
           "__init__",
-          [](bcc::VoxelIndicator* self, nb::ndarray<nb::ndim<3>, nb::device::cpu> array, std::array<double, 3> spacing,
+          [](bcc::VoxelIndicator* self, nb::ndarray<nb::ro, nb::ndim<3>, nb::device::cpu> array, std::array<double, 3> spacing,
              std::array<double, 3> origin, const std::string& rule, double threshold, double lo, double hi,
              std::vector<double> labels, int threads) {
             bcc::VoxelGrid g;
