@@ -366,3 +366,20 @@ def test_other_bad_specs():
     with pytest.raises(InputError) as e:
         parse_spec({"box": BOX, "shape": many})
     assert "more than 10000 CSG nodes" in str(e.value)
+
+
+def test_the_core_checks_the_program_itself():
+    ok = np.array([[1, 0]], np.int64), np.array([0.0, 0, 0, 1])
+    assert _core.CsgIndicator(*ok).values(np.zeros((1, 3)))[0] == -1.0
+    bad = [
+        ([[99, 0]], [0.0]),                        # unknown opcode
+        ([[1, 0], [1, 0]], [0.0, 0, 0, 1]),        # two values left
+        ([[20, 0]], [0.0]),                        # operator without operands
+        ([[1, 2]], [0.0, 0, 0, 1]),                # parameters out of range
+        ([[1, 0]], [0.0, 0, 0, -1]),               # negative radius
+        ([[30, 0], [1, 12]], [1.0, 0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 1]),  # push without pop
+        ([[8, 0]], [0.0]),                         # no such pack
+    ]
+    for ops, params in bad:
+        with pytest.raises(_core.CoreInputError):
+            _core.CsgIndicator(np.array(ops, np.int64), np.array(params, np.float64))

@@ -394,12 +394,28 @@ CsgIndicator::CsgIndicator(std::vector<int64_t> ops, std::vector<double> params,
   if (depth != 1 || xdepth != 0) throw InputError("csg: the program does not leave exactly one value");
   // Primitive parameters that would make a value undefined.
   for (std::size_t i = 0; i < ops_.size(); i += 2) {
-    const double* q = params_.data() + (ops_[i + 1] >= 0 ? ops_[i + 1] : 0);
+    const int64_t off = ops_[i + 1];
+    // operators carry no parameters; primitives' ranges were checked above
+    const double* q = params_.data() + (off >= 0 && off <= int64_t(params_.size()) ? off : 0);
     switch (ops_[i]) {
       case CSG_SPHERE: if (!(q[3] > 0)) throw InputError("sphere: radius must be > 0"); break;
       case CSG_CYLINDER:
+        if (!(norm(load3(q + 3) - load3(q)) > 0)) throw InputError("cylinder: p0 and p1 must differ");
+        if (!(q[6] > 0)) throw InputError("cylinder: radius must be > 0");
+        break;
       case CSG_CONE:
-        if (!(norm(load3(q + 3) - load3(q)) > 0)) throw InputError("cylinder/cone: p0 and p1 must differ");
+        if (!(norm(load3(q + 3) - load3(q)) > 0)) throw InputError("cone: p0 and p1 must differ");
+        if (!(q[6] >= 0 && q[7] >= 0 && q[6] + q[7] > 0)) throw InputError("cone: radii must be >= 0, not both 0");
+        break;
+      case CSG_TORUS:
+        if (!(q[6] > 0 && q[7] > 0)) throw InputError("torus: major and minor must be > 0");
+        if (std::abs(norm(load3(q + 3)) - 1.0) > 1e-9) throw InputError("torus: the axis must be a unit vector");
+        break;
+      case CSG_HALFSPACE:
+        if (std::abs(norm(load3(q + 3)) - 1.0) > 1e-9) throw InputError("halfspace: the normal must be a unit vector");
+        break;
+      case CSG_XFORM_POP:
+        if (!(q[0] > 0)) throw InputError("transform: the scale factor must be > 0");
         break;
       case CSG_ELLIPSOID:
         if (!(q[3] > 0 && q[4] > 0 && q[5] > 0)) throw InputError("ellipsoid: radii must be > 0");
