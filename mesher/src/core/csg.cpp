@@ -214,17 +214,22 @@ SpherePack::SpherePack(const double* centers, const double* radii, std::size_t n
 }
 
 // For every cell: U = an upper bound of the distance to the union at every point of the cell
-// (|centre - c_s| + half diagonal - r_s for the spheres found near it); the nearest sphere of any
+// (distance from c_s to the cell's farthest corner - r_s, for the spheres found near it); the nearest sphere of any
 // point in the cell comes within U of the cell, so the spheres that do are the candidates.
 void SpherePack::build_candidates() {
   constexpr std::size_t kMaxCandidates = 48;
   constexpr int kMaxReach = 2;
   const std::size_t total = cells();
-  const double half_diag = 0.5 * std::sqrt(3.0) * h_;
-  std::vector<std::vector<std::pair<float, uint32_t>>> lists(total);
-  parallel_for_chunks(total, 0, 256, [&](std::size_t b, std::size_t e) {
+  // Chunks of consecutive cells, each with its own flat list, so that memory stays ~ the result.
+  const std::size_t nchunks = std::max<std::size_t>(1, std::min<std::size_t>(total, 256));
+  std::vector<uint32_t> count(total, 0);
+  std::vector<std::vector<std::pair<float, uint32_t>>> chunk_items(nchunks);
+  parallel_for_chunks(nchunks, 0, 1, [&](std::size_t cb, std::size_t ce) {
     std::vector<uint32_t> found;
-    for (std::size_t cell = b; cell < e; ++cell) {
+    std::vector<std::pair<float, uint32_t>> out;
+    for (std::size_t ci = cb; ci < ce; ++ci) {
+    auto& items = chunk_items[ci];
+    for (std::size_t cell = total * ci / nchunks; cell < total * (ci + 1) / nchunks; ++cell) {
       int c[3] = {int(cell % dim_[0]), int((cell / dim_[0]) % dim_[1]), int(cell / (std::size_t(dim_[0]) * dim_[1]))};
       Vec3 lo(lo_.x + c[0] * h_, lo_.y + c[1] * h_, lo_.z + c[2] * h_);
       Vec3 mid = lo + Vec3(0.5 * h_, 0.5 * h_, 0.5 * h_);
@@ -242,12 +247,19 @@ void SpherePack::build_candidates() {
       gather(1);
       if (found.empty()) continue;  // ring search
       double U = kInf;
-      for (uint32_t s : found) U = std::min(U, norm(mid - Vec3(c_[3 * s], c_[3 * s + 1], c_[3 * s + 2])) + half_diag - r_[s]);
+      for (uint32_t s : found) {  // the farthest point of the cell from the centre is a corner
+        double f2 = 0;
+        for (int a = 0; a < 3; ++a) {
+          double e2 = std::abs(c_[3 * s + a] - mid[a]) + 0.5 * h_;
+          f2 += e2 * e2;
+        }
+        U = std::min(U, std::sqrt(f2) - r_[s]);
+      }
       // spheres within U of the cell overlap cells within ceil(U / h) rings of it
       int reach = std::max(1, int(std::ceil(std::max(U, 0.0) / h_)));
       if (reach > kMaxReach) continue;
       if (reach > 1) gather(reach);
-      auto& out = lists[cell];
+      out.clear();
       for (uint32_t s : found) {
         double d2 = 0;
         for (int a = 0; a < 3; ++a) {
@@ -257,20 +269,27 @@ void SpherePack::build_candidates() {
         double L = std::sqrt(d2) - r_[s];  // the sphere's value anywhere in the cell is >= L
         if (L <= U) out.emplace_back(down(L), s);
       }
-      if (out.size() > kMaxCandidates) out.clear();
+      if (out.size() > kMaxCandidates) continue;  // ring search
       // nearest first: a query stops at the first candidate whose bound exceeds its best value
       std::sort(out.begin(), out.end());
+      count[cell] = static_cast<uint32_t>(out.size());
+      items.insert(items.end(), out.begin(), out.end());
+    }
     }
   });
   near_start_.assign(total + 1, 0);
-  for (std::size_t c = 0; c < total; ++c) near_start_[c + 1] = near_start_[c] + uint32_t(lists[c].size());
+  for (std::size_t c = 0; c < total; ++c) near_start_[c + 1] = near_start_[c] + count[c];
   near_items_.resize(near_start_[total]);
   near_bound_.resize(near_start_[total]);
-  for (std::size_t c = 0; c < total; ++c)
-    for (std::size_t i = 0; i < lists[c].size(); ++i) {
-      near_bound_[near_start_[c] + i] = lists[c][i].first;
-      near_items_[near_start_[c] + i] = lists[c][i].second;
+  std::size_t at = 0;
+  for (auto& items : chunk_items) {  // chunks hold consecutive cells in order
+    for (const auto& it : items) {
+      near_bound_[at] = it.first;
+      near_items_[at] = it.second;
+      ++at;
     }
+    std::vector<std::pair<float, uint32_t>>().swap(items);
+  }
 }
 
 double SpherePack::value(const Vec3& p) const {
