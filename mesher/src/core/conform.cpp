@@ -13,6 +13,7 @@
 #include <cmath>
 #include <limits>
 #include <numeric>
+#include <cstdlib>
 
 #include "quality.hpp"
 
@@ -24,6 +25,9 @@ using Clock = std::chrono::steady_clock;
 // A crossing point closer than this fraction of its edge to a vertex makes that vertex NIO
 // (forced shift): splitting there would leave slivers of numerically zero volume.
 constexpr double FORCE_EPS = 1e-3;
+
+// A node inserted to undo a pinch of the surface (below): never shifted onto the surface.
+constexpr uint8_t NODE_PINNED = 0x80;
 
 struct Work {
   std::vector<double> P;      // #nodes by 3
@@ -45,7 +49,7 @@ struct Work {
 
 struct Counters {
   double shifted = 0, forced = 0, split = 0, steiner = 0, centre = 0, crossing = 0, pieces = 0;
-  double degenerate = 0;
+  double degenerate = 0, pinches = 0;
 };
 
 // What the clip is clipped by: a box plane (axis, value, side) or the object's indicator.
@@ -274,6 +278,7 @@ class Clipper {
 
   // May node x move along the edge to y without leaving the faces it is constrained to?
   bool may_move(int32_t x, int32_t y) const {
+    if (w_.flag[x] & NODE_PINNED) return false;
     const uint8_t c = w_.flag[x] & uint8_t(NODE_BOX_BITS | NODE_SURFACE) & uint8_t(~s_.bit());
     return (w_.flag[y] & c) == c;
   }
@@ -423,25 +428,31 @@ class Clipper {
     if (s_.is_plane) {
       m[s_.axis] = s_.c;
     } else {
-      // project along the segment between points near the IN edge and the OUT edge midpoints
-      const Vec3 a = 0.5 * (w_.p(i1) + w_.p(i2)), b = 0.5 * (w_.p(o1) + w_.p(o2));
-      const Vec3 pa = m + 0.9 * (a - m), pb = m + 0.9 * (b - m);
+      // project onto the surface along a segment from m to a point of the other sign inside the
+      // tet: first towards the midpoint of the opposite edge, else towards its vertices (whose
+      // sign is known), so that a surface point is always found and m stays strictly inside
       const double vm = s_.obj->value(m);
-      Vec3 lo_p, hi_p;
-      bool ok = false;
-      if (vm < 0 && s_.obj->value(pb) > 0) { lo_p = m; hi_p = pb; ok = true; }
-      else if (vm > 0 && s_.obj->value(pa) < 0) { lo_p = pa; hi_p = m; ok = true; }
-      if (ok) {
-        double lo = 0, hi = 1;
-        const Vec3 d = hi_p - lo_p;
-        for (int k = 0; k < BISECTION_STEPS; ++k) {
-          const double mid = 0.5 * (lo + hi);
-          const double v = s_.obj->value(lo_p + mid * d);
-          if (v < 0) lo = mid;
-          else if (v > 0) hi = mid;
-          else { lo = hi = mid; break; }
+      if (vm != 0) {
+        const bool in = vm < 0;
+        const int32_t e0 = in ? o1 : i1, e1 = in ? o2 : i2;
+        const Vec3 targets[3] = {0.5 * (w_.p(e0) + w_.p(e1)), w_.p(e0), w_.p(e1)};
+        for (int k = 0; k < 3; ++k) {
+          const Vec3 far = k == 0 ? m + 0.95 * (targets[k] - m) : targets[k];
+          const double vf = s_.obj->value(far);
+          if (in ? !(vf > 0) : !(vf < 0)) continue;
+          const Vec3 lo_p = in ? m : far, hi_p = in ? far : m;
+          double lo = 0, hi = 1;
+          const Vec3 d = hi_p - lo_p;
+          for (int it = 0; it < BISECTION_STEPS; ++it) {
+            const double mid = 0.5 * (lo + hi);
+            const double v = s_.obj->value(lo_p + mid * d);
+            if (v < 0) lo = mid;
+            else if (v > 0) hi = mid;
+            else { lo = hi = mid; break; }
+          }
+          m = lo_p + (0.5 * (lo + hi)) * d;
+          break;
         }
-        m = lo_p + (0.5 * (lo + hi)) * d;
       }
     }
     cnt_.centre += 1;
@@ -611,6 +622,124 @@ void extract_faces(const Work& w, TetMesh& out) {
   out.info["nonmanifold_faces"] = nonmanifold;
 }
 
+
+
+// Tets wholly outside one box plane (no vertex strictly inside it, one strictly outside) are
+// dropped before the clips, so that the margin of the lattice costs one parallel scan.
+void drop_outside_box(Work& w, const Box& box, int threads) {
+  const std::size_t m = w.nt();
+  std::vector<uint8_t> keep(m, 1);
+  parallel_for(m, threads, [&](std::size_t b, std::size_t e) {
+    for (std::size_t t = b; t < e; ++t) {
+      const int32_t* v = &w.T[4 * t];
+      for (int ax = 0; ax < 3 && keep[t]; ++ax) {
+        bool lo_in = false, lo_out = false, hi_in = false, hi_out = false;
+        for (int j = 0; j < 4; ++j) {
+          const double x = w.P[3 * std::size_t(v[j]) + ax];
+          const bool on_lo = w.flag[v[j]] & (1u << (2 * ax)), on_hi = w.flag[v[j]] & (2u << (2 * ax));
+          if (!on_lo) { if (x > box.lo[ax]) lo_in = true; else if (x < box.lo[ax]) lo_out = true; }
+          if (!on_hi) { if (x < box.hi[ax]) hi_in = true; else if (x > box.hi[ax]) hi_out = true; }
+        }
+        if ((lo_out && !lo_in) || (hi_out && !hi_in)) keep[t] = 0;
+      }
+    }
+  });
+  std::size_t wpos = 0;
+  for (std::size_t t = 0; t < m; ++t) {
+    if (!keep[t]) continue;
+    if (wpos != t) std::copy(&w.T[4 * t], &w.T[4 * t] + 4, &w.T[4 * wpos]);
+    w.R[wpos++] = w.R[t];
+  }
+  w.T.resize(4 * wpos);
+  w.R.resize(wpos);
+}
+
+// Region boundary edges in more than two boundary triangles: the surface pinches along a tet edge
+// whose two ends are on it (a saddle of the indicator between lattice nodes), so the tets around
+// the edge alternate between the regions. The edge is split at its midpoint, a pinned IN or OUT
+// node by the indicator there, and the clip by the object runs again on what now crosses.
+std::vector<uint64_t> pinched_edges(const Work& w) {
+  TetMesh tmp;
+  extract_faces(w, tmp);
+  std::vector<uint64_t> e[2];
+  const std::size_t nf = tmp.face_patch.size();
+  for (std::size_t f = 0; f < nf; ++f) {
+    const int32_t* v = &tmp.faces[3 * f];
+    const int r = tmp.face_region[f];
+    const bool shared = tmp.face_patch[f] == PATCH_INTERFACE && r == 0;
+    for (int j = 0; j < 3; ++j) {
+      const uint64_t k = edge_key(v[j], v[(j + 1) % 3]);
+      e[r].push_back(k);
+      if (shared) e[1].push_back(k);
+    }
+  }
+  std::vector<uint64_t> bad;
+  for (auto& list : e) {
+    std::sort(list.begin(), list.end());
+    for (std::size_t i = 0; i < list.size();) {
+      std::size_t j = i;
+      while (j < list.size() && list[j] == list[i]) ++j;
+      if (j - i > 2) bad.push_back(list[i]);
+      i = j;
+    }
+  }
+  std::sort(bad.begin(), bad.end());
+  bad.erase(std::unique(bad.begin(), bad.end()), bad.end());
+  return bad;
+}
+
+// Splits every tet around each edge of `edges` (skipping edges whose tets another edge of this
+// round already splits) at the edge midpoint; returns the number of edges split.
+std::size_t split_edges_at_midpoints(Work& w, const std::vector<uint64_t>& edges, const Indicator& obj) {
+  std::vector<uint8_t> mark(w.nn(), 0);
+  for (uint64_t k : edges) { mark[k >> 32] = 1; mark[k & 0xffffffffu] = 1; }
+  // ring tets per edge
+  std::vector<std::pair<uint64_t, int32_t>> ring;
+  const std::size_t m = w.nt();
+  for (std::size_t t = 0; t < m; ++t) {
+    const int32_t* v = &w.T[4 * t];
+    if (int(mark[v[0]]) + mark[v[1]] + mark[v[2]] + mark[v[3]] < 2) continue;
+    for (auto& ed : TET_EDGES) {
+      const uint64_t k = edge_key(v[ed[0]], v[ed[1]]);
+      if (std::binary_search(edges.begin(), edges.end(), k)) ring.push_back({k, int32_t(t)});
+    }
+  }
+  std::sort(ring.begin(), ring.end());
+  std::vector<uint8_t> claimed(m, 0);
+  std::size_t done = 0;
+  for (std::size_t i = 0; i < ring.size();) {
+    std::size_t j = i;
+    while (j < ring.size() && ring[j].first == ring[i].first) ++j;
+    bool free = true;
+    for (std::size_t k = i; k < j; ++k) free &= !claimed[ring[k].second];
+    if (free) {
+      const int32_t a = int32_t(ring[i].first >> 32), b = int32_t(ring[i].first & 0xffffffffu);
+      const Vec3 pm = w.p(a) + 0.5 * (w.p(b) - w.p(a));
+      double val = obj.value(pm);
+      if (val == 0) val = -1e-300;
+      const int32_t mid = w.add(pm, uint8_t((w.flag[a] & w.flag[b] & NODE_BOX_BITS) | NODE_PINNED), val);
+      for (std::size_t k = i; k < j; ++k) {
+        const int32_t t = ring[k].second;
+        claimed[t] = 1;
+        int32_t v[4];
+        std::copy(&w.T[4 * t], &w.T[4 * t] + 4, v);
+        int32_t u[4];
+        std::copy(v, v + 4, u);
+        for (int q = 0; q < 4; ++q) {
+          if (v[q] == b) v[q] = mid;  // (a, mid, ...) keeps the orientation
+          if (u[q] == a) u[q] = mid;  // (mid, b, ...)
+        }
+        std::copy(v, v + 4, &w.T[4 * t]);
+        w.T.insert(w.T.end(), u, u + 4);
+        w.R.push_back(w.R[t]);
+      }
+      ++done;
+    }
+    i = j;
+  }
+  return done;
+}
+
 }  // namespace
 
 TetMesh conform(TemplateMesh&& tmpl, const Indicator& obj, const Box& box, const MeshOptions& opt,
@@ -648,6 +777,7 @@ TetMesh conform(TemplateMesh&& tmpl, const Indicator& obj, const Box& box, const
   progress("conform", 0.0);
 
   Counters cnt;
+  drop_outside_box(w, box, threads);
   for (int f = 0; f < 6; ++f) {
     Surface s;
     s.is_plane = true;
@@ -663,9 +793,25 @@ TetMesh conform(TemplateMesh&& tmpl, const Indicator& obj, const Box& box, const
   {
     Surface s;
     s.obj = &obj;
-    const bool keep_in = opt.material != Material::Outside;
-    const bool keep_out = opt.material != Material::Inside;
-    Clipper(w, cnt, s, opt, threads, keep_in, keep_out).run();
+    // both sides are kept until pinches are undone, then the material selects
+    Clipper(w, cnt, s, opt, threads, true, true).run();
+    for (int round = 0; round < (std::getenv("BCC_NOPINCH") ? 0 : 4); ++round) {
+      const std::vector<uint64_t> bad = pinched_edges(w);
+      if (bad.empty()) break;
+      cnt.pinches += double(split_edges_at_midpoints(w, bad, obj));
+      Clipper(w, cnt, s, opt, threads, true, true).run();
+    }
+    const int8_t keep = opt.material == Material::Inside ? 0 : (opt.material == Material::Outside ? 1 : -1);
+    if (keep >= 0) {
+      std::size_t wpos = 0;
+      for (std::size_t t = 0; t < w.nt(); ++t) {
+        if (w.R[t] != keep) continue;
+        if (wpos != t) std::copy(&w.T[4 * t], &w.T[4 * t] + 4, &w.T[4 * wpos]);
+        w.R[wpos++] = w.R[t];
+      }
+      w.T.resize(4 * wpos);
+      w.R.resize(wpos);
+    }
   }
   progress("conform", 0.9);
 
@@ -704,6 +850,7 @@ TetMesh conform(TemplateMesh&& tmpl, const Indicator& obj, const Box& box, const
   out.info["centre_points"] = cnt.centre;
   out.info["crossing_edges"] = cnt.crossing;
   out.info["degenerate_pieces"] = cnt.degenerate;
+  out.info["pinches_split"] = cnt.pinches;
   out.timings_s["conform"] = std::chrono::duration<double>(Clock::now() - t0).count();
   progress("conform", 1.0);
   return out;

@@ -159,18 +159,25 @@ struct Smoother {
       plane_value = x[plane_axis];
     }
     // skip when nothing around the node changed since it last failed to move
-    double L = 1e300;
-    int32_t last = moved_at[node];
+    if (idle_at[a] >= 0) {
+      int32_t last = moved_at[node];
+      for (int64_t k = toff[a]; k < toff[a + 1]; ++k) {
+        const int32_t* v = &m.tets[4 * std::size_t(tinc[k])];
+        last = std::max(std::max(last, moved_at[v[0]]), std::max(std::max(moved_at[v[1]], moved_at[v[2]]), moved_at[v[3]]));
+      }
+      if (idle_at[a] > last) return 0;
+    }
+    double L2 = 1e300;
     for (int64_t k = toff[a]; k < toff[a + 1]; ++k) {
       const int32_t* v = &m.tets[4 * std::size_t(tinc[k])];
       for (int j = 0; j < 4; ++j)
         if (v[j] != node) {
-          L = std::min(L, norm(p(v[j]) - x));
-          last = std::max(last, moved_at[v[j]]);
+          const Vec3 d = p(v[j]) - x;
+          L2 = std::min(L2, dot(d, d));
         }
     }
-    if (idle_at[a] > last) return 0;
-    if (!(L > 0) || L == 1e300) return 0;
+    const double L = std::sqrt(L2);
+    if (!(L > 0) || !(L2 < 1e300)) return 0;
     double F0, q0, s0;
     Vec3 g;
     if (!eval(a, node, x, F0, q0, s0, &g)) return 0;
@@ -215,14 +222,12 @@ struct Smoother {
           if (plane_axis >= 0) y[plane_axis] = plane_value;
         }
         double F1, q1, s1;
-        Vec3 g1;
-        if (!eval(a, node, y, F1, q1, s1, &g1)) continue;
+        if (!eval(a, node, y, F1, q1, s1, nullptr)) continue;
         if (q1 < q0 || !(F1 < F0) || s1 < s0) continue;
         x = y;
         F0 = F1;
         q0 = q1;
         s0 = s1;
-        g = g1;
         accepted = true;
         step0[a] = 2.0 * step;
       }
@@ -234,6 +239,7 @@ struct Smoother {
       m.points[3 * node + 1] = x.y;
       m.points[3 * node + 2] = x.z;
       ++moves;
+      if (it + 1 < steps && !eval(a, node, x, F0, q0, s0, &g)) break;
     }
     if (moves) moved_at[node] = now;
     else idle_at[a] = now;
@@ -360,7 +366,7 @@ void smooth(TetMesh& mesh, const Indicator& obj, const Box& box, const MeshOptio
       const int32_t now = int32_t(it * ncol + c + 1);
       parallel_for(nodes.size(), threads, [&](std::size_t b, std::size_t e) {
         long long local = 0;
-        for (std::size_t k = b; k < e; ++k) local += s.relax(nodes[k], 2, now);
+        for (std::size_t k = b; k < e; ++k) local += s.relax(nodes[k], 1, now);
         moves += local;
       }, 256);
     }
