@@ -59,6 +59,7 @@ struct Surface {
   int axis = 0;
   double c = 0;      // plane coordinate
   bool lo = true;    // inside is x_axis > c (lo face) or x_axis < c (hi face)
+  double snap = 0;   // nodes this close to the plane are moved onto it
   const Indicator* obj = nullptr;
   uint8_t bit() const { return is_plane ? uint8_t(1u << face) : NODE_SURFACE; }
 };
@@ -130,7 +131,11 @@ class Clipper {
         if (w_.flag[i] & s_.bit()) {
           s = 0;
         } else if (s_.is_plane) {
-          const double x = w_.P[3 * i + s_.axis];
+          double& x = w_.P[3 * i + s_.axis];
+          if (x != s_.c && std::fabs(x - s_.c) <= s_.snap) {  // numerically on the plane
+            x = s_.c;
+            w_.val[i] = std::numeric_limits<double>::quiet_NaN();
+          }
           s = x == s_.c ? 0 : ((s_.lo ? x > s_.c : x < s_.c) ? -1 : 1);
           if (s == 0) w_.flag[i] |= s_.bit();
         } else {
@@ -785,6 +790,7 @@ TetMesh conform(TemplateMesh&& tmpl, const Indicator& obj, const Box& box, const
     s.axis = f / 2;
     s.c = planes[f];
     s.lo = (f % 2) == 0;
+    s.snap = 1e-12 * std::max(std::max(box.hi.x - box.lo.x, box.hi.y - box.lo.y), box.hi.z - box.lo.z);
     Clipper(w, cnt, s, opt, threads, true, false).run();
     progress("conform", 0.1 * (f + 1));
   }
