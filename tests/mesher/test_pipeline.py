@@ -1,0 +1,136 @@
+"""The whole C++ pipeline, _core.generate: build_template (refinement) -> conform -> smooth, with
+timings, counters, progress and cancellation."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import tifffile
+
+from mesher import _core
+from mesher.domain import CsgDomain, InsideRule, VoxelDomain
+
+from meshcheck_helpers import check_mesh, mesh_volume, patch_area, quality_summary
+
+UNIT = ([0.0, 0.0, 0.0], [1.0, 1.0, 1.0])
+
+
+def csg(shape, box=UNIT):
+    return CsgDomain({"box": {"min": list(box[0]), "max": list(box[1])}, "shape": shape})
+
+
+def generate(dom, progress=None, **opts):
+    lo, hi = dom.box
+    return _core.generate(dom.indicator(), list(lo), list(hi), opts, progress)
+
+
+@pytest.fixture(scope="module")
+def sphere_mesh():
+    r = 0.3
+    dom = csg({"sphere": {"center": [0.5, 0.5, 0.5], "radius": r}})
+    return dom, r, generate(dom, h_max=0.2, h_min=r / 12)
+
+
+def test_sphere_is_valid_and_accurate(sphere_mesh):
+    dom, r, m = sphere_mesh
+    check_mesh(m, dom.indicator(), dom.box)
+    assert mesh_volume(m) == pytest.approx(4 / 3 * np.pi * r ** 3, rel=5e-3)
+    assert patch_area(m, 0) == pytest.approx(4 * np.pi * r ** 2, rel=1e-2)
+    s = quality_summary(m)
+    assert s["mean_q"] >= 0.72
+    assert s["min_dihedral"] >= 5.0
+
+
+def test_result_arrays_timings_and_counters(sphere_mesh):
+    _, _, m = sphere_mesh
+    assert m["points"].dtype == np.float64 and m["points"].shape[1] == 3
+    assert m["tets"].dtype == np.int32 and m["tets"].shape[1] == 4
+    assert m["region"].dtype == np.int8 and m["face_patch"].dtype == np.int8
+    assert m["face_region"].dtype == np.int8 and m["faces"].dtype == np.int32
+    assert m["points"].flags["C_CONTIGUOUS"] and m["tets"].flags["C_CONTIGUOUS"]
+    for stage in ("refine", "conform", "smooth", "total"):
+        assert m["timings_s"][stage] >= 0
+    info = m["info"]
+    assert info["n_tets"] == len(m["tets"]) and info["n_nodes"] == len(m["points"])
+    for key in ("nodes_shifted", "tets_split", "steiner_points", "crossing_edges", "smooth_moves"):
+        assert key in info
+    assert info["nodes_shifted"] > 0 and info["tets_split"] > 0
+
+
+@pytest.mark.parametrize("orientation", ["aligned", "rotated"])
+def test_unit_box_inside_the_object_has_volume_one(orientation):
+    dom = csg({"sphere": {"center": [0.5, 0.5, 0.5], "radius": 3.0}})
+    m = generate(dom, h_max=0.25, h_min=0.125, orientation=orientation)
+    check_mesh(m, dom.indicator(), dom.box)
+    assert mesh_volume(m) == pytest.approx(1.0, abs=1e-6)
+    for patch in range(1, 7):
+        assert patch_area(m, patch) == pytest.approx(1.0, abs=1e-9)
+
+
+def test_material_both_box_minus_spheres():
+    shape = {"difference": [{"box": {"min": [-1, -1, -1], "max": [2, 2, 2]}},
+                            {"spheres": {"centers": [[0.3, 0.3, 0.3], [0.7, 0.6, 0.6], [0, 1, 0.5]],
+                                         "radii": [0.2, 0.25, 0.3]}}]}
+    dom = csg(shape)
+    m = generate(dom, h_max=0.25, h_min=0.05, material="both", orientation="rotated")
+    check_mesh(m, dom.indicator(), dom.box)
+    assert mesh_volume(m, 0) + mesh_volume(m, 1) == pytest.approx(1.0, abs=1e-6)
+    assert set(np.unique(m["region"])) == {0, 1}
+
+
+def test_berea_crop_volume_fraction(ct_dir):
+    vol = tifffile.imread(ct_dir / "berea_128.tif")
+    crop = np.ascontiguousarray(vol[:64, :64, :64])
+    dom = VoxelDomain(crop, rule=InsideRule("threshold", threshold=127.5, phase="below"))
+    m = generate(dom, h_max=8.0, h_min=1.0, smooth_iterations=0)
+    check_mesh(m, dom.indicator(), dom.box, surface_tol=1e-4)
+    frac = mesh_volume(m) / 64 ** 3
+    assert abs(frac - dom.voxel_fraction()) < 0.02
+
+
+def test_progress_reports_every_stage():
+    calls = []
+    dom = csg({"sphere": {"center": [0.5, 0.5, 0.5], "radius": 0.3}})
+    generate(dom, progress=lambda stage, f: calls.append((stage, f)), h_max=0.25, h_min=0.06)
+    stages = [s for s, _ in calls]
+    for stage in ("refine", "conform", "smooth"):
+        assert stage in stages
+    assert stages.index("refine") < stages.index("conform") < stages.index("smooth")
+    assert all(0.0 <= f <= 1.0 for _, f in calls)
+    assert ("smooth", 1.0) in calls
+
+
+def test_progress_false_cancels():
+    dom = csg({"sphere": {"center": [0.5, 0.5, 0.5], "radius": 0.3}})
+    seen = []
+
+    def stop_in_conform(stage, f):
+        seen.append(stage)
+        return stage != "conform"
+
+    with pytest.raises(_core.CoreCancelled):
+        generate(dom, progress=stop_in_conform, h_max=0.25, h_min=0.06)
+    assert "smooth" not in seen
+
+
+def test_exception_in_progress_is_reraised():
+    dom = csg({"sphere": {"center": [0.5, 0.5, 0.5], "radius": 0.3}})
+
+    class Boom(Exception):
+        pass
+
+    def boom(stage, f):
+        if stage == "smooth":
+            raise Boom("from the callback")
+
+    with pytest.raises(Boom, match="from the callback"):
+        generate(dom, progress=boom, h_max=0.25, h_min=0.06)
+
+
+def test_bad_options_and_box_are_refused():
+    dom = csg({"sphere": {"center": [0.5, 0.5, 0.5], "radius": 0.3}})
+    with pytest.raises(ValueError, match="no_such_option"):
+        generate(dom, no_such_option=1)
+    with pytest.raises(ValueError, match="material"):
+        generate(dom, h_max=0.25, h_min=0.06, material="liquid")
+    with pytest.raises(ValueError, match="box"):
+        _core.generate(dom.indicator(), [0, 0, 0], [1, 0, 1], {"h_max": 0.25})
