@@ -61,11 +61,13 @@ class PlaneIndicator : public bcc::Indicator {
 // Test helper: ball (or its complement with inside=False); value |q - c| - r.
 class SphereIndicator : public bcc::Indicator {
  public:
-  SphereIndicator(std::array<double, 3> c, double r, bool inside) : c_(c[0], c[1], c[2]), r_(r), s_(inside ? 1 : -1) {
+  SphereIndicator(std::array<double, 3> c, double r, bool inside, bool classify)
+      : c_(c[0], c[1], c[2]), r_(r), s_(inside ? 1 : -1), classify_(classify) {
     if (!(r > 0)) throw bcc::InputError("sphere radius must be positive");
   }
   double value(const bcc::Vec3& q) const override { return s_ * (bcc::norm(q - c_) - r_); }
   bcc::BoxClass classify_box(const bcc::Vec3& lo, const bcc::Vec3& hi) const override {
+    if (!classify_) return bcc::BoxClass::Unknown;
     double dmin = 0, dmax = 0;
     for (int d = 0; d < 3; ++d) {
       const double a = lo[d] - c_[d], b = hi[d] - c_[d];
@@ -84,6 +86,7 @@ class SphereIndicator : public bcc::Indicator {
  private:
   bcc::Vec3 c_;
   double r_, s_;
+  bool classify_;
 };
 
 }  // namespace
@@ -93,8 +96,10 @@ static bccbind::Registrar reg([](nb::module_& m) {
                                              "Test helper: half-space {(x - point) . normal < 0}, value = signed distance.")
       .def(nb::init<std::array<double, 3>, std::array<double, 3>>(), nb::arg("point"), nb::arg("normal"));
   nb::class_<SphereIndicator, bcc::Indicator>(m, "_SphereIndicator",
-                                              "Test helper: ball (inside=True) or its complement; value = |x - c| - r.")
-      .def(nb::init<std::array<double, 3>, double, bool>(), nb::arg("center"), nb::arg("radius"), nb::arg("inside") = true);
+                                              "Test helper: ball (inside=True) or its complement; value = |x - c| - r;\n"
+                                              "classify=False makes classify_box answer Unknown.")
+      .def(nb::init<std::array<double, 3>, double, bool, bool>(), nb::arg("center"), nb::arg("radius"),
+           nb::arg("inside") = true, nb::arg("classify") = true);
 
   m.def(
       "build_template",

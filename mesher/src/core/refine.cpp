@@ -292,9 +292,27 @@ void Refiner::refine_level(int l) {
     } else if (reach >= 0) {
       const float inf = std::numeric_limits<float>::infinity();
       dist_.assign(nkey_.size(), inf);
-      for (std::size_t k = 0; k < F.size(); ++k)
-        if (flag[k] & 6)
-          for (uint32_t v : T_[F[k]]) dist_[v] = 0;
+      // Sources: the ends of crossing edges, at their distance along the edge to the crossing
+      // (linear in the indicator values). Tets that only classify_box finds mixed (a feature
+      // between the nodes, or just a bounding box grazing the surface) are refined themselves
+      // but are no sources: their bounding boxes are much larger than they are.
+      for (std::size_t k = 0; k < F.size(); ++k) {
+        const Tet& t = T_[F[k]];
+        if (flag[k] & 2) {
+          for (int e = 0; e < 6; ++e) {
+            const uint32_t a = t[kEdge[e][0]], b = t[kEdge[e][1]];
+            const double va = nval_[a], vb = nval_[b];
+            const double len = e == 0 || e == 5 ? D : D * kSqrt3Half;
+            if (va == 0) dist_[a] = 0;
+            if (vb == 0) dist_[b] = 0;
+            if ((va < 0 && vb > 0) || (va > 0 && vb < 0)) {
+              const double s = va / (va - vb);  // position of the crossing from a, in (0, 1)
+              dist_[a] = std::min(dist_[a], float(s * len));
+              dist_[b] = std::min(dist_[b], float((1 - s) * len));
+            }
+          }
+        }
+      }
       edge_path_distance(T_, F, D, D * kSqrt3Half, reach, dist_);
       for (std::size_t k = 0; k < F.size(); ++k) {
         if (!(flag[k] & 1)) continue;
