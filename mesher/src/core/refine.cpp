@@ -130,7 +130,8 @@ class Refiner {
   bool has_quarter_point(const Tet& t, const uint64_t m[6]) const;
   int check(uint32_t ti, int l);
   void refine_level(int l);
-  void closure_loop(int l);
+  bool size_round(int l, int round);
+  void closure_loop(int l, double f0);
   void check_limit() const {
     if (max_tets_ > 0 && int64_t(T_.size()) > max_tets_)
       throw LimitError("the template mesh has " + std::to_string(T_.size()) + " tets, more than max_tets = " +
@@ -156,6 +157,7 @@ class Refiner {
   std::size_t n_evaluated_ = 0;
   std::vector<Tet> T_;           // red tets (node indices), long edges (0,1) and (2,3)
   std::vector<int8_t> L_;        // their levels
+  std::vector<uint8_t> sized_;   // 1 once TooBig has judged the tet (at its level)
   std::vector<float> dist_;
   double t_indicator_ = 0, t_sizing_ = 0, t_rules_ = 0;
   double n_toobig_ = 0, n_rule_red_ = 0, n_extended_ = 0, n_sweeps_ = 0, n_sigma_ = 0;
@@ -189,12 +191,14 @@ void Refiner::red(uint32_t ti, const uint64_t mk[6]) {
   // child is a BCC tet again with its long edges first: (v, m_long, m, m) and (m01, m23, m, m).
   T_[ti] = {t[0], m[0], m[1], m[2]};
   L_[ti] = lev;
+  sized_[ti] = 0;
   const Tet kids[7] = {{t[1], m[0], m[3], m[4]}, {t[2], m[5], m[1], m[3]}, {t[3], m[5], m[2], m[4]},
                        {m[0], m[5], m[1], m[3]}, {m[0], m[5], m[3], m[4]}, {m[0], m[5], m[4], m[2]},
                        {m[0], m[5], m[2], m[1]}};
   for (const Tet& k : kids) {
     T_.push_back(k);
     L_.push_back(lev);
+    sized_.push_back(0);
   }
 }
 
@@ -243,13 +247,25 @@ int Refiner::check(uint32_t ti, int l) {
 }
 
 void Refiner::refine_level(int l) {
+  // TooBig judges the tets of diameter a/2^(l-1); the 2:1 rule and closability may red-refine
+  // coarser tets into new ones of that diameter, which are judged in a further round.
+  for (int round = 0; size_round(l, round); ++round) {
+  }
+}
+
+bool Refiner::size_round(int l, int round) {
   const int jf = l - 1;
   const double D = diameter(jf);
   evaluate_new_nodes();
   const auto t0 = Clock::now();
   std::vector<uint32_t> F;
+  std::size_t n_new = 0;
   for (uint32_t ti = 0; ti < T_.size(); ++ti)
-    if (L_[ti] == jf) F.push_back(ti);
+    if (L_[ti] == jf) {
+      F.push_back(ti);
+      n_new += !sized_[ti];
+    }
+  if (n_new == 0) return false;
   const double reach = sz_.reach(D);
   const bool big = D > sz_.h_max * (1 + Sizing::kTol);
   const bool rough = sz_.roughness > 0 && D > sz_.h_min * (1 + Sizing::kTol);
@@ -282,7 +298,7 @@ void Refiner::refine_level(int l) {
         if (!overlap || (!inside_box && !frame_.tet_meets_box(p))) continue;
         uint8_t f = 1;
         if ((neg && pos) || zero) f |= 2;
-        else if (obj_.classify_box(lo, hi) == BoxClass::Mixed) f |= 4;
+        else if (!sized_[F[k]] && obj_.classify_box(lo, hi) == BoxClass::Mixed) f |= 4;
         flag[k] = f;
       }
     });
@@ -325,7 +341,7 @@ void Refiner::refine_level(int l) {
       // Surface tets not refined for size: refine where the local roughness is large (§4).
       std::vector<uint32_t> S;
       for (std::size_t k = 0; k < F.size(); ++k)
-        if ((flag[k] & 2) && !(flag[k] & 8)) S.push_back(uint32_t(k));
+        if ((flag[k] & 2) && !(flag[k] & 8) && !sized_[F[k]]) S.push_back(uint32_t(k));
       n_sigma_ += double(S.size());
       const Vec3 g0 = frame_.box().lo + 0.5 * Vec3(sz_.roughness_voxel, sz_.roughness_voxel, sz_.roughness_voxel);
       std::vector<std::vector<double>> scratch(std::size_t(std::max(1, threads_)));
@@ -346,10 +362,12 @@ void Refiner::refine_level(int l) {
     }
   }
   t_sizing_ += seconds_since(t0);
-  report(l, 0.4);
+  report(l, round == 0 ? 0.4 : 0.95);
   const auto t1 = Clock::now();
   uint64_t m[6];
   for (std::size_t k = 0; k < F.size(); ++k) {
+    if (sized_[F[k]]) continue;
+    sized_[F[k]] = 1;
     if (!(flag[k] & 8)) continue;
     const Tet& t = T_[F[k]];
     for (int e = 0; e < 6; ++e) m[e] = morton::mid(nkey_[t[kEdge[e][0]]], nkey_[t[kEdge[e][1]]]);
@@ -357,13 +375,14 @@ void Refiner::refine_level(int l) {
     ++n_toobig_;
   }
   check_limit();
-  report(l, 0.5);
-  closure_loop(l);
+  report(l, round == 0 ? 0.5 : 0.95);
+  closure_loop(l, round == 0 ? 0.5 : 0.95);
   t_rules_ += seconds_since(t1);
   check_limit();
+  return true;
 }
 
-void Refiner::closure_loop(int l) {
+void Refiner::closure_loop(int l, double f0) {
   std::vector<uint32_t> C, next;
   for (uint32_t ti = 0; ti < T_.size(); ++ti)
     if (L_[ti] <= l - 1) C.push_back(ti);
@@ -386,7 +405,7 @@ void Refiner::closure_loop(int l) {
     }
     C.swap(next);
     ++n_sweeps_;
-    report(l, 0.5 + 0.5 * (1.0 - 1.0 / (sweep + 2)));
+    report(l, f0 + (0.95 - f0) * (1.0 - 1.0 / (sweep + 2)));
     if (!changed) break;
   }
 }
@@ -480,6 +499,7 @@ TemplateMesh Refiner::run() {
   for (const KeyTet& k : init) {
     T_.push_back({node(k[0]), node(k[1]), node(k[2]), node(k[3])});
     L_.push_back(0);
+    sized_.push_back(0);
   }
   std::vector<KeyTet>().swap(init);
   const double t_lattice = seconds_since(t_start);
