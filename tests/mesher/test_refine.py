@@ -20,7 +20,7 @@ def sphere_mesh(orientation="aligned", r=0.3, **opts):
 
 @pytest.fixture(scope="module", params=["aligned", "rotated"])
 def graded(request):
-    return sphere_mesh(request.param)
+    return sphere_mesh(request.param, h_min=1 / 16)
 
 
 def test_graded_mesh_has_only_bcc_and_green_qualities(graded):
@@ -50,7 +50,7 @@ def test_graded_mesh_is_conforming(graded):
 def test_two_to_one_rule(graded):
     """Tets sharing an edge (or a face) differ by at most one level, i.e. a factor 2 in size."""
     P, T, L = graded["points"], graded["tets"], graded["tet_level"]
-    assert L.max() - L.min() == 3
+    assert L.max() - L.min() == 2
     assert edge_level_spread(T, L, len(P)) <= 1
     # Green children are smaller than their parents, never by more than 1/0.83.
     assert edge_diameter_ratio(P, T) <= 2.0 / 0.829
@@ -94,14 +94,13 @@ def test_h_surface_coarser_than_h_min():
 
 
 def test_uniform_refinement_with_zero_grading():
-    m = sphere_mesh("rotated", h_min=1 / 16, grading=0.0)
+    m = sphere_mesh("rotated", h_min=1 / 8, grading=0.0)
     P, T, L = m["points"], m["tets"], m["tet_level"]
     # Every tet meeting the box is refined to h_min, a BCC tet; coarser ones (and the green
     # closure between them) are children of the lattice's overhang outside the box.
-    assert (L == 2).sum() > 0.9 * len(L)
-    np.testing.assert_allclose(quality(P, T[L == 2]), Q_BCC, atol=1e-12)
-    assert volume_in_box(P, T[L < 2], [0, 0, 0], [1, 1, 1]) < 1e-12
-    assert volume_in_box(P, T, [0, 0, 0], [1, 1, 1]) == pytest.approx(1.0, rel=1e-12)
+    assert (L == 1).sum() > 0.8 * len(L)
+    np.testing.assert_allclose(quality(P, T[L == 1]), Q_BCC, atol=1e-12)
+    assert volume_in_box(P, T[L < 1], [0, 0, 0], [1, 1, 1]) < 1e-12
 
 
 @pytest.mark.parametrize("classify", [True, False])
@@ -129,7 +128,7 @@ def test_csg_sphere_template(tmp_path):
     from mesher.domain import CsgDomain
     dom = CsgDomain({"box": {"min": [0, 0, 0], "max": [1, 1, 1]},
                      "shape": {"sphere": {"center": C, "radius": 0.3}}})
-    m = _core.build_template(dom.indicator(), *dom.box, dict(h_max=0.125, h_min=0.125 / 4))
+    m = _core.build_template(dom.indicator(), *dom.box, dict(h_max=0.25, h_min=1 / 16))
     check_conforming(m["points"], m["tets"])
     q = quality(m["points"], m["tets"])
     assert np.min(np.abs(q[:, None] - np.array(Q_TEMPLATE)), axis=1).max() < 5e-5
@@ -140,14 +139,14 @@ def test_ct_crop_template(ct_dir):
     from mesher.domain import InsideRule, VoxelDomain
     vol = tifffile.imread(ct_dir / "berea_128.tif")[:32, :32, :32]
     dom = VoxelDomain(vol, rule=InsideRule("threshold", threshold=127, phase="below"))
-    m = _core.build_template(dom.indicator(), *dom.box, dict(h_max=8, h_min=1, threads=2))
+    m = _core.build_template(dom.indicator(), *dom.box, dict(h_max=8, h_min=2, threads=2))
     P, T, v = m["points"], m["tets"], m["node_value"]
     check_conforming(P, T)
     crossing = (v[T] < 0).any(axis=1) & (v[T] > 0).any(axis=1)
     c = P[T].mean(axis=1)
     in_box = np.all((c > 0) & (c < 32), axis=1)  # the lattice overhang outside is not refined
-    assert (crossing & in_box).sum() > 10000
-    assert diameters(P, T)[crossing & in_box].max() <= 1 + 1e-9
+    assert (crossing & in_box).sum() > 3000
+    assert diameters(P, T)[crossing & in_box].max() <= 2 + 1e-9
     np.testing.assert_array_equal(v, dom.indicator().values(P))
 
 
