@@ -328,7 +328,13 @@ for _m in (Transform, UnionNode, IntersectionNode, DifferenceNode, ComplementNod
 class CsgSpec(_Model):
     """A CSG spec: the domain box and the shape in it."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True, title="bccmesh CSG spec")
+    model_config = ConfigDict(
+        extra="forbid", frozen=True, title="bccmesh CSG spec",
+        json_schema_extra={"examples": [{
+            "box": {"min": [0, 0, 0], "max": [1, 1, 1]},
+            "shape": {"difference": [
+                {"box": {"min": [0.1, 0.1, 0.1], "max": [0.9, 0.9, 0.9]}},
+                {"sphere": {"center": [0.5, 0.5, 0.5], "radius": 0.3}}]}}]})
 
     box: Box
     shape: Node

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from mesher.csg import NODE_KINDS, json_schema
+from mesher.csg import NODE_KINDS, json_schema, parse_spec
 
 SCHEMA = Path(__file__).resolve().parents[2] / "openapi" / "csg.schema.json"
 
@@ -32,6 +32,9 @@ def test_schema_accepts_the_design_example_and_refuses_an_unknown_node():
           "shape": {"difference": [{"box": {"min": [0.1, 0.1, 0.1], "max": [0.9, 0.9, 0.9]}},
                                    {"sphere": {"center": [0.5, 0.5, 0.5], "radius": 0.3}}]}}
     jsonschema.validate(ok, schema)
+    for example in schema["examples"]:
+        jsonschema.validate(example, schema)
+        parse_spec(example)
     with pytest.raises(jsonschema.ValidationError):
         jsonschema.validate({"box": ok["box"], "shape": {"blob": {}}}, schema)
     with pytest.raises(jsonschema.ValidationError):
