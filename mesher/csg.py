@@ -446,7 +446,57 @@ def json_schema() -> dict:
 
 # Opcodes: keep equal to enum CsgOp in mesher/src/core/csg.hpp.
 OP = dict(sphere=1, box=2, cylinder=3, cone=4, torus=5, ellipsoid=6, halfspace=7, spheres=8,
-          empty=9, min=20, max=21, maxneg=22, neg=23, xform_push=30, xform_pop=31)
+          empty=9, min=20, max=21, maxneg=22, neg=23, xform_push=30, xform_pop=31,
+          union_group=40)
+#: Unions of at least this many children are evaluated through a bounding volume hierarchy.
+GROUP_MIN_CHILDREN = 8
+#: Unbounded coordinates of a bounding box, as the core reads them.
+UNBOUNDED = 1e300
+
+_INF_BOX = (np.full(3, -np.inf), np.full(3, np.inf))
+
+
+def bounds(n: _Model) -> tuple[np.ndarray, np.ndarray]:
+    """A bounding box (lo, hi) of a node's solid, +-inf where it is unbounded."""
+    if isinstance(n, SphereNode):
+        c = np.asarray(n.sphere.center, dtype=float)
+        return c - n.sphere.radius, c + n.sphere.radius
+    if isinstance(n, BoxNode):
+        return np.asarray(n.box.min, dtype=float), np.asarray(n.box.max, dtype=float)
+    if isinstance(n, (CylinderNode, ConeNode)):
+        g = n.cylinder if isinstance(n, CylinderNode) else n.cone
+        r = g.radius if isinstance(n, CylinderNode) else max(g.r0, g.r1)
+        p = np.array([g.p0, g.p1], dtype=float)
+        return p.min(axis=0) - r, p.max(axis=0) + r
+    if isinstance(n, TorusNode):
+        c = np.asarray(n.torus.center, dtype=float)
+        e = n.torus.major + n.torus.minor
+        return c - e, c + e
+    if isinstance(n, EllipsoidNode):
+        c, r = np.asarray(n.ellipsoid.center, dtype=float), np.asarray(n.ellipsoid.radii, dtype=float)
+        return c - r, c + r
+    if isinstance(n, SpheresNode):
+        c, r = n.spheres.centers, n.spheres.radii_full()[:, None]
+        return (c - r).min(axis=0), (c + r).max(axis=0)
+    if isinstance(n, UnionNode):
+        bs = [bounds(c) for c in n.union]
+        return np.min([b[0] for b in bs], axis=0), np.max([b[1] for b in bs], axis=0)
+    if isinstance(n, IntersectionNode):
+        bs = [bounds(c) for c in n.intersection]
+        return np.max([b[0] for b in bs], axis=0), np.min([b[1] for b in bs], axis=0)
+    if isinstance(n, DifferenceNode):
+        return bounds(n.difference[0])
+    if isinstance(n, TransformNode):
+        lo, hi = bounds(n.transform.shape)
+        if not (np.isfinite(lo).all() and np.isfinite(hi).all()):
+            return _INF_BOX
+        t = n.transform
+        s = np.broadcast_to(np.asarray(t.scale, dtype=float), (3,))
+        R = _rotation(t.rotate.axis, t.rotate.angle_deg) if t.rotate else np.eye(3)
+        corners = np.array([[(lo, hi)[i >> a & 1][a] for a in range(3)] for i in range(8)])
+        x = (corners * s) @ R.T + np.asarray(t.translate, dtype=float)
+        return x.min(axis=0), x.max(axis=0)
+    return _INF_BOX  # halfspace, complement
 
 
 @dataclass
@@ -491,6 +541,23 @@ class _Compiler:
             self.node(c)
             self.emit(op)
 
+    def group(self, children: list) -> None:
+        """A union behind a BVH: the record n, end, per child (begin, end, lo, hi), then the
+        children's code one after another."""
+        off = len(self.params)
+        self.params.extend([0.0] * (2 + 8 * len(children)))
+        self.ops.append((OP["union_group"], off))
+        self.params[off] = float(len(children))
+        for i, c in enumerate(children):
+            begin = len(self.ops)
+            self.node(c)
+            lo, hi = bounds(c)
+            lo = np.where(np.isfinite(lo), lo, -UNBOUNDED)
+            hi = np.where(np.isfinite(hi), hi, UNBOUNDED)
+            rec = off + 2 + 8 * i
+            self.params[rec:rec + 8] = [float(begin), float(len(self.ops)), *lo, *hi]
+        self.params[off + 1] = float(len(self.ops))
+
     def node(self, n: _Model) -> None:
         if isinstance(n, SphereNode):
             s = n.sphere
@@ -519,7 +586,10 @@ class _Compiler:
             self.centers.append(np.ascontiguousarray(n.spheres.centers, dtype=np.float64))
             self.radii.append(n.spheres.radii_full())
         elif isinstance(n, UnionNode):
-            self.fold(n.union, "min")
+            if len(n.union) >= GROUP_MIN_CHILDREN:
+                self.group(n.union)
+            else:
+                self.fold(n.union, "min")
         elif isinstance(n, IntersectionNode):
             self.fold(n.intersection, "max")
         elif isinstance(n, DifferenceNode):

@@ -371,6 +371,8 @@ def test_other_bad_specs():
 def test_the_core_checks_the_program_itself():
     ok = np.array([[1, 0]], np.int64), np.array([0.0, 0, 0, 1])
     assert _core.CsgIndicator(*ok).values(np.zeros((1, 3)))[0] == -1.0
+    group = np.array([[40, 0], [1, 10]], np.int64), np.array([1.0, 2, 1, 2, -1, -1, -1, 1, 1, 1, 0, 0, 0, 1])
+    assert _core.CsgIndicator(*group).values(np.array([[0.0, 0, 0], [2, 0, 0]])).tolist() == [-1.0, 1.0]
     bad = [
         ([[99, 0]], [0.0]),                        # unknown opcode
         ([[1, 0], [1, 0]], [0.0, 0, 0, 1]),        # two values left
@@ -379,7 +381,63 @@ def test_the_core_checks_the_program_itself():
         ([[1, 0]], [0.0, 0, 0, -1]),               # negative radius
         ([[30, 0], [1, 12]], [1.0, 0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 1]),  # push without pop
         ([[8, 0]], [0.0]),                         # no such pack
+        ([[40, 0], [1, 10]], [1.0, 2, 0, 2, 0, 0, 0, 1, 1, 1, 0, 0, 0, 1]),  # group: child range wrong
+        ([[40, 0], [1, 10]], [2.0, 2, 1, 2, 0, 0, 0, 1, 1, 1, 0, 0, 0, 1]),  # group: missing child
     ]
     for ops, params in bad:
         with pytest.raises(_core.CoreInputError):
             _core.CsgIndicator(np.array(ops, np.int64), np.array(params, np.float64))
+
+
+def _mixed_children(rng, n):
+    kids = []
+    for i in range(n):
+        p0 = rng.uniform(-1.5, 1.5, 3)
+        d = rng.normal(size=3)
+        d /= np.linalg.norm(d)
+        kind = i % 5
+        if kind == 0:
+            kids.append({"cylinder": {"p0": p0.tolist(), "p1": (p0 + 0.4 * d).tolist(), "radius": 0.05}})
+        elif kind == 1:
+            kids.append({"sphere": {"center": p0.tolist(), "radius": 0.1}})
+        elif kind == 2:
+            kids.append({"transform": {"rotate": {"axis": d.tolist(), "angle_deg": 33}, "translate": p0.tolist(),
+                                       "scale": [1, 2, 0.5],
+                                       "shape": {"box": {"min": [-0.1, -0.05, -0.1], "max": [0.1, 0.05, 0.1]}}}})
+        elif kind == 3:
+            kids.append({"torus": {"center": p0.tolist(), "axis": d.tolist(), "major": 0.15, "minor": 0.04}})
+        else:
+            kids.append({"difference": [{"ellipsoid": {"center": p0.tolist(), "radii": [0.15, 0.1, 0.05]}},
+                                        {"sphere": {"center": p0.tolist(), "radius": 0.04}}]})
+    return kids
+
+
+def test_large_unions_behind_a_bvh_keep_sign_and_bound(monkeypatch):
+    import mesher.csg as csg
+    rng = np.random.default_rng(12)
+    kids = _mixed_children(rng, 400) + [{"complement": {"halfspace": {"point": [0, 0, -1.8], "normal": [0, 0, -1]}}}]
+    spec = {"union": kids}
+    grouped = dom(spec).indicator()
+    assert csg.OP["union_group"] in compile_spec({"box": BOX, "shape": spec}).ops[:, 0]
+    monkeypatch.setattr(csg, "GROUP_MIN_CHILDREN", 10 ** 9)
+    folded = dom(spec).indicator()  # the plain min over all children
+    p = random_points(40000)
+    vg, vf = grouped.values(p), folded.values(p)
+    np.testing.assert_array_equal(vg < 0, vf < 0)
+    assert 0.01 < np.mean(vg < 0) < 0.5
+    out = vf > 0
+    assert np.all(vg[out] >= vf[out] - 1e-12)  # skipped children were farther than the result
+    # and the result is still a distance bound: no sign change within |value| of a point
+    u = RNG.normal(size=p.shape)
+    q = p + u / np.linalg.norm(u, axis=1)[:, None] * (0.999 * np.abs(vg))[:, None]
+    np.testing.assert_array_equal(folded.values(np.ascontiguousarray(q)) < 0, vg < 0)
+
+
+def test_grouped_union_volume_within_1_percent():
+    # 12 disjoint spheres in a grouped union: the exact volume is their sum
+    c = disjoint_pack(27, 0.12, lo=-1.0, hi=1.0)[:12]
+    shape = {"union": [{"sphere": {"center": ci.tolist(), "radius": 0.12 + 0.01 * (i % 3)}} for i, ci in enumerate(c)]}
+    assert compile_spec({"box": BOX, "shape": shape}).ops[0, 0] == 40
+    exact = sum(4 / 3 * math.pi * (0.12 + 0.01 * (i % 3)) ** 3 for i in range(12))
+    d = dom(shape, lo=(-1, -1, -1), hi=(1, 1, 1))
+    assert sampled_volume(d, 120) == pytest.approx(exact, rel=0.01)

@@ -364,21 +364,60 @@ double SpherePack::ring_search(const Vec3& p, const int* c) const {
 // ---------------------------------------------------------------------------------------------
 // The program
 
-CsgIndicator::CsgIndicator(std::vector<int64_t> ops, std::vector<double> params, std::vector<SpherePack> packs,
-                           int threads)
-    : ops_(std::move(ops)), params_(std::move(params)), packs_(std::move(packs)), threads_(threads) {
-  if (ops_.size() % 2 != 0 || ops_.empty()) throw InputError("csg: the program is empty or malformed");
-  for (double v : params_)
-    if (!std::isfinite(v)) throw InputError("csg: parameters must be finite");
-  // Check the whole program once, so that value() needs no checks: parameter ranges, stack
-  // balance and depth.
+void CsgGroup::build() {
+  nodes.clear();
+  if (items.empty()) return;
+  nodes.reserve(items.size() / 2 + 2);
+  // median split on the longest axis of the box centres, leaves of up to 4 children
+  std::function<uint32_t(uint32_t, uint32_t)> make = [&](uint32_t first, uint32_t count) -> uint32_t {
+    Node nd;
+    for (int a = 0; a < 3; ++a) { nd.lo[a] = kInf; nd.hi[a] = -kInf; }
+    double clo[3] = {kInf, kInf, kInf}, chi[3] = {-kInf, -kInf, -kInf};
+    for (uint32_t i = first; i < first + count; ++i) {
+      const double* b = &box[6 * items[i]];
+      for (int a = 0; a < 3; ++a) {
+        nd.lo[a] = std::min(nd.lo[a], b[a]);
+        nd.hi[a] = std::max(nd.hi[a], b[3 + a]);
+        double c = 0.5 * (b[a] + b[3 + a]);
+        clo[a] = std::min(clo[a], c);
+        chi[a] = std::max(chi[a], c);
+      }
+    }
+    uint32_t id = static_cast<uint32_t>(nodes.size());
+    nodes.push_back(nd);
+    if (count <= 4) {
+      nodes[id].first = first;
+      nodes[id].count = count;
+      return id;
+    }
+    int axis = 0;
+    for (int a = 1; a < 3; ++a)
+      if (chi[a] - clo[a] > chi[axis] - clo[axis]) axis = a;
+    uint32_t half = count / 2;
+    std::nth_element(items.begin() + first, items.begin() + first + half, items.begin() + first + count,
+                     [&](uint32_t x, uint32_t y) {
+                       return box[6 * x + axis] + box[6 * x + 3 + axis] < box[6 * y + axis] + box[6 * y + 3 + axis];
+                     });
+    uint32_t l = make(first, half);
+    uint32_t r = make(first + half, count - half);
+    nodes[id].left = l;
+    nodes[id].right = r;
+    return id;
+  };
+  make(0, static_cast<uint32_t>(items.size()));
+}
+
+// Checks instructions [begin, end) as one self-contained program leaving one value; returns the
+// deepest stack. Groups are checked child by child (recursion bounded by the tree depth).
+int CsgIndicator::check(std::size_t begin, std::size_t end, int level) {
+  if (level > 128) throw InputError("csg: the tree is too deep");
   auto need = [&](int64_t off, int64_t count) {
-    if (off < 0 || off + count > static_cast<int64_t>(params_.size()))
+    if (off < 0 || count < 0 || off + count > static_cast<int64_t>(params_.size()))
       throw InputError("csg: parameter offset out of range");
   };
   int depth = 0, xdepth = 0, max_depth = 0;
-  for (std::size_t i = 0; i < ops_.size(); i += 2) {
-    int64_t op = ops_[i], arg = ops_[i + 1];
+  for (std::size_t k = begin; k < end; ++k) {
+    int64_t op = ops_[2 * k], arg = ops_[2 * k + 1];
     switch (op) {
       case CSG_SPHERE: need(arg, 4); ++depth; break;
       case CSG_BOX: need(arg, 6); ++depth; break;
@@ -405,12 +444,55 @@ CsgIndicator::CsgIndicator(std::vector<int64_t> ops, std::vector<double> params,
         if (xdepth < 1 || depth < 1) throw InputError("csg: unbalanced transform");
         --xdepth;
         break;
+      case CSG_UNION_GROUP: {
+        need(arg, 2);
+        const double* q = params_.data() + arg;
+        const double n = q[0], gend = q[1];
+        if (!(n >= 1 && n < 1e9 && gend > double(k) && gend <= double(end)))
+          throw InputError("csg: malformed union group");
+        const std::size_t nc = static_cast<std::size_t>(n);
+        need(arg, 2 + 8 * static_cast<int64_t>(nc));
+        CsgGroup g;
+        g.end = static_cast<std::size_t>(gend);
+        std::size_t at = k + 1;
+        for (std::size_t c = 0; c < nc; ++c) {
+          const double* r = q + 2 + 8 * c;
+          if (r[0] != double(at) || !(r[1] > r[0]) || r[1] > gend) throw InputError("csg: malformed union group");
+          g.begin_of.push_back(static_cast<uint32_t>(r[0]));
+          g.end_of.push_back(static_cast<uint32_t>(r[1]));
+          g.box.insert(g.box.end(), r + 2, r + 8);
+          bool bounded = true;
+          for (int a = 0; a < 3; ++a) bounded = bounded && std::abs(r[2 + a]) < 1e299 && std::abs(r[5 + a]) < 1e299;
+          (bounded ? g.items : g.unbounded).push_back(static_cast<uint32_t>(c));
+          max_depth = std::max(max_depth, depth + check(g.begin_of.back(), g.end_of.back(), level + 1));
+          at = g.end_of.back();
+        }
+        if (at != g.end) throw InputError("csg: malformed union group");
+        g.build();
+        ops_[2 * k + 1] = static_cast<int64_t>(groups_.size());  // from now on: the group's index
+        groups_.push_back(std::move(g));
+        ++depth;
+        k = groups_.back().end - 1;
+        break;
+      }
       default: throw InputError("csg: unknown opcode " + std::to_string(op));
     }
     max_depth = std::max(max_depth, std::max(depth, xdepth));
     if (max_depth >= kMaxStack) throw InputError("csg: the tree is too deep");
   }
   if (depth != 1 || xdepth != 0) throw InputError("csg: the program does not leave exactly one value");
+  return max_depth;
+}
+
+CsgIndicator::CsgIndicator(std::vector<int64_t> ops, std::vector<double> params, std::vector<SpherePack> packs,
+                           int threads)
+    : ops_(std::move(ops)), params_(std::move(params)), packs_(std::move(packs)), threads_(threads) {
+  if (ops_.size() % 2 != 0 || ops_.empty()) throw InputError("csg: the program is empty or malformed");
+  for (double v : params_)
+    if (!std::isfinite(v)) throw InputError("csg: parameters must be finite");
+  // Check the whole program once, so that value() needs no checks: parameter ranges, stack
+  // balance and depth, the groups' layout.
+  check(0, ops_.size() / 2, 0);
   // Primitive parameters that would make a value undefined.
   for (std::size_t i = 0; i < ops_.size(); i += 2) {
     const int64_t off = ops_[i + 1];
@@ -444,16 +526,17 @@ CsgIndicator::CsgIndicator(std::vector<int64_t> ops, std::vector<double> params,
   }
 }
 
-double CsgIndicator::value(const Vec3& p0) const {
+double CsgIndicator::value(const Vec3& p) const { return run(0, ops_.size() / 2, p); }
+
+double CsgIndicator::run(std::size_t begin, std::size_t end, const Vec3& p0) const {
   double st[kMaxStack];
   Vec3 pts[kMaxStack];
   int sp = 0, xp = 0;
   Vec3 p = p0;
   const double* P = params_.data();
-  const std::size_t n = ops_.size();
-  for (std::size_t i = 0; i < n; i += 2) {
-    const int64_t arg = ops_[i + 1];
-    switch (ops_[i]) {
+  for (std::size_t k = begin; k < end; ++k) {
+    const int64_t arg = ops_[2 * k + 1];
+    switch (ops_[2 * k]) {
       case CSG_SPHERE: st[sp++] = sd_sphere(p, P + arg); break;
       case CSG_BOX: st[sp++] = sd_box(p, P + arg); break;
       case CSG_CYLINDER: st[sp++] = sd_cylinder(p, P + arg); break;
@@ -479,10 +562,63 @@ double CsgIndicator::value(const Vec3& p0) const {
         st[sp - 1] *= P[arg];
         p = pts[--xp];
         break;
+      case CSG_UNION_GROUP: {
+        const CsgGroup& g = groups_[static_cast<std::size_t>(arg)];
+        st[sp++] = run_group(g, p);
+        k = g.end - 1;
+        break;
+      }
       default: break;  // unreachable: checked in the constructor
     }
   }
   return st[0];
+}
+
+namespace {
+double box_distance(const double* lo, const double* hi, const Vec3& p) {
+  double d2 = 0;
+  for (int a = 0; a < 3; ++a) {
+    double e = std::max(lo[a] - p[a], p[a] - hi[a]);
+    if (e > 0) d2 += e * e;
+  }
+  return std::sqrt(d2);
+}
+}  // namespace
+
+double CsgIndicator::run_group(const CsgGroup& g, const Vec3& p) const {
+  double best = kInf;
+  for (uint32_t c : g.unbounded) best = std::min(best, run(g.begin_of[c], g.end_of[c], p));
+  if (g.nodes.empty()) return best;
+  // nearest first; a node no nearer than the best value cannot lower it below a distance bound
+  struct Entry { uint32_t node; double d; };
+  Entry stack[128];
+  int top = 0;
+  stack[top++] = {0, box_distance(g.nodes[0].lo, g.nodes[0].hi, p)};
+  while (top > 0) {
+    Entry e = stack[--top];
+    if (e.d >= best) continue;
+    const CsgGroup::Node& nd = g.nodes[e.node];
+    if (nd.count > 0) {
+      for (uint32_t i = nd.first; i < nd.first + nd.count; ++i) {
+        uint32_t c = g.items[i];
+        const double* b = &g.box[6 * c];
+        if (box_distance(b, b + 3, p) >= best) continue;
+        best = std::min(best, run(g.begin_of[c], g.end_of[c], p));
+      }
+      continue;
+    }
+    double dl = box_distance(g.nodes[nd.left].lo, g.nodes[nd.left].hi, p);
+    double dr = box_distance(g.nodes[nd.right].lo, g.nodes[nd.right].hi, p);
+    // the median split halves every level, so the stack holds at most 33 entries
+    if (dl <= dr) {
+      stack[top++] = {nd.right, dr};
+      stack[top++] = {nd.left, dl};
+    } else {
+      stack[top++] = {nd.left, dl};
+      stack[top++] = {nd.right, dr};
+    }
+  }
+  return best;
 }
 
 void CsgIndicator::values(const double* pts, std::size_t n, double* out) const {

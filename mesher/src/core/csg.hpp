@@ -33,6 +33,10 @@ enum CsgOp : int64_t {
   CSG_NEG = 23,       // negate the top                  complement
   CSG_XFORM_PUSH = 30,  // params: M(9, row-major) t(3): point <- M (point - t); old point saved
   CSG_XFORM_POP = 31,   // params: f: top <- f * top; point restored
+  // A union of many children behind a bounding volume hierarchy: params at arg are
+  // n, end, then per child begin, end (instruction indices), lo(3), hi(3) (bounds of the child's
+  // solid, +-1e300 for unbounded). The children's code follows; evaluation continues at end.
+  CSG_UNION_GROUP = 40,
 };
 
 // A union of many spheres with a uniform grid. Each cell keeps the spheres that can be the
@@ -65,6 +69,24 @@ class SpherePack {
   void build_candidates();
 };
 
+// The children of one CSG_UNION_GROUP and a BVH over their bounds. A child is skipped when the
+// distance to its box is at least the best value so far: the result keeps the sign and stays a
+// lower bound of the distance (a skipped child is farther than the value returned).
+struct CsgGroup {
+  struct Node {
+    double lo[3], hi[3];
+    uint32_t left = 0, right = 0;  // internal: children nodes
+    uint32_t first = 0, count = 0;  // leaf (count > 0): items[first, first + count)
+  };
+  std::size_t end = 0;                       // instruction after the group's code
+  std::vector<uint32_t> begin_of, end_of;    // per child: its code
+  std::vector<double> box;                   // per child: lo(3) hi(3)
+  std::vector<uint32_t> unbounded;           // children always evaluated
+  std::vector<uint32_t> items;               // bounded children in BVH order
+  std::vector<Node> nodes;                   // nodes[0] is the root (when items is not empty)
+  void build();
+};
+
 class CsgIndicator : public Indicator {
  public:
   // ops: n_ops by 2 (opcode, arg); params: flat parameters; packs: sphere packs.
@@ -80,7 +102,11 @@ class CsgIndicator : public Indicator {
   std::vector<int64_t> ops_;
   std::vector<double> params_;
   std::vector<SpherePack> packs_;
+  std::vector<CsgGroup> groups_;
   int threads_ = 0;
+  int check(std::size_t begin, std::size_t end, int level);
+  double run(std::size_t begin, std::size_t end, const Vec3& p) const;
+  double run_group(const CsgGroup& g, const Vec3& p) const;
 };
 
 // Runs f(begin, end) over [0, n) on up to `threads` std::threads (0: all cores), in chunks.
