@@ -36,7 +36,8 @@ def smooth_noise(shape, seed, lo=0, hi=255, dtype=np.uint8, sigma=2.0):
 
 # --- conventions --------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("dtype", ["uint8", "uint16", "int16", "float32", "float64", "bool"])
+@pytest.mark.parametrize("dtype", ["uint8", "uint16", "int16", "float32", "float64", "bool",
+                                   "int8", "int32", "uint32", "int64", "uint64"])
 def test_voxel_value_sits_at_its_centre_and_extents_are_shape_times_spacing(dtype):
     rng = np.random.default_rng(1)
     a = rng.integers(0, 2 if dtype == "bool" else 100, size=(5, 6, 7)).astype(dtype)
@@ -75,6 +76,17 @@ def test_trilinear_between_two_voxels_and_single_voxel_axes():
     p = rows(np.stack([x, np.full_like(x, 0.3), np.full_like(x, 0.9)], 1))
     np.testing.assert_allclose(ind.samples(p), np.clip(x - 0.5, 0, 1), atol=1e-7)
     np.testing.assert_allclose(ind.values(p), 0.5 - np.clip(x - 0.5, 0, 1), atol=1e-7)
+
+
+def test_half_floats_and_foreign_byte_order_are_converted_once():
+    a = np.arange(60, dtype=">u2").reshape(3, 4, 5)
+    d = VoxelDomain(a, rule=InsideRule("threshold", threshold=29.5, phase="above"))
+    assert d.array.dtype == np.uint16 and d.voxel_fraction() == 0.5
+    np.testing.assert_array_equal(d.indicator().samples(rows(centres(a.shape, (1, 1, 1), (0, 0, 0)))),
+                                  np.arange(60))
+    h = np.linspace(-1, 1, 60, dtype=np.float16).reshape(3, 4, 5)
+    dh = VoxelDomain(h, rule=InsideRule("level_set"))
+    assert dh.array.dtype == np.float32 and dh.voxel_fraction() == 0.5
 
 
 def test_array_is_shared_not_copied():
