@@ -262,3 +262,35 @@ def test_other_bad_volumes():
     with pytest.raises(InputError) as e:
         VoxelDomain(np.zeros((4, 4, 4), np.uint8), rule=InsideRule("threshold", threshold=3))
     assert e.value.field == "phase"
+
+
+# --- a real scan ------------------------------------------------------------------------------
+
+def test_real_berea_scan_pore_fraction_and_conservative_boxes(ct_dir):
+    tifffile = pytest.importorskip("tifffile")
+    a = tifffile.imread(ct_dir / "berea_128.tif")
+    assert a.shape == (128, 128, 128) and a.dtype == np.uint8
+    d = VoxelDomain(a, (1.0, 1.0, 1.0), (0, 0, 0), InsideRule("threshold", threshold=127, phase="below"))
+    assert np.shares_memory(d.array, a)
+    assert d.voxel_fraction() == pytest.approx(0.201, abs=0.001)  # the README's pore fraction
+    ind = d.indicator()
+    # the indicator at the voxel centres is the rule
+    c = rows(centres(a.shape, (1, 1, 1), (0, 0, 0)))
+    assert np.array_equal(ind.values(c) < 0, (a <= 127).ravel())
+    # dense sampling of the trilinear indicator stays near the voxel fraction
+    p = np.ascontiguousarray(np.random.default_rng(10).uniform(0, 128, size=(1_000_000, 3)))
+    assert np.mean(ind.values(p) < 0) == pytest.approx(0.201, abs=0.01)
+    # boxes of tet sizes: Inside/Outside only when every sample agrees
+    rng = np.random.default_rng(11)
+    u = np.linspace(0, 1, 5)
+    grid = np.stack(np.meshgrid(u, u, u, indexing="ij"), -1).reshape(-1, 3)
+    seen = {1: 0, 2: 0, 3: 0}
+    for _ in range(800):
+        size = rng.uniform(0.5, 8, 3)
+        lo = rng.uniform(0, 128 - size)
+        cls = ind.classify_box(tuple(lo), tuple(lo + size))
+        seen[cls] += 1
+        if cls != _core.BOX_MIXED:
+            v = ind.values(rows(lo + np.concatenate([grid, rng.random((100, 3))]) * size))
+            assert np.all(v < 0) if cls == _core.BOX_INSIDE else np.all(v > 0)
+    assert seen[1] > 5 and seen[2] > 100 and seen[3] > 100, seen  # pores are thin: few inside
