@@ -38,6 +38,8 @@ class KeyIndexMap {
     }
   }
   bool contains(uint64_t key) const { return find(key) != kNone; }
+  // Hint that key will be looked up soon (hides the cache miss of the probe).
+  void prefetch(uint64_t key) const { __builtin_prefetch(&slots_[hash(key) & mask_]); }
 
   // Inserts key with index `index_if_new` unless present; returns (stored index, inserted).
   std::pair<uint32_t, bool> insert(uint64_t key, uint32_t index_if_new) {
@@ -66,10 +68,19 @@ class KeyIndexMap {
     uint64_t key = kEmpty;
     uint32_t index = kNone;
   };
-  // Fibonacci hashing after a xor-shift: Morton keys of neighbouring nodes differ in low bits.
+  // Locality-preserving hash of Morton keys: the block of 4x4x4 lattice units (key >> 6) is
+  // hashed (Fibonacci), the position inside it kept, so the nodes of a tet and of its neighbours
+  // share a few cache lines. Lattice nodes have all-even or all-odd coordinates at the finest
+  // unit (low Morton bits 000 or 111), which compresses the 64 positions of a block to 16 slots.
   static std::size_t hash(uint64_t k) {
+#ifdef BCC_HASH_RANDOM
     k ^= k >> 29;
     return static_cast<std::size_t>((k * 0x9E3779B97F4A7C15ull) >> 20);
+#else
+    const uint64_t block = k >> 6;
+    const uint64_t in = ((k >> 2) & 0xE) | (k & 1);
+    return static_cast<std::size_t>((((block * 0x9E3779B97F4A7C15ull) >> 24) << 4) | in);
+#endif
   }
   void rehash(std::size_t cap) {
     std::vector<Slot> old;

@@ -84,6 +84,9 @@ class LatticeFrame {
     auto c = morton::decode(key);
     return {c[0] - off_, c[1] - off_, c[2] - off_};
   }
+  // Upper bound of the raw (offset, non-negative) key coordinates along axis: every node has
+  // morton::decode(key)[axis] < raw_extent(axis).
+  int64_t raw_extent(int axis) const { return (hi_c_[axis] + 4) * scale() + off_ + 1; }
   // Physical position of a node; coordinates on a box face that is a lattice plane are exact.
   Vec3 point(uint64_t key) const;
   Vec3 point_of(const std::array<int64_t, 3>& c) const;

@@ -99,6 +99,46 @@ void parallel_for(std::size_t n, int threads, std::size_t grain, F&& f) {
   if (err) std::rethrow_exception(err);
 }
 
+// Change stamps on a coarse grid, one grid per tet level: the 2:1 / closability check of a tet
+// depends only on which of its half and quarter points are in V, all inside its bounding box,
+// so a tet needs a new check only when a node was added to a cell its box touches after the
+// tet's last check. Cells are at least as large as the tets of that level (<= 2 per axis).
+class StampGrid {
+ public:
+  void init(const int64_t extent[3], int shift_min) {
+    shift_ = shift_min;
+    for (;;) {
+      std::size_t cells = 1;
+      for (int d = 0; d < 3; ++d) {
+        dim_[d] = std::size_t((extent[d] >> shift_) + 1);
+        cells *= dim_[d];
+      }
+      if (cells <= (std::size_t(1) << 24) || shift_ >= 20) {
+        stamp_.assign(cells, 0);
+        return;
+      }
+      ++shift_;
+    }
+  }
+  void touch(const std::array<int64_t, 3>& raw, uint32_t stamp) {
+    stamp_[index(raw[0] >> shift_, raw[1] >> shift_, raw[2] >> shift_)] = stamp;
+  }
+  // Latest stamp over the cells meeting the box [lo, hi] (raw coordinates).
+  uint32_t latest(const int64_t lo[3], const int64_t hi[3]) const {
+    uint32_t m = 0;
+    for (int64_t z = lo[2] >> shift_; z <= (hi[2] >> shift_); ++z)
+      for (int64_t y = lo[1] >> shift_; y <= (hi[1] >> shift_); ++y)
+        for (int64_t x = lo[0] >> shift_; x <= (hi[0] >> shift_); ++x) m = std::max(m, stamp_[index(x, y, z)]);
+    return m;
+  }
+
+ private:
+  std::size_t index(int64_t x, int64_t y, int64_t z) const { return (std::size_t(z) * dim_[1] + y) * dim_[0] + x; }
+  int shift_ = 0;
+  std::size_t dim_[3] = {1, 1, 1};
+  std::vector<uint32_t> stamp_;
+};
+
 double seconds_since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
 
 class Refiner {
@@ -120,6 +160,8 @@ class Refiner {
       if (nkey_.size() >= std::size_t(std::numeric_limits<int32_t>::max()))
         throw LimitError("the template mesh exceeds 2^31 nodes");
       nkey_.push_back(key);
+      const auto raw = morton::decode(key);
+      for (auto& g : grids_) g.touch(raw, stamp_ + 1);
     }
     return r.first;
   }
@@ -158,6 +200,11 @@ class Refiner {
   std::vector<Tet> T_;           // red tets (node indices), long edges (0,1) and (2,3)
   std::vector<int8_t> L_;        // their levels
   std::vector<uint8_t> sized_;   // 1 once TooBig has judged the tet (at its level)
+  std::vector<uint8_t> hmask_;   // half points in V at the tet's last 2:1 / closability check
+  std::vector<uint32_t> checked_;  // stamp of that check (kNever: not yet)
+  std::vector<StampGrid> grids_;   // per tet level below n
+  uint32_t stamp_ = 1;             // nodes added now get stamp_ + 1; checks now get stamp_
+  static constexpr uint32_t kNever = 0;
   std::vector<float> dist_;
   double t_indicator_ = 0, t_sizing_ = 0, t_rules_ = 0;
   double n_toobig_ = 0, n_rule_red_ = 0, n_extended_ = 0, n_sweeps_ = 0, n_sigma_ = 0;
@@ -192,13 +239,19 @@ void Refiner::red(uint32_t ti, const uint64_t mk[6]) {
   T_[ti] = {t[0], m[0], m[1], m[2]};
   L_[ti] = lev;
   sized_[ti] = 0;
-  const Tet kids[7] = {{t[1], m[0], m[3], m[4]}, {t[2], m[5], m[1], m[3]}, {t[3], m[5], m[2], m[4]},
-                       {m[0], m[5], m[1], m[3]}, {m[0], m[5], m[3], m[4]}, {m[0], m[5], m[4], m[2]},
-                       {m[0], m[5], m[2], m[1]}};
+  hmask_[ti] = 0;
+  checked_[ti] = kNever;
+  // Vertex orders chosen so that the children of a positive tet are positive (the children's
+  // signed volumes are fixed multiples of the parent's: affine invariance).
+  const Tet kids[7] = {{t[1], m[0], m[4], m[3]}, {t[2], m[5], m[1], m[3]}, {t[3], m[5], m[4], m[2]},
+                       {m[0], m[5], m[3], m[1]}, {m[0], m[5], m[4], m[3]}, {m[0], m[5], m[2], m[4]},
+                       {m[0], m[5], m[1], m[2]}};
   for (const Tet& k : kids) {
     T_.push_back(k);
     L_.push_back(lev);
     sized_.push_back(0);
+    hmask_.push_back(0);
+    checked_.push_back(kNever);
   }
 }
 
@@ -229,6 +282,8 @@ bool Refiner::has_quarter_point(const Tet& t, const uint64_t m[6]) const {
 int Refiner::check(uint32_t ti, int l) {
   uint64_t m[6];
   const uint8_t h = half_mask(T_[ti], m);
+  checked_[ti] = stamp_;
+  hmask_[ti] = h;
   // No midpoint in V means nothing finer touches the tet, so no quarter point either.
   if (h == 0) return 0;
   uint8_t act = kClose.action[h];
@@ -238,6 +293,7 @@ int Refiner::check(uint32_t ti, int l) {
   if (act == kExtend) {
     for (int e = 0; e < 6; ++e)
       if (kClose.add[h] & (1u << e)) node(m[e]);
+    hmask_[ti] = uint8_t(h | kClose.add[h]);
     ++n_extended_;
     return 1;
   }
@@ -364,14 +420,34 @@ bool Refiner::size_round(int l, int round) {
   t_sizing_ += seconds_since(t0);
   report(l, round == 0 ? 0.4 : 0.95);
   const auto t1 = Clock::now();
+  ++stamp_;
   uint64_t m[6];
+  std::vector<uint32_t> R;  // the tets to red-refine, in order
   for (std::size_t k = 0; k < F.size(); ++k) {
     if (sized_[F[k]]) continue;
     sized_[F[k]] = 1;
-    if (!(flag[k] & 8)) continue;
-    const Tet& t = T_[F[k]];
+    if (flag[k] & 8) R.push_back(F[k]);
+  }
+  std::vector<uint8_t>().swap(flag);
+  std::vector<uint32_t>().swap(F);
+  const std::size_t grow = T_.size() + 7 * R.size();
+  T_.reserve(grow + grow / 8);
+  L_.reserve(grow + grow / 8);
+  sized_.reserve(grow + grow / 8);
+  hmask_.reserve(grow + grow / 8);
+  checked_.reserve(grow + grow / 8);
+  V_.reserve(nkey_.size() + 3 * R.size());
+  constexpr std::size_t kB = 8, kC = 4;
+  for (std::size_t k = 0; k < R.size(); ++k) {
+    if (k + kB < R.size())
+      for (uint32_t v : T_[R[k + kB]]) __builtin_prefetch(&nkey_[v]);
+    if (k + kC < R.size()) {
+      const Tet& t = T_[R[k + kC]];
+      for (int e = 0; e < 6; ++e) V_.prefetch(morton::mid(nkey_[t[kEdge[e][0]]], nkey_[t[kEdge[e][1]]]));
+    }
+    const Tet& t = T_[R[k]];
     for (int e = 0; e < 6; ++e) m[e] = morton::mid(nkey_[t[kEdge[e][0]]], nkey_[t[kEdge[e][1]]]);
-    red(F[k], m);
+    red(R[k], m);
     ++n_toobig_;
   }
   check_limit();
@@ -386,11 +462,51 @@ void Refiner::closure_loop(int l, double f0) {
   std::vector<uint32_t> C, next;
   for (uint32_t ti = 0; ti < T_.size(); ++ti)
     if (L_[ti] <= l - 1) C.push_back(ti);
+  // Whether tet ti needs a check: new, or a node was added in its bounding box since its check.
+  auto needs_check = [&](uint32_t ti) {
+    if (checked_[ti] == kNever) return true;
+    int64_t lo[3], hi[3];
+    for (int d = 0; d < 3; ++d) {
+      lo[d] = std::numeric_limits<int64_t>::max();
+      hi[d] = 0;
+    }
+    for (uint32_t v : T_[ti]) {
+      const auto raw = morton::decode(nkey_[v]);
+      for (int d = 0; d < 3; ++d) {
+        lo[d] = std::min(lo[d], raw[d]);
+        hi[d] = std::max(hi[d], raw[d]);
+      }
+    }
+    return grids_[L_[ti]].latest(lo, hi) > checked_[ti];
+  };
+  // Software pipeline over the candidate list: the memory latency of the tet, its keys and the
+  // hash probes of its midpoints is hidden behind the work on the tets before it.
+  constexpr std::size_t kA = 12, kB = 6, kC = 3;
+  uint8_t ring[8] = {0};
   for (int sweep = 0;; ++sweep) {
     bool changed = false;
     next.clear();
-    for (std::size_t c = 0; c < C.size(); ++c) {
+    ++stamp_;
+    const std::size_t nC = C.size();
+    for (std::size_t c = 0; c < std::min(nC, kC); ++c) ring[c & 7] = needs_check(C[c]);
+    for (std::size_t c = 0; c < nC; ++c) {
+      if (c + kA < nC) __builtin_prefetch(&T_[C[c + kA]]);
+      if (c + kB < nC)
+        for (uint32_t v : T_[C[c + kB]]) __builtin_prefetch(&nkey_[v]);
+      if (c + kC < nC) {
+        const uint32_t tj = C[c + kC];
+        const bool need = needs_check(tj);
+        ring[(c + kC) & 7] = need;
+        if (need) {
+          const Tet& t = T_[tj];
+          for (int e = 0; e < 6; ++e) V_.prefetch(morton::mid(nkey_[t[kEdge[e][0]]], nkey_[t[kEdge[e][1]]]));
+        }
+      }
       const uint32_t ti = C[c];
+      if (!ring[c & 7]) {
+        next.push_back(ti);
+        continue;
+      }
       const int r = check(ti, l);
       if (r == 2) {
         changed = true;
@@ -428,11 +544,9 @@ TemplateMesh Refiner::output() {
   M.tets.reserve(T_.size() * 4 * 5 / 4);
   M.tet_level.reserve(T_.size() * 5 / 4);
   double n_green_a = 0, n_green_d = 0;
-  auto P = [&](uint32_t i) { return Vec3(npos_[3 * i], npos_[3 * i + 1], npos_[3 * i + 2]); };
+  // All red tets are positive (initial ones made so, children by construction); green children
+  // of a positive tet in these vertex orders are positive too.
   auto emit = [&](uint32_t a, uint32_t b, uint32_t c, uint32_t d, int8_t lev) {
-    const double vol = signed_volume(P(a), P(b), P(c), P(d));
-    if (vol == 0) throw std::logic_error("internal: zero-volume tet in the template mesh");
-    if (vol < 0) std::swap(c, d);
     M.tets.insert(M.tets.end(), {int32_t(a), int32_t(b), int32_t(c), int32_t(d)});
     M.tet_level.push_back(lev);
   };
@@ -440,7 +554,10 @@ TemplateMesh Refiner::output() {
   for (std::size_t ti = 0; ti < T_.size(); ++ti) {
     const Tet& t = T_[ti];
     const int8_t lev = L_[ti];
-    const uint8_t h = lev < n ? half_mask(t, mk) : 0;
+    // Every tet below level n was checked in the last sweeps with nothing added since.
+    const uint8_t h = lev < n ? hmask_[ti] : 0;
+    if (h != 0)
+      for (int e = 0; e < 6; ++e) mk[e] = morton::mid(nkey_[t[kEdge[e][0]]], nkey_[t[kEdge[e][1]]]);
     if (h == 0) {
       emit(t[0], t[1], t[2], t[3], lev);
     } else if (__builtin_popcount(h) == 1) {  // (a): bisect one edge
@@ -456,10 +573,17 @@ TemplateMesh Refiner::output() {
       const int f = kClose.face[h];
       const int i = kFaceVerts[f][0], j = kFaceVerts[f][1], k = kFaceVerts[f][2], o = 6 - i - j - k;
       const uint32_t mij = V_.find(mk[edge_id(i, j)]), mik = V_.find(mk[edge_id(i, k)]), mjk = V_.find(mk[edge_id(j, k)]);
-      emit(t[i], mij, mik, t[o], lev);
-      emit(t[j], mij, mjk, t[o], lev);
-      emit(t[k], mik, mjk, t[o], lev);
-      emit(mij, mjk, mik, t[o], lev);
+      if (f == 0 || f == 2) {  // (d) children: the signs for faces 1 and 3 are opposite
+        emit(t[i], mij, mik, t[o], lev);
+        emit(t[j], mjk, mij, t[o], lev);
+        emit(t[k], mik, mjk, t[o], lev);
+        emit(mij, mjk, mik, t[o], lev);
+      } else {
+        emit(t[i], mik, mij, t[o], lev);
+        emit(t[j], mij, mjk, t[o], lev);
+        emit(t[k], mjk, mik, t[o], lev);
+        emit(mij, mik, mjk, t[o], lev);
+      }
       ++n_green_d;
     } else {
       throw std::logic_error("internal: a tet is left with a midpoint pattern outside the green repertoire");
@@ -493,13 +617,35 @@ TemplateMesh Refiner::run() {
   if (max_tets_ > 0 && int64_t(init.size()) > max_tets_)
     throw LimitError("the initial lattice has " + std::to_string(init.size()) + " tets, more than max_tets = " +
                      std::to_string(max_tets_) + "; raise h_max");
+  {
+    int64_t ext[3];
+    for (int d = 0; d < 3; ++d) ext[d] = frame_.raw_extent(d);
+    grids_.resize(std::size_t(frame_.levels()));
+    for (int j = 0; j < frame_.levels(); ++j) grids_[j].init(ext, frame_.levels() - j + 1);
+  }
   V_.reserve(init.size() / 2 + 1024);
   T_.reserve(init.size() * 2);
   L_.reserve(init.size() * 2);
   for (const KeyTet& k : init) {
-    T_.push_back({node(k[0]), node(k[1]), node(k[2]), node(k[3])});
+    // positive orientation (swapping v2, v3 keeps the long-edge pairs)
+    const auto c0 = frame_.coords(k[0]), c1 = frame_.coords(k[1]), c2 = frame_.coords(k[2]), c3 = frame_.coords(k[3]);
+    int64_t e[3][3];
+    for (int d = 0; d < 3; ++d) {
+      e[0][d] = c1[d] - c0[d];
+      e[1][d] = c2[d] - c0[d];
+      e[2][d] = c3[d] - c0[d];
+    }
+    const int64_t det = e[0][0] * (e[1][1] * e[2][2] - e[1][2] * e[2][1]) - e[0][1] * (e[1][0] * e[2][2] - e[1][2] * e[2][0]) +
+                        e[0][2] * (e[1][0] * e[2][1] - e[1][1] * e[2][0]);
+    if (det == 0) throw std::logic_error("internal: flat lattice tet");
+    if (det > 0)
+      T_.push_back({node(k[0]), node(k[1]), node(k[2]), node(k[3])});
+    else
+      T_.push_back({node(k[0]), node(k[1]), node(k[3]), node(k[2])});
     L_.push_back(0);
     sized_.push_back(0);
+    hmask_.push_back(0);
+    checked_.push_back(kNever);
   }
   std::vector<KeyTet>().swap(init);
   const double t_lattice = seconds_since(t_start);
