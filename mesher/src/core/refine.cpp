@@ -431,6 +431,10 @@ bool Refiner::size_round(int l, int round) {
   std::vector<uint8_t>().swap(flag);
   std::vector<uint32_t>().swap(F);
   const std::size_t grow = T_.size() + 7 * R.size();
+  if (max_tets_ > 0 && int64_t(grow) > max_tets_)
+    throw LimitError("the template mesh would have more than " + std::to_string(grow) + " tets at level " +
+                     std::to_string(l) + ", more than max_tets = " + std::to_string(max_tets_) +
+                     "; raise h_min or h_surface, or max_tets");
   T_.reserve(grow + grow / 8);
   L_.reserve(grow + grow / 8);
   sized_.reserve(grow + grow / 8);
