@@ -130,6 +130,8 @@ def _box_corners(lo, hi):
 def volume_in_box(points, tets, lo, hi):
     """Exact volume of the union of the tets clipped to the box (tets must not overlap)."""
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    points = points - lo  # relative coordinates: the clipping is exact to rounding near 0
+    lo, hi = lo - lo, hi - lo
     P = corners(points, tets)
     mn = np.minimum.reduce(P)
     mx = np.maximum.reduce(P)
