@@ -18,6 +18,12 @@ constexpr int kMaxStack = 256;
 
 Vec3 load3(const double* p) { return {p[0], p[1], p[2]}; }
 
+// The float nearest below v (a bound that never grows by rounding).
+float down(double v) {
+  float f = static_cast<float>(v);
+  return static_cast<double>(f) > v ? std::nextafter(f, -std::numeric_limits<float>::infinity()) : f;
+}
+
 // 2-D signed distance of (x, y) to the rectangle-like region {x <= 0, y <= 0} offsets:
 // exact for a box in the meridian plane given the per-axis excesses.
 double sd_excess(double dx, double dy) {
@@ -77,7 +83,7 @@ double sd_cone(const Vec3& p, const double* q) {
     double ee = ex * ex + ey * ey;
     double t = ee > 0 ? std::clamp((wx * ex + wy * ey) / ee, 0.0, 1.0) : 0.0;
     double dx = wx - t * ex, dy = wy - t * ey;
-    d2 = std::min(d2, dx * dx + dy * dy);
+    if (i != 3) d2 = std::min(d2, dx * dx + dy * dy);  // edge 3 is the axis: not surface
     if (ee > 0 && ex * wy - ey * wx < 0) inside = false;
   }
   double d = std::sqrt(d2);
@@ -200,15 +206,119 @@ SpherePack::SpherePack(const double* centers, const double* radii, std::size_t n
       std::vector<uint32_t> fill(cell_start_.begin(), cell_start_.end() - 1);
       for (std::size_t i = 0; i < n; ++i)
         for_cells(i, [&](std::size_t c) { cell_items_[fill[c]++] = static_cast<uint32_t>(i); });
+      build_candidates();
       return;
     }
     h *= 1.5;
   }
 }
 
+// For every cell: U = an upper bound of the distance to the union at every point of the cell
+// (distance from c_s to the cell's farthest corner - r_s, for the spheres found near it); the nearest sphere of any
+// point in the cell comes within U of the cell, so the spheres that do are the candidates.
+void SpherePack::build_candidates() {
+  constexpr std::size_t kMaxCandidates = 48;
+  constexpr int kMaxReach = 2;
+  const std::size_t total = cells();
+  // Chunks of consecutive cells, each with its own flat list, so that memory stays ~ the result.
+  const std::size_t nchunks = std::max<std::size_t>(1, std::min<std::size_t>(total, 256));
+  std::vector<uint32_t> count(total, 0);
+  std::vector<std::vector<std::pair<float, uint32_t>>> chunk_items(nchunks);
+  parallel_for_chunks(nchunks, 0, 1, [&](std::size_t cb, std::size_t ce) {
+    std::vector<uint32_t> found;
+    std::vector<std::pair<float, uint32_t>> out;
+    for (std::size_t ci = cb; ci < ce; ++ci) {
+    auto& items = chunk_items[ci];
+    for (std::size_t cell = total * ci / nchunks; cell < total * (ci + 1) / nchunks; ++cell) {
+      int c[3] = {int(cell % dim_[0]), int((cell / dim_[0]) % dim_[1]), int(cell / (std::size_t(dim_[0]) * dim_[1]))};
+      Vec3 lo(lo_.x + c[0] * h_, lo_.y + c[1] * h_, lo_.z + c[2] * h_);
+      Vec3 mid = lo + Vec3(0.5 * h_, 0.5 * h_, 0.5 * h_);
+      auto gather = [&](int k) {
+        found.clear();
+        for (int z = std::max(0, c[2] - k); z <= std::min(dim_[2] - 1, c[2] + k); ++z)
+          for (int y = std::max(0, c[1] - k); y <= std::min(dim_[1] - 1, c[1] + k); ++y)
+            for (int x = std::max(0, c[0] - k); x <= std::min(dim_[0] - 1, c[0] + k); ++x) {
+              std::size_t q = (std::size_t(z) * dim_[1] + y) * dim_[0] + x;
+              found.insert(found.end(), cell_items_.begin() + cell_start_[q], cell_items_.begin() + cell_start_[q + 1]);
+            }
+        std::sort(found.begin(), found.end());
+        found.erase(std::unique(found.begin(), found.end()), found.end());
+      };
+      gather(1);
+      if (found.empty()) continue;  // ring search
+      double U = kInf;
+      for (uint32_t s : found) {  // the farthest point of the cell from the centre is a corner
+        double f2 = 0;
+        for (int a = 0; a < 3; ++a) {
+          double e2 = std::abs(c_[3 * s + a] - mid[a]) + 0.5 * h_;
+          f2 += e2 * e2;
+        }
+        U = std::min(U, std::sqrt(f2) - r_[s]);
+      }
+      // spheres within U of the cell overlap cells within ceil(U / h) rings of it
+      int reach = std::max(1, int(std::ceil(std::max(U, 0.0) / h_)));
+      if (reach > kMaxReach) continue;
+      if (reach > 1) gather(reach);
+      out.clear();
+      for (uint32_t s : found) {
+        double d2 = 0;
+        for (int a = 0; a < 3; ++a) {
+          double x = c_[3 * s + a], e2 = std::max(lo[a] - x, x - (lo[a] + h_));
+          if (e2 > 0) d2 += e2 * e2;
+        }
+        double L = std::sqrt(d2) - r_[s];  // the sphere's value anywhere in the cell is >= L
+        if (L <= U) out.emplace_back(down(L), s);
+      }
+      if (out.size() > kMaxCandidates) continue;  // ring search
+      // nearest first: a query stops at the first candidate whose bound exceeds its best value
+      std::sort(out.begin(), out.end());
+      count[cell] = static_cast<uint32_t>(out.size());
+      items.insert(items.end(), out.begin(), out.end());
+    }
+    }
+  });
+  near_start_.assign(total + 1, 0);
+  for (std::size_t c = 0; c < total; ++c) near_start_[c + 1] = near_start_[c] + count[c];
+  near_items_.resize(near_start_[total]);
+  near_bound_.resize(near_start_[total]);
+  std::size_t at = 0;
+  for (auto& items : chunk_items) {  // chunks hold consecutive cells in order
+    for (const auto& it : items) {
+      near_bound_[at] = it.first;
+      near_items_[at] = it.second;
+      ++at;
+    }
+    std::vector<std::pair<float, uint32_t>>().swap(items);
+  }
+}
+
 double SpherePack::value(const Vec3& p) const {
   int c[3];
-  for (int a = 0; a < 3; ++a) c[a] = std::clamp(int(std::floor((p[a] - lo_[a]) / h_)), 0, dim_[a] - 1);
+  bool in_grid = true;
+  for (int a = 0; a < 3; ++a) {
+    double u = std::floor((p[a] - lo_[a]) / h_);
+    if (!(u >= 0 && u < dim_[a])) in_grid = false;
+    c[a] = std::clamp(int(u), 0, dim_[a] - 1);
+  }
+  if (in_grid) {
+    std::size_t cell = (std::size_t(c[2]) * dim_[1] + c[1]) * dim_[0] + c[0];
+    uint32_t b = near_start_[cell], e = near_start_[cell + 1];
+    if (b < e) {
+      double best = kInf;
+      for (uint32_t it = b; it < e; ++it) {
+        if (best <= near_bound_[it]) break;
+        uint32_t s = near_items_[it];
+        const double* q = &c_[3 * s];
+        double dx = p.x - q[0], dy = p.y - q[1], dz = p.z - q[2];
+        best = std::min(best, std::sqrt(dx * dx + dy * dy + dz * dz) - r_[s]);
+      }
+      return best;
+    }
+  }
+  return ring_search(p, c);
+}
+
+double SpherePack::ring_search(const Vec3& p, const int* c) const {
   double best = kInf;
   // All spheres lie in the grid's box: its distance bounds theirs from below.
   double out2 = 0;
@@ -254,21 +364,60 @@ double SpherePack::value(const Vec3& p) const {
 // ---------------------------------------------------------------------------------------------
 // The program
 
-CsgIndicator::CsgIndicator(std::vector<int64_t> ops, std::vector<double> params, std::vector<SpherePack> packs,
-                           int threads)
-    : ops_(std::move(ops)), params_(std::move(params)), packs_(std::move(packs)), threads_(threads) {
-  if (ops_.size() % 2 != 0 || ops_.empty()) throw InputError("csg: the program is empty or malformed");
-  for (double v : params_)
-    if (!std::isfinite(v)) throw InputError("csg: parameters must be finite");
-  // Check the whole program once, so that value() needs no checks: parameter ranges, stack
-  // balance and depth.
+void CsgGroup::build() {
+  nodes.clear();
+  if (items.empty()) return;
+  nodes.reserve(items.size() / 2 + 2);
+  // median split on the longest axis of the box centres, leaves of up to 4 children
+  std::function<uint32_t(uint32_t, uint32_t)> make = [&](uint32_t first, uint32_t count) -> uint32_t {
+    Node nd;
+    for (int a = 0; a < 3; ++a) { nd.lo[a] = kInf; nd.hi[a] = -kInf; }
+    double clo[3] = {kInf, kInf, kInf}, chi[3] = {-kInf, -kInf, -kInf};
+    for (uint32_t i = first; i < first + count; ++i) {
+      const double* b = &box[6 * items[i]];
+      for (int a = 0; a < 3; ++a) {
+        nd.lo[a] = std::min(nd.lo[a], b[a]);
+        nd.hi[a] = std::max(nd.hi[a], b[3 + a]);
+        double c = 0.5 * (b[a] + b[3 + a]);
+        clo[a] = std::min(clo[a], c);
+        chi[a] = std::max(chi[a], c);
+      }
+    }
+    uint32_t id = static_cast<uint32_t>(nodes.size());
+    nodes.push_back(nd);
+    if (count <= 4) {
+      nodes[id].first = first;
+      nodes[id].count = count;
+      return id;
+    }
+    int axis = 0;
+    for (int a = 1; a < 3; ++a)
+      if (chi[a] - clo[a] > chi[axis] - clo[axis]) axis = a;
+    uint32_t half = count / 2;
+    std::nth_element(items.begin() + first, items.begin() + first + half, items.begin() + first + count,
+                     [&](uint32_t x, uint32_t y) {
+                       return box[6 * x + axis] + box[6 * x + 3 + axis] < box[6 * y + axis] + box[6 * y + 3 + axis];
+                     });
+    uint32_t l = make(first, half);
+    uint32_t r = make(first + half, count - half);
+    nodes[id].left = l;
+    nodes[id].right = r;
+    return id;
+  };
+  make(0, static_cast<uint32_t>(items.size()));
+}
+
+// Checks instructions [begin, end) as one self-contained program leaving one value; returns the
+// deepest stack. Groups are checked child by child (recursion bounded by the tree depth).
+int CsgIndicator::check(std::size_t begin, std::size_t end, int level) {
+  if (level > 128) throw InputError("csg: the tree is too deep");
   auto need = [&](int64_t off, int64_t count) {
-    if (off < 0 || off + count > static_cast<int64_t>(params_.size()))
+    if (off < 0 || count < 0 || off + count > static_cast<int64_t>(params_.size()))
       throw InputError("csg: parameter offset out of range");
   };
   int depth = 0, xdepth = 0, max_depth = 0;
-  for (std::size_t i = 0; i < ops_.size(); i += 2) {
-    int64_t op = ops_[i], arg = ops_[i + 1];
+  for (std::size_t k = begin; k < end; ++k) {
+    int64_t op = ops_[2 * k], arg = ops_[2 * k + 1];
     switch (op) {
       case CSG_SPHERE: need(arg, 4); ++depth; break;
       case CSG_BOX: need(arg, 6); ++depth; break;
@@ -295,20 +444,79 @@ CsgIndicator::CsgIndicator(std::vector<int64_t> ops, std::vector<double> params,
         if (xdepth < 1 || depth < 1) throw InputError("csg: unbalanced transform");
         --xdepth;
         break;
+      case CSG_UNION_GROUP: {
+        need(arg, 2);
+        const double* q = params_.data() + arg;
+        const double n = q[0], gend = q[1];
+        if (!(n >= 1 && n < 1e9 && gend > double(k) && gend <= double(end)))
+          throw InputError("csg: malformed union group");
+        const std::size_t nc = static_cast<std::size_t>(n);
+        need(arg, 2 + 8 * static_cast<int64_t>(nc));
+        CsgGroup g;
+        g.end = static_cast<std::size_t>(gend);
+        std::size_t at = k + 1;
+        for (std::size_t c = 0; c < nc; ++c) {
+          const double* r = q + 2 + 8 * c;
+          if (r[0] != double(at) || !(r[1] > r[0]) || r[1] > gend) throw InputError("csg: malformed union group");
+          g.begin_of.push_back(static_cast<uint32_t>(r[0]));
+          g.end_of.push_back(static_cast<uint32_t>(r[1]));
+          g.box.insert(g.box.end(), r + 2, r + 8);
+          bool bounded = true;
+          for (int a = 0; a < 3; ++a) bounded = bounded && std::abs(r[2 + a]) < 1e299 && std::abs(r[5 + a]) < 1e299;
+          (bounded ? g.items : g.unbounded).push_back(static_cast<uint32_t>(c));
+          max_depth = std::max(max_depth, depth + check(g.begin_of.back(), g.end_of.back(), level + 1));
+          at = g.end_of.back();
+        }
+        if (at != g.end) throw InputError("csg: malformed union group");
+        g.build();
+        ops_[2 * k + 1] = static_cast<int64_t>(groups_.size());  // from now on: the group's index
+        groups_.push_back(std::move(g));
+        ++depth;
+        k = groups_.back().end - 1;
+        break;
+      }
       default: throw InputError("csg: unknown opcode " + std::to_string(op));
     }
     max_depth = std::max(max_depth, std::max(depth, xdepth));
     if (max_depth >= kMaxStack) throw InputError("csg: the tree is too deep");
   }
   if (depth != 1 || xdepth != 0) throw InputError("csg: the program does not leave exactly one value");
+  return max_depth;
+}
+
+CsgIndicator::CsgIndicator(std::vector<int64_t> ops, std::vector<double> params, std::vector<SpherePack> packs,
+                           int threads)
+    : ops_(std::move(ops)), params_(std::move(params)), packs_(std::move(packs)), threads_(threads) {
+  if (ops_.size() % 2 != 0 || ops_.empty()) throw InputError("csg: the program is empty or malformed");
+  for (double v : params_)
+    if (!std::isfinite(v)) throw InputError("csg: parameters must be finite");
+  // Check the whole program once, so that value() needs no checks: parameter ranges, stack
+  // balance and depth, the groups' layout.
+  check(0, ops_.size() / 2, 0);
   // Primitive parameters that would make a value undefined.
   for (std::size_t i = 0; i < ops_.size(); i += 2) {
-    const double* q = params_.data() + (ops_[i + 1] >= 0 ? ops_[i + 1] : 0);
+    const int64_t off = ops_[i + 1];
+    // operators carry no parameters; primitives' ranges were checked above
+    const double* q = params_.data() + (off >= 0 && off <= int64_t(params_.size()) ? off : 0);
     switch (ops_[i]) {
       case CSG_SPHERE: if (!(q[3] > 0)) throw InputError("sphere: radius must be > 0"); break;
       case CSG_CYLINDER:
+        if (!(norm(load3(q + 3) - load3(q)) > 0)) throw InputError("cylinder: p0 and p1 must differ");
+        if (!(q[6] > 0)) throw InputError("cylinder: radius must be > 0");
+        break;
       case CSG_CONE:
-        if (!(norm(load3(q + 3) - load3(q)) > 0)) throw InputError("cylinder/cone: p0 and p1 must differ");
+        if (!(norm(load3(q + 3) - load3(q)) > 0)) throw InputError("cone: p0 and p1 must differ");
+        if (!(q[6] >= 0 && q[7] >= 0 && q[6] + q[7] > 0)) throw InputError("cone: radii must be >= 0, not both 0");
+        break;
+      case CSG_TORUS:
+        if (!(q[6] > 0 && q[7] > 0)) throw InputError("torus: major and minor must be > 0");
+        if (std::abs(norm(load3(q + 3)) - 1.0) > 1e-9) throw InputError("torus: the axis must be a unit vector");
+        break;
+      case CSG_HALFSPACE:
+        if (std::abs(norm(load3(q + 3)) - 1.0) > 1e-9) throw InputError("halfspace: the normal must be a unit vector");
+        break;
+      case CSG_XFORM_POP:
+        if (!(q[0] > 0)) throw InputError("transform: the scale factor must be > 0");
         break;
       case CSG_ELLIPSOID:
         if (!(q[3] > 0 && q[4] > 0 && q[5] > 0)) throw InputError("ellipsoid: radii must be > 0");
@@ -318,16 +526,17 @@ CsgIndicator::CsgIndicator(std::vector<int64_t> ops, std::vector<double> params,
   }
 }
 
-double CsgIndicator::value(const Vec3& p0) const {
+double CsgIndicator::value(const Vec3& p) const { return run(0, ops_.size() / 2, p); }
+
+double CsgIndicator::run(std::size_t begin, std::size_t end, const Vec3& p0) const {
   double st[kMaxStack];
   Vec3 pts[kMaxStack];
   int sp = 0, xp = 0;
   Vec3 p = p0;
   const double* P = params_.data();
-  const std::size_t n = ops_.size();
-  for (std::size_t i = 0; i < n; i += 2) {
-    const int64_t arg = ops_[i + 1];
-    switch (ops_[i]) {
+  for (std::size_t k = begin; k < end; ++k) {
+    const int64_t arg = ops_[2 * k + 1];
+    switch (ops_[2 * k]) {
       case CSG_SPHERE: st[sp++] = sd_sphere(p, P + arg); break;
       case CSG_BOX: st[sp++] = sd_box(p, P + arg); break;
       case CSG_CYLINDER: st[sp++] = sd_cylinder(p, P + arg); break;
@@ -353,10 +562,63 @@ double CsgIndicator::value(const Vec3& p0) const {
         st[sp - 1] *= P[arg];
         p = pts[--xp];
         break;
+      case CSG_UNION_GROUP: {
+        const CsgGroup& g = groups_[static_cast<std::size_t>(arg)];
+        st[sp++] = run_group(g, p);
+        k = g.end - 1;
+        break;
+      }
       default: break;  // unreachable: checked in the constructor
     }
   }
   return st[0];
+}
+
+namespace {
+double box_distance(const double* lo, const double* hi, const Vec3& p) {
+  double d2 = 0;
+  for (int a = 0; a < 3; ++a) {
+    double e = std::max(lo[a] - p[a], p[a] - hi[a]);
+    if (e > 0) d2 += e * e;
+  }
+  return std::sqrt(d2);
+}
+}  // namespace
+
+double CsgIndicator::run_group(const CsgGroup& g, const Vec3& p) const {
+  double best = kInf;
+  for (uint32_t c : g.unbounded) best = std::min(best, run(g.begin_of[c], g.end_of[c], p));
+  if (g.nodes.empty()) return best;
+  // nearest first; a node no nearer than the best value cannot lower it below a distance bound
+  struct Entry { uint32_t node; double d; };
+  Entry stack[128];
+  int top = 0;
+  stack[top++] = {0, box_distance(g.nodes[0].lo, g.nodes[0].hi, p)};
+  while (top > 0) {
+    Entry e = stack[--top];
+    if (e.d >= best) continue;
+    const CsgGroup::Node& nd = g.nodes[e.node];
+    if (nd.count > 0) {
+      for (uint32_t i = nd.first; i < nd.first + nd.count; ++i) {
+        uint32_t c = g.items[i];
+        const double* b = &g.box[6 * c];
+        if (box_distance(b, b + 3, p) >= best) continue;
+        best = std::min(best, run(g.begin_of[c], g.end_of[c], p));
+      }
+      continue;
+    }
+    double dl = box_distance(g.nodes[nd.left].lo, g.nodes[nd.left].hi, p);
+    double dr = box_distance(g.nodes[nd.right].lo, g.nodes[nd.right].hi, p);
+    // the median split halves every level, so the stack holds at most 33 entries
+    if (dl <= dr) {
+      stack[top++] = {nd.right, dr};
+      stack[top++] = {nd.left, dl};
+    } else {
+      stack[top++] = {nd.left, dl};
+      stack[top++] = {nd.right, dr};
+    }
+  }
+  return best;
 }
 
 void CsgIndicator::values(const double* pts, std::size_t n, double* out) const {
