@@ -20,6 +20,10 @@ using Clock = std::chrono::steady_clock;
 // A tet with q at least this is an unsplit BCC tet (q = 0.9 exactly up to rounding).
 constexpr double BCC_Q = 0.9 - 1e-9;
 
+// After the sweeps, nodes whose worst tet is below this q get rescue sweeps (min q must rise).
+constexpr double RESCUE_Q = 0.2;
+constexpr int RESCUE_SWEEPS = 4;
+
 // q of the tet (x, u, v, w) and its gradient with respect to x; (x, u, v, w) must be an even
 // permutation of a positively oriented tet, so that V = -dot(x - u, (v - u) x (w - u)) / 6.
 // q = 9 (r/R)^2 = 46656 V^4 / (A^2 s), with A the total face area and s the product formula
@@ -144,7 +148,7 @@ struct Smoother {
 
   // one node, at time stamp `now`: up to `steps` steps along the constrained negative gradient
   // with backtracking; returns the number of accepted moves
-  int relax(int32_t a, int steps, int32_t now) {
+  int relax(int32_t a, int steps, int32_t now, bool rescue = false) {
     const int32_t node = act[a];
     const uint8_t c = cons[node];
     const bool surf = c & NODE_SURFACE;
@@ -159,7 +163,7 @@ struct Smoother {
       plane_value = x[plane_axis];
     }
     // skip when nothing around the node changed since it last failed to move
-    if (idle_at[a] >= 0) {
+    if (idle_at[a] >= 0 && !rescue) {
       int32_t last = moved_at[node];
       for (int64_t k = toff[a]; k < toff[a + 1]; ++k) {
         const int32_t* v = &m.tets[4 * std::size_t(tinc[k])];
@@ -181,6 +185,7 @@ struct Smoother {
     double F0, q0, s0;
     Vec3 g;
     if (!eval(a, node, x, F0, q0, s0, &g)) return 0;
+    if (rescue && q0 >= RESCUE_Q) return 0;
     int moves = 0;
     for (int it = 0; it < steps; ++it) {
       Vec3 n;
@@ -212,7 +217,7 @@ struct Smoother {
       if (!(gl > 0) || !std::isfinite(gl)) break;
       const Vec3 d = (-1.0 / gl) * g;
       bool accepted = false;
-      double step = std::min(step0[a], 0.3 * L);
+      double step = rescue ? 0.3 * L : std::min(step0[a], 0.3 * L);
       for (int bt = 0; bt < 10 && !accepted; ++bt, step *= 0.5) {
         Vec3 y = x + step * d;
         if (surf) {
@@ -223,7 +228,9 @@ struct Smoother {
         }
         double F1, q1, s1;
         if (!eval(a, node, y, F1, q1, s1, nullptr)) continue;
-        if (q1 < q0 || !(F1 < F0) || s1 < s0) continue;
+        // the paper's rule (P decreases, min q kept) and the sum of q kept; in rescue sweeps over
+        // nodes of slivers, the local min must rise instead
+        if (q1 < q0 || !(F1 < F0) || (rescue ? !(q1 > q0) : s1 < s0)) continue;
         x = y;
         F0 = F1;
         q0 = q1;
@@ -370,7 +377,32 @@ void smooth(TetMesh& mesh, const Indicator& obj, const Box& box, const MeshOptio
         moves += local;
       }, 256);
     }
-    progress("smooth", double(it + 1) / sweeps);
+    progress("smooth", double(it + 1) / (sweeps + RESCUE_SWEEPS));
+  }
+  // rescue sweeps: the active nodes of tets below RESCUE_Q, by colour
+  std::vector<std::vector<int32_t>> rescue(ncol);
+  {
+    std::vector<uint8_t> bad(na, 0);
+    for (std::size_t t = 0; t < nt; ++t) {
+      const int32_t* v = &mesh.tets[4 * t];
+      if (tet_quality(s.p(v[0]), s.p(v[1]), s.p(v[2]), s.p(v[3])) >= RESCUE_Q) continue;
+      for (int j = 0; j < 4; ++j)
+        if (aid[v[j]] >= 0) bad[aid[v[j]]] = 1;
+    }
+    for (std::size_t a = 0; a < na; ++a)
+      if (bad[a]) rescue[colour[a]].push_back(int32_t(a));
+  }
+  for (int it = 0; it < RESCUE_SWEEPS; ++it) {
+    for (int c = 0; c < ncol; ++c) {
+      const auto& nodes = rescue[c];
+      const int32_t now = int32_t((sweeps + it) * ncol + c + 1);
+      parallel_for(nodes.size(), threads, [&](std::size_t b, std::size_t e) {
+        long long local = 0;
+        for (std::size_t k = b; k < e; ++k) local += s.relax(nodes[k], 4, now, true);
+        moves += local;
+      }, 256);
+    }
+    progress("smooth", double(sweeps + it + 1) / (sweeps + RESCUE_SWEEPS));
   }
   mesh.info["smooth_nodes"] = double(na);
   mesh.info["smooth_moves"] = double(moves.load());
