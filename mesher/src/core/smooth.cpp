@@ -24,6 +24,9 @@ constexpr double BCC_Q = 0.9 - 1e-9;
 constexpr double RESCUE_Q = 0.2;
 constexpr int RESCUE_SWEEPS = 4;
 
+// Moves shorter than this fraction of the node's shortest edge count as converged.
+constexpr double IDLE_MOVE = 0.02;
+
 // q of the tet (x, u, v, w) and its gradient with respect to x; (x, u, v, w) must be an even
 // permutation of a positively oriented tet, so that V = -dot(x - u, (v - u) x (w - u)) / 6.
 // q = 9 (r/R)^2 = 46656 V^4 / (A^2 s), with A the total face area and s the product formula
@@ -181,6 +184,7 @@ struct Smoother {
         }
     }
     const double L = std::sqrt(L2);
+    const Vec3 p0 = x;
     if (!(L > 0) || !(L2 < 1e300)) return 0;
     double F0, q0, s0;
     Vec3 g;
@@ -248,7 +252,9 @@ struct Smoother {
       ++moves;
       if (it + 1 < steps && !eval(a, node, x, F0, q0, s0, &g)) break;
     }
-    if (moves) moved_at[node] = now;
+    // a node that barely moved neither wakes its neighbours nor stays awake itself
+    const Vec3 d0 = x - p0;
+    if (moves && dot(d0, d0) > IDLE_MOVE * IDLE_MOVE * L2) moved_at[node] = now;
     else idle_at[a] = now;
     return moves;
   }
