@@ -1,0 +1,145 @@
+"""Multi-page TIFF stacks (``.tif``, ``.tiff``) via tifffile: one page per z slice, grey values
+only (one sample per pixel).
+
+Spacing: ImageJ files give x, y from the resolution tags and z from their ``spacing`` entry;
+other files give x, y from the resolution tags when the unit is none or centimetre (z is then
+taken equal to x), never from inch-based display resolutions (72 dpi is not a voxel size).
+
+Safety: the IFDs are read first; every strip or tile must lie inside the file, the compression
+must be one we can bound, and a deflate strip is inflated once with a cap (``max_length``) to
+check that it does not hold more than its page promises, before tifffile decodes it.
+"""
+from __future__ import annotations
+
+import os
+import zlib
+
+import numpy as np
+import tifffile
+
+from ...errors import InputError
+from . import register_reader
+from ._base import Header, ReadContext, as_shape3, check_dtype
+
+#: TIFF compressions accepted: none, LZW, deflate (three tag values), packbits.
+_DEFLATE = {8, 32946, 50013}
+_ALLOWED_COMPRESSION = {1, 5, 32773} | _DEFLATE
+
+
+def open_tiff(fh_or_path, ctx: ReadContext) -> tifffile.TiffFile:
+    try:
+        return tifffile.TiffFile(fh_or_path)
+    except (tifffile.TiffFileError, ValueError, OSError, EOFError, IndexError, KeyError) as e:
+        raise InputError(f"not a readable TIFF ({str(e).splitlines()[0][:120]})",
+                         field="header", source=ctx.source) from None
+
+
+def _spacing(tif: tifffile.TiffFile, info: dict):
+    page = tif.pages[0]
+    tags = page.tags
+    xr, yr, unit = tags.get("XResolution"), tags.get("YResolution"), tags.get("ResolutionUnit")
+    unit = int(unit.value) if unit is not None else 2
+    ij = tif.imagej_metadata if tif.is_imagej else None
+
+    def inv(tag):
+        num, den = tag.value
+        return float(den) / float(num) if num else None
+
+    sx = inv(xr) if xr is not None else None
+    sy = inv(yr) if yr is not None else None
+    if ij is not None:
+        sx, sy = sx or 1.0, sy or 1.0
+        sz = float(ij.get("spacing", sx))
+        if ij.get("unit"):
+            info["unit"] = str(ij["unit"])
+        return (sx, sy, sz)
+    if sx is None or sy is None:
+        return None
+    if unit == 2:  # inch: a display resolution
+        if (sx, sy) != (1.0, 1.0):
+            info["tiff_resolution_ignored"] = f"{1 / sx:g} x {1 / sy:g} dpi"
+        return None
+    if unit == 1 and (sx, sy) == (1.0, 1.0):
+        return None
+    if unit == 3:
+        info["unit"] = "cm"
+    info["spacing_z_assumed"] = "equal to x (the TIFF gives no slice distance)"
+    return (sx, sy, sx)
+
+
+def tiff_header(tif: tifffile.TiffFile, ctx: ReadContext, file_size: int | None) -> Header:
+    """Shape, dtype and spacing from the IFDs; refuses colour images and data outside the
+    file. ``file_size`` None skips the bounds check (streams whose size is checked elsewhere)."""
+    if not tif.series:
+        raise InputError("the TIFF holds no image", field="header", source=ctx.source)
+    s = tif.series[0]
+    axes = "".join(a for a, n in zip(s.axes, s.shape) if n != 1)
+    if "S" in axes or "C" in axes:
+        raise InputError(f"colour or multi-channel TIFF (axes {s.axes}, shape {s.shape}): need "
+                         "one grey value per voxel", field="header", source=ctx.source)
+    dtype = check_dtype(s.dtype, ctx.source)
+    shape = as_shape3(s.shape, ctx.source)
+    n_pages = len(tif.pages)
+    for page in tif.pages:
+        c = int(page.compression)
+        if c not in _ALLOWED_COMPRESSION:
+            raise InputError(f"unsupported TIFF compression {page.compression!r}",
+                             field="compression", source=ctx.source)
+        if file_size is not None:
+            for off, cnt in zip(page.dataoffsets, page.databytecounts):
+                if off + cnt > file_size:
+                    raise InputError(f"page {page.index} promises data up to byte {off + cnt} "
+                                     f"but the file holds {file_size} (truncated file?)",
+                                     field="data", source=ctx.source)
+    info: dict = {}
+    spacing = _spacing(tif, info)
+    return Header(shape, dtype, spacing=spacing, info=info, private={"pages": n_pages})
+
+
+def check_strips(tif: tifffile.TiffFile, ctx: ReadContext) -> None:
+    """Inflate each deflate strip once with a cap: none may hold more than its segment."""
+    fh = tif.filehandle
+    for page in tif.pages:
+        if int(page.compression) not in _DEFLATE:
+            continue
+        bps = int(np.dtype(page.dtype).itemsize)
+        if page.is_tiled:
+            seg = page.tilewidth * page.tilelength * max(page.tiledepth, 1) * bps
+        else:
+            seg = page.imagewidth * min(page.rowsperstrip, page.imagelength) * bps
+        seg *= page.samplesperpixel
+        for off, cnt in zip(page.dataoffsets, page.databytecounts):
+            fh.seek(off)
+            d = zlib.decompressobj()
+            try:
+                out = d.decompress(fh.read(cnt), seg + 1)
+            except zlib.error as e:
+                raise InputError(f"page {page.index}: corrupt deflate data ({e})",
+                                 field="data", source=ctx.source) from None
+            if len(out) > seg or d.unconsumed_tail:
+                raise InputError(f"page {page.index}: a compressed strip inflates to more than "
+                                 f"the {seg} bytes its page promises", field="data",
+                                 source=ctx.source)
+
+
+def tiff_data(tif: tifffile.TiffFile, ctx: ReadContext, h: Header) -> np.ndarray:
+    check_strips(tif, ctx)
+    try:
+        a = tif.asarray(maxworkers=1)
+    except Exception as e:  # tifffile raises many kinds on corrupt data
+        raise InputError(f"cannot decode the TIFF data ({str(e).splitlines()[0][:120]})",
+                         field="data", source=ctx.source) from None
+    return np.ascontiguousarray(a).reshape(h.shape)
+
+
+def peek(path, ctx: ReadContext) -> Header:
+    with open_tiff(path, ctx) as tif:
+        return tiff_header(tif, ctx, os.path.getsize(path))
+
+
+def read(path, ctx: ReadContext, h: Header) -> np.ndarray:
+    with open_tiff(path, ctx) as tif:
+        return tiff_data(tif, ctx, h)
+
+
+register_reader("tiff", [".tif", ".tiff"], peek=peek, read=read)

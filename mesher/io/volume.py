@@ -1,0 +1,168 @@
+"""Voxel volumes and their inside rules (DESIGN §3, issue 4 item 2).
+
+A :class:`Volume` is what a reader returns: the array [z, y, x], the voxel ``spacing`` and the
+``origin`` (both (x, y, z), physical units; the origin is the first voxel's corner), and ``info``
+(format, where spacing came from, what preprocessing did).
+
+An inside rule says which voxel values are inside (paper §1's formalisms): ``bool`` (True
+inside), ``threshold`` (value >= t with phase above, <= t with phase below; t may be Otsu's),
+``interval`` (lo <= value <= hi), ``labels`` (value in a set; nearest voxel) and ``level_set``
+(value <= 0). :func:`choose_rule` picks and parametrises it from the options; :func:`rule_mask`
+evaluates it per voxel (the voxel fraction the mesh must reproduce).
+
+On integer data a threshold or interval bound is moved to the half-integer that classifies every
+voxel the same way (``<= 127`` is ``<= 127.5`` on integers): the interpolated surface then never
+passes exactly through a voxel centre, and the voxel fraction is unchanged.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+
+from ..errors import InputError
+
+Triple = tuple[float, float, float]
+
+
+@dataclass
+class Volume:
+    array: np.ndarray
+    spacing: Triple = (1.0, 1.0, 1.0)
+    origin: Triple = (0.0, 0.0, 0.0)
+    info: dict = field(default_factory=dict)
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return tuple(self.array.shape)  # type: ignore[return-value]
+
+    @property
+    def extent(self) -> Triple:
+        """Physical size (x, y, z) = shape x spacing."""
+        z, y, x = self.array.shape
+        return (x * self.spacing[0], y * self.spacing[1], z * self.spacing[2])
+
+    @property
+    def box(self) -> tuple[Triple, Triple]:
+        lo = tuple(float(o) for o in self.origin)
+        return lo, tuple(o + e for o, e in zip(lo, self.extent))  # type: ignore[return-value]
+
+
+def _rule_field(o) -> str:
+    if o.level_set:
+        return "level_set"
+    for name in ("threshold", "interval", "labels"):
+        if getattr(o, name) is not None:
+            return name
+    return "data"
+
+
+def check_finite(a: np.ndarray, options, source: str | None = None) -> None:
+    """NaN or infinity has no inside or outside: refuse it (min/max propagate NaN, no copy)."""
+    if a.dtype.kind == "f" and a.size:
+        lo, hi = a.min(), a.max()
+        if not (math.isfinite(lo) and math.isfinite(hi)):
+            n = int(np.count_nonzero(~np.isfinite(a)))
+            raise InputError(f"{n} voxels are NaN or infinite", field=_rule_field(options),
+                             source=source)
+
+
+def otsu_threshold(a: np.ndarray) -> float:
+    from skimage.filters import threshold_otsu
+
+    if a.min() == a.max():
+        raise InputError("Otsu's threshold needs at least two grey values (the volume is "
+                         f"constant {a.min()})", field="threshold")
+    return float(threshold_otsu(a))
+
+
+def choose_rule(a: np.ndarray, options, info: Optional[dict] = None,
+                source: str | None = None) -> dict:
+    """The inside rule for array ``a`` under ``options`` (a MeshOptions), as the keyword
+    arguments of ``mesher.domain.InsideRule``. Records the choice in ``info``."""
+    o = options
+    info = info if info is not None else {}
+    integer = a.dtype.kind in "iu"
+    if a.dtype.kind == "b":
+        if o.threshold is not None or o.interval is not None or o.level_set:
+            raise InputError("a boolean volume is inside where true; threshold, interval and "
+                             "level_set apply to numeric volumes", field=_rule_field(o),
+                             source=source)
+        if o.labels is not None:
+            raise InputError("labels apply to integer label images, this volume is boolean",
+                             field="labels", source=source)
+        rule = {"kind": "bool"}
+    elif o.threshold is not None:
+        t = o.threshold
+        if t == "otsu":
+            t = otsu_threshold(a)
+            info["threshold_otsu"] = t
+        t = float(t)
+        eff = t
+        if integer:
+            eff = math.floor(t) + 0.5 if o.phase == "below" else math.ceil(t) - 0.5
+        rule = {"kind": "threshold", "threshold": eff, "phase": o.phase}
+        info["threshold"] = t
+    elif o.interval is not None:
+        lo, hi = (float(v) for v in o.interval)
+        if integer:
+            lo, hi = math.ceil(lo) - 0.5, math.floor(hi) + 0.5
+            if lo > hi:
+                raise InputError(f"no integer lies in the interval {tuple(o.interval)}",
+                                 field="interval", source=source)
+        rule = {"kind": "interval", "lo": lo, "hi": hi}
+    elif o.labels is not None:
+        if not integer:
+            raise InputError(f"labels need an integer label image, this volume is {a.dtype}",
+                             field="labels", source=source)
+        rule = {"kind": "labels", "labels": sorted({int(v) for v in o.labels})}
+    elif o.level_set:
+        rule = {"kind": "level_set"}
+    else:
+        raise InputError(f"a numeric volume ({a.dtype}) needs an inside rule: threshold T|otsu "
+                         "with phase above|below, interval LO HI, labels 1,3,... or level_set",
+                         field="threshold", source=source)
+    check_finite(a, o, source)
+    info["inside_rule"] = rule["kind"]
+    if rule["kind"] != "bool":
+        info["rule"] = {k: v for k, v in rule.items() if k != "kind"}
+    return rule
+
+
+def rule_mask(a: np.ndarray, rule: dict) -> np.ndarray:
+    """Inside per voxel (bool array of a's shape) under ``rule`` (voxel centres only)."""
+    k = rule["kind"]
+    if k == "bool":
+        return a.astype(bool, copy=False)
+    if k == "threshold":
+        t = rule["threshold"]
+        return a >= t if rule["phase"] == "above" else a <= t
+    if k == "interval":
+        return (a >= rule["lo"]) & (a <= rule["hi"])
+    if k == "labels":
+        return np.isin(a, np.asarray(rule["labels"], dtype=np.int64))
+    if k == "level_set":
+        return a <= 0
+    raise ValueError(f"unknown inside rule {k!r}")
+
+
+def outside_value(a: np.ndarray, mask: np.ndarray, rule: dict):
+    """A value that is definitely outside under ``rule``: the most outside value of the data
+    when the rule has a direction, else the value of some outside voxel. None if no voxel is
+    outside."""
+    k = rule["kind"]
+    if k == "bool":
+        return False
+    if k == "threshold":
+        v = a.min() if rule["phase"] == "above" else a.max()
+    elif k == "level_set":
+        v = a.max()
+    elif k == "interval":
+        lo, hi = a.min(), a.max()
+        v = lo if lo < rule["lo"] else hi
+    else:
+        idx = np.argmin(mask)  # first outside voxel (mask is False there)
+        v = a.ravel()[idx]
+    return v if not rule_mask(np.asarray([v], dtype=a.dtype), rule)[0] else None
