@@ -113,19 +113,20 @@ def read_volume(path, options=None, *, max_voxels: Optional[int] = None) -> Volu
 def volume_domain(vol: Volume, options=None, *, source: Optional[str] = None, own: bool = False):
     """A ``VoxelDomain`` from a volume: preprocessing (crop, Gaussian), inside rule, islands.
     With ``own`` the volume's array may be changed in place."""
-    from ..domain import InsideRule, VoxelDomain
     from ..preprocess import preprocess
 
     o = _options(options)
     source = source or vol.info.get("source")
     vol, rule, mask = preprocess(vol, o, source, own=own)
     del mask
+    from ..domain import InsideRule, VoxelDomain
     try:
         domain = VoxelDomain(np.ascontiguousarray(vol.array), spacing=vol.spacing,
                              origin=vol.origin, rule=InsideRule(**rule))
     except InputError as e:
         raise InputError(e.detail, field=e.field, source=source) from None
-    domain.info.update({"input_kind": "volume", **vol.info})
+    for k, v in vol.info.items():  # the domain's own entries (shape after crop, rule) win
+        domain.info.setdefault(k, v)
     return domain
 
 

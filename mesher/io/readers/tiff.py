@@ -11,8 +11,10 @@ check that it does not hold more than its page promises, before tifffile decodes
 """
 from __future__ import annotations
 
+import logging
 import os
 import zlib
+from contextlib import contextmanager
 
 import numpy as np
 import tifffile
@@ -24,6 +26,38 @@ from ._base import Header, ReadContext, as_shape3, check_dtype
 #: TIFF compressions accepted: none, LZW, deflate (three tag values), packbits.
 _DEFLATE = {8, 32946, 50013}
 _ALLOWED_COMPRESSION = {1, 5, 32773} | _DEFLATE
+
+
+class _Warnings(logging.Handler):
+    """tifffile reports a broken IFD chain as a log warning and returns fewer pages; we refuse."""
+
+    SIGNS = ("invalid page offset", "corrupted", "truncated", "invalid tag")
+
+    def __init__(self):
+        super().__init__(logging.WARNING)
+        self.bad: list[str] = []
+
+    def emit(self, record):
+        msg = record.getMessage()
+        if any(s in msg for s in self.SIGNS):
+            self.bad.append(msg.split(">")[-1].strip())
+
+
+@contextmanager
+def tiff_checked(ctx: ReadContext):
+    """Run tifffile parsing; refuse the file if tifffile found its structure broken."""
+    log = logging.getLogger("tifffile")
+    h = _Warnings()
+    log.addHandler(h)
+    propagate, log.propagate = log.propagate, False
+    try:
+        yield
+    finally:
+        log.removeHandler(h)
+        log.propagate = propagate
+    if h.bad:
+        raise InputError(f"broken TIFF structure ({h.bad[0][:120]}; truncated file?)",
+                         field="data", source=ctx.source)
 
 
 def open_tiff(fh_or_path, ctx: ReadContext) -> tifffile.TiffFile:
@@ -70,9 +104,20 @@ def _spacing(tif: tifffile.TiffFile, info: dict):
 def tiff_header(tif: tifffile.TiffFile, ctx: ReadContext, file_size: int | None) -> Header:
     """Shape, dtype and spacing from the IFDs; refuses colour images and data outside the
     file. ``file_size`` None skips the bounds check (streams whose size is checked elsewhere)."""
+    with tiff_checked(ctx):
+        return _tiff_header(tif, ctx, file_size)
+
+
+def _tiff_header(tif: tifffile.TiffFile, ctx: ReadContext, file_size: int | None) -> Header:
     if not tif.series:
         raise InputError("the TIFF holds no image", field="header", source=ctx.source)
     s = tif.series[0]
+    if tif.is_imagej:
+        images = int((tif.imagej_metadata or {}).get("images", 1))
+        found = int(np.prod([n for a, n in zip(s.axes, s.shape) if a not in "YXS"], dtype=np.int64))
+        if images != found:
+            raise InputError(f"the ImageJ header promises {images} images, the file holds "
+                             f"{found} (truncated file?)", field="data", source=ctx.source)
     axes = "".join(a for a, n in zip(s.axes, s.shape) if n != 1)
     if "S" in axes or "C" in axes:
         raise InputError(f"colour or multi-channel TIFF (axes {s.axes}, shape {s.shape}): need "
@@ -91,6 +136,11 @@ def tiff_header(tif: tifffile.TiffFile, ctx: ReadContext, file_size: int | None)
                     raise InputError(f"page {page.index} promises data up to byte {off + cnt} "
                                      f"but the file holds {file_size} (truncated file?)",
                                      field="data", source=ctx.source)
+    offset = getattr(s, "dataoffset", None)
+    if file_size is not None and offset is not None and offset + s.nbytes > file_size:
+        raise InputError(f"the TIFF promises {s.nbytes} bytes of voxel data from byte {offset} "
+                         f"but the file holds {file_size} (truncated file?)", field="data",
+                         source=ctx.source)
     info: dict = {}
     spacing = _spacing(tif, info)
     return Header(shape, dtype, spacing=spacing, info=info, private={"pages": n_pages})
@@ -125,7 +175,10 @@ def check_strips(tif: tifffile.TiffFile, ctx: ReadContext) -> None:
 def tiff_data(tif: tifffile.TiffFile, ctx: ReadContext, h: Header) -> np.ndarray:
     check_strips(tif, ctx)
     try:
-        a = tif.asarray(maxworkers=1)
+        with tiff_checked(ctx):
+            a = tif.asarray(maxworkers=1)
+    except InputError:
+        raise
     except Exception as e:  # tifffile raises many kinds on corrupt data
         raise InputError(f"cannot decode the TIFF data ({str(e).splitlines()[0][:120]})",
                          field="data", source=ctx.source) from None
