@@ -101,14 +101,18 @@ def _spacing(tif: tifffile.TiffFile, info: dict):
     return (sx, sy, sx)
 
 
-def tiff_header(tif: tifffile.TiffFile, ctx: ReadContext, file_size: int | None) -> Header:
+def tiff_header(tif: tifffile.TiffFile, ctx: ReadContext, file_size: int | None, *,
+                every_page: bool = True) -> Header:
     """Shape, dtype and spacing from the IFDs; refuses colour images and data outside the
-    file. ``file_size`` None skips the bounds check (streams whose size is checked elsewhere)."""
+    file. ``file_size`` None skips the bounds check (streams whose size is checked elsewhere);
+    ``every_page`` False checks only the first page (for streams where seeking back is slow;
+    the caller checks every page before decoding)."""
     with tiff_checked(ctx):
-        return _tiff_header(tif, ctx, file_size)
+        return _tiff_header(tif, ctx, file_size, every_page)
 
 
-def _tiff_header(tif: tifffile.TiffFile, ctx: ReadContext, file_size: int | None) -> Header:
+def _tiff_header(tif: tifffile.TiffFile, ctx: ReadContext, file_size: int | None,
+                 every_page: bool) -> Header:
     if not tif.series:
         raise InputError("the TIFF holds no image", field="header", source=ctx.source)
     s = tif.series[0]
@@ -124,8 +128,7 @@ def _tiff_header(tif: tifffile.TiffFile, ctx: ReadContext, file_size: int | None
                          "one grey value per voxel", field="header", source=ctx.source)
     dtype = check_dtype(s.dtype, ctx.source)
     shape = as_shape3(s.shape, ctx.source)
-    n_pages = len(tif.pages)
-    for page in tif.pages:
+    for page in (tif.pages if every_page else tif.pages[:1]):
         c = int(page.compression)
         if c not in _ALLOWED_COMPRESSION:
             raise InputError(f"unsupported TIFF compression {page.compression!r}",
@@ -143,7 +146,7 @@ def _tiff_header(tif: tifffile.TiffFile, ctx: ReadContext, file_size: int | None
                          source=ctx.source)
     info: dict = {}
     spacing = _spacing(tif, info)
-    return Header(shape, dtype, spacing=spacing, info=info, private={"pages": n_pages})
+    return Header(shape, dtype, spacing=spacing, info=info)
 
 
 def check_strips(tif: tifffile.TiffFile, ctx: ReadContext) -> None:

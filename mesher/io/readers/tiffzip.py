@@ -38,7 +38,7 @@ def peek(path, ctx: ReadContext) -> Header:
     with open_zip(path, ctx) as (zf, infos):
         members = _slices(infos, ctx)
         with zf.open(members[0]) as fh, open_tiff(fh, ctx) as tif:
-            first = tiff_header(tif, ctx, None)
+            first = tiff_header(tif, ctx, None, every_page=False)
     if len(members) == 1:
         first.private["members"] = [members[0].filename]
         return first
