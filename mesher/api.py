@@ -1,0 +1,166 @@
+"""The Python API of the mesher: ``generate(domain, options, progress) -> Mesh``.
+
+Resolves the size defaults from the domain, applies the channel set-up (paper Fig. 11), runs the
+whole C++ pipeline (``_core.generate``) and names the regions and boundary patches of its output.
+The C++ core is imported only when a mesh is generated, so that ``import mesher`` stays pure
+Python (the service validates options without the core).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Optional
+
+import numpy as np
+
+from .errors import Canceled, InputError, LimitError
+from .options import MeshOptions
+
+#: patch ids of the core's boundary triangles (core/common.hpp, DESIGN §2 item 6)
+CORE_PATCH_NAMES = {0: "interface", 1: "xmin", 2: "xmax", 3: "ymin", 4: "ymax", 5: "zmin", 6: "zmax"}
+#: region ids of the core: 0 inside the object, 1 outside it (material outside or both)
+INSIDE, OUTSIDE = 0, 1
+DEFAULT_INSIDE_NAME = "solid"
+DEFAULT_OUTSIDE_NAME = "fluid"
+
+ProgressCallback = Callable[[str, float], Optional[bool]]
+
+
+@dataclass
+class Mesh:
+    """A tetrahedral mesh with named regions and boundary patches. Array shapes: points N by 3
+    (float64, physical units), tets M by 4 (int32, positively oriented), region M (int8),
+    faces K by 3 (int32, outward for their region), face_patch K (int8), face_region K (int8)."""
+
+    points: np.ndarray
+    tets: np.ndarray
+    region: np.ndarray
+    faces: np.ndarray
+    face_patch: np.ndarray
+    face_region: np.ndarray
+    patch_names: dict[int, str] = field(default_factory=lambda: dict(CORE_PATCH_NAMES))
+    region_names: dict[int, str] = field(default_factory=lambda: {INSIDE: DEFAULT_INSIDE_NAME})
+    timings_s: dict[str, float] = field(default_factory=dict)
+    info: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        # Normalise dtypes without copying arrays that already have them.
+        self.points = np.ascontiguousarray(self.points, dtype=np.float64).reshape(-1, 3)
+        self.tets = np.ascontiguousarray(self.tets, dtype=np.int32).reshape(-1, 4)
+        self.region = np.ascontiguousarray(self.region, dtype=np.int8).reshape(-1)
+        self.faces = np.ascontiguousarray(self.faces, dtype=np.int32).reshape(-1, 3)
+        self.face_patch = np.ascontiguousarray(self.face_patch, dtype=np.int8).reshape(-1)
+        self.face_region = np.ascontiguousarray(self.face_region, dtype=np.int8).reshape(-1)
+        if len(self.region) != len(self.tets):
+            raise ValueError(f"region has {len(self.region)} entries for {len(self.tets)} tets")
+        if not (len(self.face_patch) == len(self.face_region) == len(self.faces)):
+            raise ValueError("faces, face_patch and face_region differ in length")
+
+    @property
+    def n_points(self) -> int:
+        return len(self.points)
+
+    @property
+    def n_tets(self) -> int:
+        return len(self.tets)
+
+    def nbytes(self) -> int:
+        """Memory of the mesh's own arrays (the writers' budget is about twice this)."""
+        return sum(a.nbytes for a in (self.points, self.tets, self.region, self.faces,
+                                       self.face_patch, self.face_region))
+
+
+def resolve_options(domain, options: MeshOptions | dict | None) -> MeshOptions:
+    """Fill the "derive from the input" defaults (None) of the sizing options from the domain."""
+    if options is None:
+        options = MeshOptions()
+    elif isinstance(options, dict):
+        try:
+            options = MeshOptions.model_validate(options)
+        except Exception as exc:  # pydantic.ValidationError, reported as one line
+            raise _options_error(exc) from None
+    h_max, h_min = options.h_max, options.h_min
+    if h_max is None or h_min is None:
+        d_max, d_min = domain.default_sizes()
+        h_max = h_max if h_max is not None else float(d_max)
+        h_min = h_min if h_min is not None else min(float(d_min), h_max)
+    h_surface = options.h_surface if options.h_surface is not None else h_min
+    voxel = getattr(domain, "voxel_size", None)
+    roughness_voxel = options.roughness_voxel
+    if roughness_voxel is None:
+        roughness_voxel = float(voxel) if voxel else h_min / 4.0
+    return options.model_copy(update=dict(h_max=h_max, h_min=h_min, h_surface=h_surface,
+                                          roughness_voxel=roughness_voxel))
+
+
+def _options_error(exc: Exception) -> InputError:
+    errors = getattr(exc, "errors", None)
+    if callable(errors):
+        first = errors()[0]
+        loc = ".".join(str(x) for x in first.get("loc", ())) or None
+        return InputError(first.get("msg", str(exc)), field=loc, source="options")
+    return InputError(str(exc), source="options")
+
+
+def region_names_for(domain, material: str) -> dict[int, str]:
+    inside = (getattr(domain, "info", None) or {}).get("name") or DEFAULT_INSIDE_NAME
+    if material == "inside":
+        return {INSIDE: inside}
+    if material == "outside":
+        return {OUTSIDE: DEFAULT_OUTSIDE_NAME}
+    return {INSIDE: inside, OUTSIDE: DEFAULT_OUTSIDE_NAME}
+
+
+def _wrap_progress(progress: ProgressCallback | None):
+    if progress is None:
+        return None
+
+    def cb(stage: str, fraction: float) -> bool:
+        return progress(stage, fraction) is not False
+
+    return cb
+
+
+def generate(domain, options: MeshOptions | dict | None = None,
+             progress: ProgressCallback | None = None) -> Mesh:
+    """Mesh a domain (``mesher.domain.CsgDomain`` or ``VoxelDomain``). ``progress(stage,
+    fraction)`` may return False to cancel (raises ``mesher.Canceled``). Raises
+    ``mesher.InputError`` / ``mesher.LimitError`` for input that cannot be meshed."""
+    from . import _core
+    from .channel import ChannelSetup
+
+    t0 = time.perf_counter()
+    options = resolve_options(domain, options)
+    channel = ChannelSetup.from_options(options)
+    if channel is not None:
+        domain = channel.apply(domain)
+    lo, hi = (tuple(float(x) for x in c) for c in domain.box)
+    indicator = domain.indicator()
+    t_setup = time.perf_counter() - t0
+
+    try:
+        raw = _core.generate(indicator, lo, hi, options.core_dict(), _wrap_progress(progress))
+    except _core.CoreCancelled as exc:
+        raise Canceled(str(exc) or "canceled") from None
+    except _core.CoreLimitError as exc:
+        raise LimitError(str(exc), limit="max_tets", value=options.max_tets or 0) from None
+    except _core.CoreInputError as exc:
+        raise InputError(str(exc)) from None
+
+    timings = {"setup": t_setup}
+    timings.update({str(k): float(v) for k, v in dict(raw.get("timings_s", {})).items()})
+    info = {"core": {str(k): v for k, v in dict(raw.get("info", {})).items()}}
+    dinfo = getattr(domain, "info", None)
+    if dinfo:
+        info["input"] = dict(dinfo)
+    info["box"] = {"min": list(lo), "max": list(hi)}
+    info["resolved_options"] = options.model_dump(mode="json")
+
+    mesh = Mesh(points=raw["points"], tets=raw["tets"], region=raw["region"],
+                faces=raw["faces"], face_patch=raw["face_patch"], face_region=raw["face_region"],
+                patch_names=dict(CORE_PATCH_NAMES),
+                region_names=region_names_for(domain, options.material),
+                timings_s=timings, info=info)
+    if channel is not None:
+        channel.rename_patches(mesh)
+    return mesh

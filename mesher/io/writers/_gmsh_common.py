@@ -1,0 +1,56 @@
+"""What both Gmsh writers share: physical groups (a volume per region, a surface per patch, with
+names) and the entities that carry them. Physical tags are unique over both dimensions:
+regions get 1..R, patches R+1..R+P, in the order of their ids; read them by name."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+#: elements per chunk when streaming connectivity (bounds the writers' extra memory)
+CHUNK = 1 << 20
+TRIANGLE, TETRAHEDRON = 2, 4  # Gmsh element types
+
+
+@dataclass(frozen=True)
+class Group:
+    dim: int          # 2 patch, 3 region
+    tag: int          # physical tag = entity tag
+    name: str
+    index: np.ndarray  # element indices (into mesh.faces or mesh.tets), ascending
+
+
+def groups(mesh) -> list[Group]:
+    """Physical groups in file order: regions (dim 3), then patches (dim 2); empty ones dropped."""
+    out: list[Group] = []
+    tag = 0
+    for rid in sorted(mesh.region_names):
+        tag += 1
+        idx = np.flatnonzero(mesh.region == rid)
+        if len(idx):
+            out.append(Group(3, tag, mesh.region_names[rid], idx))
+    for pid in sorted(mesh.patch_names):
+        tag += 1
+        idx = np.flatnonzero(mesh.face_patch == pid)
+        if len(idx):
+            out.append(Group(2, tag, mesh.patch_names[pid], idx))
+    return out
+
+
+def check_names(mesh) -> None:
+    for name in list(mesh.region_names.values()) + list(mesh.patch_names.values()):
+        if '"' in name or "\n" in name or len(name) > 127:
+            raise ValueError(f"invalid physical name {name!r}")
+
+
+def physical_names_block(gs: list[Group]) -> bytes:
+    lines = ["$PhysicalNames", str(len(gs))]
+    lines += [f'{g.dim} {g.tag} "{g.name}"' for g in gs]
+    lines.append("$EndPhysicalNames")
+    return ("\n".join(lines) + "\n").encode()
+
+
+def connectivity_chunks(cells: np.ndarray, index: np.ndarray):
+    """cells[index] in chunks of CHUNK rows, 1-based node tags, as int64."""
+    for s in range(0, len(index), CHUNK):
+        yield s, cells[index[s:s + CHUNK]].astype(np.int64) + 1

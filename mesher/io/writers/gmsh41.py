@@ -1,0 +1,79 @@
+"""Gmsh MSH 4.1, binary (the default format): a physical volume per region, a physical surface
+per patch, names in $PhysicalNames. Written by hand rather than through meshio, whose 4.1 writer
+drops physical groups unless every node carries an entity tag, and copies the connectivity
+several times; here connectivity is streamed in chunks."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from . import atomic_path, register_writer
+from ._gmsh_common import TETRAHEDRON, TRIANGLE, check_names, connectivity_chunks, groups, physical_names_block
+
+SIZE_T = np.dtype("<u8")
+INT = np.dtype("<i4")
+
+
+def _ints(*values) -> bytes:
+    return np.array(values, dtype=INT).tobytes()
+
+
+def _sizes(*values) -> bytes:
+    return np.array(values, dtype=SIZE_T).tobytes()
+
+
+def write(mesh, path: Path) -> list[Path]:
+    check_names(mesh)
+    gs = groups(mesh)
+    surfaces = [g for g in gs if g.dim == 2]
+    volumes = [g for g in gs if g.dim == 3]
+    pts = mesh.points
+    n = len(pts)
+    bb = (np.concatenate([pts.min(axis=0), pts.max(axis=0)]) if n else np.zeros(6)).astype("<f8")
+
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        f.write(b"$MeshFormat\n4.1 1 8\n")
+        f.write(_ints(1) + b"\n$EndMeshFormat\n")
+        f.write(physical_names_block(gs))
+
+        # Entities: one discrete surface per patch, one discrete volume per region, each with
+        # its physical tag (= its entity tag); no bounding entities (a discrete model).
+        f.write(b"$Entities\n")
+        f.write(_sizes(0, 0, len(surfaces), len(volumes)))
+        for g in surfaces + volumes:
+            f.write(_ints(g.tag) + bb.tobytes() + _sizes(1) + _ints(g.tag) + _sizes(0))
+        f.write(b"\n$EndEntities\n")
+
+        # Nodes: one block, classified on the first volume (Gmsh accepts any entity).
+        home = volumes[0] if volumes else (surfaces[0] if surfaces else None)
+        f.write(b"$Nodes\n")
+        if home is None or n == 0:
+            f.write(_sizes(0, 0, 0, 0))
+        else:
+            f.write(_sizes(1, n, 1, n))
+            f.write(_ints(home.dim, home.tag, 0) + _sizes(n))
+            for s in range(0, n, 1 << 22):
+                np.arange(s + 1, min(n, s + (1 << 22)) + 1, dtype=SIZE_T).tofile(f)
+            np.ascontiguousarray(pts, dtype="<f8").tofile(f)
+        f.write(b"\n$EndNodes\n")
+
+        # Elements: one block per entity, tags numbered continuously (patches first).
+        n_el = sum(len(g.index) for g in gs)
+        f.write(b"$Elements\n")
+        f.write(_sizes(len(gs), n_el, 1 if n_el else 0, n_el))
+        next_tag = 1
+        for g in surfaces + volumes:
+            cells, etype = (mesh.faces, TRIANGLE) if g.dim == 2 else (mesh.tets, TETRAHEDRON)
+            f.write(_ints(g.dim, g.tag, etype) + _sizes(len(g.index)))
+            for s, conn in connectivity_chunks(cells, g.index):
+                block = np.empty((len(conn), conn.shape[1] + 1), dtype=SIZE_T)
+                block[:, 0] = np.arange(next_tag + s, next_tag + s + len(conn))
+                block[:, 1:] = conn
+                block.tofile(f)
+            next_tag += len(g.index)
+        f.write(b"\n$EndElements\n")
+    return [path]
+
+
+register_writer("msh", (".msh",), write, "Gmsh MSH 4.1 binary, physical groups with names")
