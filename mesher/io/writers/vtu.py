@@ -1,15 +1,27 @@
-"""VTK XML unstructured grid (binary, zlib-compressed) through meshio: the tets with cell data
-``region`` and ``quality`` (q = 9 (r/R)^2), and the boundary patches as a second file
-``<name>_patches.vtu`` with cell data ``patch`` (and ``region``, the region each triangle bounds).
-The patch names are in the field data of the patch file and in DESIGN §2 (0 interface, ...)."""
+"""VTK XML unstructured grid, binary, zlib-compressed (appended raw data): the tets with cell
+data ``region`` and ``quality`` (q = 9 (r/R)^2), and the boundary patches as a second file
+``<name>_patches.vtu`` with cell data ``patch`` and ``region`` (the region each triangle
+bounds). The names are in each file's FieldData (name -> id), which ParaView and meshio read.
+
+Written here rather than by meshio, whose VTU writer drops field data and holds the whole
+uncompressed and base64 text in memory: arrays are compressed block by block straight from the
+mesh's own memory (connectivity stays int32), and only the compressed blocks are kept until the
+XML header with their offsets is written.
+"""
 from __future__ import annotations
 
+import zlib
 from pathlib import Path
+from xml.sax.saxutils import quoteattr
 
-import meshio
 import numpy as np
 
 from . import atomic_path, register_writer
+
+BLOCK = 1 << 16  # bytes per compressed block (VTK's header lists every block's size)
+VTK_TETRA, VTK_TRIANGLE = 10, 5
+TYPES = {np.dtype("float64"): "Float64", np.dtype("int32"): "Int32", np.dtype("int64"): "Int64",
+         np.dtype("int8"): "Int8", np.dtype("uint8"): "UInt8"}
 
 
 def patches_path(path: Path) -> Path:
@@ -18,28 +30,109 @@ def patches_path(path: Path) -> Path:
     return path.with_name(f"{stem}_patches.vtu")
 
 
+class _Array:
+    """One compressed DataArray: a VTK header (UInt64: #blocks, block size, last block size,
+    compressed sizes) followed by the zlib blocks."""
+
+    def __init__(self, name: str, dtype, ncomp: int, chunks):
+        self.name, self.dtype, self.ncomp = name, np.dtype(dtype), ncomp
+        self.blocks: list[bytes] = []
+        nbytes = 0
+        pending = b""
+        for chunk in chunks:  # contiguous numpy arrays of self.dtype, in order
+            mv = memoryview(np.ascontiguousarray(chunk, dtype=self.dtype)).cast("B")
+            nbytes += len(mv)
+            start = 0
+            if pending:
+                take = min(BLOCK - len(pending), len(mv))
+                pending += bytes(mv[:take])
+                start = take
+                if len(pending) == BLOCK:
+                    self.blocks.append(zlib.compress(pending, 6))
+                    pending = b""
+            while len(mv) - start >= BLOCK:
+                self.blocks.append(zlib.compress(mv[start:start + BLOCK], 6))
+                start += BLOCK
+            if start < len(mv):
+                pending += bytes(mv[start:])
+        if pending or not self.blocks:
+            self.blocks.append(zlib.compress(pending, 6))
+        last = nbytes - (len(self.blocks) - 1) * BLOCK
+        self.header = np.array([len(self.blocks), BLOCK, last] + [len(b) for b in self.blocks],
+                               dtype="<u8").tobytes()
+        self.size = len(self.header) + sum(len(b) for b in self.blocks)
+
+    def xml(self, offset: int) -> str:
+        comp = f' NumberOfComponents="{self.ncomp}"' if self.ncomp > 1 else ""
+        return (f'<DataArray type="{TYPES[self.dtype]}" Name={quoteattr(self.name)}{comp} '
+                f'format="appended" offset="{offset}"/>')
+
+
+def _ranges(n: int, step: int, fn):
+    for s in range(0, n, step):
+        yield fn(s, min(n, s + step))
+
+
+def _write_grid(path: Path, points, cells, vtk_type, cell_data: dict, field: dict) -> None:
+    n_cells, k = cells.shape
+    step = BLOCK  # elements per generated chunk
+    pts = _Array("Points", "float64", 3, [points])
+    conn = _Array("connectivity", "int32", 1, [cells])
+    offs = _Array("offsets", "int64", 1, _ranges(n_cells, step, lambda a, b: np.arange(a + 1, b + 1) * k))
+    types = _Array("types", "uint8", 1, _ranges(n_cells, step, lambda a, b: np.full(b - a, vtk_type)))
+    data = [_Array(name, arr.dtype, 1, [arr]) for name, arr in cell_data.items()]
+
+    off = 0
+    parts = ['<?xml version="1.0"?>\n<VTKFile type="UnstructuredGrid" version="1.0" '
+             'byte_order="LittleEndian" header_type="UInt64" compressor="vtkZLibDataCompressor">\n'
+             '<UnstructuredGrid>\n']
+    if field:
+        parts.append("<FieldData>\n")
+        for name, value in field.items():
+            parts.append(f'<DataArray type="Int32" Name={quoteattr(name)} NumberOfTuples="1" '
+                         f'format="ascii">{int(value)}</DataArray>\n')
+        parts.append("</FieldData>\n")
+    parts.append(f'<Piece NumberOfPoints="{len(points)}" NumberOfCells="{n_cells}">\n<Points>\n')
+    order = [pts, conn, offs, types] + data
+
+    def add(a):
+        nonlocal off
+        parts.append(a.xml(off) + "\n")
+        off += a.size
+
+    add(pts)
+    parts.append("</Points>\n<Cells>\n")
+    for a in (conn, offs, types):
+        add(a)
+    parts.append("</Cells>\n<CellData>\n")
+    for a in data:
+        add(a)
+    parts.append('</CellData>\n</Piece>\n</UnstructuredGrid>\n<AppendedData encoding="raw">\n_')
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        f.write("".join(parts).encode())
+        for a in order:
+            f.write(a.header)
+            for b in a.blocks:
+                f.write(b)
+        f.write(b"\n</AppendedData>\n</VTKFile>\n")
+
+
 def _quality(mesh) -> np.ndarray:
     from ... import _core
 
     return _core.tet_metrics(mesh.points, mesh.tets)["q"]
 
 
-def _write(m: meshio.Mesh, path: Path) -> None:
-    with atomic_path(path) as tmp:
-        meshio.vtu.write(str(tmp), m, binary=True, compression="zlib")
-
-
 def write(mesh, path: Path) -> list[Path]:
     path = Path(path)
-    vol = meshio.Mesh(mesh.points, [("tetra", mesh.tets)],
-                      cell_data={"region": [mesh.region], "quality": [_quality(mesh)]})
-    _write(vol, path)
+    points = np.ascontiguousarray(mesh.points, dtype="<f8")
+    _write_grid(path, points, mesh.tets, VTK_TETRA,
+                {"region": mesh.region, "quality": _quality(mesh)},
+                {name: rid for rid, name in mesh.region_names.items()})
     ppath = patches_path(path)
-    field = {name: np.array([pid, 2]) for pid, name in mesh.patch_names.items()}
-    surf = meshio.Mesh(mesh.points, [("triangle", mesh.faces)],
-                       cell_data={"patch": [mesh.face_patch], "region": [mesh.face_region]},
-                       field_data=field)
-    _write(surf, ppath)
+    _write_grid(ppath, points, mesh.faces, VTK_TRIANGLE,
+                {"patch": mesh.face_patch, "region": mesh.face_region},
+                {name: pid for pid, name in mesh.patch_names.items()})
     return [path, ppath]
 
 

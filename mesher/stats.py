@@ -1,0 +1,236 @@
+"""Quality statistics of a mesh: the JSON of DESIGN §4, written beside the mesh by the CLI and
+served by the HTTP API. Measures are those of ../shared/tools/meshcheck.py (q = 9 (r/R)^2,
+dihedral angles, diameter D = longest edge), computed per tet in the core (core/metrics.hpp).
+Table III's columns (paper §5) are under ``table_iii``; the histograms of q and D are those of
+Fig. 12-13. Schema: openapi/stats.schema.json.
+"""
+from __future__ import annotations
+
+import resource
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+
+Q_BINS = 20          # q histogram over [0, 1]
+DIHEDRAL_BINS = 36   # 5-degree bins over [0, 180]
+DIAMETER_BINS = 20   # over [min D, max D]
+
+
+def _hist(values: np.ndarray, edges: np.ndarray) -> dict:
+    counts, _ = np.histogram(values, bins=edges)
+    return {"bin_edges": [float(e) for e in edges], "counts": [int(c) for c in counts]}
+
+
+def _box_volume(mesh) -> float:
+    box = (mesh.info or {}).get("box")
+    if box:
+        ext = np.asarray(box["max"], float) - np.asarray(box["min"], float)
+    elif len(mesh.points):
+        ext = mesh.points.max(axis=0) - mesh.points.min(axis=0)
+    else:
+        return 0.0
+    return float(np.prod(ext))
+
+
+def _triangle_areas(points: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    out = np.empty(len(faces))
+    step = 1 << 20
+    for s in range(0, len(faces), step):
+        f = faces[s:s + step]
+        a, b, c = points[f[:, 0]], points[f[:, 1]], points[f[:, 2]]
+        out[s:s + step] = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    return out
+
+
+def peak_memory_bytes() -> int:
+    """Peak resident set size of this process (ru_maxrss: KiB on Linux, bytes on macOS)."""
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return int(rss if sys.platform == "darwin" else rss * 1024)
+
+
+def compute_stats(mesh, options=None, domain_info: dict | None = None) -> dict:
+    """The statistics JSON (DESIGN §4) of a ``mesher.Mesh``. ``options``: the MeshOptions (or
+    dict) the mesh was made with; ``domain_info``: what the input's preprocessing did."""
+    from . import __version__, _core
+
+    if len(mesh.tets) == 0:
+        raise InputError("the mesh has no tetrahedra", field="tets")
+    m = _core.tet_metrics(mesh.points, mesh.tets, DIHEDRAL_BINS, 0)
+    q, svol, diam = m["q"], m["volume"], m["diameter"]
+    vol = np.abs(svol)
+    total = float(vol.sum())
+    box_vol = _box_volume(mesh)
+    frac = (lambda v: float(v / box_vol) if box_vol > 0 else None)
+
+    regions = {}
+    for rid, name in sorted(mesh.region_names.items()):
+        sel = mesh.region == rid
+        n = int(sel.sum())
+        if n == 0:
+            continue
+        rv = float(vol[sel].sum())
+        regions[name] = {"id": int(rid), "n_tets": n, "volume": rv, "volume_fraction": frac(rv),
+                         "mean_q": float(q[sel].mean()), "mean_diameter": float(diam[sel].mean())}
+
+    areas = _triangle_areas(mesh.points, mesh.faces)
+    patches = {}
+    for pid, name in sorted(mesh.patch_names.items()):
+        sel = mesh.face_patch == pid
+        patches[name] = {"id": int(pid), "n_faces": int(sel.sum()), "area": float(areas[sel].sum())}
+
+    dmin, dmax = float(diam.min()), float(diam.max())
+    d_edges = np.linspace(dmin, dmax if dmax > dmin else dmin + 1.0, DIAMETER_BINS + 1)
+    a_edges = np.linspace(0.0, 180.0, DIHEDRAL_BINS + 1)
+    if options is None:
+        opts = None
+    elif hasattr(options, "model_dump"):
+        opts = options.model_dump(mode="json")
+    else:
+        opts = dict(options)
+    info = dict(mesh.info or {})
+    preprocessing = domain_info if domain_info is not None else info.get("input")
+    q_mean = float(q.mean())
+
+    return {
+        "n_nodes": int(len(mesh.points)),
+        "n_tets": int(len(mesh.tets)),
+        "volume": total,
+        "volume_fraction": frac(total),
+        "box_volume": box_vol,
+        "regions": regions,
+        "quality": {"min": float(q.min()), "mean": q_mean, "median": float(np.median(q)),
+                    "p01": float(np.quantile(q, 0.01)),
+                    "histogram": _hist(q, np.linspace(0.0, 1.0, Q_BINS + 1))},
+        "dihedral_deg": {"min": float(m["dihedral_min"].min()), "max": float(m["dihedral_max"].max()),
+                         "histogram": {"bin_edges": [float(e) for e in a_edges],
+                                       "counts": [int(c) for c in m["dihedral_counts"]]}},
+        "diameter": {"min": dmin, "mean": float(diam.mean()), "max": dmax,
+                     "histogram": _hist(diam, d_edges)},
+        "patches": patches,
+        "validity": {"inverted": int(np.sum(svol < 0)), "zero_volume": int(np.sum(svol == 0))},
+        "table_iii": {"n_tet": int(len(mesh.tets)), "mean_q": q_mean,
+                      "mean_diameter": float(diam.mean()), "volume": total,
+                      "volume_fraction": frac(total)},
+        "preprocessing": _jsonable(preprocessing) if preprocessing else {},
+        "core": _jsonable(info.get("core", {})),
+        "timings_s": {str(k): float(v) for k, v in (mesh.timings_s or {}).items()},
+        "peak_memory_bytes": peak_memory_bytes(),
+        "options": opts,
+        "version": __version__,
+    }
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    if isinstance(x, np.generic):
+        return x.item()
+    if x is None or isinstance(x, (bool, int, float, str)):
+        return x
+    return str(x)
+
+
+# --- any mesh file (bccmesh stats) ----------------------------------------------------------
+
+def read_mesh(path: str | Path):
+    """A ``mesher.Mesh`` from any file meshio reads. Regions and patches come from our own cell
+    data (``region``/``patch``, with ``<name>_patches.vtu`` beside a .vtu) or from Gmsh physical
+    groups with their names; otherwise one region and no patches."""
+    import meshio
+
+    from .api import Mesh
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError("no such file", source=str(path))
+    fmt = "gmsh" if path.suffix.lower() == ".msh22" else None
+    try:
+        m = meshio.read(str(path), file_format=fmt)
+    except Exception as exc:  # meshio raises many kinds; one line for the user
+        raise InputError(f"cannot read mesh: {exc}".strip(), source=str(path)) from None
+
+    # Names: Gmsh field data is name -> [tag, dim]; ours in .vtu is name -> [id] per file.
+    names = {2: {}, 3: {}}
+    for k, v in (m.field_data or {}).items():
+        v = np.ravel(v)
+        if v.size >= 2 and int(v[1]) in names:
+            names[int(v[1])][int(v[0])] = str(k)
+        elif v.size == 1:
+            names[3][int(v[0])] = str(k)
+    tets, tet_tags, tris, tri_tags = [], [], [], []
+    for i, block in enumerate(m.cells):
+        tag = None
+        for key in ("region", "gmsh:physical") if block.type == "tetra" else ("patch", "gmsh:physical"):
+            if key in m.cell_data:
+                tag = np.asarray(m.cell_data[key][i])
+                break
+        if block.type == "tetra":
+            tets.append(block.data)
+            tet_tags.append(tag if tag is not None else np.zeros(len(block.data), int))
+        elif block.type == "triangle":
+            tris.append(block.data)
+            tri_tags.append(tag if tag is not None else np.zeros(len(block.data), int))
+    if not tets:
+        raise InputError("the file has no tetrahedra", source=str(path))
+    tets = np.concatenate(tets)
+    tet_tags = np.concatenate(tet_tags).astype(np.int64)
+    if path.suffix.lower() == ".vtu":
+        side = path.with_name(path.name[:-4] + "_patches.vtu")
+        if side.is_file():
+            s = meshio.read(str(side))
+            tris = [c.data for c in s.cells if c.type == "triangle"]
+            tri_tags = [np.asarray(s.cell_data["patch"][i]) for i, c in enumerate(s.cells)
+                        if c.type == "triangle"] if "patch" in s.cell_data else []
+            names[2].update({int(np.ravel(v)[0]): str(k) for k, v in (s.field_data or {}).items()})
+    faces = np.concatenate(tris) if tris else np.zeros((0, 3), np.int32)
+    face_tags = np.concatenate(tri_tags).astype(np.int64) if tri_tags else np.zeros(0, np.int64)
+
+    # Compact ids (int8 in Mesh) in tag order, names where the file has them.
+    def compact(tags, dim, default):
+        uniq = np.unique(tags)
+        ids = np.searchsorted(uniq, tags).astype(np.int8)
+        out = {}
+        for i, t in enumerate(uniq):
+            out[i] = names[dim].get(int(t)) or (default if len(uniq) == 1 else f"{default}{int(t)}")
+        return ids, out
+
+    region, region_names = compact(tet_tags, 3, "solid")
+    face_patch, patch_names = compact(face_tags, 2, "patch")
+    return Mesh(points=m.points, tets=tets, region=region, faces=faces, face_patch=face_patch,
+                face_region=np.zeros(len(faces), np.int8), patch_names=patch_names,
+                region_names=region_names, timings_s={}, info={"file": path.name})
+
+
+def plot_histograms(stats: dict, path: str | Path) -> None:
+    """PNG of the histograms of q and D (paper Fig. 12-13)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .io.writers import atomic_path
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    for ax, key, label in ((axes[0], "quality", "quality q"), (axes[1], "diameter", "diameter D")):
+        h = stats[key]["histogram"]
+        edges = np.asarray(h["bin_edges"])
+        counts = np.asarray(h["counts"], float)
+        share = counts / max(counts.sum(), 1)
+        ax.bar(edges[:-1], share, width=np.diff(edges), align="edge", edgecolor="black", linewidth=0.5)
+        ax.set_xlabel(label)
+        ax.set_ylabel("fraction of tetrahedra")
+    axes[0].set_title(f"mean q = {stats['quality']['mean']:.3f}")
+    axes[1].set_title(f"mean D = {stats['diameter']['mean']:.4g}")
+    fig.suptitle(f"{stats['n_tets']} tetrahedra")
+    fig.tight_layout()
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=100)
+    plt.close(fig)
