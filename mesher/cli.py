@@ -1,0 +1,371 @@
+"""The ``bccmesh`` command line (DESIGN §5).
+
+``bccmesh mesh INPUT -o OUT [--format F] [--stats S.json] [options]``: every field of
+``mesher.options.MeshOptions`` is an option (``h_max`` -> ``--h-max``), generated from the model
+so that the CLI, the Python API and the HTTP ``options`` never drift apart.
+``bccmesh stats MESH [--plot PNG]`` prints the statistics JSON of any mesh file meshio reads.
+Other subcommands are plug-ins: entry points in the group ``bccmesh.commands``, each a function
+``register(subparsers)`` that adds a sub-parser and sets its ``func(args) -> int``.
+
+Errors are one line on stderr (``bccmesh: error: <file>: <field>: <what>``), exit code 2 for
+bad input, 1 for anything else, 130 when interrupted; never a traceback (set BCCMESH_DEBUG=1 to
+see one).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import typing
+from pathlib import Path
+
+from .errors import Canceled, InputError, MesherError
+from .options import MeshOptions
+
+PROG = "bccmesh"
+EXIT_INPUT, EXIT_FAIL, EXIT_INTERRUPTED = 2, 1, 130
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse whose usage errors are one line, like every other error."""
+
+    def error(self, message):  # noqa: D102
+        raise InputError(message, source="usage")
+
+
+# --- options generated from the model --------------------------------------------------------
+
+def _unwrap_optional(tp):
+    if typing.get_origin(tp) is typing.Union:
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        if len(args) == 1:
+            return args[0]
+        return typing.Union[tuple(args)]
+    return tp
+
+
+def _number_or(literals):
+    def parse(text: str):
+        if text in literals:
+            return text
+        try:
+            return float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"expected a number or one of {', '.join(literals)}, got {text!r}") from None
+    parse.__name__ = "number or " + "/".join(literals)
+    return parse
+
+
+def _int_list(text: str) -> list[int]:
+    try:
+        return [int(x) for x in text.replace(" ", "").split(",") if x != ""]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected integers separated by commas, got {text!r}") from None
+
+
+_int_list.__name__ = "comma-separated integers"
+
+
+#: names of the components of tuple options in --help (others are numbered)
+METAVARS = {"interval": ("LO", "HI"), "spacing": ("SX", "SY", "SZ"), "origin": ("OX", "OY", "OZ"),
+            "shape": ("Z", "Y", "X"), "crop": ("Z0", "Z1", "Y0", "Y1", "X0", "X1")}
+
+
+def _option_kwargs(name: str, field) -> dict:
+    tp = _unwrap_optional(field.annotation)
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
+    kw: dict = {"dest": name, "default": argparse.SUPPRESS,
+                "help": (field.description or "").replace("%", "%%")}
+    if field.default is not None and not isinstance(field.default, bool):
+        kw["help"] += f" [default: {field.default}]"
+    if tp is bool:
+        kw["action"] = argparse.BooleanOptionalAction
+    elif origin is typing.Literal:
+        kw["choices"] = list(args)
+    elif origin is typing.Union:  # e.g. threshold: number or "otsu"
+        literals = [a for u in args if typing.get_origin(u) is typing.Literal for a in typing.get_args(u)]
+        kw["type"] = _number_or(literals)
+        kw["metavar"] = "NUMBER|" + "|".join(literals)
+    elif origin is tuple:
+        kw["nargs"] = len(args)
+        kw["type"] = args[0]
+        kw["metavar"] = METAVARS.get(name) or tuple(f"{name.upper()}{i}" for i in range(len(args)))
+    elif origin is list:
+        kw["type"] = _int_list
+        kw["metavar"] = "A,B,..."
+    elif tp in (int, float, str):
+        kw["type"] = tp
+    else:  # a new kind of field: take it as text and let pydantic validate it
+        kw["type"] = str
+    return kw
+
+
+def add_mesh_options(parser: argparse.ArgumentParser) -> None:
+    """One CLI option per MeshOptions field, grouped under 'mesh options'."""
+    group = parser.add_argument_group("mesh options (see docs/outputs.md and mesher/options.py)")
+    for name, field in MeshOptions.model_fields.items():
+        group.add_argument("--" + name.replace("_", "-"), **_option_kwargs(name, field))
+
+
+def options_from_args(args: argparse.Namespace) -> MeshOptions:
+    given = {k: getattr(args, k) for k in MeshOptions.model_fields if hasattr(args, k)}
+    return validate_options(given)
+
+
+def validate_options(given: dict) -> MeshOptions:
+    from pydantic import ValidationError
+
+    try:
+        return MeshOptions.model_validate(given)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        loc = [str(x) for x in err.get("loc", ()) if not str(x).isdigit()]
+        field = "--" + loc[0].replace("_", "-") if loc else None
+        msg = err.get("msg", "invalid").removeprefix("Value error, ")
+        raise InputError(msg, field=field, source="options") from None
+
+
+# --- progress ----------------------------------------------------------------------------
+
+class _ProgressBar:
+    """A rich progress bar (stage, fraction) on a terminal; nothing on a pipe."""
+
+    def __init__(self, enabled: bool):
+        self.enabled = enabled
+        self._progress = None
+        self._task = None
+
+    def __enter__(self):
+        if self.enabled:
+            from rich.console import Console
+            from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeElapsedColumn
+
+            self._progress = Progress(TextColumn("{task.description:<12}"), BarColumn(),
+                                      TaskProgressColumn(), TimeElapsedColumn(),
+                                      console=Console(stderr=True), transient=True)
+            self._progress.__enter__()
+            self._task = self._progress.add_task("start", total=1.0)
+        return self
+
+    def __call__(self, stage: str, fraction: float) -> bool:
+        if self._progress is not None:
+            self._progress.update(self._task, description=str(stage),
+                                  completed=max(0.0, min(1.0, float(fraction))))
+        return True
+
+    def stage(self, name: str) -> None:
+        self(name, 0.0)
+
+    def __exit__(self, *exc):
+        if self._progress is not None:
+            self._progress.__exit__(*exc)
+        return False
+
+
+# --- subcommands -------------------------------------------------------------------------
+
+def load_domain(path: Path, options: MeshOptions):
+    """The input as a Domain: ``mesher.io.load_domain`` (every volume format, inside rules,
+    preprocessing); CSG .json and .npy directly while that is not available."""
+    try:
+        from .io import load_domain as _load
+    except ImportError:
+        _load = None
+    if _load is not None:
+        return _load(path, options)
+    return _load_minimal(path, options)
+
+
+def _load_minimal(path: Path, options: MeshOptions):
+    import numpy as np
+
+    from .domain import CsgDomain, InsideRule, VoxelDomain
+
+    src = str(path)
+    if not path.is_file():
+        raise InputError("no such file", source=src)
+    suffix = path.suffix.lower()
+    if suffix == ".json":
+        try:
+            spec = json.loads(path.read_text())
+        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise InputError(f"not valid JSON: {exc}", source=src) from None
+        try:
+            return CsgDomain(spec)
+        except InputError as exc:
+            if exc.source is None:
+                raise InputError(exc.detail, field=exc.field, source=src) from None
+            raise
+        except ValueError as exc:  # pydantic.ValidationError
+            raise _validation_error(exc, src) from None
+    if suffix == ".npy":
+        try:
+            array = np.load(path, allow_pickle=False)
+        except Exception as exc:
+            raise InputError(f"not a readable .npy file: {exc}", source=src) from None
+        if array.ndim != 3:
+            raise InputError(f"expected a 3-D array, got {array.ndim}-D shape {array.shape}",
+                             field="array", source=src)
+        if options.labels is not None:
+            rule = InsideRule(kind="labels", labels=options.labels)
+        elif options.interval is not None:
+            rule = InsideRule(kind="interval", lo=options.interval[0], hi=options.interval[1])
+        elif options.level_set:
+            rule = InsideRule(kind="level_set")
+        elif options.threshold is not None:
+            rule = InsideRule(kind="threshold", threshold=options.threshold, phase=options.phase)
+        elif array.dtype == bool:
+            rule = InsideRule(kind="bool")
+        else:
+            raise InputError("a grey-value array needs an inside rule (--threshold T --phase "
+                             "above|below, --interval, --labels or --level-set)", source=src)
+        return VoxelDomain(array, spacing=options.spacing or (1.0, 1.0, 1.0),
+                           origin=options.origin or (0.0, 0.0, 0.0), rule=rule)
+    raise InputError(f"unknown input format {suffix!r} (this build reads .json CSG and .npy)", source=src)
+
+
+def _validation_error(exc, src: str) -> InputError:
+    errors = getattr(exc, "errors", None)
+    if callable(errors):
+        err = errors()[0]
+        loc = ".".join(str(x) for x in err.get("loc", ())) or None
+        return InputError(err.get("msg", "invalid"), field=loc, source=src)
+    return InputError(str(exc), source=src)
+
+
+def _write_json(path: Path, data: dict) -> None:
+    from .io.writers import atomic_path
+
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(data, indent=2) + "\n")
+
+
+def cmd_mesh(args) -> int:
+    from .api import generate
+    from .io.writers import format_for, write_mesh
+    from .stats import compute_stats
+
+    options = options_from_args(args)
+    inp, out = Path(args.input), Path(args.output)
+    fmt = format_for(out, args.format)  # refuse an unknown format before meshing
+    if not out.parent.is_dir():
+        raise InputError("the output folder does not exist", source=str(out))
+    with _ProgressBar(sys.stderr.isatty() and not args.quiet) as bar:
+        bar.stage("reading")
+        domain = load_domain(inp, options)
+        mesh = generate(domain, options, progress=bar)
+        bar.stage("writing")
+        files = write_mesh(mesh, out, fmt)
+        stats = None
+        if args.stats:
+            bar.stage("statistics")
+            stats = compute_stats(mesh, _resolved(mesh, options), getattr(domain, "info", None))
+            _write_json(Path(args.stats), stats)
+    if not args.quiet:
+        q = stats["quality"]["mean"] if stats else None
+        line = f"{', '.join(str(f) for f in files)}: {mesh.n_tets} tets, {mesh.n_points} nodes"
+        print(line + (f", mean q {q:.3f}" if q is not None else ""))
+    return 0
+
+
+def _resolved(mesh, options: MeshOptions) -> MeshOptions:
+    resolved = (mesh.info or {}).get("resolved_options")
+    return MeshOptions.model_validate(resolved) if resolved else options
+
+
+def cmd_stats(args) -> int:
+    from .stats import compute_stats, plot_histograms, read_mesh
+
+    mesh = read_mesh(args.mesh)
+    stats = compute_stats(mesh)
+    text = json.dumps(stats, indent=2)
+    if args.output:
+        _write_json(Path(args.output), stats)
+    else:
+        print(text)
+    if args.plot:
+        plot_histograms(stats, args.plot)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from . import __version__
+
+    parser = _Parser(prog=PROG, description="Tetrahedral meshes of voxel volumes and CSG shapes.")
+    parser.add_argument("--version", action="version", version=f"{PROG} {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+
+    p = sub.add_parser("mesh", help="mesh a volume file or a CSG .json",
+                       description="Mesh INPUT (a volume file or a CSG .json spec) into OUT.")
+    p.add_argument("input", metavar="INPUT")
+    p.add_argument("-o", "--output", metavar="OUT", required=True,
+                   help="mesh file; the format follows the extension (.msh, .msh22, .vtu, .xdmf, .inp)")
+    p.add_argument("--format", choices=["msh", "msh22", "vtu", "xdmf", "inp"], default=None)
+    p.add_argument("--stats", metavar="S.json", help="also write the statistics JSON")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar, no summary line")
+    add_mesh_options(p)
+    p.set_defaults(func=cmd_mesh)
+
+    p = sub.add_parser("stats", help="statistics JSON of any mesh file",
+                       description="Print the statistics JSON (DESIGN §4) of any mesh file meshio reads.")
+    p.add_argument("mesh", metavar="MESH")
+    p.add_argument("-o", "--output", metavar="S.json", help="write the JSON here instead of stdout")
+    p.add_argument("--plot", metavar="PNG", help="write the histograms of q and D (paper Fig. 12-13)")
+    p.set_defaults(func=cmd_stats)
+
+    _load_plugins(sub)
+    return parser
+
+
+def _load_plugins(sub) -> None:
+    from importlib.metadata import entry_points
+
+    for ep in entry_points(group="bccmesh.commands"):
+        try:
+            ep.load()(sub)
+        except Exception as exc:  # a broken plug-in must not break meshing
+            if os.environ.get("BCCMESH_DEBUG"):
+                raise
+            print(f"{PROG}: warning: plug-in {ep.name!r} not loaded: {exc}", file=sys.stderr)
+
+
+def _fail(message: str, code: int) -> int:
+    print(f"{PROG}: error: {' '.join(str(message).split())}", file=sys.stderr)
+    return code
+
+
+def main(argv: list[str] | None = None) -> int:
+    debug = bool(os.environ.get("BCCMESH_DEBUG"))
+    try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        if not getattr(args, "func", None):
+            parser.print_help(sys.stderr)
+            return EXIT_INPUT
+        return int(args.func(args) or 0)
+    except InputError as exc:  # LimitError included
+        if debug:
+            raise
+        return _fail(str(exc), EXIT_INPUT)
+    except Canceled:
+        return _fail("canceled", EXIT_INTERRUPTED)
+    except KeyboardInterrupt:
+        return _fail("interrupted", EXIT_INTERRUPTED)
+    except BrokenPipeError:  # e.g. `bccmesh stats m.msh | head`: the reader went away
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return EXIT_FAIL
+    except MesherError as exc:
+        if debug:
+            raise
+        return _fail(str(exc), EXIT_FAIL)
+    except Exception as exc:
+        if debug:
+            raise
+        return _fail(f"internal error: {type(exc).__name__}: {exc}", EXIT_FAIL)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
