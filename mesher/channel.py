@@ -51,8 +51,19 @@ class ChannelSetup:
         outside the object)."""
         if self.inlet_length == 0 and self.outlet_length == 0:
             return domain
-        lo, hi = self.box(*domain.box)
-        return domain.with_box(lo, hi)
+        sample_lo, sample_hi = domain.box
+        lo, hi = self.box(sample_lo, sample_hi)
+        if getattr(domain, "kind", None) == "csg":
+            # A CSG shape may reach beyond the sample box (a halfspace, a complement): clip it to
+            # the sample so that the added sections are empty.
+            from .domain import CsgDomain
+
+            shape = domain.spec.shape.model_dump(mode="json", exclude_none=True, by_alias=True)
+            sample = {"box": {"min": list(sample_lo), "max": list(sample_hi)}}
+            spec = {"box": {"min": list(lo), "max": list(hi)},
+                    "shape": {"intersection": [shape, sample]}}
+            return CsgDomain(spec, info=dict(domain.info))
+        return domain.with_box(lo, hi)  # voxels: padded with the not-solid fill
 
     def patch_map(self) -> np.ndarray:
         """Core patch id (0 interface, 1..6 xmin..zmax) -> channel patch id."""

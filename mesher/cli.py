@@ -167,72 +167,11 @@ class _ProgressBar:
 # --- subcommands -------------------------------------------------------------------------
 
 def load_domain(path: Path, options: MeshOptions):
-    """The input as a Domain: ``mesher.io.load_domain`` (every volume format, inside rules,
-    preprocessing); CSG .json and .npy directly while that is not available."""
-    try:
-        from .io import load_domain as _load
-    except ImportError:
-        _load = None
-    if _load is not None:
-        return _load(path, options)
-    return _load_minimal(path, options)
+    """The input as a Domain (``mesher.io.load_domain``: CSG .json or any volume format, with
+    its inside rule and preprocessing)."""
+    from .io import load_domain as _load
 
-
-def _load_minimal(path: Path, options: MeshOptions):
-    import numpy as np
-
-    from .domain import CsgDomain, InsideRule, VoxelDomain
-
-    src = str(path)
-    if not path.is_file():
-        raise InputError("no such file", source=src)
-    suffix = path.suffix.lower()
-    if suffix == ".json":
-        try:
-            spec = json.loads(path.read_text())
-        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise InputError(f"not valid JSON: {exc}", source=src) from None
-        try:
-            return CsgDomain(spec)
-        except InputError as exc:
-            if exc.source is None:
-                raise InputError(exc.detail, field=exc.field, source=src) from None
-            raise
-        except ValueError as exc:  # pydantic.ValidationError
-            raise _validation_error(exc, src) from None
-    if suffix == ".npy":
-        try:
-            array = np.load(path, allow_pickle=False)
-        except Exception as exc:
-            raise InputError(f"not a readable .npy file: {exc}", source=src) from None
-        if array.ndim != 3:
-            raise InputError(f"expected a 3-D array, got {array.ndim}-D shape {array.shape}",
-                             field="array", source=src)
-        if options.labels is not None:
-            rule = InsideRule(kind="labels", labels=options.labels)
-        elif options.interval is not None:
-            rule = InsideRule(kind="interval", lo=options.interval[0], hi=options.interval[1])
-        elif options.level_set:
-            rule = InsideRule(kind="level_set")
-        elif options.threshold is not None:
-            rule = InsideRule(kind="threshold", threshold=options.threshold, phase=options.phase)
-        elif array.dtype == bool:
-            rule = InsideRule(kind="bool")
-        else:
-            raise InputError("a grey-value array needs an inside rule (--threshold T --phase "
-                             "above|below, --interval, --labels or --level-set)", source=src)
-        return VoxelDomain(array, spacing=options.spacing or (1.0, 1.0, 1.0),
-                           origin=options.origin or (0.0, 0.0, 0.0), rule=rule)
-    raise InputError(f"unknown input format {suffix!r} (this build reads .json CSG and .npy)", source=src)
-
-
-def _validation_error(exc, src: str) -> InputError:
-    errors = getattr(exc, "errors", None)
-    if callable(errors):
-        err = errors()[0]
-        loc = ".".join(str(x) for x in err.get("loc", ())) or None
-        return InputError(err.get("msg", "invalid"), field=loc, source=src)
-    return InputError(str(exc), source=src)
+    return _load(path, options)
 
 
 def _write_json(path: Path, data: dict) -> None:
