@@ -26,18 +26,12 @@ def _kuhn_tets(n: int) -> tuple[np.ndarray, np.ndarray]:
             s = steps[-1].copy()
             s[ax] = 1
             steps.append(s)
-        tets.append(np.stack([node(I + s[0], J + s[1], K + s[2]) for s in steps], axis=1))
-    tets = np.concatenate(tets).astype(np.int32)
-    return points, _orient(points, tets)
-
-
-def _orient(points, tets):
-    a, b, c, d = (points[tets[:, i]] for i in range(4))
-    vol = np.einsum("ij,ij->i", np.cross(b - a, c - a), d - a)
-    tets = tets.copy()
-    neg = vol < 0
-    tets[neg, 2], tets[neg, 3] = tets[neg, 3].copy(), tets[neg, 2].copy()
-    return tets
+        t = np.stack([node(I + s[0], J + s[1], K + s[2]) for s in steps], axis=1).astype(np.int32)
+        # Every tet of one permutation has the same orientation: fix it once.
+        if np.linalg.det(np.diff(np.array(steps, float), axis=0)) < 0:
+            t[:, [2, 3]] = t[:, [3, 2]]
+        tets.append(t)
+    return points, np.concatenate(tets)
 
 
 def _faces_of(tets, cells):
@@ -57,8 +51,9 @@ def box_mesh(n: int = 4, split_x: float | None = None) -> Mesh:
     if split_x is not None:
         region[cent[:, 0] > split_x] = 1
     faces, owner = _faces_of(tets, np.arange(len(tets)))
-    key = np.sort(faces, axis=1)
-    _, inv, count = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    key = np.sort(faces, axis=1).astype(np.int64)
+    key = (key[:, 0] << 42) | (key[:, 1] << 21) | key[:, 2]  # node ids < 2^21
+    _, inv, count = np.unique(key, return_inverse=True, return_counts=True)
     inv = inv.ravel()
     boundary = count[inv] == 1
     out_faces, out_patch, out_region = [], [], []
@@ -87,3 +82,14 @@ def box_mesh(n: int = 4, split_x: float | None = None) -> Mesh:
                 face_patch=np.concatenate(out_patch), face_region=np.concatenate(out_region),
                 patch_names=dict(CORE_PATCH_NAMES), region_names=names,
                 timings_s={"synthetic": 0.0}, info={"box": {"min": [0, 0, 0], "max": [1, 1, 1]}})
+
+
+def big_mesh(n: int) -> Mesh:
+    """6 n^3 tets of the unit box, two regions (x < 1/2, x > 1/2), no patches: for memory
+    measurements, built in well under a second for millions of tets."""
+    points, tets = _kuhn_tets(n)
+    region = (points[tets[:, 0], 0] >= 0.5).astype(np.int8)
+    empty = np.zeros((0, 3), np.int32)
+    return Mesh(points=points, tets=tets, region=region, faces=empty,
+                face_patch=np.zeros(0, np.int8), face_region=np.zeros(0, np.int8),
+                patch_names=dict(CORE_PATCH_NAMES), region_names={0: "solid", 1: "fluid"})

@@ -8,16 +8,19 @@ from dataclasses import dataclass
 import numpy as np
 
 #: elements per chunk when streaming connectivity (bounds the writers' extra memory)
-CHUNK = 1 << 20
+CHUNK = 1 << 16
 TRIANGLE, TETRAHEDRON = 2, 4  # Gmsh element types
 
 
 @dataclass(frozen=True)
 class Group:
-    dim: int          # 2 patch, 3 region
-    tag: int          # physical tag = entity tag
+    dim: int           # 2 patch, 3 region
+    tag: int           # physical tag = entity tag
     name: str
-    index: np.ndarray  # element indices (into mesh.faces or mesh.tets), ascending
+    cells: np.ndarray  # mesh.faces or mesh.tets
+    ids: np.ndarray    # mesh.face_patch or mesh.region
+    id: int            # this group's id in ids
+    count: int
 
 
 def groups(mesh) -> list[Group]:
@@ -26,14 +29,14 @@ def groups(mesh) -> list[Group]:
     tag = 0
     for rid in sorted(mesh.region_names):
         tag += 1
-        idx = np.flatnonzero(mesh.region == rid)
-        if len(idx):
-            out.append(Group(3, tag, mesh.region_names[rid], idx))
+        n = int(np.count_nonzero(mesh.region == rid))
+        if n:
+            out.append(Group(3, tag, mesh.region_names[rid], mesh.tets, mesh.region, rid, n))
     for pid in sorted(mesh.patch_names):
         tag += 1
-        idx = np.flatnonzero(mesh.face_patch == pid)
-        if len(idx):
-            out.append(Group(2, tag, mesh.patch_names[pid], idx))
+        n = int(np.count_nonzero(mesh.face_patch == pid))
+        if n:
+            out.append(Group(2, tag, mesh.patch_names[pid], mesh.faces, mesh.face_patch, pid, n))
     return out
 
 
@@ -50,7 +53,12 @@ def physical_names_block(gs: list[Group]) -> bytes:
     return ("\n".join(lines) + "\n").encode()
 
 
-def connectivity_chunks(cells: np.ndarray, index: np.ndarray):
-    """cells[index] in chunks of CHUNK rows, 1-based node tags, as int64."""
-    for s in range(0, len(index), CHUNK):
-        yield s, cells[index[s:s + CHUNK]].astype(np.int64) + 1
+def connectivity_chunks(g: Group):
+    """The group's cells in file order, in chunks of at most CHUNK rows: (rows written before,
+    1-based node tags as int64). Scans the mesh in slices, so no index of the whole group."""
+    done = 0
+    for s in range(0, len(g.cells), CHUNK):
+        rows = g.cells[s:s + CHUNK][g.ids[s:s + CHUNK] == g.id]
+        if len(rows):
+            yield done, rows.astype(np.int64) + 1
+            done += len(rows)

@@ -18,7 +18,7 @@ def write(mesh, path: Path) -> list[Path]:
     check_names(mesh)
     gs = groups(mesh)
     n = len(mesh.points)
-    n_el = sum(len(g.index) for g in gs)
+    n_el = sum(g.count for g in gs)
     if max(n, n_el) >= 2**31:
         raise ValueError("MSH 2.2 holds at most 2^31 - 1 nodes and elements; use msh (4.1)")
     ordered = [g for g in gs if g.dim == 2] + [g for g in gs if g.dim == 3]
@@ -29,7 +29,7 @@ def write(mesh, path: Path) -> list[Path]:
         f.write(physical_names_block(gs))
 
         f.write(f"$Nodes\n{n}\n".encode())
-        step = 1 << 21
+        step = 1 << 16
         for s in range(0, n, step):
             rec = np.empty(min(step, n - s), dtype=NODE)
             rec["tag"] = np.arange(s + 1, s + 1 + len(rec))
@@ -40,17 +40,17 @@ def write(mesh, path: Path) -> list[Path]:
         f.write(f"$Elements\n{n_el}\n".encode())
         next_tag = 1
         for g in ordered:
-            cells, etype = (mesh.faces, TRIANGLE) if g.dim == 2 else (mesh.tets, TETRAHEDRON)
+            etype = TRIANGLE if g.dim == 2 else TETRAHEDRON
             # header: element type, number of elements that follow, number of tags (2)
-            f.write(np.array([etype, len(g.index), 2], dtype=INT).tobytes())
-            for s, conn in connectivity_chunks(cells, g.index):
+            f.write(np.array([etype, g.count, 2], dtype=INT).tobytes())
+            for s, conn in connectivity_chunks(g):
                 block = np.empty((len(conn), conn.shape[1] + 3), dtype=INT)
                 block[:, 0] = np.arange(next_tag + s, next_tag + s + len(conn))
                 block[:, 1] = g.tag   # physical
                 block[:, 2] = g.tag   # elementary
                 block[:, 3:] = conn
                 block.tofile(f)
-            next_tag += len(g.index)
+            next_tag += g.count
         f.write(b"\n$EndElements\n")
     return [path]
 

@@ -53,25 +53,25 @@ def write(mesh, path: Path) -> list[Path]:
         else:
             f.write(_sizes(1, n, 1, n))
             f.write(_ints(home.dim, home.tag, 0) + _sizes(n))
-            for s in range(0, n, 1 << 22):
-                np.arange(s + 1, min(n, s + (1 << 22)) + 1, dtype=SIZE_T).tofile(f)
+            for s in range(0, n, 1 << 16):
+                np.arange(s + 1, min(n, s + (1 << 16)) + 1, dtype=SIZE_T).tofile(f)
             np.ascontiguousarray(pts, dtype="<f8").tofile(f)
         f.write(b"\n$EndNodes\n")
 
         # Elements: one block per entity, tags numbered continuously (patches first).
-        n_el = sum(len(g.index) for g in gs)
+        n_el = sum(g.count for g in gs)
         f.write(b"$Elements\n")
         f.write(_sizes(len(gs), n_el, 1 if n_el else 0, n_el))
         next_tag = 1
         for g in surfaces + volumes:
-            cells, etype = (mesh.faces, TRIANGLE) if g.dim == 2 else (mesh.tets, TETRAHEDRON)
-            f.write(_ints(g.dim, g.tag, etype) + _sizes(len(g.index)))
-            for s, conn in connectivity_chunks(cells, g.index):
+            etype = TRIANGLE if g.dim == 2 else TETRAHEDRON
+            f.write(_ints(g.dim, g.tag, etype) + _sizes(g.count))
+            for s, conn in connectivity_chunks(g):
                 block = np.empty((len(conn), conn.shape[1] + 1), dtype=SIZE_T)
                 block[:, 0] = np.arange(next_tag + s, next_tag + s + len(conn))
                 block[:, 1:] = conn
                 block.tofile(f)
-            next_tag += len(g.index)
+            next_tag += g.count
         f.write(b"\n$EndElements\n")
     return [path]
 

@@ -19,6 +19,7 @@ import numpy as np
 from . import atomic_path, register_writer
 
 BLOCK = 1 << 16  # bytes per compressed block (VTK's header lists every block's size)
+LEVEL = 1        # zlib level: most of the size gain of level 6 at a fraction of the time
 VTK_TETRA, VTK_TRIANGLE = 10, 5
 TYPES = {np.dtype("float64"): "Float64", np.dtype("int32"): "Int32", np.dtype("int64"): "Int64",
          np.dtype("int8"): "Int8", np.dtype("uint8"): "UInt8"}
@@ -40,7 +41,10 @@ class _Array:
         nbytes = 0
         pending = b""
         for chunk in chunks:  # contiguous numpy arrays of self.dtype, in order
-            mv = memoryview(np.ascontiguousarray(chunk, dtype=self.dtype)).cast("B")
+            chunk = np.ascontiguousarray(chunk, dtype=self.dtype)
+            if chunk.size == 0:
+                continue
+            mv = memoryview(chunk.reshape(-1)).cast("B")
             nbytes += len(mv)
             start = 0
             if pending:
@@ -48,15 +52,15 @@ class _Array:
                 pending += bytes(mv[:take])
                 start = take
                 if len(pending) == BLOCK:
-                    self.blocks.append(zlib.compress(pending, 6))
+                    self.blocks.append(zlib.compress(pending, LEVEL))
                     pending = b""
             while len(mv) - start >= BLOCK:
-                self.blocks.append(zlib.compress(mv[start:start + BLOCK], 6))
+                self.blocks.append(zlib.compress(mv[start:start + BLOCK], LEVEL))
                 start += BLOCK
             if start < len(mv):
                 pending += bytes(mv[start:])
         if pending or not self.blocks:
-            self.blocks.append(zlib.compress(pending, 6))
+            self.blocks.append(zlib.compress(pending, LEVEL))
         last = nbytes - (len(self.blocks) - 1) * BLOCK
         self.header = np.array([len(self.blocks), BLOCK, last] + [len(b) for b in self.blocks],
                                dtype="<u8").tobytes()
@@ -120,7 +124,7 @@ def _write_grid(path: Path, points, cells, vtk_type, cell_data: dict, field: dic
 def _quality(mesh) -> np.ndarray:
     from ... import _core
 
-    return _core.tet_metrics(mesh.points, mesh.tets)["q"]
+    return _core.tet_qualities(mesh.points, mesh.tets)
 
 
 def write(mesh, path: Path) -> list[Path]:

@@ -46,4 +46,17 @@ static bccbind::Registrar reg([](nb::module_& m) {
       "Per-tet q, signed volume, min/max dihedral angle (degrees), diameter (longest edge), and a "
       "histogram of all dihedral angles over [0, 180] degrees. points: N by 3 float64, tets: M by "
       "4 int32 (0-based), both C-contiguous.");
+  m.def(
+      "tet_qualities",
+      [](nb::ndarray<const double, nb::shape<-1, 3>, nb::c_contig, nb::device::cpu> points,
+         nb::ndarray<const int32_t, nb::shape<-1, 4>, nb::c_contig, nb::device::cpu> tets, int threads) {
+        std::vector<double> q;
+        {
+          nb::gil_scoped_release release;
+          q = bcc::tet_qualities(points.data(), points.shape(0), tets.data(), tets.shape(0), threads);
+        }
+        return to_numpy(std::move(q));
+      },
+      nb::arg("points"), nb::arg("tets"), nb::arg("threads") = 0,
+      "q = 9 (r/R)^2 per tet (0 for inverted ones); points N by 3 float64, tets M by 4 int32.");
 });

@@ -92,4 +92,33 @@ TetMetrics tet_metrics(const double* points, std::size_t n_points, const int32_t
   return m;
 }
 
+std::vector<double> tet_qualities(const double* points, std::size_t n_points, const int32_t* tets,
+                                  std::size_t n_tets, int threads) {
+  std::vector<double> q(n_tets);
+  const int nt = std::max<int>(1, std::min<std::size_t>(thread_count(threads), n_tets / 4096 + 1));
+  std::atomic<bool> bad_id{false};
+  auto work = [&](int w) {
+    const std::size_t begin = n_tets * w / nt, end = n_tets * (w + 1) / nt;
+    for (std::size_t t = begin; t < end; ++t) {
+      const int32_t* v = tets + 4 * t;
+      Vec3 p[4];
+      for (int i = 0; i < 4; ++i) {
+        if (v[i] < 0 || static_cast<std::size_t>(v[i]) >= n_points) {
+          bad_id = true;
+          return;
+        }
+        const double* x = points + 3 * static_cast<std::size_t>(v[i]);
+        p[i] = Vec3(x[0], x[1], x[2]);
+      }
+      q[t] = tet_quality(p[0], p[1], p[2], p[3]);
+    }
+  };
+  std::vector<std::thread> pool;
+  for (int w = 1; w < nt; ++w) pool.emplace_back(work, w);
+  work(0);
+  for (auto& th : pool) th.join();
+  if (bad_id) throw InputError("tets: a node id is outside 0.." + std::to_string(n_points));
+  return q;
+}
+
 }  // namespace bcc

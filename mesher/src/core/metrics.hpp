@@ -23,4 +23,8 @@ struct TetMetrics {
 TetMetrics tet_metrics(const double* points, std::size_t n_points, const int32_t* tets,
                        std::size_t n_tets, int dihedral_bins, int threads);
 
+// Only q per tet (the writers' cell data), without the other measures' memory.
+std::vector<double> tet_qualities(const double* points, std::size_t n_points, const int32_t* tets,
+                                  std::size_t n_tets, int threads);
+
 }  // namespace bcc
