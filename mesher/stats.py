@@ -6,6 +6,8 @@ Fig. 12-13. Schema: openapi/stats.schema.json.
 """
 from __future__ import annotations
 
+import contextlib
+import io
 import resource
 import sys
 from pathlib import Path
@@ -149,12 +151,19 @@ def read_mesh(path: str | Path):
 
     path = Path(path)
     if not path.is_file():
-        raise InputError("no such file", source=str(path))
-    fmt = "gmsh" if path.suffix.lower() == ".msh22" else None
+        raise InputError("no such file", source=path.name)
+    # .msh is ambiguous to meshio (ANSYS or Gmsh), and meshio exits the process when every
+    # guess fails: name the format where we know it.
+    fmt = {".msh": "gmsh", ".msh22": "gmsh"}.get(path.suffix.lower())
+    # meshio prints its readers' complaints and exits on failure: keep its output, make it
+    # one line of an InputError.
+    out = io.StringIO()
     try:
-        m = meshio.read(str(path), file_format=fmt)
-    except Exception as exc:  # meshio raises many kinds; one line for the user
-        raise InputError(f"cannot read mesh: {exc}".strip(), source=str(path)) from None
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(out):
+            m = meshio.read(str(path), file_format=fmt)
+    except (Exception, SystemExit) as exc:
+        said = " ".join(out.getvalue().split()) or " ".join(str(exc).split()) or type(exc).__name__
+        raise InputError(f"cannot read the mesh: {said}", source=path.name) from None
 
     # Names: Gmsh field data is name -> [tag, dim]; ours in .vtu is name -> [id] per file.
     names = {2: {}, 3: {}}
@@ -178,7 +187,7 @@ def read_mesh(path: str | Path):
             tris.append(block.data)
             tri_tags.append(tag if tag is not None else np.zeros(len(block.data), int))
     if not tets:
-        raise InputError("the file has no tetrahedra", source=str(path))
+        raise InputError("the file has no tetrahedra", source=path.name)
     tets = np.concatenate(tets)
     tet_tags = np.concatenate(tet_tags).astype(np.int64)
     if path.suffix.lower() == ".vtu":

@@ -1,0 +1,140 @@
+"""Statistics JSON (issue 5 item 4, DESIGN §4): validates against openapi/stats.schema.json;
+its figures equal those ../shared/tools/meshcheck.py measures on the written file; patch areas
+and volumes are exact on the unit box; `bccmesh stats` reads any mesh file."""
+from __future__ import annotations
+
+import importlib.util
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import jsonschema
+import numpy as np
+import pytest
+
+from mesher import compute_stats, write_mesh
+from mesher.options import MeshOptions
+from mesher.stats import read_mesh
+from test_writers_meshes import box_mesh
+
+ROOT = Path(__file__).resolve().parents[2]
+SCHEMA = json.loads((ROOT / "openapi" / "stats.schema.json").read_text())
+BCCMESH = [sys.executable, "-m", "mesher.cli"]
+
+
+def _meshcheck():
+    spec = importlib.util.spec_from_file_location("meshcheck", ROOT.parent / "shared" / "tools" / "meshcheck.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+meshcheck = _meshcheck()
+
+
+def _validate(stats: dict) -> None:
+    jsonschema.Draft202012Validator.check_schema(SCHEMA)
+    jsonschema.validate(json.loads(json.dumps(stats)), SCHEMA)  # what a JSON reader sees
+
+
+@pytest.fixture(scope="module")
+def distorted():
+    """A box mesh with its interior nodes moved (boundary kept), so that q, angles and D vary."""
+    m = box_mesh(4, split_x=0.5)
+    rng = np.random.default_rng(7)
+    inner = np.all((m.points > 1e-9) & (m.points < 1 - 1e-9), axis=1) & (np.abs(m.points[:, 0] - 0.5) > 1e-9)
+    m.points[inner] += rng.uniform(-0.06, 0.06, size=(int(inner.sum()), 3))
+    return m
+
+
+def test_unit_box_patch_areas_and_volumes_are_exact():
+    s = compute_stats(box_mesh(3))
+    _validate(s)
+    assert s["n_tets"] == 6 * 27 and s["n_nodes"] == 64
+    assert s["volume"] == pytest.approx(1.0, abs=1e-12)
+    assert s["volume_fraction"] == pytest.approx(1.0, abs=1e-12)
+    for name in ("xmin", "xmax", "ymin", "ymax", "zmin", "zmax"):
+        assert s["patches"][name]["area"] == pytest.approx(1.0, abs=1e-12)
+        assert s["patches"][name]["n_faces"] == 2 * 9
+    assert s["patches"]["interface"] == {"id": 0, "n_faces": 0, "area": 0.0}
+    assert s["validity"] == {"inverted": 0, "zero_volume": 0}
+
+
+def test_two_regions_add_up_and_share_the_interface():
+    s = compute_stats(box_mesh(4, split_x=0.5))
+    _validate(s)
+    assert set(s["regions"]) == {"solid", "fluid"}
+    assert s["regions"]["solid"]["volume"] == pytest.approx(0.5, abs=1e-12)
+    assert s["regions"]["solid"]["volume"] + s["regions"]["fluid"]["volume"] == pytest.approx(1.0, abs=1e-12)
+    assert s["regions"]["solid"]["n_tets"] + s["regions"]["fluid"]["n_tets"] == s["n_tets"]
+    assert s["patches"]["interface"]["area"] == pytest.approx(1.0, abs=1e-12)
+
+
+def test_agrees_with_the_mesh(distorted):
+    m = distorted
+    s = compute_stats(m, MeshOptions(h_max=0.5))
+    _validate(s)
+    q = meshcheck.tet_metrics(m.points, m.tets)[0]
+    assert s["n_tets"] == len(m.tets) == s["table_iii"]["n_tet"]
+    assert s["quality"]["mean"] == pytest.approx(float(q.mean()), rel=1e-12)
+    assert s["table_iii"]["mean_q"] == s["quality"]["mean"]
+    assert s["options"]["h_max"] == 0.5
+    assert sum(s["quality"]["histogram"]["counts"]) == s["n_tets"]
+    assert sum(s["diameter"]["histogram"]["counts"]) == s["n_tets"]
+    assert sum(s["dihedral_deg"]["histogram"]["counts"]) == 6 * s["n_tets"]
+    assert s["peak_memory_bytes"] > 0
+
+
+@pytest.mark.parametrize("suffix", [".msh", ".msh22", ".vtu"])
+def test_figures_equal_meshcheck_on_the_written_file(tmp_path, distorted, suffix):
+    (path, *_) = write_mesh(distorted, tmp_path / f"m{suffix}")
+    s = compute_stats(read_mesh(path))
+    _validate(s)
+    import meshio
+
+    r = meshio.read(str(path), file_format="gmsh" if suffix == ".msh22" else None)
+    tets = np.concatenate([c.data for c in r.cells if c.type == "tetra"])
+    mc = meshcheck.check(r.points, tets)
+    assert s["n_nodes"] == mc["n_points"] and s["n_tets"] == mc["n_tets"]
+    assert mc["inverted"] == s["validity"]["inverted"] == 0
+    pairs = {("volume",): "volume", ("quality", "min"): "q_min", ("quality", "mean"): "q_mean",
+             ("quality", "median"): "q_median", ("quality", "p01"): "q_p01",
+             ("dihedral_deg", "min"): "dihedral_min_deg", ("dihedral_deg", "max"): "dihedral_max_deg",
+             ("diameter", "min"): "diameter_min", ("diameter", "mean"): "diameter_mean",
+             ("diameter", "max"): "diameter_max"}
+    for keys, mk in pairs.items():
+        v = s
+        for k in keys:
+            v = v[k]
+        assert v == pytest.approx(mc[mk], rel=1e-9, abs=1e-9), (keys, v, mc[mk])
+    # regions and patches come back by name with the same figures
+    ours = compute_stats(distorted)
+    assert {k: v["n_tets"] for k, v in s["regions"].items()} == {k: v["n_tets"] for k, v in ours["regions"].items()}
+    for name, p in ours["patches"].items():
+        if p["n_faces"]:
+            assert s["patches"][name]["area"] == pytest.approx(p["area"], rel=1e-12)
+
+
+def test_stats_command_prints_json_and_plots(tmp_path, distorted):
+    (path,) = write_mesh(distorted, tmp_path / "m.msh")
+    png = tmp_path / "h.png"
+    r = subprocess.run(BCCMESH + ["stats", str(path), "--plot", str(png)], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    _validate(s)
+    assert s["n_tets"] == distorted.n_tets
+    assert s["quality"]["mean"] == pytest.approx(compute_stats(distorted)["quality"]["mean"], rel=1e-12)
+    data = png.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
+
+
+def test_stats_command_bad_file_is_one_line(tmp_path):
+    bad = tmp_path / "bad.msh"
+    bad.write_text("not a mesh\n")
+    for path in (bad, tmp_path / "missing.vtu"):
+        r = subprocess.run(BCCMESH + ["stats", str(path)], capture_output=True, text=True, timeout=60)
+        assert r.returncode == 2
+        assert "Traceback" not in r.stderr
+        assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+        assert r.stderr.startswith("bccmesh: error: ") and path.name in r.stderr
