@@ -15,6 +15,7 @@
 #include "registry.hpp"
 #if __has_include("options_dict.hpp")
 #include "options_dict.hpp"
+using bccbind::options_from_dict;
 #define BCC_HAVE_OPTIONS_DICT 1
 #endif
 
