@@ -251,3 +251,37 @@ def test_detached_data_file_stays_beside_the_header(tmp_path):
                     f"data file: {secret}\n")
     e = refused(read_volume, nhdr)
     assert e.field == "data file"
+
+
+def _bad_inputs(d: pathlib.Path):
+    raw = d / "short.raw"
+    raw.write_bytes(bytes(1000))
+    evil = d / "evil.npy"
+    np.save(evil, np.array([[[1]]], dtype=object), allow_pickle=True)
+    huge = d / "huge.npy"
+    huge.write_bytes(npy_header((4000, 4000, 4000)) + bytes(100))
+    node = d / "model.json"
+    node.write_text(json.dumps({"box": {"min": [0, 0, 0], "max": [1, 1, 1]},
+                                "shape": {"blob": {"size": 2}}}))
+    return [([str(raw), "--shape", "10", "10", "11", "--dtype", "uint8", "--threshold", "1",
+              "--phase", "above"], "short.raw"),
+            ([str(evil), "--threshold", "0", "--phase", "above"], "evil.npy"),
+            ([str(huge), "--level-set"], "huge.npy"),
+            ([str(node)], "model.json")]
+
+
+def test_cli_one_line_and_nonzero_exit(tmp_path):
+    import subprocess
+    import sys
+
+    exe = pathlib.Path(sys.executable).parent / "bccmesh"
+    if not exe.exists():
+        pytest.skip("the bccmesh script is not installed")
+    for args, name in _bad_inputs(tmp_path):
+        r = subprocess.run([str(exe), "mesh", *args, "-o", str(tmp_path / "out.msh")],
+                           capture_output=True, text=True, timeout=120)
+        assert r.returncode != 0, (args, r.stdout, r.stderr)
+        err = r.stderr.strip()
+        assert "Traceback" not in err and len(err.splitlines()) == 1, err
+        assert name in err
+        assert not (tmp_path / "out.msh").exists()

@@ -62,10 +62,7 @@ def read(path, ctx: ReadContext, h: Header) -> np.ndarray:
     except (OSError, ValueError, EOFError, zlib.error, gzip.BadGzipFile) as e:
         raise InputError(f"cannot read the voxel data ({str(e).splitlines()[0][:120]})",
                          field="data", source=ctx.source) from None
-    a = a.reshape(tuple(int(n) for n in img.shape[:a.ndim]) if a.ndim else a.shape)
-    a = np.squeeze(a) if a.ndim > 3 else a
-    if a.ndim == 2:
-        a = a[:, :, None]
+    # (x, y, z[, 1...]) with x fastest: its transpose is C-contiguous (z, y, x), no copy
     return native(np.ascontiguousarray(a.T).reshape(h.shape))
 
 
