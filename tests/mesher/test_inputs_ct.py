@@ -71,3 +71,10 @@ def test_berea_400_zip_peek_only(ct_dir):
     with pytest.raises(LimitError) as e:  # the archive's declared size alone is over the cap
         read_volume(p, max_voxels=100 ** 3)
     assert e.value.field == "archive"
+
+
+def test_berea_400_zip_reads_whole(ct_dir):
+    """The zip holding one 400-page TIFF reads to the README's pore fraction 0.1965."""
+    v = read_volume(ct_dir / "berea_400.zip")
+    assert v.array.shape == (400, 400, 400) and v.array.dtype == np.uint8
+    assert np.count_nonzero(v.array <= 127) / v.array.size == pytest.approx(0.1965, abs=0.00005)
