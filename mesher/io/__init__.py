@@ -17,7 +17,7 @@ from typing import Optional
 import numpy as np
 from pydantic import ValidationError
 
-from ..errors import InputError, LimitError
+from ..errors import InputError, LimitError, MesherError
 from ..options import MeshOptions
 from .readers import ReadContext, reader_for
 from .readers._base import check_data_size, check_header
@@ -56,9 +56,39 @@ def _context(path, options, max_voxels) -> tuple[Path, ReadContext]:
     return path, ReadContext(_options(options), source, mv)
 
 
+def _guarded(fn, reader, ctx: ReadContext, part: str):
+    """Run a reader step. Parsers of third-party libraries raise many kinds of exceptions on
+    corrupt files (struct.error, KeyError, ZeroDivisionError ...); every one of them is the
+    file's fault and becomes a one-line InputError naming the file, never a traceback."""
+    try:
+        return fn()
+    except LimitError as e:
+        if e.source:
+            raise
+        raise LimitError(e.detail, limit=e.limit, value=e.value, field=e.field,
+                         source=ctx.source) from None
+    except InputError as e:
+        if e.source:
+            raise
+        raise InputError(e.detail, field=e.field, source=ctx.source) from None
+    except MesherError:
+        raise
+    except MemoryError:
+        raise LimitError("not enough memory to read the volume", limit="memory", value=0,
+                         field=part, source=ctx.source) from None
+    except RecursionError:
+        raise InputError(f"not a readable {reader.name} file (nested too deeply)", field=part,
+                         source=ctx.source) from None
+    except Exception as e:  # noqa: BLE001 - see above
+        text = (str(e).splitlines() or [""])[0].strip()[:160]
+        detail = f"{type(e).__name__}: {text}" if text else type(e).__name__
+        raise InputError(f"not a readable {reader.name} file ({detail})", field=part,
+                         source=ctx.source) from None
+
+
 def _peek(path, ctx: ReadContext):
     reader = reader_for(path, ctx.source)
-    h = reader.peek(path, ctx)
+    h = _guarded(lambda: reader.peek(path, ctx), reader, ctx, "header")
     check_header(h, ctx.source, ctx.max_voxels)
     check_data_size(h, ctx.source)
     return reader, h
@@ -80,11 +110,7 @@ def read_volume(path, options=None, *, max_voxels: Optional[int] = None) -> Volu
     1 and 0."""
     path, ctx = _context(path, options, max_voxels)
     reader, h = _peek(path, ctx)
-    try:
-        a = reader.read(path, ctx, h)
-    except MemoryError:
-        raise LimitError(f"not enough memory for {h.nbytes} bytes of voxels", limit="memory",
-                         value=h.nbytes, source=ctx.source) from None
+    a = _guarded(lambda: reader.read(path, ctx, h), reader, ctx, "data")
     if tuple(a.shape) != tuple(h.shape):  # a reader bug, not a user error; never mesh it
         raise InputError(f"read shape {a.shape} differs from the header's {h.shape}",
                          field="data", source=ctx.source)

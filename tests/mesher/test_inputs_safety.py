@@ -285,3 +285,37 @@ def test_cli_one_line_and_nonzero_exit(tmp_path):
         assert "Traceback" not in err and len(err.splitlines()) == 1, err
         assert name in err
         assert not (tmp_path / "out.msh").exists()
+
+
+@pytest.mark.parametrize("fmt", sorted(WRITERS))
+def test_corrupt_files_give_one_line_input_errors(tmp_path, fmt):
+    """Random byte flips, truncations and insertions (mostly in the header): every outcome is
+    either a volume of the promised shape or a one-line InputError naming the file; nothing
+    else escapes from the parsers of tifffile, nibabel, pynrrd or zipfile."""
+    import logging
+    import random
+
+    from test_readers import ORIGIN, SPACING, sample
+
+    rng = random.Random(fmt)
+    path, opts = WRITERS[fmt](tmp_path, sample(), SPACING, ORIGIN)
+    orig = path.read_bytes()
+    logging.getLogger("tifffile").setLevel(logging.CRITICAL)
+    for _ in range(40):
+        b = bytearray(orig)
+        mode = rng.choice(["flip", "truncate", "insert"])
+        if mode == "flip":
+            for _ in range(rng.randint(1, 8)):
+                b[rng.randrange(min(len(b), 600))] = rng.randrange(256)
+        elif mode == "truncate":
+            b = b[:rng.randrange(len(b))]
+        else:
+            i = rng.randrange(min(len(b), 600))
+            b[i:i] = bytes(rng.randrange(256) for _ in range(rng.randint(1, 10)))
+        path.write_bytes(bytes(b))
+        try:
+            v = read_volume(path, opts, max_voxels=10 ** 7)
+        except InputError as e:
+            assert "\n" not in str(e) and path.name in str(e)
+        else:
+            assert v.array.size <= 10 ** 7

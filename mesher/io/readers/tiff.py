@@ -21,7 +21,7 @@ import tifffile
 
 from ...errors import InputError
 from . import register_reader
-from ._base import Header, ReadContext, as_shape3, check_dtype
+from ._base import Header, ReadContext, as_shape3, check_dtype, check_header
 
 #: TIFF compressions accepted: none, LZW, deflate (three tag values), packbits.
 _DEFLATE = {8, 32946, 50013}
@@ -128,7 +128,11 @@ def _tiff_header(tif: tifffile.TiffFile, ctx: ReadContext, file_size: int | None
                          "one grey value per voxel", field="header", source=ctx.source)
     dtype = check_dtype(s.dtype, ctx.source)
     shape = as_shape3(s.shape, ctx.source)
-    for page in (tif.pages if every_page else tif.pages[:1]):
+    h = Header(shape, dtype)
+    check_header(h, ctx.source, ctx.max_voxels)  # before walking the pages
+    for i, page in enumerate(tif.pages):
+        if i >= (shape[0] if every_page else 1):
+            break
         c = int(page.compression)
         if c not in _ALLOWED_COMPRESSION:
             raise InputError(f"unsupported TIFF compression {page.compression!r}",
@@ -149,10 +153,12 @@ def _tiff_header(tif: tifffile.TiffFile, ctx: ReadContext, file_size: int | None
     return Header(shape, dtype, spacing=spacing, info=info)
 
 
-def check_strips(tif: tifffile.TiffFile, ctx: ReadContext) -> None:
+def check_strips(tif: tifffile.TiffFile, ctx: ReadContext, n_pages: int) -> None:
     """Inflate each deflate strip once with a cap: none may hold more than its segment."""
     fh = tif.filehandle
-    for page in tif.pages:
+    for i, page in enumerate(tif.pages):
+        if i >= n_pages:
+            break
         if int(page.compression) not in _DEFLATE:
             continue
         bps = int(np.dtype(page.dtype).itemsize)
@@ -176,7 +182,7 @@ def check_strips(tif: tifffile.TiffFile, ctx: ReadContext) -> None:
 
 
 def tiff_data(tif: tifffile.TiffFile, ctx: ReadContext, h: Header) -> np.ndarray:
-    check_strips(tif, ctx)
+    check_strips(tif, ctx, h.shape[0])
     try:
         with tiff_checked(ctx):
             a = tif.asarray(maxworkers=1)
