@@ -63,7 +63,16 @@ def test_berea_400_zip_peek_only(ct_dir):
     small max_voxels refuses it before any slice is decoded."""
     from mesher.errors import LimitError
 
+    import tracemalloc
+
     p = ct_dir / "berea_400.zip"
+    tracemalloc.start()
+    try:
+        assert peek_volume(p) == ((400, 400, 400), np.dtype(np.uint8))
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 8 << 20  # header only: a 64 MB volume, a few MB of inflate buffers
     with pytest.raises(LimitError) as e:
         read_volume(p, max_voxels=300 ** 3)
     assert e.value.limit == "max_voxels" and e.value.value == 400 ** 3

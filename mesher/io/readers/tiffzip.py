@@ -37,8 +37,10 @@ def _slices(infos, ctx: ReadContext):
 def peek(path, ctx: ReadContext) -> Header:
     with open_zip(path, ctx) as (zf, infos):
         members = _slices(infos, ctx)
-        with zf.open(members[0]) as fh, open_tiff(fh, ctx) as tif:
-            first = tiff_header(tif, ctx, None, every_page=False)
+        with zf.open(members[0]) as fh:
+            fh.MAX_SEEK_READ = 1 << 20  # seeking forward inflates in 1 MiB steps, not 16
+            with open_tiff(fh, ctx) as tif:
+                first = tiff_header(tif, ctx, None, every_page=False)
     if len(members) == 1:
         first.private["members"] = [members[0].filename]
         return first
