@@ -114,7 +114,7 @@ def _bomb_member(n_bytes: int) -> bytes:
 @pytest.mark.parametrize("kind", ["declared", "header", "lying"])
 def test_npz_bomb(tmp_path, kind):
     p = tmp_path / "bomb.npz"
-    n = 256 << 20  # 256 MiB of zeros inflate from 256 KiB
+    n = 64 << 20  # 64 MiB of zeros inflate from 64 KiB: seven times the cap below
     if kind == "declared":  # the zip's directory declares a huge member
         hdr = npy_header((n,))
         with zipfile.ZipFile(p, "w", zipfile.ZIP_DEFLATED) as zf:
@@ -129,7 +129,7 @@ def test_npz_bomb(tmp_path, kind):
             zf.writestr("a.npy", npy_header((2048, 2048, 2048)) + bytes(64))
         e = refused(read_volume, p, exc=LimitError)
         assert e.limit == "max_voxels"
-    else:  # the directory lies: declares 1000 voxels, the stream inflates to 256 MiB
+    else:  # the directory lies: declares 1000 voxels, the stream inflates to 64 MiB
         hdr = npy_header((10, 10, 10))
         with zipfile.ZipFile(p, "w", zipfile.ZIP_DEFLATED) as zf:
             zf.writestr("a.npy", hdr + bytes(1000))
