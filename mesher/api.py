@@ -80,12 +80,15 @@ def resolve_options(domain, options: MeshOptions | dict | None) -> MeshOptions:
         except Exception as exc:  # pydantic.ValidationError, reported as one line
             raise _options_error(exc) from None
     h_max, h_min = options.h_max, options.h_min
-    if h_max is None or h_min is None:
-        d_max, d_min = domain.default_sizes()
-        h_max = h_max if h_max is not None else float(d_max)
-        h_min = h_min if h_min is not None else min(float(d_min), h_max)
-    h_surface = options.h_surface if options.h_surface is not None else h_min
     voxel = getattr(domain, "voxel_size", None)
+    if h_max is None or h_min is None:
+        d_max, d_min = (float(x) for x in domain.default_sizes())
+        if h_max is None:
+            h_max = d_max
+        if h_min is None:
+            # volumes: one voxel; CSG: the same fraction of h_max as the domain's defaults (1/8)
+            h_min = min(d_min, h_max) if voxel else h_max * (d_min / d_max)
+    h_surface = options.h_surface if options.h_surface is not None else h_min
     roughness_voxel = options.roughness_voxel
     if roughness_voxel is None:
         roughness_voxel = float(voxel) if voxel else h_min / 4.0
