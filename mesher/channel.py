@@ -58,10 +58,11 @@ class ChannelSetup:
             # the sample so that the added sections are empty.
             from .domain import CsgDomain
 
-            shape = domain.spec.shape.model_dump(mode="json", exclude_none=True, by_alias=True)
+            from .csg import CsgSpec
+
             sample = {"box": {"min": list(sample_lo), "max": list(sample_hi)}}
-            spec = {"box": {"min": list(lo), "max": list(hi)},
-                    "shape": {"intersection": [shape, sample]}}
+            spec = CsgSpec.model_validate({"box": {"min": list(lo), "max": list(hi)},
+                                           "shape": {"intersection": [domain.spec.shape, sample]}})
             return CsgDomain(spec, info=dict(domain.info))
         return domain.with_box(lo, hi)  # voxels: padded with the not-solid fill
 
