@@ -18,6 +18,7 @@ import json
 import os
 import sys
 import typing
+import warnings
 from pathlib import Path
 
 from .errors import Canceled, InputError, MesherError
@@ -136,6 +137,7 @@ class _ProgressBar:
         self.enabled = enabled
         self._progress = None
         self._task = None
+        self._stage = None
 
     def __enter__(self):
         if self.enabled:
@@ -151,8 +153,12 @@ class _ProgressBar:
 
     def __call__(self, stage: str, fraction: float) -> bool:
         if self._progress is not None:
-            self._progress.update(self._task, description=str(stage),
+            stage = str(stage)
+            self._progress.update(self._task, description=stage,
                                   completed=max(0.0, min(1.0, float(fraction))))
+            if stage != self._stage:  # show every stage, however short
+                self._stage = stage
+                self._progress.refresh()
         return True
 
     def stage(self, name: str) -> None:
@@ -277,6 +283,9 @@ def _fail(message: str, code: int) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     debug = bool(os.environ.get("BCCMESH_DEBUG"))
+    if not debug:
+        # Import-time notices of the extension are not the user's business on a command line.
+        warnings.filterwarnings("ignore", message="nanobind: ", category=RuntimeWarning)
     try:
         parser = build_parser()
         args = parser.parse_args(argv)
