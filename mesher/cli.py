@@ -17,6 +17,7 @@ import argparse
 import json
 import os
 import sys
+import time
 import typing
 import warnings
 from pathlib import Path
@@ -202,7 +203,9 @@ def cmd_mesh(args) -> int:
         domain = load_domain(inp, options)
         mesh = generate(domain, options, progress=bar)
         bar.stage("writing")
+        t0 = time.perf_counter()
         files = write_mesh(mesh, out, fmt)
+        mesh.timings_s["write"] = time.perf_counter() - t0
         stats = None
         if args.stats:
             bar.stage("statistics")

@@ -112,6 +112,8 @@ def test_mesh_sphere_writes_a_valid_mesh_and_stats(tmp_path):
     assert s["n_tets"] == rep["n_tets"] and s["n_nodes"] == rep["n_points"]
     assert s["quality"]["mean"] == pytest.approx(rep["q_mean"], rel=1e-12)
     assert s["options"]["h_max"] == 0.25 and s["options"]["smooth_iterations"] == 1
+    assert {"refine", "conform", "smooth", "write"} <= set(s["timings_s"])
+    assert s["preprocessing"]["input_kind"] == "csg"
     assert s["patches"]["interface"]["area"] == pytest.approx(rep["boundary_area"], rel=1e-12)
     assert m.field_data["solid"][1] == 3 and m.field_data["interface"][1] == 2
     assert "out.msh" in r.stdout and f"{rep['n_tets']} tets" in r.stdout
@@ -181,3 +183,26 @@ def test_progress_bar_on_a_terminal(tmp_path):
     text = out.decode(errors="replace")
     assert "━" in text or "%" in text  # rich's bar or its percentage
     assert any(stage in text for stage in ("refine", "conform", "smooth"))
+
+
+def test_plugin_subcommands_register_themselves(monkeypatch, capsys):
+    import importlib.metadata
+
+    def register(subparsers):
+        p = subparsers.add_parser("hello", help="a plug-in")
+        p.add_argument("--name", default="world")
+        p.set_defaults(func=lambda args: print(f"hello {args.name}") or 0)
+
+    class EP:
+        name = "hello"
+
+        def load(self):
+            return register
+
+    real = importlib.metadata.entry_points
+    monkeypatch.setattr(importlib.metadata, "entry_points",
+                        lambda **kw: [EP()] if kw.get("group") == "bccmesh.commands" else real(**kw))
+    from mesher.cli import main
+
+    assert main(["hello", "--name", "bcc"]) == 0
+    assert capsys.readouterr().out == "hello bcc\n"
