@@ -119,13 +119,13 @@ def test_mesh_sphere_writes_a_valid_mesh_and_stats(tmp_path):
     assert "out.msh" in r.stdout and f"{rep['n_tets']} tets" in r.stdout
 
 
-def test_format_option_and_vtu(tmp_path):
+def test_format_option_and_vtu(tmp_path, capsys):
     (tmp_path / "sphere.json").write_text(json.dumps(SPHERE))
-    r = run("mesh", "sphere.json", "-o", "out.data", "--format", "vtu", "-q", *FAST, cwd=tmp_path)
+    r = in_process(capsys, "mesh", tmp_path / "sphere.json", "-o", tmp_path / "out.data", "--format", "vtu", "-q", *FAST)
     assert r.returncode == 0, r.stderr
     m = meshio.read(str(tmp_path / "out.data"), file_format="vtu")
     assert "region" in m.cell_data and "quality" in m.cell_data
-    assert (tmp_path / "out_patches.vtu").is_file() or (tmp_path / "out.data_patches.vtu").is_file()
+    assert (tmp_path / "out_patches.vtu").is_file()
     assert r.stdout == ""
 
 

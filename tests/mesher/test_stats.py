@@ -129,12 +129,20 @@ def test_stats_command_prints_json_and_plots(tmp_path, distorted):
     assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
 
 
-def test_stats_command_bad_file_is_one_line(tmp_path):
+def test_stats_command_bad_file_is_one_line(tmp_path, capsys):
+    from mesher.cli import main
+
     bad = tmp_path / "bad.msh"
     bad.write_text("not a mesh\n")
-    for path in (bad, tmp_path / "missing.vtu"):
-        r = subprocess.run(BCCMESH + ["stats", str(path)], capture_output=True, text=True, timeout=60)
-        assert r.returncode == 2
-        assert "Traceback" not in r.stderr
-        assert len(r.stderr.strip().splitlines()) == 1, r.stderr
-        assert r.stderr.startswith("bccmesh: error: ") and path.name in r.stderr
+    r = subprocess.run(BCCMESH + ["stats", str(bad)], capture_output=True, text=True, timeout=60)
+    results = [(bad, r.returncode, r.stderr)]
+    for path in (tmp_path / "missing.vtu", tmp_path / "bad.vtu"):
+        path.write_text("<VTKFile") if path.name == "bad.vtu" else None
+        capsys.readouterr()
+        code = main(["stats", str(path)])
+        results.append((path, code, capsys.readouterr().err))
+    for path, code, err in results:
+        assert code == 2
+        assert "Traceback" not in err
+        assert len(err.strip().splitlines()) == 1, err
+        assert err.startswith("bccmesh: error: ") and path.name in err

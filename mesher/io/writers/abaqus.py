@@ -4,13 +4,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import meshio
 import numpy as np
 
 from . import atomic_path, register_writer
 
 
 def write(mesh, path: Path) -> list[Path]:
+    import meshio  # on first use: keeps the CLI's start-up short
+
     cell_sets = {name: [np.flatnonzero(mesh.region == rid)] for rid, name in mesh.region_names.items()}
     point_sets = {name: np.unique(mesh.faces[mesh.face_patch == pid])
                   for pid, name in mesh.patch_names.items()}

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import meshio
 
 from . import atomic_dir, register_writer
 
 
 def write(mesh, path: Path) -> list[Path]:
+    import meshio  # on first use: keeps the CLI's start-up short
+
     path = Path(path)
     m = meshio.Mesh(mesh.points, [("tetra", mesh.tets)], cell_data={"region": [mesh.region]})
     with atomic_dir(path.parent) as tmp:
