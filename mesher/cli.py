@@ -196,8 +196,9 @@ def cmd_mesh(args) -> int:
     options = options_from_args(args)
     inp, out = Path(args.input), Path(args.output)
     fmt = format_for(out, args.format)  # refuse an unknown format before meshing
-    if not out.parent.is_dir():
-        raise InputError("the output folder does not exist", source=str(out))
+    for target in [out] + ([Path(args.stats)] if args.stats else []):
+        if not target.parent.is_dir():
+            raise InputError("the output folder does not exist", source=str(target))
     with _ProgressBar(sys.stderr.isatty() and not args.quiet) as bar:
         bar.stage("reading")
         domain = load_domain(inp, options)
@@ -312,6 +313,11 @@ def main(argv: list[str] | None = None) -> int:
         if debug:
             raise
         return _fail(str(exc), EXIT_FAIL)
+    except OSError as exc:  # e.g. a full disk or a read-only folder while writing
+        if debug:
+            raise
+        where = f"{exc.filename}: " if exc.filename else ""
+        return _fail(f"{where}{exc.strerror or exc}", EXIT_FAIL)
     except Exception as exc:
         if debug:
             raise

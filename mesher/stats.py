@@ -86,13 +86,13 @@ def compute_stats(mesh, options=None, domain_info: dict | None = None) -> dict:
     dmin, dmax = float(diam.min()), float(diam.max())
     d_edges = np.linspace(dmin, dmax if dmax > dmin else dmin + 1.0, DIAMETER_BINS + 1)
     a_edges = np.linspace(0.0, 180.0, DIHEDRAL_BINS + 1)
-    if options is None:
-        opts = None
+    info = dict(mesh.info or {})
+    if options is None:  # those generate() resolved, if the mesh came from it
+        opts = info.get("resolved_options")
     elif hasattr(options, "model_dump"):
         opts = options.model_dump(mode="json")
     else:
         opts = dict(options)
-    info = dict(mesh.info or {})
     preprocessing = domain_info if domain_info is not None else info.get("input")
     q_mean = float(q.mean())
 

@@ -160,6 +160,7 @@ def test_bad_options_and_usage_are_one_line(tmp_path, capsys):
     assert_one_line_error(in_process(capsys, "mesh", s, "-o", tmp_path / "o.stl"), "extension")
     assert_one_line_error(in_process(capsys, "mesh", tmp_path / "missing.json", "-o", o), "missing.json")
     assert_one_line_error(in_process(capsys, "mesh", s, "-o", tmp_path / "nodir" / "o.msh"), "o.msh")
+    assert_one_line_error(in_process(capsys, "mesh", s, "-o", o, "--stats", tmp_path / "nodir" / "s.json"), "s.json")
     assert not o.exists()
 
 
