@@ -149,6 +149,9 @@ def generate(domain, options: MeshOptions | dict | None = None,
         raise LimitError(str(exc), limit="max_tets", value=options.max_tets or 0) from None
     except _core.CoreInputError as exc:
         raise InputError(str(exc)) from None
+    except MemoryError:
+        raise LimitError("not enough memory for this mesh; raise h_min or h_max, or set max_tets",
+                         limit="memory", value=0) from None
 
     timings = {"setup": t_setup}
     timings.update({str(k): float(v) for k, v in dict(raw.get("timings_s", {})).items()})
