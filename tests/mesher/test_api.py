@@ -140,3 +140,25 @@ def test_progress_reports_stages_and_can_cancel():
 def test_package_exports():
     assert mesher.generate is generate and mesher.Mesh is mesher.api.Mesh
     assert callable(mesher.write_mesh) and callable(mesher.compute_stats)
+
+
+def test_two_phase_mesh_in_gmsh(tmp_path, two_phase):
+    """The pipeline's two-phase mesh as Gmsh sees it: two volumes and seven surfaces by name."""
+    import gmsh
+
+    m = two_phase
+    (path,) = mesher.write_mesh(m, tmp_path / "two.msh")
+    gmsh.initialize(["-noenv"], readConfigFiles=False)
+    try:
+        gmsh.option.setNumber("General.Terminal", 0)
+        gmsh.open(str(path))
+        found = {}
+        for dim, tag in gmsh.model.getPhysicalGroups():
+            n = sum(len(t) for e in gmsh.model.getEntitiesForPhysicalGroup(dim, tag)
+                    for t in gmsh.model.mesh.getElements(dim, e)[1])
+            found[gmsh.model.getPhysicalName(dim, tag)] = (dim, n)
+    finally:
+        gmsh.finalize()
+    assert found == {**{name: (3, int(np.sum(m.region == rid))) for rid, name in m.region_names.items()},
+                     **{name: (2, int(np.sum(m.face_patch == pid))) for pid, name in m.patch_names.items()}}
+    assert set(found) == {"solid", "fluid", "interface", "xmin", "xmax", "ymin", "ymax", "zmin", "zmax"}
