@@ -87,8 +87,10 @@ def compute_stats(mesh, options=None, domain_info: dict | None = None) -> dict:
     d_edges = np.linspace(dmin, dmax if dmax > dmin else dmin + 1.0, DIAMETER_BINS + 1)
     a_edges = np.linspace(0.0, 180.0, DIHEDRAL_BINS + 1)
     info = dict(mesh.info or {})
-    if options is None:  # those generate() resolved, if the mesh came from it
-        opts = info.get("resolved_options")
+    if info.get("resolved_options"):  # generate() made the mesh: the options with defaults filled
+        opts = dict(info["resolved_options"])
+    elif options is None:
+        opts = None
     elif hasattr(options, "model_dump"):
         opts = options.model_dump(mode="json")
     else:

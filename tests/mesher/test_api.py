@@ -40,7 +40,9 @@ def test_two_phase_regions_are_valid_and_fill_the_box(two_phase):
     check_mesh(m.__dict__, indicator=d.indicator(), box=d.box)
     assert m.region_names == {0: "solid", 1: "fluid"}
     s = compute_stats(m)
-    assert s["options"]["material"] == "both" and s["options"]["h_min"] == 0.03125  # resolved ones
+    assert s["options"]["material"] == "both" and s["options"]["h_min"] == 0.03125
+    resolved = compute_stats(m, MeshOptions(material="both"))["options"]  # the defaults filled in
+    assert resolved["h_max"] == 0.25 and resolved["h_surface"] == 0.03125
     assert set(s["regions"]) == {"solid", "fluid"}
     assert s["regions"]["solid"]["volume"] + s["regions"]["fluid"]["volume"] == pytest.approx(1.0, abs=1e-6)
     assert s["volume"] == pytest.approx(1.0, abs=1e-6)
