@@ -169,7 +169,9 @@ def test_progress_bar_on_a_terminal(tmp_path):
     pid, fd = pty.fork()
     if pid == 0:  # child: stdout and stderr are the terminal
         os.chdir(tmp_path)
-        os.execv(sys.executable, BCCMESH + ["mesh", "sphere.json", "-o", "out.msh", *FAST])
+        env = {**os.environ, "TERM": "xterm-256color"}  # a real terminal, not a dumb one
+        env.pop("NO_COLOR", None)
+        os.execve(sys.executable, BCCMESH + ["mesh", "sphere.json", "-o", "out.msh", *FAST], env)
     out = b""
     while True:
         try:
