@@ -17,7 +17,9 @@ import argparse
 import json
 import os
 import sys
+import time
 import typing
+import warnings
 from pathlib import Path
 
 from .errors import Canceled, InputError, MesherError
@@ -136,6 +138,7 @@ class _ProgressBar:
         self.enabled = enabled
         self._progress = None
         self._task = None
+        self._stage = None
 
     def __enter__(self):
         if self.enabled:
@@ -151,8 +154,12 @@ class _ProgressBar:
 
     def __call__(self, stage: str, fraction: float) -> bool:
         if self._progress is not None:
-            self._progress.update(self._task, description=str(stage),
+            stage = str(stage)
+            self._progress.update(self._task, description=stage,
                                   completed=max(0.0, min(1.0, float(fraction))))
+            if stage != self._stage:  # show every stage, however short
+                self._stage = stage
+                self._progress.refresh()
         return True
 
     def stage(self, name: str) -> None:
@@ -189,14 +196,17 @@ def cmd_mesh(args) -> int:
     options = options_from_args(args)
     inp, out = Path(args.input), Path(args.output)
     fmt = format_for(out, args.format)  # refuse an unknown format before meshing
-    if not out.parent.is_dir():
-        raise InputError("the output folder does not exist", source=str(out))
+    for target in [out] + ([Path(args.stats)] if args.stats else []):
+        if not target.parent.is_dir():
+            raise InputError("the output folder does not exist", source=str(target))
     with _ProgressBar(sys.stderr.isatty() and not args.quiet) as bar:
         bar.stage("reading")
         domain = load_domain(inp, options)
         mesh = generate(domain, options, progress=bar)
         bar.stage("writing")
+        t0 = time.perf_counter()
         files = write_mesh(mesh, out, fmt)
+        mesh.timings_s["write"] = time.perf_counter() - t0
         stats = None
         if args.stats:
             bar.stage("statistics")
@@ -277,6 +287,9 @@ def _fail(message: str, code: int) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     debug = bool(os.environ.get("BCCMESH_DEBUG"))
+    if not debug:
+        # Import-time notices of the extension are not the user's business on a command line.
+        warnings.filterwarnings("ignore", message="nanobind: ", category=RuntimeWarning)
     try:
         parser = build_parser()
         args = parser.parse_args(argv)
@@ -300,6 +313,11 @@ def main(argv: list[str] | None = None) -> int:
         if debug:
             raise
         return _fail(str(exc), EXIT_FAIL)
+    except OSError as exc:  # e.g. a full disk or a read-only folder while writing
+        if debug:
+            raise
+        where = f"{exc.filename}: " if exc.filename else ""
+        return _fail(f"{where}{exc.strerror or exc}", EXIT_FAIL)
     except Exception as exc:
         if debug:
             raise
