@@ -1,0 +1,114 @@
+"""The FastAPI app factory.
+
+``create_app(settings)`` wires settings, the Redis client, storage and the API keys into
+``app.state``, installs the problem handlers (every error is ``application/problem+json``) and
+mounts the routers. Extension point for operations: when a module ``service.metrics`` exists,
+its ``install(app)`` is called last, so it can add middleware and a ``/metrics`` router.
+"""
+from __future__ import annotations
+
+import importlib
+import importlib.util
+from contextlib import asynccontextmanager
+from typing import Callable, Optional
+
+from fastapi import FastAPI
+from fastapi.openapi.utils import get_openapi
+from pydantic.json_schema import models_json_schema
+
+import mesher
+
+from worker import queue as rq_queue
+
+from . import problems
+from .auth import KeyRing
+from .routes import health, jobs
+from .schemas import CsgSubmission, VolumeSubmission
+from .settings import Settings
+from .storage import Storage
+
+API_VERSION = "1.0.0"
+DESCRIPTION = (
+    "Tetrahedral meshes of CT scans and CSG shapes (BCC lattice, red-green refinement, boundary "
+    "conformity, smoothing). Submit a job, poll it, download the mesh and its statistics. "
+    "Errors are RFC 9457 problem details (`application/problem+json`).")
+
+#: Hooks called with the app after the routers are mounted (``install_hook`` adds one).
+_hooks: list[Callable[[FastAPI], None]] = []
+
+
+def install_hook(fn: Callable[[FastAPI], None]) -> Callable[[FastAPI], None]:
+    _hooks.append(fn)
+    return fn
+
+
+def _redis_for(settings: Settings):
+    if not settings.redis_url:
+        raise RuntimeError("BCCMESH_REDIS_URL is not set (bccmesh serve starts a private Redis)")
+    return rq_queue.connect(settings.redis_url)
+
+
+def create_app(settings: Optional[Settings] = None, *, redis_client=None) -> FastAPI:
+    settings = settings or Settings()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI):
+        yield
+        try:
+            app.state.redis.close()
+        except Exception:
+            pass
+
+    app = FastAPI(title="bccmesh", version=API_VERSION, description=DESCRIPTION,
+                  lifespan=lifespan, openapi_url="/openapi.json")
+    app.state.settings = settings
+    app.state.storage = Storage(settings.storage_dir)
+    app.state.keyring = KeyRing(settings.api_keys_file)
+    if redis_client is None and settings.redis_url:
+        redis_client = _redis_for(settings)
+    app.state.redis = redis_client
+    problems.install(app)
+    app.include_router(health.router)
+    app.include_router(jobs.router)
+
+    if importlib.util.find_spec("service.metrics") is not None:
+        importlib.import_module("service.metrics").install(app)
+    for hook in _hooks:
+        hook(app)
+
+    def openapi() -> dict:
+        if app.openapi_schema:
+            return app.openapi_schema
+        spec = get_openapi(title=app.title, version=app.version, description=app.description,
+                           routes=app.routes)
+        _, defs = models_json_schema(
+            [(CsgSubmission, "validation"), (VolumeSubmission, "validation"),
+             (problems.ProblemModel, "validation")],
+            ref_template="#/components/schemas/{model}")
+        spec.setdefault("components", {}).setdefault("schemas", {}).update(defs.get("$defs", {}))
+        _problem_responses(spec)
+        spec["info"]["x-bccmesh-version"] = mesher.__version__
+        app.openapi_schema = spec
+        return spec
+
+    app.openapi = openapi
+    return app
+
+
+def _problem_responses(spec: dict) -> None:
+    """FastAPI documents its own 422 body; ours is a problem object like every other error."""
+    problem = {problems.MEDIA_TYPE: {"schema": {"$ref": "#/components/schemas/ProblemModel"}}}
+    for ops in spec.get("paths", {}).values():
+        for op in ops.values():
+            r422 = op.get("responses", {}).get("422")
+            if r422 is not None:
+                r422["content"] = problem
+                if r422.get("description") == "Validation Error":
+                    r422["description"] = "Invalid input, naming the field"
+    for name in ("HTTPValidationError", "ValidationError"):
+        spec.get("components", {}).get("schemas", {}).pop(name, None)
+
+
+def app_from_env() -> FastAPI:
+    """uvicorn factory: ``uvicorn --factory service.app:app_from_env``."""
+    return create_app(Settings())

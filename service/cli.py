@@ -1,0 +1,364 @@
+"""Plug-in subcommands of ``bccmesh`` (entry points group ``bccmesh.commands``):
+
+* ``bccmesh serve [--host 127.0.0.1] [--port 8000] [--workers N]``: the API (uvicorn) and N
+  workers; without ``BCCMESH_REDIS_URL`` a private ``redis-server`` (append-only file on, under
+  the storage folder, on a unix socket) that is stopped on exit;
+* ``bccmesh submit INPUT [options] [--wait] [-o OUT] [--server URL] [--key KEY]``: the client
+  for CI scripts;
+* ``bccmesh keys add OWNER [--file F]``: prints a new API key and stores its SHA-256.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+import typing
+from pathlib import Path
+from typing import Optional
+
+from . import defaults as d
+
+# --- serve ---------------------------------------------------------------------------------------
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def start_private_redis(storage_dir: Path) -> tuple[subprocess.Popen, str]:
+    """A redis-server for this service only: data (append-only file) under the storage folder,
+    a unix socket there (a free local port when the path is too long for a socket)."""
+    exe = shutil.which("redis-server")
+    if exe is None:
+        raise SystemExit("bccmesh serve: BCCMESH_REDIS_URL is unset and redis-server is not "
+                         "installed; install Redis or point BCCMESH_REDIS_URL at one")
+    rdir = (storage_dir / "redis").resolve()
+    rdir.mkdir(parents=True, exist_ok=True)
+    sock = rdir / "redis.sock"
+    args = [exe, "--dir", str(rdir), "--appendonly", "yes", "--save", "",
+            "--daemonize", "no", "--protected-mode", "yes", "--loglevel", "warning",
+            "--logfile", str(rdir / "redis.log")]
+    if len(str(sock)) < 100:
+        sock.unlink(missing_ok=True)
+        args += ["--port", "0", "--unixsocket", str(sock), "--unixsocketperm", "700"]
+        url = f"unix://{sock}"
+    else:
+        port = _free_port()
+        args += ["--port", str(port), "--bind", "127.0.0.1"]
+        url = f"redis://127.0.0.1:{port}/0"
+    proc = subprocess.Popen(args, stdin=subprocess.DEVNULL)
+    import redis
+    deadline = time.monotonic() + 20
+    while True:
+        try:
+            redis.Redis.from_url(url, socket_timeout=1).ping()
+            return proc, url
+        except redis.exceptions.RedisError:
+            if proc.poll() is not None or time.monotonic() > deadline:
+                proc.kill()
+                raise SystemExit(f"bccmesh serve: the private redis-server did not start "
+                                 f"(see {rdir / 'redis.log'})")
+            time.sleep(0.05)
+
+
+def _stop(procs: list[subprocess.Popen], sig=signal.SIGTERM, grace: float = 10.0) -> None:
+    for p in procs:
+        if p.poll() is None:
+            p.send_signal(sig)
+    deadline = time.monotonic() + grace
+    for p in procs:
+        try:
+            p.wait(max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+
+def serve(args: argparse.Namespace) -> int:
+    import uvicorn
+
+    from .settings import Settings
+    settings = Settings()
+    storage = Path(settings.storage_dir)
+    (storage / "jobs").mkdir(parents=True, exist_ok=True)
+    if settings.api_keys_file is None and args.host not in ("127.0.0.1", "localhost", "::1"):
+        print("bccmesh serve: warning: no API keys file (BCCMESH_API_KEYS_FILE): the service is "
+              f"open to everyone who can reach {args.host}", file=sys.stderr)
+    redis_proc = None
+    workers: list[subprocess.Popen] = []
+    env = dict(os.environ)
+    try:
+        if not settings.redis_url:
+            redis_proc, url = start_private_redis(storage)
+            env["BCCMESH_REDIS_URL"] = url
+            os.environ["BCCMESH_REDIS_URL"] = url
+        env["BCCMESH_STORAGE_DIR"] = str(storage.resolve())
+        os.environ["BCCMESH_STORAGE_DIR"] = env["BCCMESH_STORAGE_DIR"]
+        for i in range(args.workers):
+            workers.append(subprocess.Popen([sys.executable, "-m", "worker.cli"], env=env,
+                                            stdin=subprocess.DEVNULL))
+        print(f"bccmesh: API on http://{args.host}:{args.port}, {args.workers} worker(s)",
+              file=sys.stderr, flush=True)
+        uvicorn.run("service.app:app_from_env", factory=True, host=args.host, port=args.port,
+                    log_level=args.log_level, proxy_headers=False)
+    finally:
+        _stop(workers)
+        if redis_proc is not None:
+            _stop([redis_proc], grace=10)
+    return 0
+
+
+def register_serve(subparsers) -> None:
+    p = subparsers.add_parser("serve", help="run the HTTP API and workers",
+                              description="Runs the API (uvicorn) and N workers; starts a private "
+                              "redis-server when BCCMESH_REDIS_URL is unset.")
+    p.add_argument("--host", default=d.HOST, help=f"bind address (default {d.HOST})")
+    p.add_argument("--port", type=int, default=d.PORT, help=f"port (default {d.PORT})")
+    p.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
+    p.add_argument("--log-level", default="info", choices=["debug", "info", "warning", "error"])
+    p.set_defaults(func=serve)
+
+
+# --- keys ----------------------------------------------------------------------------------------
+
+def keys_add(args: argparse.Namespace) -> int:
+    from .auth import add_key
+    path = args.file or os.environ.get("BCCMESH_API_KEYS_FILE")
+    if not path:
+        print("bccmesh keys add: give --file or set BCCMESH_API_KEYS_FILE", file=sys.stderr)
+        return 2
+    try:
+        key = add_key(Path(path), args.owner)
+    except (ValueError, OSError) as e:
+        print(f"bccmesh keys add: {e}", file=sys.stderr)
+        return 2
+    print(key)
+    return 0
+
+
+def register_keys(subparsers) -> None:
+    p = subparsers.add_parser("keys", help="manage API keys")
+    sub = p.add_subparsers(dest="keys_command", required=True)
+    a = sub.add_parser("add", help="print a new key for OWNER and store its SHA-256")
+    a.add_argument("owner")
+    a.add_argument("--file", default=None, help="keys file (default $BCCMESH_API_KEYS_FILE)")
+    a.set_defaults(func=keys_add)
+
+
+# --- submit --------------------------------------------------------------------------------------
+
+def _option_flags(p: argparse.ArgumentParser) -> list[str]:
+    """One flag per MeshOptions field (same names as the HTTP options, `_` -> `-`)."""
+    from mesher.options import MeshOptions
+    names = []
+    g = p.add_argument_group("mesh options (see `bccmesh mesh --help`)")
+    for name, f in MeshOptions.model_fields.items():
+        flag = "--" + name.replace("_", "-")
+        ann = f.annotation
+        args = ([ann] if typing.get_origin(ann) is typing.Literal
+                else [a for a in typing.get_args(ann) if a is not type(None)] or [ann])
+        base = args[0]
+        kw: dict = {"dest": f"opt_{name}", "default": None, "help": f.description}
+        if base is bool:
+            kw["action"] = "store_true"
+        elif typing.get_origin(base) is tuple:
+            kw["nargs"] = len(typing.get_args(base))
+        elif typing.get_origin(base) is list:
+            kw["nargs"] = "+"
+        elif typing.get_origin(base) is typing.Literal and len(args) == 1:
+            kw["choices"] = list(typing.get_args(base))
+        g.add_argument(flag, **kw)
+        names.append(name)
+    return names
+
+
+class ClientError(Exception):
+    pass
+
+
+def _problem_text(resp) -> str:
+    try:
+        body = resp.json()
+        return body.get("detail") or body.get("title") or resp.reason_phrase
+    except ValueError:
+        return f"HTTP {resp.status_code} {resp.reason_phrase}"
+
+
+def _check(resp, ok=(200, 201, 202)) -> None:
+    if resp.status_code not in ok:
+        raise ClientError(f"{_problem_text(resp)} (HTTP {resp.status_code})")
+
+
+def _format_for(out: Path, fmt: Optional[str]) -> str:
+    if fmt:
+        return fmt
+    return "vtu" if out.suffix.lower() == ".vtu" else "msh"
+
+
+def submit(args: argparse.Namespace) -> int:
+    import httpx
+    options: dict = {}
+    if args.options_json:
+        text = Path(args.options_json).read_text() if os.path.isfile(args.options_json) else args.options_json
+        try:
+            options.update(json.loads(text))
+        except json.JSONDecodeError as e:
+            print(f"bccmesh submit: --options-json: not valid JSON: {e.msg}", file=sys.stderr)
+            return 2
+    for name in args._option_names:
+        v = getattr(args, f"opt_{name}")
+        if v is not None and v is not False:
+            options[name] = v
+    headers = {}
+    key = args.key or os.environ.get("BCCMESH_API_KEY")
+    if key:
+        headers["Authorization"] = f"Bearer {key}"
+    if args.idempotency_key:
+        headers["Idempotency-Key"] = args.idempotency_key
+    src = Path(args.input)
+    if not src.is_file():
+        print(f"bccmesh submit: {src}: no such file", file=sys.stderr)
+        return 2
+    wait = args.wait or args.output is not None
+    quiet = args.quiet
+    try:
+        with httpx.Client(base_url=args.server, headers=headers, timeout=httpx.Timeout(60.0)) as c:
+            if src.suffix.lower() == ".json":
+                try:
+                    spec = json.loads(src.read_text())
+                except json.JSONDecodeError as e:
+                    print(f"bccmesh submit: {src.name}: not valid JSON: {e.msg} at line "
+                          f"{e.lineno}", file=sys.stderr)
+                    return 2
+                resp = c.post("/v1/jobs", json={"csg": spec, "options": options})
+            else:
+                resp = _upload(c, src, options, quiet)
+            _check(resp)
+            job = resp.json()
+            if not quiet:
+                print(f"job {job['id']} {job['status']}", file=sys.stderr)
+            if not wait:
+                print(job["id"])
+                return 0
+            job = _wait(c, job, quiet)
+            if job["status"] != "succeeded":
+                err = job.get("error") or {}
+                detail = err.get("detail") or job["status"]
+                print(f"bccmesh submit: job {job['id']} {job['status']}: {detail}", file=sys.stderr)
+                return 1
+            if args.output is not None:
+                out = Path(args.output)
+                fmt = _format_for(out, args.format)
+                _download(c, f"/v1/jobs/{job['id']}/mesh", {"format": fmt}, out)
+                if args.stats:
+                    _download(c, f"/v1/jobs/{job['id']}/stats", {}, Path(args.stats))
+                if not quiet:
+                    st = job.get("stats") or {}
+                    print(f"wrote {out} ({st.get('n_tets', '?')} tets, "
+                          f"{st.get('n_nodes', '?')} nodes)", file=sys.stderr)
+            print(job["id"])
+            return 0
+    except ClientError as e:
+        print(f"bccmesh submit: {e}", file=sys.stderr)
+        return 1
+    except httpx.HTTPError as e:
+        print(f"bccmesh submit: cannot reach {args.server}: {type(e).__name__}", file=sys.stderr)
+        return 2
+
+
+def _upload(c, src: Path, options: dict, quiet: bool):
+    size = src.stat().st_size
+
+    class Reader:
+        def __init__(self, f):
+            self.f, self.sent, self.last = f, 0, 0.0
+
+        def read(self, n=-1):
+            b = self.f.read(n if n and n > 0 else d.UPLOAD_CHUNK_BYTES)
+            self.sent += len(b)
+            now = time.monotonic()
+            if not quiet and (now - self.last > 0.5 or not b):
+                self.last = now
+                print(f"\ruploading {src.name}: {100 * self.sent / max(size, 1):5.1f} %",
+                      end="" if b else "\n", file=sys.stderr, flush=True)
+            return b
+
+    with open(src, "rb") as f:
+        return c.post("/v1/jobs", files={"volume": (src.name, Reader(f), "application/octet-stream"),
+                                          "options": (None, json.dumps(options), "application/json")})
+
+
+def _wait(c, job: dict, quiet: bool) -> dict:
+    last = None
+    while job["status"] in ("queued", "running"):
+        time.sleep(float(min(5, max(0.2, 0.5))))
+        resp = c.get(f"/v1/jobs/{job['id']}")
+        _check(resp, ok=(200,))
+        job = resp.json()
+        line = f"{job['status']} {job['progress'].get('stage') or ''} " \
+               f"{100 * job['progress'].get('fraction', 0):5.1f} %"
+        if not quiet and line != last:
+            print("\r" + line.ljust(40), end="", file=sys.stderr, flush=True)
+            last = line
+    if not quiet and last is not None:
+        print(file=sys.stderr)
+    return job
+
+
+def _download(c, url: str, params: dict, out: Path) -> None:
+    tmp = out.with_name(f".{out.name}.part")
+    with c.stream("GET", url, params=params) as resp:
+        if resp.status_code != 200:
+            resp.read()
+            _check(resp, ok=(200,))
+        with open(tmp, "wb") as f:
+            for chunk in resp.iter_bytes(d.UPLOAD_CHUNK_BYTES):
+                f.write(chunk)
+    os.replace(tmp, out)
+
+
+def register_submit(subparsers) -> None:
+    p = subparsers.add_parser("submit", help="submit a job to a bccmesh server (CI client)",
+                              description="Uploads INPUT (a volume file or a CSG .json), shows "
+                              "progress, downloads the mesh; exits non-zero when the job fails.")
+    p.add_argument("input", help="volume file or CSG spec (.json)")
+    p.add_argument("--wait", action="store_true", help="wait until the job is finished")
+    p.add_argument("-o", "--output", default=None, help="download the mesh here (implies --wait)")
+    p.add_argument("--format", choices=["msh", "msh22", "vtu"], default=None,
+                   help="mesh format (default from the output's extension)")
+    p.add_argument("--stats", default=None, help="also download the statistics JSON here")
+    p.add_argument("--server", default=os.environ.get("BCCMESH_SERVER", f"http://{d.HOST}:{d.PORT}"),
+                   help="server URL (default $BCCMESH_SERVER or http://127.0.0.1:8000)")
+    p.add_argument("--key", default=None, help="API key (default $BCCMESH_API_KEY)")
+    p.add_argument("--idempotency-key", default=None, help="Idempotency-Key of the submission")
+    p.add_argument("--options-json", default=None, help="options as JSON text or a JSON file")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress output")
+    names = _option_flags(p)
+    p.set_defaults(func=submit, _option_names=names)
+
+
+def register_all(subparsers) -> None:
+    from worker.cli import register as register_worker
+    for reg in (register_serve, register_worker, register_submit, register_keys):
+        reg(subparsers)
+
+
+def main(argv: Optional[list[str]] = None) -> int:
+    """``python -m service.cli``: the service's subcommands without the mesher's CLI."""
+    parser = argparse.ArgumentParser(prog="bccmesh")
+    sub = parser.add_subparsers(dest="command", required=True)
+    register_all(sub)
+    args = parser.parse_args(argv)
+    return int(args.func(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,92 @@
+"""Every default of the service and the workers, as a named constant (the RQ habit).
+
+Settings (``service.settings``) start from these; limits are safe for a shared departmental
+server on a small machine and can be raised per deployment through ``BCCMESH_*`` variables.
+"""
+from __future__ import annotations
+
+# --- Redis / queue -----------------------------------------------------------------------------
+#: Name of the one RQ queue the service enqueues to and the workers listen on.
+QUEUE_NAME = "bccmesh"
+#: Prefix of every Redis key of ours (job records, owner indexes, idempotency keys).
+KEY_PREFIX = "bccmesh"
+#: Dotted name of the job function; enqueued by name so the service never imports the core.
+JOB_FUNCTION = "worker.tasks.run_job"
+#: Seconds RQ keeps the result of a finished job (ours live in our own records).
+RQ_RESULT_TTL_S = 3600
+#: Seconds RQ keeps a failed job in its FailedJobRegistry.
+RQ_FAILURE_TTL_S = 24 * 3600
+#: Socket timeout of Redis connections of the API, so a dead Redis is a 503, never a hang.
+REDIS_SOCKET_TIMEOUT_S = 5.0
+
+# --- storage -----------------------------------------------------------------------------------
+#: Storage folder when BCCMESH_STORAGE_DIR is unset (relative to the working directory).
+STORAGE_DIR = "storage"
+#: Bytes read from an upload per chunk while streaming it to storage.
+UPLOAD_CHUNK_BYTES = 1 << 20
+
+# --- limits ------------------------------------------------------------------------------------
+#: Largest request body (upload or JSON), enforced while reading, chunked bodies too.
+MAX_UPLOAD_BYTES = 2 << 30
+#: Most voxels of an uploaded volume (from its header, before queuing).
+MAX_VOXELS = 512 ** 3
+#: Most tetrahedra a job may produce, estimated from the options before queuing; also handed to
+#: the core as its own ``max_tets`` guard.
+MAX_TETS = 50_000_000
+#: Most unfinished (queued or running) jobs per owner.
+MAX_ACTIVE_JOBS_PER_OWNER = 8
+#: Largest JSON part (the options part of an upload, or a whole JSON submission's options).
+MAX_OPTIONS_BYTES = 1 << 20
+#: Upper bound of any job's run time in seconds; shorter jobs get a timeout from their size.
+JOB_TIMEOUT_S = 6 * 3600
+#: Smallest job timeout given to RQ, whatever the estimate.
+JOB_TIMEOUT_MIN_S = 120
+#: Pessimistic meshing rate (tets per second) used to turn the size estimate into a timeout.
+TIMEOUT_TETS_PER_S = 20_000
+#: Hours a job (record and files) is kept after it was created.
+RETENTION_HOURS = 7 * 24
+#: Seconds between two retention sweeps of a worker.
+RETENTION_SWEEP_S = 600
+
+# --- size estimate (MAX_TETS before meshing) -----------------------------------------------------
+#: Tets per cubic BCC cell (4 per shared face, 3 faces per cell).
+TETS_PER_BCC_CELL = 12
+#: Tets near the surface per (surface area / h_surface^2): the finest layer and the graded layers
+#: above it (2:1 rule) together.
+SURFACE_TETS_PER_AREA = 32
+#: Surface area of the object as a multiple of its box's surface area: CSG shapes, volumes
+#: (porous scans have far more surface than their box).
+SURFACE_FACTOR_CSG = 1.0
+SURFACE_FACTOR_VOLUME = 4.0
+#: Default sizes when the options leave them open (same rules as the mesher's domains).
+DEFAULT_H_MAX_VOXELS = 8.0
+DEFAULT_H_MIN_VOXELS = 1.0
+DEFAULT_H_MAX_BOX_FRACTION = 1.0 / 8.0
+DEFAULT_H_MIN_OVER_H_MAX = 1.0 / 8.0
+
+# --- HTTP --------------------------------------------------------------------------------------
+#: Retry-After (s) on an unfinished job's GET.
+RETRY_AFTER_POLL_S = 1
+#: Retry-After (s) on a 429 (too many active jobs).
+RETRY_AFTER_BUSY_S = 10
+#: Retry-After (s) on a 503 (Redis unreachable).
+RETRY_AFTER_UNAVAILABLE_S = 5
+#: Page size of GET /v1/jobs, and its largest allowed value.
+PAGE_LIMIT = 20
+PAGE_LIMIT_MAX = 100
+#: Owner of every job when no API keys file is configured (open local mode).
+LOCAL_OWNER = "local"
+#: Host `bccmesh serve` binds to unless told otherwise (open mode must stay local).
+HOST = "127.0.0.1"
+PORT = 8000
+#: Hours an Idempotency-Key is remembered (capped by the retention).
+IDEMPOTENCY_HOURS = 24
+
+# --- worker ------------------------------------------------------------------------------------
+#: Seconds between two progress writes to a job record (the core calls back far more often).
+PROGRESS_INTERVAL_S = 0.25
+#: Seconds between two heartbeats of a worker into the record of its running job.
+HEARTBEAT_S = 5
+#: Mesh files written per job: file name -> format passed to mesher.write_mesh.
+MESH_FILES = {"msh": ("mesh.msh", "msh"), "msh22": ("mesh.msh22", "msh22"), "vtu": ("mesh.vtu", "vtu")}
+STATS_FILE = "stats.json"

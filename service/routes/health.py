@@ -1,0 +1,33 @@
+"""Liveness and readiness."""
+from __future__ import annotations
+
+import anyio
+from fastapi import APIRouter, Request
+from fastapi.responses import JSONResponse
+
+from ..deps import RedisDep, StorageDep
+from ..schemas import Health
+
+router = APIRouter(tags=["health"])
+
+
+@router.get("/healthz", operation_id="healthz", response_model=Health,
+            summary="Liveness: the process answers")
+def healthz() -> dict:
+    return {"status": "ok", "checks": {}}
+
+
+@router.get("/readyz", operation_id="readyz", response_model=Health,
+            summary="Readiness: Redis answers and the storage folder is writable",
+            responses={503: {"model": Health, "description": "Redis or storage unusable"}})
+async def readyz(r: RedisDep, storage: StorageDep):
+    def _redis_ok() -> bool:
+        try:
+            return bool(r.ping())
+        except Exception:
+            return False
+    checks = {"redis": await anyio.to_thread.run_sync(_redis_ok),
+              "storage": await anyio.to_thread.run_sync(storage.usable)}
+    ok = all(checks.values())
+    return JSONResponse({"status": "ok" if ok else "unavailable", "checks": checks},
+                        status_code=200 if ok else 503)

@@ -1,0 +1,55 @@
+"""Settings of the service and the workers (pydantic-settings, environment prefix ``BCCMESH_``).
+
+Every field starts from a named constant of ``service.defaults``; e.g. ``BCCMESH_MAX_VOXELS=1e8``.
+"""
+from __future__ import annotations
+
+from functools import lru_cache
+from pathlib import Path
+from typing import Optional
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from . import defaults as d
+
+
+class Settings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="BCCMESH_", extra="ignore")
+
+    redis_url: Optional[str] = Field(
+        None, description="redis:// or unix:// URL of the queue. Unset: `bccmesh serve` starts a "
+        "private redis-server under the storage folder.")
+    storage_dir: Path = Field(Path(d.STORAGE_DIR), description="Folder shared by API and workers.")
+    api_keys_file: Optional[Path] = Field(
+        None, description="Lines `owner:sha256hex-of-key`. Unset: open mode, one local owner.")
+
+    max_upload_bytes: int = Field(d.MAX_UPLOAD_BYTES, ge=1)
+    max_voxels: int = Field(d.MAX_VOXELS, ge=1)
+    max_tets: int = Field(d.MAX_TETS, ge=1)
+    max_active_jobs_per_owner: int = Field(d.MAX_ACTIVE_JOBS_PER_OWNER, ge=1)
+    job_timeout_s: int = Field(d.JOB_TIMEOUT_S, ge=1)
+    retention_hours: float = Field(d.RETENTION_HOURS, gt=0)
+    retention_sweep_s: float = Field(d.RETENTION_SWEEP_S, gt=0)
+    result_ttl_s: int = Field(d.RQ_RESULT_TTL_S, ge=1)
+    failure_ttl_s: int = Field(d.RQ_FAILURE_TTL_S, ge=1)
+    progress_interval_s: float = Field(d.PROGRESS_INTERVAL_S, gt=0)
+    heartbeat_s: float = Field(d.HEARTBEAT_S, gt=0)
+    queue_name: str = Field(d.QUEUE_NAME)
+    worker_extra_tasks: str = Field(
+        "", description="Comma-separated dotted names of job functions a worker may run besides "
+        f"{d.JOB_FUNCTION} (test fixtures, e.g. a job that aborts its work horse).")
+
+    @property
+    def jobs_dir(self) -> Path:
+        return self.storage_dir / "jobs"
+
+    @property
+    def allowed_tasks(self) -> frozenset[str]:
+        extra = {t.strip() for t in self.worker_extra_tasks.split(",") if t.strip()}
+        return frozenset({d.JOB_FUNCTION} | extra)
+
+
+@lru_cache(maxsize=1)
+def get_settings() -> Settings:
+    return Settings()

@@ -1,0 +1,106 @@
+"""Job storage: one folder per job, ``{STORAGE_DIR}/jobs/{id}/``, shared by API and workers.
+
+Every file is written to a temporary name in the same folder and renamed, so a reader never
+sees a half-written file. Uploads are streamed through :class:`AtomicWriter` chunk by chunk.
+"""
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import uuid
+from pathlib import Path
+
+JOB_ID = re.compile(r"^[0-9a-f]{32}$")
+TMP_PREFIX = ".tmp-"
+
+
+def new_job_id() -> str:
+    return uuid.uuid4().hex
+
+
+class AtomicWriter:
+    """File-like writer to ``path`` through a temporary sibling; :meth:`commit` renames it into
+    place, :meth:`abort` (or leaving the ``with`` block by an exception) removes it."""
+
+    def __init__(self, path: Path):
+        self.path = Path(path)
+        self.tmp = self.path.with_name(f"{TMP_PREFIX}{uuid.uuid4().hex[:8]}-{self.path.name}")
+        self._f = open(self.tmp, "xb")
+        self.size = 0
+
+    def write(self, data: bytes) -> int:
+        self._f.write(data)
+        self.size += len(data)
+        return len(data)
+
+    def commit(self) -> Path:
+        self._f.flush()
+        os.fsync(self._f.fileno())
+        self._f.close()
+        os.replace(self.tmp, self.path)
+        return self.path
+
+    def abort(self) -> None:
+        if not self._f.closed:
+            self._f.close()
+        self.tmp.unlink(missing_ok=True)
+
+    def __enter__(self) -> "AtomicWriter":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is not None or not self._f.closed:
+            self.abort() if exc_type is not None else self.commit()
+
+
+class Storage:
+    def __init__(self, root: Path):
+        self.root = Path(root)
+        self.jobs = self.root / "jobs"
+
+    def ensure(self) -> None:
+        self.jobs.mkdir(parents=True, exist_ok=True)
+
+    def job_dir(self, job_id: str) -> Path:
+        if not JOB_ID.match(job_id):
+            raise ValueError("not a job id")
+        return self.jobs / job_id
+
+    def create_job_dir(self, job_id: str) -> Path:
+        p = self.job_dir(job_id)
+        p.mkdir(parents=True, exist_ok=False)
+        return p
+
+    def path(self, job_id: str, name: str) -> Path:
+        if "/" in name or name.startswith("."):
+            raise ValueError("not a job file name")
+        return self.job_dir(job_id) / name
+
+    def writer(self, job_id: str, name: str) -> AtomicWriter:
+        """A writer into an existing job folder (never recreates a deleted one: a canceled job
+        whose folder is gone makes late writes fail instead of leaving files behind)."""
+        return AtomicWriter(self.path(job_id, name))
+
+    def write_bytes(self, job_id: str, name: str, data: bytes) -> Path:
+        with self.writer(job_id, name) as w:
+            w.write(data)
+        return self.path(job_id, name)
+
+    def exists(self, job_id: str, name: str) -> bool:
+        return self.path(job_id, name).is_file()
+
+    def delete(self, job_id: str) -> None:
+        shutil.rmtree(self.job_dir(job_id), ignore_errors=True)
+
+    def usable(self) -> bool:
+        """Readiness: the jobs folder exists and a file can be written, renamed and removed."""
+        try:
+            self.ensure()
+            probe = AtomicWriter(self.jobs / f".ready-{uuid.uuid4().hex[:8]}")
+            probe.write(b"ok")
+            p = probe.commit()
+            p.unlink()
+            return True
+        except OSError:
+            return False

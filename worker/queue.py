@@ -1,0 +1,45 @@
+"""The one RQ queue: JSON serializer (no pickled user data), the job function by its dotted name,
+explicit timeouts and TTLs. Imported by the service, so no mesher import here."""
+from __future__ import annotations
+
+import redis
+from rq import Queue
+from rq.command import send_stop_job_command
+from rq.exceptions import InvalidJobOperation, NoSuchJobError
+from rq.job import Job
+from rq.serializers import JSONSerializer
+
+from service import defaults as d
+
+
+def connect(url: str, *, socket_timeout: float | None = d.REDIS_SOCKET_TIMEOUT_S) -> redis.Redis:
+    """A Redis client for redis://, rediss:// or unix:// URLs (bytes responses, as RQ needs)."""
+    return redis.Redis.from_url(url, socket_timeout=socket_timeout,
+                                socket_connect_timeout=socket_timeout, health_check_interval=30)
+
+
+def queue(r: redis.Redis, name: str = d.QUEUE_NAME) -> Queue:
+    return Queue(name, connection=r, serializer=JSONSerializer)
+
+
+def enqueue(r: redis.Redis, job_id: str, *, timeout_s: int, result_ttl_s: int, failure_ttl_s: int,
+            name: str = d.QUEUE_NAME, function: str = d.JOB_FUNCTION) -> Job:
+    """Queues ``function(job_id)``; the RQ job id is our job id."""
+    return queue(r, name).enqueue(function, job_id, job_id=job_id, job_timeout=timeout_s,
+                                  result_ttl=result_ttl_s, failure_ttl=failure_ttl_s,
+                                  description=f"bccmesh job {job_id}")
+
+
+def stop(r: redis.Redis, job_id: str) -> None:
+    """Takes a queued job off the queue, or has the worker kill the work horse of a running one."""
+    try:
+        job = Job.fetch(job_id, connection=r, serializer=JSONSerializer)
+    except NoSuchJobError:
+        return
+    try:
+        send_stop_job_command(r, job_id, serializer=JSONSerializer)
+    except InvalidJobOperation:  # not executing: still queued (or already done)
+        try:
+            job.cancel()
+        except InvalidJobOperation:
+            pass

@@ -1,0 +1,131 @@
+"""The job function ``run_job(job_id)``: load the input, mesh it, write the files, finish the record.
+
+Runs inside an RQ work horse (a process forked per job), so a crash of the C++ core kills the
+horse, never the worker; the worker then fails the record with ``error_class: crash``
+(``worker.cli``). Typed mesher errors fail the job with ``error_class: input`` here.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import os
+import time
+from typing import Optional
+
+import redis
+
+from service import defaults as d
+from service.settings import Settings, get_settings
+from service.storage import Storage
+
+from . import records
+
+log = logging.getLogger("bccmesh.worker")
+
+
+def _connection(settings: Settings) -> redis.Redis:
+    try:
+        from rq import get_current_job
+        job = get_current_job()
+        if job is not None:
+            return job.connection
+    except Exception:
+        pass
+    from .queue import connect
+    return connect(settings.redis_url, socket_timeout=None)
+
+
+class ProgressForwarder:
+    """The core's progress callback: writes (stage, fraction) to the record at most every
+    ``interval`` seconds (and at each new stage), and returns False once the job was canceled,
+    which makes the core stop (``mesher.Canceled``)."""
+
+    def __init__(self, r: redis.Redis, job_id: str, interval: float):
+        self.r, self.job_id, self.interval = r, job_id, interval
+        self._last = 0.0
+        self._stage: Optional[str] = None
+        self.canceled = False
+
+    def __call__(self, stage: str, fraction: float) -> bool:
+        now = time.monotonic()
+        if stage == self._stage and now - self._last < self.interval:
+            return not self.canceled
+        self._stage, self._last = stage, now
+        fraction = min(max(float(fraction), 0.0), 1.0)
+        cur = records.set_progress(self.r, self.job_id, str(stage), fraction)
+        if cur != records.RUNNING:
+            self.canceled = True
+        return not self.canceled
+
+
+def _fail(r: redis.Redis, job_id: str, error: dict) -> None:
+    records.transition(r, job_id, records.FAILED, only_from=records.ACTIVE,
+                       finished_at=records.now_iso(), error=error)
+
+
+def start(r: redis.Redis, job_id: str) -> Optional[records.JobRecord]:
+    """Marks the job running (attempts + 1, worker, heartbeat); None when it is not queued."""
+    now = records.now_iso()
+    old = records.transition(r, job_id, records.RUNNING, only_from=(records.QUEUED,),
+                             increment_attempts=True, started_at=now, heartbeat_at=now,
+                             worker=os.environ.get("RQ_WORKER_ID", f"pid-{os.getpid()}"),
+                             progress_stage="load", progress_fraction=0.0)
+    return records.get(r, job_id) if old is not None else None
+
+
+def run_job(job_id: str) -> dict:
+    settings = get_settings()
+    r = _connection(settings)
+    storage = Storage(settings.storage_dir)
+    rec = start(r, job_id)
+    if rec is None:
+        return {"job": job_id, "status": records.status(r, job_id) or "missing"}
+
+    import mesher
+    import mesher.io
+    from mesher.options import MeshOptions
+
+    progress = ProgressForwarder(r, job_id, settings.progress_interval_s)
+    try:
+        opts = MeshOptions.model_validate(rec.options)
+        domain = mesher.io.load_domain(storage.path(job_id, rec.input_file), opts)
+        if not progress("load", 1.0):
+            raise mesher.Canceled("canceled")
+        mesh = mesher.generate(domain, opts, progress=progress)
+        progress("write", 0.0)
+        for i, (name, fmt) in enumerate(d.MESH_FILES.values()):
+            target = storage.path(job_id, name)
+            tmp = target.with_name(f".tmp-{os.getpid()}-{name}")
+            mesher.write_mesh(mesh, str(tmp), format=fmt)
+            os.replace(tmp, target)
+            if not progress("write", (i + 1) / (len(d.MESH_FILES) + 1)):
+                raise mesher.Canceled("canceled")
+        stats = mesher.compute_stats(mesh, opts)
+        storage.write_bytes(job_id, d.STATS_FILE, json.dumps(stats, indent=1).encode())
+    except mesher.Canceled:
+        storage.delete(job_id)
+        return {"job": job_id, "status": records.CANCELED}
+    except mesher.LimitError as e:
+        _fail(r, job_id, records.problem("input", "Limit exceeded", _clean(e.detail, storage),
+                                         413, limit=e.limit, value=e.value, field=e.field))
+        return {"job": job_id, "status": records.FAILED}
+    except mesher.InputError as e:
+        _fail(r, job_id, records.problem("input", "The input cannot be meshed",
+                                         _clean(e.detail, storage), 422, field=e.field))
+        return {"job": job_id, "status": records.FAILED}
+    except FileNotFoundError:
+        if records.status(r, job_id) == records.CANCELED:  # its folder was deleted under us
+            return {"job": job_id, "status": records.CANCELED}
+        raise
+    old = records.transition(r, job_id, records.SUCCEEDED, only_from=(records.RUNNING,),
+                             finished_at=records.now_iso(), progress_stage="done",
+                             progress_fraction=1.0)
+    if old is None and records.status(r, job_id) == records.CANCELED:
+        storage.delete(job_id)
+        return {"job": job_id, "status": records.CANCELED}
+    return {"job": job_id, "status": records.SUCCEEDED}
+
+
+def _clean(msg: str, storage: Storage) -> str:
+    """Never a server path in a user-facing message."""
+    return str(msg).replace(str(storage.jobs.resolve()) + "/", "").replace(str(storage.jobs) + "/", "")
