@@ -31,7 +31,8 @@ ERROR_CLASSES = ("input", "crash", "timeout", "lost", "canceled")
 
 FIELDS = ("id", "owner", "status", "created_at", "started_at", "finished_at", "progress_stage",
           "progress_fraction", "options", "input_kind", "input_name", "input_file", "error",
-          "attempts", "worker", "heartbeat_at", "estimated_tets", "timeout_s", "body_sha256")
+          "attempts", "worker", "heartbeat_at", "estimated_tets", "timeout_s", "body_sha256",
+          "losses")
 
 
 def job_key(job_id: str) -> str:
@@ -55,7 +56,8 @@ def now_iso() -> str:
 
 
 def parse_iso(s: str) -> float:
-    return datetime.strptime(s, "%Y-%m-%dT%H:%M:%S.%fZ").replace(tzinfo=timezone.utc).timestamp()
+    t = datetime.fromisoformat(s.replace("Z", "+00:00"))
+    return (t if t.tzinfo else t.replace(tzinfo=timezone.utc)).timestamp()
 
 
 @dataclass
@@ -79,6 +81,7 @@ class JobRecord:
     estimated_tets: int = 0
     timeout_s: int = 0
     body_sha256: Optional[str] = None
+    losses: int = 0                    # times its worker vanished (worker.reaper)
 
     @property
     def active(self) -> bool:
@@ -102,7 +105,7 @@ class JobRecord:
             if k in kw:
                 kw[k] = json.loads(kw[k])
         kw["progress_fraction"] = float(kw.get("progress_fraction", 0.0))
-        for k in ("attempts", "estimated_tets", "timeout_s"):
+        for k in ("attempts", "estimated_tets", "timeout_s", "losses"):
             kw[k] = int(kw.get(k, 0))
         return cls(**kw)
 
@@ -135,7 +138,25 @@ def list_owner(r: redis.Redis, owner: str, offset: int, limit: int) -> tuple[lis
 
 
 def count_active(r: redis.Redis, owner: str) -> int:
-    return int(r.scard(owner_active_key(owner)))
+    """The owner's queued or running jobs. The set is a candidate list: members whose record
+    says otherwise (finished by a writer that does not keep the set, or removed) are dropped."""
+    key = owner_active_key(owner)
+    ids = [i.decode() if isinstance(i, bytes) else i for i in r.smembers(key)]
+    if not ids:
+        return 0
+    p = r.pipeline(transaction=False)
+    for i in ids:
+        p.hget(job_key(i), "status")
+    stale, n = [], 0
+    for i, s in zip(ids, p.execute()):
+        s = s.decode() if isinstance(s, bytes) else s
+        if s in ACTIVE:
+            n += 1
+        else:
+            stale.append(i)
+    if stale:
+        r.srem(key, *stale)
+    return n
 
 
 # KEYS[1] job hash, KEYS[2] owner's active set (may be ""). ARGV[1] comma-separated statuses the
