@@ -208,9 +208,12 @@ def peek_volume(path: Path, opts: MeshOptions, settings: Settings, name: str) ->
     """The volume header: 422 for a file that is not a volume, 413 over MAX_VOXELS."""
     from mesher.io import peek_volume as _peek
     try:
-        shape, _dtype = _peek(path, opts)
+        shape, _dtype = _peek(path, opts, max_voxels=settings.max_voxels)
     except LimitError as e:
-        raise problems.too_large(e.limit, e.value, _strip(str(e.detail), path, name)) from None
+        limit = "MAX_VOXELS" if "voxel" in str(e.limit).lower() else str(e.limit)
+        value = settings.max_voxels if limit == "MAX_VOXELS" else e.value
+        raise problems.too_large(limit, value, f"{_strip(str(e.detail), path, name)} "
+                                 f"(MAX_VOXELS = {settings.max_voxels})") from None
     except InputError as e:
         raise problems.invalid(f"volume: {_strip(e.detail, path, name)}", field="volume") from None
     except (OSError, ValueError) as e:

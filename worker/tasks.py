@@ -88,7 +88,8 @@ def run_job(job_id: str) -> dict:
     progress = ProgressForwarder(r, job_id, settings.progress_interval_s)
     try:
         opts = MeshOptions.model_validate(rec.options)
-        domain = mesher.io.load_domain(storage.path(job_id, rec.input_file), opts)
+        domain = mesher.io.load_domain(storage.path(job_id, rec.input_file), opts,
+                                        max_voxels=settings.max_voxels)
         if not progress("load", 1.0):
             raise mesher.Canceled("canceled")
         mesh = mesher.generate(domain, opts, progress=progress)

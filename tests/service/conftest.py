@@ -1,0 +1,70 @@
+"""Fixtures of the service tests: one real redis-server, real uvicorn processes and one real RQ
+worker. Two API instances share the Redis: ``stack`` (keys for alice and bob, a worker) and
+``idle`` (own queue name with no worker, for limits that need jobs to stay queued)."""
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import httpx
+import pytest
+
+from tests.service.procs import Api, RedisProc, Worker, env_for
+
+KEYS = {"alice": "alice-key-0123456789", "bob": "bob-key-9876543210", "carol": "carol-key-42",
+        "dave": "dave-key-7"}
+
+SPHERE = {"box": {"min": [0, 0, 0], "max": [1, 1, 1]},
+          "shape": {"sphere": {"center": [0.5, 0.5, 0.5], "radius": 0.3}}}
+SMALL = {"h_max": 0.25, "h_min": 0.1}
+
+
+class Stack:
+    def __init__(self, api: Api, storage: Path, redis_proc: RedisProc):
+        self.api, self.url, self.storage, self.redis = api, api.url, storage, redis_proc
+
+    def client(self, owner: str | None = "alice", **kw) -> httpx.Client:
+        headers = {"Authorization": f"Bearer {KEYS[owner]}"} if owner else {}
+        return httpx.Client(base_url=self.url, headers=headers, timeout=30, **kw)
+
+
+@pytest.fixture(scope="session")
+def redis_proc():
+    r = RedisProc().start()
+    yield r
+    r.stop()
+
+
+@pytest.fixture(scope="session")
+def keys_file(tmp_path_factory) -> Path:
+    p = tmp_path_factory.mktemp("keys") / "api_keys.txt"
+    p.write_text("# test owners\n" + "".join(
+        f"{o}:{hashlib.sha256(k.encode()).hexdigest()}\n" for o, k in KEYS.items()))
+    return p
+
+
+@pytest.fixture(scope="session")
+def stack(redis_proc, keys_file, tmp_path_factory):
+    base = tmp_path_factory.mktemp("stack")
+    storage = base / "storage"
+    env = env_for(redis_url=redis_proc.url, storage_dir=storage, api_keys_file=keys_file,
+                  max_upload_bytes=8 << 20, max_voxels=200 ** 3, max_tets=3_000_000,
+                  max_active_jobs_per_owner=4, progress_interval_s=0.05, retention_hours=24)
+    api = Api(env, base / "api.log").start()
+    worker = Worker(env, base / "worker.log").start()
+    yield Stack(api, storage, redis_proc)
+    worker.stop()
+    api.stop()
+
+
+@pytest.fixture(scope="session")
+def idle(redis_proc, keys_file, tmp_path_factory):
+    base = tmp_path_factory.mktemp("idle")
+    storage = base / "storage"
+    env = env_for(redis_url=redis_proc.url, storage_dir=storage, api_keys_file=keys_file,
+                  max_upload_bytes=1 << 20, max_voxels=100 ** 3, max_tets=1_000_000,
+                  max_active_jobs_per_owner=2, queue_name="bccmesh-idle")
+    api = Api(env, base / "api.log").start()
+    yield Stack(api, storage, redis_proc)
+    api.stop()

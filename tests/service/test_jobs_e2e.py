@@ -1,0 +1,161 @@
+"""Jobs end to end: real uvicorn, real redis-server, a real RQ worker running the mesher."""
+from __future__ import annotations
+
+import json
+import time
+
+import meshio
+import pytest
+
+from tests.service.conftest import SMALL, SPHERE
+
+FINAL = ("succeeded", "failed", "canceled")
+
+
+def wait_final(c, job_id: str, limit_s: float = 60) -> dict:
+    deadline = time.monotonic() + limit_s
+    while True:
+        r = c.get(f"/v1/jobs/{job_id}")
+        assert r.status_code == 200, r.text
+        job = r.json()
+        if job["status"] in FINAL:
+            assert "Retry-After" not in r.headers
+            return job
+        assert int(r.headers["Retry-After"]) >= 1
+        assert time.monotonic() < deadline, f"job still {job['status']}: {job}"
+        time.sleep(0.1)
+
+
+def n_tets(mesh) -> int:
+    return sum(len(b.data) for b in mesh.cells if b.type == "tetra")
+
+
+def check_downloads(c, stack, job: dict, tmp_path) -> None:
+    stats = job["stats"]
+    assert stats and stats["n_tets"] > 0
+    r = c.get(f"/v1/jobs/{job['id']}/stats")
+    assert r.status_code == 200 and r.json() == stats
+    for fmt, ext in (("msh", "msh"), ("vtu", "vtu"), ("msh22", "msh")):
+        r = c.get(f"/v1/jobs/{job['id']}/mesh", params={"format": fmt})
+        assert r.status_code == 200, r.text
+        p = tmp_path / f"{job['id']}-{fmt}.{ext}"
+        p.write_bytes(r.content)
+        m = meshio.read(p)
+        assert n_tets(m) == stats["n_tets"], fmt
+        assert len(m.points) == stats["n_nodes"], fmt
+
+
+def test_csg_job_succeeds_and_downloads(stack, tmp_path):
+    with stack.client("alice") as c:
+        r = c.post("/v1/jobs", json={"csg": SPHERE, "options": SMALL})
+        assert r.status_code == 202, r.text
+        job = r.json()
+        assert r.headers["Location"] == f"/v1/jobs/{job['id']}"
+        assert job["status"] in ("queued", "running") and job["input"]["kind"] == "csg"
+        # while not succeeded: 409
+        early = c.get(f"/v1/jobs/{job['id']}/mesh")
+        assert early.status_code in (409, 200)
+        job = wait_final(c, job["id"])
+        assert job["status"] == "succeeded", job
+        assert job["started_at"] and job["finished_at"] and job["attempts"] == 1
+        check_downloads(c, stack, job, tmp_path)
+
+        # Range and ETag on downloads
+        url = f"/v1/jobs/{job['id']}/mesh?format=msh"
+        full = c.get(url)
+        part = c.get(url, headers={"Range": "bytes=10-99"})
+        assert part.status_code == 206 and part.content == full.content[10:100]
+        assert part.headers["content-range"] == f"bytes 10-99/{len(full.content)}"
+        etag = full.headers["etag"]
+        assert c.get(url, headers={"If-None-Match": etag}).status_code == 304
+        assert c.get(url, headers={"Range": f"bytes={len(full.content) + 5}-"}).status_code == 416
+
+        listed = c.get("/v1/jobs").json()
+        assert listed["items"][0]["id"] == job["id"]  # newest first
+
+
+def test_volume_upload_succeeds(stack, ct_dir, tmp_path):
+    src = ct_dir / "berea_128.tif"
+    opts = {"threshold": 128, "phase": "below", "spacing": [1.0, 1.0, 1.0],
+            "crop": [0, 32, 0, 32, 0, 32], "h_max": 8, "h_min": 2}
+    with stack.client("alice") as c, open(src, "rb") as f:
+        r = c.post("/v1/jobs", files={"volume": ("berea_128.tif", f, "image/tiff"),
+                                      "options": (None, json.dumps(opts), "application/json")})
+        assert r.status_code == 202, r.text
+        assert r.json()["input"] == {"kind": "volume", "name": "berea_128.tif"}
+        job = wait_final(c, r.json()["id"], 90)
+        assert job["status"] == "succeeded", job
+        assert job["options"]["threshold"] == 128 and job["options"]["spacing"] == [1.0, 1.0, 1.0]
+        check_downloads(c, stack, job, tmp_path)
+
+
+def test_progress_cancel_and_next_job(stack):
+    """A larger job is seen running with 0 < fraction < 1; DELETE cancels it within 5 s, its
+    files go, and the worker takes the next job."""
+    big = {"h_max": 0.05, "h_min": 0.005, "h_surface": 0.005}
+    with stack.client("alice") as c:
+        job = c.post("/v1/jobs", json={"csg": SPHERE, "options": big}).json()
+        seen = None
+        deadline = time.monotonic() + 60
+        while seen is None:
+            j = c.get(f"/v1/jobs/{job['id']}").json()
+            assert j["status"] in ("queued", "running"), j
+            if j["status"] == "running" and 0 < j["progress"]["fraction"] < 1:
+                seen = j
+            assert time.monotonic() < deadline, j
+            time.sleep(0.05)
+        folder = stack.storage / "jobs" / job["id"]
+        assert folder.is_dir()
+        r = c.delete(f"/v1/jobs/{job['id']}")
+        assert r.status_code == 200 and r.json()["status"] == "canceled"
+        t0 = time.monotonic()
+        j = wait_final(c, job["id"], 5)
+        assert j["status"] == "canceled" and j["error"]["error_class"] == "canceled"
+        assert not folder.exists()
+        # the same worker takes the next job and completes it
+        nxt = c.post("/v1/jobs", json={"csg": SPHERE, "options": SMALL}).json()
+        done = wait_final(c, nxt["id"], 60)
+        assert done["status"] == "succeeded", done
+        assert not folder.exists()
+        # the canceled job's horse is gone: the worker is idle again, nothing is running
+        r = stack.redis.client()
+        assert r.hget(f"bccmesh:job:{job['id']}", "status") == "canceled"
+
+
+def test_two_owners_do_not_see_each_other(stack):
+    with stack.client("alice") as a, stack.client("bob") as b:
+        job = a.post("/v1/jobs", json={"csg": SPHERE, "options": SMALL}).json()
+        for path in ("", "/mesh", "/stats"):
+            r = b.get(f"/v1/jobs/{job['id']}{path}")
+            assert r.status_code == 404 and r.json()["status"] == 404
+        assert b.delete(f"/v1/jobs/{job['id']}").status_code == 404
+        assert job["id"] not in [j["id"] for j in b.get("/v1/jobs").json()["items"]]
+        assert job["id"] in [j["id"] for j in a.get("/v1/jobs", params={"limit": 100}).json()["items"]]
+        assert wait_final(a, job["id"])["status"] == "succeeded"
+    with stack.client(None) as anon:
+        assert anon.get(f"/v1/jobs/{job['id']}").status_code == 401
+    import httpx
+    r = httpx.get(f"{stack.url}/v1/jobs/{job['id']}", headers={"Authorization": "Bearer nope"})
+    assert r.status_code == 401 and r.headers["content-type"].startswith("application/problem+json")
+
+
+def test_failed_job_carries_an_input_problem(stack):
+    # valid grammar, but nothing of the shape lies in the box: the mesher refuses in the worker
+    away = {"box": {"min": [0, 0, 0], "max": [1, 1, 1]},
+            "shape": {"sphere": {"center": [5, 5, 5], "radius": 0.5}}}
+    with stack.client("alice") as c:
+        job = c.post("/v1/jobs", json={"csg": away, "options": SMALL}).json()
+        job = wait_final(c, job["id"])
+        assert job["status"] == "failed", job
+        assert job["error"]["error_class"] == "input" and job["error"]["detail"]
+        assert c.get(f"/v1/jobs/{job['id']}/mesh").status_code == 409
+        # DELETE of a finished job removes it
+        assert c.delete(f"/v1/jobs/{job['id']}").status_code == 204
+        assert c.get(f"/v1/jobs/{job['id']}").status_code == 404
+
+
+def test_readyz_checks_redis_and_storage(stack):
+    import httpx
+    r = httpx.get(f"{stack.url}/readyz")
+    assert r.status_code == 200 and r.json() == {"status": "ok",
+                                                 "checks": {"redis": True, "storage": True}}

@@ -1,0 +1,172 @@
+"""Limits, validation and idempotency against a real uvicorn + Redis. The ``idle`` API has its own
+queue with no worker, so its jobs stay queued and the active-jobs limit is deterministic."""
+from __future__ import annotations
+
+import io
+import json
+import select
+import socket
+
+import numpy as np
+import pytest
+
+from tests.service.conftest import KEYS, SMALL, SPHERE
+
+PROBLEM = "application/problem+json"
+
+
+def _problem(resp, status):
+    assert resp.status_code == status, resp.text
+    assert resp.headers["content-type"].startswith(PROBLEM)
+    body = resp.json()
+    assert body["status"] == status and body["detail"] and body["type"] and body["title"]
+    assert "Traceback" not in resp.text and "/storage/" not in resp.text
+    return body
+
+
+def test_bad_option_is_422_naming_the_field(idle):
+    with idle.client("carol") as c:
+        body = _problem(c.post("/v1/jobs", json={"csg": SPHERE, "options": {"h_max": -1}}), 422)
+        assert body["field"] == "options.h_max" and "options.h_max" in body["detail"]
+        body = _problem(c.post("/v1/jobs", json={"csg": SPHERE, "options": {"h_mxa": 1}}), 422)
+        assert body["field"] == "options.h_mxa"
+        bad = {"box": SPHERE["box"], "shape": {"sphere": {"center": [0.5, 0.5, 0.5], "radius": -1}}}
+        body = _problem(c.post("/v1/jobs", json={"csg": bad}), 422)
+        assert body["field"] == "csg.shape.sphere.radius"
+
+
+def test_malformed_json_is_422(idle):
+    with idle.client("carol") as c:
+        body = _problem(c.post("/v1/jobs", content=b'{"csg": {"box": ',
+                               headers={"content-type": "application/json"}), 422)
+        assert body["field"] == "body" and "not valid JSON" in body["detail"]
+        body = _problem(c.post("/v1/jobs", files={"volume": ("v.npy", b"x" * 10),
+                                                  "options": (None, "{not json")}), 422)
+        assert body["field"] == "options"
+        # a query parameter of the wrong type: FastAPI's validation, as a problem too
+        body = _problem(c.get("/v1/jobs", params={"limit": "many"}), 422)
+        assert body["field"] == "limit"
+
+
+def test_not_a_volume_is_422(idle):
+    with idle.client("carol") as c:
+        body = _problem(c.post("/v1/jobs", files={"volume": ("scan.tif", b"this is no TIFF" * 100)}),
+                        422)
+        assert body["field"] == "volume" and "scan.tif" in body["detail"]
+        body = _problem(c.post("/v1/jobs", files={"volume": ("scan.docx", b"PK")}), 422)
+        assert body["field"] == "volume"
+
+
+def test_header_over_max_voxels_is_413(idle):
+    # a valid .npy header promising 200^3 voxels (MAX_VOXELS is 100^3 here) and no data
+    buf = io.BytesIO()
+    np.lib.format.write_array_header_1_0(
+        buf, {"descr": "|u1", "fortran_order": False, "shape": (200, 200, 200)})
+    with idle.client("carol") as c:
+        body = _problem(c.post("/v1/jobs", files={"volume": ("big.npy", buf.getvalue())}), 413)
+        assert body["limit"] == "MAX_VOXELS" and body["value"] == 100 ** 3
+        assert "MAX_VOXELS" in body["detail"] and str(100 ** 3) in body["detail"]
+
+
+def test_estimated_tets_over_max_tets_is_413(idle):
+    with idle.client("carol") as c:
+        body = _problem(c.post("/v1/jobs", json={"csg": SPHERE, "options": {"h_max": 0.01,
+                                                                            "h_min": 0.001}}), 413)
+        assert body["limit"] == "MAX_TETS" and body["value"] == 1_000_000
+
+
+def test_content_length_over_max_upload_is_413(idle):
+    with idle.client("carol") as c:
+        body = _problem(c.post("/v1/jobs", files={"volume": ("a.npy", b"\0" * (1 << 20))}), 413)
+        assert body["limit"] == "MAX_UPLOAD_BYTES" and body["value"] == 1 << 20
+
+
+def test_chunked_upload_over_cap_is_refused_before_the_end(idle):
+    """A chunked body (no Content-Length) of 64 MiB against a 1 MiB cap: the server answers 413
+    while the client is still sending, so it never read the body whole."""
+    host, port = "127.0.0.1", idle.api.port
+    boundary = "bccmeshtestboundary"
+    head = (f"--{boundary}\r\nContent-Disposition: form-data; name=\"volume\"; "
+            f"filename=\"big.raw\"\r\nContent-Type: application/octet-stream\r\n\r\n").encode()
+    total, chunk = 64 << 20, b"\0" * (64 << 10)
+    s = socket.create_connection((host, port))
+    s.sendall((f"POST /v1/jobs HTTP/1.1\r\nHost: {host}\r\nAuthorization: Bearer {KEYS['carol']}\r\n"
+               f"Content-Type: multipart/form-data; boundary={boundary}\r\n"
+               "Transfer-Encoding: chunked\r\n\r\n").encode())
+    s.sendall(b"%x\r\n%s\r\n" % (len(head), head))
+    sent, reply = len(head), b""
+    try:
+        while sent < total:
+            r, _, _ = select.select([s], [], [], 0.002)
+            if r:
+                reply = s.recv(65536)
+                break
+            s.sendall(b"%x\r\n%s\r\n" % (len(chunk), chunk))
+            sent += len(chunk)
+        else:
+            s.sendall(b"0\r\n\r\n")
+        s.settimeout(10)
+        while b"\r\n\r\n" not in reply:
+            more = s.recv(65536)
+            if not more:
+                break
+            reply += more
+    except (BrokenPipeError, ConnectionResetError):
+        pass
+    finally:
+        s.close()
+    assert reply.startswith(b"HTTP/1.1 413"), reply[:200]
+    assert b"MAX_UPLOAD_BYTES" in reply or b"problem+json" in reply
+    assert sent < total // 4, f"the client could send {sent} of {total} bytes"
+
+
+def test_too_many_active_jobs_is_429_with_retry_after(idle):
+    with idle.client("dave") as c:
+        ids = []
+        for i in range(2):
+            r = c.post("/v1/jobs", json={"csg": SPHERE, "options": {**SMALL, "grading": 1 + i}})
+            assert r.status_code == 202, r.text
+            ids.append(r.json()["id"])
+        body = _problem(c.post("/v1/jobs", json={"csg": SPHERE, "options": SMALL}), 429)
+        assert int(c.post("/v1/jobs", json={"csg": SPHERE}).headers["Retry-After"]) > 0
+        assert body["limit"] == "MAX_ACTIVE_JOBS_PER_OWNER" and body["value"] == 2
+        # canceling one frees a slot
+        assert c.delete(f"/v1/jobs/{ids[0]}").json()["status"] == "canceled"
+        r = c.post("/v1/jobs", json={"csg": SPHERE, "options": SMALL})
+        assert r.status_code == 202
+        for j in (ids[1], r.json()["id"]):
+            c.delete(f"/v1/jobs/{j}")
+
+
+def test_idempotency_key(idle):
+    with idle.client("carol") as c:
+        body = {"csg": SPHERE, "options": SMALL}
+        h = {"Idempotency-Key": "ci-run-17"}
+        a = c.post("/v1/jobs", json=body, headers=h)
+        b = c.post("/v1/jobs", json=body, headers=h)
+        assert a.status_code == 202 and b.status_code == 202
+        assert a.json()["id"] == b.json()["id"] and a.headers["Location"] == b.headers["Location"]
+        other = _problem(c.post("/v1/jobs", json={**body, "options": {"h_max": 0.3}}, headers=h), 422)
+        assert other["field"] == "Idempotency-Key"
+        # the key belongs to its owner: bob's same key is another job
+        with idle.client("bob") as cb:
+            r = cb.post("/v1/jobs", json=body, headers=h)
+            assert r.status_code == 202 and r.json()["id"] != a.json()["id"]
+            cb.delete(f"/v1/jobs/{r.json()['id']}")
+        listed = [j["id"] for j in c.get("/v1/jobs").json()["items"]]
+        assert listed.count(a.json()["id"]) == 1
+        c.delete(f"/v1/jobs/{a.json()['id']}")
+
+
+def test_every_error_is_a_problem(idle):
+    with idle.client("carol") as c:
+        _problem(c.get("/v1/jobs/" + "0" * 32), 404)
+        _problem(c.get("/v1/jobs/../../etc/passwd"), 404)
+        _problem(c.get("/nowhere"), 404)
+        _problem(c.put("/v1/jobs"), 405)
+        _problem(c.post("/v1/jobs", content=b"x", headers={"content-type": "text/plain"}), 415)
+    with idle.client(None) as anon:
+        body = _problem(anon.get("/v1/jobs"), 401)
+        assert anon.get("/v1/jobs").headers["WWW-Authenticate"].startswith("Bearer")
+    with idle.client(None, headers={"Authorization": "Bearer wrong"}) as wrong:
+        _problem(wrong.post("/v1/jobs", json={"csg": SPHERE}), 401)
