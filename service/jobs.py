@@ -215,7 +215,8 @@ def peek_volume(path: Path, opts: MeshOptions, settings: Settings, name: str) ->
         raise problems.too_large(limit, value, f"{_strip(str(e.detail), path, name)} "
                                  f"(MAX_VOXELS = {settings.max_voxels})") from None
     except InputError as e:
-        raise problems.invalid(f"volume: {_strip(e.detail, path, name)}", field="volume") from None
+        raise problems.invalid(f"volume: {name}: {_strip(e.detail, path, name)}",
+                               field="volume") from None
     except (OSError, ValueError) as e:
         raise problems.invalid(f"volume: {name} is not a readable volume "
                                f"({type(e).__name__})", field="volume") from None

@@ -12,12 +12,7 @@ import pytest
 
 from tests.service.procs import Api, RedisProc, Worker, env_for
 
-KEYS = {"alice": "alice-key-0123456789", "bob": "bob-key-9876543210", "carol": "carol-key-42",
-        "dave": "dave-key-7"}
-
-SPHERE = {"box": {"min": [0, 0, 0], "max": [1, 1, 1]},
-          "shape": {"sphere": {"center": [0.5, 0.5, 0.5], "radius": 0.3}}}
-SMALL = {"h_max": 0.25, "h_min": 0.1}
+from tests.service.common import KEYS
 
 
 class Stack:
@@ -26,6 +21,7 @@ class Stack:
 
     def client(self, owner: str | None = "alice", **kw) -> httpx.Client:
         headers = {"Authorization": f"Bearer {KEYS[owner]}"} if owner else {}
+        headers.update(kw.pop("headers", {}))
         return httpx.Client(base_url=self.url, headers=headers, timeout=30, **kw)
 
 

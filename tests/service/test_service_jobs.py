@@ -7,7 +7,7 @@ import time
 import meshio
 import pytest
 
-from tests.service.conftest import SMALL, SPHERE
+from tests.service.common import SMALL, SPHERE
 
 FINAL = ("succeeded", "failed", "canceled")
 

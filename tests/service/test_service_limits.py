@@ -10,7 +10,7 @@ import socket
 import numpy as np
 import pytest
 
-from tests.service.conftest import KEYS, SMALL, SPHERE
+from tests.service.common import KEYS, SMALL, SPHERE
 
 PROBLEM = "application/problem+json"
 
