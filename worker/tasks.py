@@ -93,6 +93,9 @@ def run_job(job_id: str) -> dict:
         if not progress("load", 1.0):
             raise mesher.Canceled("canceled")
         mesh = mesher.generate(domain, opts, progress=progress)
+        if len(mesh.tets) == 0:
+            raise mesher.InputError("the mesh is empty: no part of the object lies inside the "
+                                    "box (or the inside rule selects no voxel)")
         progress("write", 0.0)
         for i, (name, fmt) in enumerate(d.MESH_FILES.values()):
             target = storage.path(job_id, name)

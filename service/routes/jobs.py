@@ -1,6 +1,7 @@
 """API v1 jobs (DESIGN §4). Routes only orchestrate; the rules live in ``service.jobs``."""
 from __future__ import annotations
 
+import os
 from typing import Annotated, Literal
 
 import anyio
@@ -110,7 +111,7 @@ def _succeeded_file(r, storage, job_id: str, owner: str, name: str):
 
 
 def _file_response(request: Request, path, media_type: str, filename: str | None = None):
-    resp = FileResponse(path, media_type=media_type, filename=filename)
+    resp = FileResponse(path, media_type=media_type, filename=filename, stat_result=os.stat(path))
     etag = resp.headers.get("etag")
     inm = request.headers.get("if-none-match")
     if etag and inm and (inm.strip() == "*" or etag in [t.strip() for t in inm.split(",")]):

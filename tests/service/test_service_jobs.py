@@ -1,8 +1,11 @@
 """Jobs end to end: real uvicorn, real redis-server, a real RQ worker running the mesher."""
 from __future__ import annotations
 
+import io
 import json
 import time
+
+import numpy as np
 
 import meshio
 import pytest
@@ -92,7 +95,7 @@ def test_volume_upload_succeeds(stack, ct_dir, tmp_path):
 def test_progress_cancel_and_next_job(stack):
     """A larger job is seen running with 0 < fraction < 1; DELETE cancels it within 5 s, its
     files go, and the worker takes the next job."""
-    big = {"h_max": 0.05, "h_min": 0.005, "h_surface": 0.005}
+    big = {"h_max": 0.1, "h_min": 0.02}
     with stack.client("alice") as c:
         job = c.post("/v1/jobs", json={"csg": SPHERE, "options": big}).json()
         seen = None
@@ -139,15 +142,30 @@ def test_two_owners_do_not_see_each_other(stack):
     assert r.status_code == 401 and r.headers["content-type"].startswith("application/problem+json")
 
 
-def test_failed_job_carries_an_input_problem(stack):
-    # valid grammar, but nothing of the shape lies in the box: the mesher refuses in the worker
+def blank_npy() -> bytes:
+    """A valid volume in which no voxel is inside: the API accepts it (header), the worker's
+    meshing finds the mesh empty."""
+    buf = io.BytesIO()
+    np.save(buf, np.zeros((16, 16, 16), np.uint8))
+    return buf.getvalue()
+
+
+def test_failed_jobs_carry_an_input_problem(stack):
     away = {"box": {"min": [0, 0, 0], "max": [1, 1, 1]},
             "shape": {"sphere": {"center": [5, 5, 5], "radius": 0.5}}}
     with stack.client("alice") as c:
+        trunc = c.post("/v1/jobs", files={"volume": ("blank.npy", blank_npy()),
+                                          "options": (None, '{"threshold": 1, "phase": "above"}')})
+        assert trunc.status_code == 202, trunc.text
+        # valid grammar, but nothing of the shape lies in the box: an empty mesh
         job = c.post("/v1/jobs", json={"csg": away, "options": SMALL}).json()
         job = wait_final(c, job["id"])
         assert job["status"] == "failed", job
-        assert job["error"]["error_class"] == "input" and job["error"]["detail"]
+        assert job["error"]["error_class"] == "input" and "empty" in job["error"]["detail"]
+        t = wait_final(c, trunc.json()["id"])
+        assert t["status"] == "failed" and t["error"]["error_class"] == "input"
+        assert "empty" in t["error"]["detail"] and "/" not in t["error"]["detail"]
+        assert c.delete(f"/v1/jobs/{t['id']}").status_code == 204
         assert c.get(f"/v1/jobs/{job['id']}/mesh").status_code == 409
         # DELETE of a finished job removes it
         assert c.delete(f"/v1/jobs/{job['id']}").status_code == 204
