@@ -5,6 +5,8 @@ import anyio
 from fastapi import APIRouter, Request
 from fastapi.responses import JSONResponse
 
+from .. import defaults as d
+from .. import problems
 from ..deps import RedisDep, StorageDep
 from ..schemas import Health
 
@@ -19,7 +21,9 @@ def healthz() -> dict:
 
 @router.get("/readyz", operation_id="readyz", response_model=Health,
             summary="Readiness: Redis answers and the storage folder is writable",
-            responses={503: {"model": Health, "description": "Redis or storage unusable"}})
+            responses={503: {"description": "Redis or storage unusable: a problem with `checks`",
+                             "content": {"application/problem+json": {
+                                 "schema": {"$ref": "#/components/schemas/ProblemModel"}}}}})
 async def readyz(r: RedisDep, storage: StorageDep):
     def _redis_ok() -> bool:
         try:
@@ -28,6 +32,9 @@ async def readyz(r: RedisDep, storage: StorageDep):
             return False
     checks = {"redis": await anyio.to_thread.run_sync(_redis_ok),
               "storage": await anyio.to_thread.run_sync(storage.usable)}
-    ok = all(checks.values())
-    return JSONResponse({"status": "ok" if ok else "unavailable", "checks": checks},
-                        status_code=200 if ok else 503)
+    if all(checks.values()):
+        return JSONResponse({"status": "ok", "checks": checks})
+    down = " and ".join(k for k, v in checks.items() if not v)
+    return problems.Problem(503, "not-ready", "Not ready", f"{down} unusable",
+                            headers={"Retry-After": str(d.RETRY_AFTER_UNAVAILABLE_S)},
+                            checks=checks).response()

@@ -1,0 +1,117 @@
+"""The CLI end to end: `bccmesh serve` (its own private redis-server, uvicorn, one worker) and
+`bccmesh submit` as a CI script runs it; `bccmesh keys add`."""
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+import meshio
+import numpy as np
+import pytest
+
+from tests.service.common import SMALL, SPHERE
+from tests.service.procs import ROOT, env_for, free_port
+
+BCCMESH = str(Path(sys.executable).with_name("bccmesh"))
+
+
+@pytest.fixture(scope="module")
+def served(tmp_path_factory):
+    base = tmp_path_factory.mktemp("serve")
+    port = free_port()
+    env = env_for(storage_dir=base / "storage", progress_interval_s=0.05)
+    log = open(base / "serve.log", "wb")
+    proc = subprocess.Popen([BCCMESH, "serve", "--port", str(port), "--workers", "1",
+                             "--log-level", "warning"], env=env, cwd=base, stdout=log,
+                            stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+    url = f"http://127.0.0.1:{port}"
+    deadline = time.monotonic() + 40
+    while True:
+        try:
+            if httpx.get(url + "/readyz", timeout=1).status_code == 200:
+                break
+        except httpx.HTTPError:
+            pass
+        assert proc.poll() is None, (base / "serve.log").read_text()[-3000:]
+        assert time.monotonic() < deadline, "bccmesh serve did not get ready"
+        time.sleep(0.1)
+    yield url, base, env
+    proc.send_signal(signal.SIGINT)
+    try:
+        proc.wait(20)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+    log.close()
+
+
+def _submit(env, url, *args, cwd):
+    return subprocess.run([BCCMESH, "submit", *args, "--server", url], env=env, cwd=cwd,
+                          capture_output=True, text=True, timeout=120)
+
+
+def test_serve_starts_a_private_redis_with_aof(served):
+    url, base, _env = served
+    rdir = base / "storage" / "redis"
+    assert (rdir / "redis.sock").exists()
+    # append-only file on, under the storage folder
+    assert any(p.name.startswith("appendonly") for p in rdir.iterdir())
+    assert httpx.get(url + "/readyz").json()["checks"] == {"redis": True, "storage": True}
+
+
+def test_submit_wait_writes_a_valid_mesh(served, tmp_path):
+    url, _base, env = served
+    spec = tmp_path / "sphere.json"
+    spec.write_text(json.dumps(SPHERE))
+    out = tmp_path / "out.msh"
+    r = _submit(env, url, "sphere.json", "--wait", "-o", "out.msh", "--h-max", "0.25",
+                "--h-min", "0.1", "--stats", "stats.json", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    m = meshio.read(out)
+    stats = json.loads((tmp_path / "stats.json").read_text())
+    tets = sum(len(b.data) for b in m.cells if b.type == "tetra")
+    assert tets == stats["n_tets"] > 0 and len(m.points) == stats["n_nodes"]
+    # the mesh fills the sphere: volume 4/3 pi 0.3^3 within the discretisation error
+    assert stats["volume"] == pytest.approx(4 / 3 * np.pi * 0.3 ** 3, rel=0.1)
+    job_id = r.stdout.strip().splitlines()[-1]
+    assert httpx.get(f"{url}/v1/jobs/{job_id}").json()["options"]["h_max"] == 0.25
+
+
+def test_submit_of_a_failing_job_exits_nonzero_with_the_detail(served, tmp_path):
+    url, _base, env = served
+    buf = io.BytesIO()
+    np.save(buf, np.zeros((16, 16, 16), np.uint8))
+    (tmp_path / "blank.npy").write_bytes(buf.getvalue())
+    r = _submit(env, url, "blank.npy", "--threshold", "1", "--phase", "above", "--wait",
+                "-o", "x.msh", cwd=tmp_path)
+    assert r.returncode == 1
+    assert "failed" in r.stderr and "the mesh is empty" in r.stderr
+    assert "Traceback" not in r.stderr and not (tmp_path / "x.msh").exists()
+    # refused at once by the API: the problem's detail, non-zero
+    (tmp_path / "bad.json").write_text(json.dumps({"box": SPHERE["box"],
+                                                   "shape": {"sphere": {"center": [0, 0, 0],
+                                                                        "radius": -1}}}))
+    r = _submit(env, url, "bad.json", "--wait", cwd=tmp_path)
+    assert r.returncode == 1 and "csg.shape.sphere.radius" in r.stderr and "422" in r.stderr
+
+
+def test_keys_add_prints_a_key_and_stores_its_hash(tmp_path):
+    f = tmp_path / "keys.txt"
+    r = subprocess.run([BCCMESH, "keys", "add", "erin", "--file", str(f)], capture_output=True,
+                       text=True, env=env_for(), timeout=60)
+    assert r.returncode == 0, r.stderr
+    key = r.stdout.strip()
+    assert f.read_text() == f"erin:{hashlib.sha256(key.encode()).hexdigest()}\n"
+    assert key not in f.read_text()
+    assert oct(f.stat().st_mode & 0o777) == "0o600"
+    r = subprocess.run([BCCMESH, "keys", "add", "bad:name", "--file", str(f)], capture_output=True,
+                       text=True, env=env_for(), timeout=60)
+    assert r.returncode != 0 and "owner" in r.stderr
