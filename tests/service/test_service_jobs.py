@@ -79,8 +79,8 @@ def test_csg_job_succeeds_and_downloads(stack, tmp_path):
 
 def test_volume_upload_succeeds(stack, ct_dir, tmp_path):
     src = ct_dir / "berea_128.tif"
-    opts = {"threshold": 128, "phase": "below", "spacing": [1.0, 1.0, 1.0],
-            "crop": [0, 32, 0, 32, 0, 32], "h_max": 8, "h_min": 2}
+    opts = {"threshold": 128, "phase": "below", "spacing": [1.0, 1.0, 1.0], "h_max": 16,
+            "h_min": 8}
     with stack.client("alice") as c, open(src, "rb") as f:
         r = c.post("/v1/jobs", files={"volume": ("berea_128.tif", f, "image/tiff"),
                                       "options": (None, json.dumps(opts), "application/json")})
@@ -90,6 +90,10 @@ def test_volume_upload_succeeds(stack, ct_dir, tmp_path):
         assert job["status"] == "succeeded", job
         assert job["options"]["threshold"] == 128 and job["options"]["spacing"] == [1.0, 1.0, 1.0]
         check_downloads(c, stack, job, tmp_path)
+        # the scan was read whole by the worker: the mesh spans the 128^3 voxel box
+        assert job["stats"]["n_tets"] > 1000
+        stored = stack.storage / "jobs" / job["id"] / "input.tif"
+        assert stored.read_bytes() == src.read_bytes()
 
 
 def test_progress_cancel_and_next_job(stack):
