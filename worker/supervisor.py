@@ -1,0 +1,277 @@
+"""The worker process around RQ's fork-per-job work horse, made to survive faults:
+
+* a work horse that dies (segfault, abort, OOM kill, kill -9) fails its job with
+  ``error_class: crash``; one killed for running over its time limit with ``timeout``; the worker
+  goes on with the next job;
+* while a job runs, the worker renews the record's ``heartbeat_at`` every ``heartbeat_s``: the
+  reaper (worker.reaper) recognises a vanished worker by the silence. The horse dies with its
+  worker (``PR_SET_PDEATHSIG``), so a requeued job never runs twice at once;
+* SIGTERM: the worker stops taking jobs and lets the running one finish within
+  ``shutdown_grace_s``; after that (or at a second SIGTERM) it stops the horse and puts the job
+  back on the queue, not counted as a loss;
+* Redis unreachable: the worker waits with exponential backoff and carries on when it is back;
+* logs: JSON lines with the job id (worker.logs).
+"""
+from __future__ import annotations
+
+import ctypes
+import logging
+import os
+import signal
+import time
+from dataclasses import dataclass
+
+import redis
+from rq import Queue, Worker
+from rq.serializers import JSONSerializer
+from rq.exceptions import StopRequested
+
+from worker import logs
+from worker.reaper import (DEFAULT_INTERVAL_S, DEFAULT_LOST_AFTER_S, JOB_FUNC, QUEUE_NAME,
+                           ReaperThread, fail, isoformat, job_key, requeue, utcnow)
+
+log = logging.getLogger("bccmesh.worker")
+
+#: how often a busy worker renews the job's heartbeat_at (and RQ's own heartbeats)
+DEFAULT_HEARTBEAT_S = 5
+#: how long SIGTERM waits for the running job before handing it back to the queue
+DEFAULT_SHUTDOWN_GRACE_S = 20.0
+#: the horse gets SIGALRM at the job's timeout; if it cannot react (stuck in C++), the worker
+#: kills it this much later
+DEFAULT_TIMEOUT_GRACE_S = 10.0
+#: RQ worker registration TTL; also bounds the blocking dequeue, hence how soon a worker notices
+#: a Redis that vanished without closing the connection
+DEFAULT_WORKER_TTL_S = 60
+#: reconnect backoff: 0.5 s, 1 s, 2 s, ... at most this
+MAX_RECONNECT_WAIT_S = 10.0
+
+# Redis Lua: renew the heartbeat only of a record that still exists (never resurrect a deleted job)
+_HEARTBEAT_LUA = """
+if redis.call('EXISTS', KEYS[1]) == 1 then
+  redis.call('HSET', KEYS[1], 'heartbeat_at', ARGV[1], 'worker', ARGV[2])
+  return 1
+end
+return 0
+"""
+
+_PR_SET_PDEATHSIG = 1
+
+
+def record_id_of(job) -> str:
+    """Our job id: the argument of worker.tasks.run_job (the RQ job id normally equals it)."""
+    if job.func_name == JOB_FUNC and job.args:
+        return str(job.args[0])
+    return job.id
+
+
+def _die_with_parent() -> None:
+    """Linux: the kernel kills this process when the worker that forked it dies."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    except (OSError, AttributeError):
+        return
+
+
+def describe_exit(ret_val: int | None) -> str:
+    if ret_val is not None and os.WIFSIGNALED(ret_val):
+        sig = os.WTERMSIG(ret_val)
+        try:
+            name = signal.Signals(sig).name
+        except ValueError:
+            name = f"signal {sig}"
+        why = {signal.SIGKILL: " (killed, e.g. by the out-of-memory killer)",
+               signal.SIGSEGV: " (segmentation fault)",
+               signal.SIGABRT: " (aborted)",
+               signal.SIGBUS: " (bus error)"}.get(sig, "")
+        return f"the mesher process died of signal {sig} {name}{why}"
+    if ret_val is not None and os.WIFEXITED(ret_val):
+        return f"the mesher process exited with status {os.WEXITSTATUS(ret_val)} without a result"
+    return "the mesher process ended without a result"
+
+
+class BccWorker(Worker):
+    """An RQ worker that keeps our job records true when work horses or workers die."""
+
+    def __init__(self, *args, shutdown_grace_s: float = DEFAULT_SHUTDOWN_GRACE_S,
+                 timeout_grace_s: float = DEFAULT_TIMEOUT_GRACE_S, **kwargs):
+        kwargs.setdefault("serializer", JSONSerializer)
+        super().__init__(*args, **kwargs)
+        self.shutdown_grace_s = shutdown_grace_s
+        self.timeout_grace_s = timeout_grace_s
+        self.max_connection_wait_time = MAX_RECONNECT_WAIT_S
+        self._kill_reason: str | None = None
+        self._stop_signal_at: float | None = None
+        self._heartbeat_script = self.connection.register_script(_HEARTBEAT_LUA)
+
+    # -- the worker process ------------------------------------------------------------------
+
+    def execute_job(self, job, queue):
+        rid = record_id_of(job)
+        logs.bind_job(rid)
+        self._kill_reason = None
+        try:
+            self._renew_heartbeat(rid)
+            super().execute_job(job, queue)
+        finally:
+            logs.bind_job(None)
+
+    def _renew_heartbeat(self, rid: str) -> None:
+        self._heartbeat_script(keys=[job_key(rid)], args=[isoformat(utcnow()), self.name])
+
+    def maintain_heartbeats(self, job):
+        super().maintain_heartbeats(job)
+        self._renew_heartbeat(record_id_of(job))
+        if self._kill_reason is not None:
+            return
+        worked = self.current_job_working_time
+        if job.timeout and job.timeout > 0 and worked > job.timeout + self.timeout_grace_s:
+            log.warning("job over its time limit of %s s and not reacting: stopping it", job.timeout)
+            self._kill_reason = "timeout"
+            self.kill_horse()
+        elif self._stop_signal_at is not None and \
+                time.monotonic() - self._stop_signal_at > self.shutdown_grace_s:
+            log.warning("shutdown grace of %.0f s over: handing the job back to the queue",
+                        self.shutdown_grace_s)
+            self._kill_reason = "shutdown"
+            self.kill_horse()
+
+    def handle_warm_shutdown_request(self):
+        super().handle_warm_shutdown_request()
+        self._stop_signal_at = time.monotonic()
+
+    def request_force_stop(self, signum, frame):
+        """Second SIGTERM/SIGINT: stop the horse now and hand its job back, then exit."""
+        job = self.get_current_job() if self.horse_pid else None
+        if job is not None:
+            self._kill_reason = "shutdown"
+            self.kill_horse()
+            self.wait_for_horse()
+            requeue(self.connection, record_id_of(job), reason="worker stopped", count_loss=False)
+            self._horse_pid = 0
+        super().request_force_stop(signum, frame)
+
+    def handle_work_horse_killed(self, job, retpid, ret_val, rusage):
+        super().handle_work_horse_killed(job, retpid, ret_val, rusage)
+        if self._kill_reason == "shutdown":
+            return  # handle_job_failure below puts it back on the queue
+        rid = record_id_of(job)
+        if self._kill_reason == "timeout":
+            fail(self.connection, rid, "timeout",
+                 f"the job ran over its time limit of {job.timeout} s and was stopped")
+        else:
+            fail(self.connection, rid, "crash", describe_exit(ret_val))
+
+    def handle_job_failure(self, job, queue, started_job_registry=None, exc_string=""):
+        stopped_by_user = self._stopped_job_id == job.id
+        super().handle_job_failure(job, queue, started_job_registry=started_job_registry,
+                                   exc_string=exc_string)
+        if stopped_by_user:
+            return  # a DELETE: the service has set the record to canceled
+        rid = record_id_of(job)
+        if not self.is_horse and self._kill_reason == "shutdown":
+            requeue(self.connection, rid, reason="worker shut down before the job finished",
+                    count_loss=False)
+            return
+        # Whatever made RQ fail the job, our record must not stay `running`: the task records
+        # its own outcome; this only catches what it could not (SIGALRM, an error in the task).
+        if "JobTimeoutException" in (exc_string or ""):
+            fail(self.connection, rid, "timeout",
+                 f"the job ran over its time limit of {job.timeout} s")
+        else:
+            fail(self.connection, rid, "crash", "the job ended without a result")
+
+    # -- the work horse ----------------------------------------------------------------------
+
+    def main_work_horse(self, job, queue):
+        _die_with_parent()
+        if os.getppid() == 1:  # the worker died between fork and prctl
+            os._exit(1)
+        super().main_work_horse(job, queue)
+
+
+# ---- running one worker ----------------------------------------------------------------------
+
+@dataclass
+class WorkerSettings:
+    """Fault-tolerance settings of a worker (env ``BCCMESH_...``)."""
+
+    redis_url: str
+    heartbeat_s: int = DEFAULT_HEARTBEAT_S
+    lost_after_s: float = DEFAULT_LOST_AFTER_S
+    reaper_interval_s: float = DEFAULT_INTERVAL_S
+    shutdown_grace_s: float = DEFAULT_SHUTDOWN_GRACE_S
+    timeout_grace_s: float = DEFAULT_TIMEOUT_GRACE_S
+    worker_ttl_s: int = DEFAULT_WORKER_TTL_S
+    name: str | None = None
+
+    @classmethod
+    def from_env(cls, redis_url: str | None = None, **overrides) -> "WorkerSettings":
+        env = os.environ
+        kw = {
+            "redis_url": redis_url or env.get("BCCMESH_REDIS_URL", "redis://127.0.0.1:6379/0"),
+            "heartbeat_s": int(env.get("BCCMESH_HEARTBEAT_S", DEFAULT_HEARTBEAT_S)),
+            "lost_after_s": float(env.get("BCCMESH_LOST_AFTER_S", DEFAULT_LOST_AFTER_S)),
+            "reaper_interval_s": float(env.get("BCCMESH_REAPER_INTERVAL_S", DEFAULT_INTERVAL_S)),
+            "shutdown_grace_s": float(env.get("BCCMESH_SHUTDOWN_GRACE_S",
+                                              DEFAULT_SHUTDOWN_GRACE_S)),
+            "timeout_grace_s": float(env.get("BCCMESH_TIMEOUT_GRACE_S", DEFAULT_TIMEOUT_GRACE_S)),
+            "worker_ttl_s": int(env.get("BCCMESH_WORKER_TTL_S", DEFAULT_WORKER_TTL_S)),
+        }
+        kw.update({k: v for k, v in overrides.items() if v is not None})
+        return cls(**kw)
+
+
+def connect(url: str) -> redis.Redis:
+    """A client that fails fast when Redis is away (RQ raises the read timeout for BLPOP)."""
+    return redis.Redis.from_url(url, socket_connect_timeout=3, socket_timeout=10,
+                                socket_keepalive=True, health_check_interval=15)
+
+
+def run_worker(settings: WorkerSettings, *, burst: bool = False, log_level: str = "INFO") -> int:
+    """Run one worker until SIGTERM/SIGINT (or, with ``burst``, until the queue is empty),
+    reconnecting to Redis as often as it takes. Returns the exit status."""
+    logs.configure(log_level)
+    stop = {"requested": False}
+
+    def on_signal(signum, frame):  # between RQ work loops (reconnecting): just stop
+        stop["requested"] = True
+
+    reaper = ReaperThread(lambda: connect(settings.redis_url), interval_s=settings.reaper_interval_s,
+                          lost_after_s=settings.lost_after_s)
+    reaper.start()
+    wait = 0.5
+    try:
+        while not stop["requested"]:
+            signal.signal(signal.SIGTERM, on_signal)
+            signal.signal(signal.SIGINT, on_signal)
+            worker = None
+            try:
+                conn = connect(settings.redis_url)
+                conn.ping()
+                worker = BccWorker(
+                    [Queue(QUEUE_NAME, connection=conn, serializer=JSONSerializer)],
+                    connection=conn, name=settings.name, serializer=JSONSerializer,
+                    job_monitoring_interval=settings.heartbeat_s, worker_ttl=settings.worker_ttl_s,
+                    shutdown_grace_s=settings.shutdown_grace_s,
+                    timeout_grace_s=settings.timeout_grace_s)
+                logs.bind_worker(worker.name)
+                wait = 0.5
+                worker.work(burst=burst, logging_level=log_level)
+                if worker._stop_requested or burst:
+                    return 0
+                log.warning("worker loop ended (Redis trouble); reconnecting")
+            except StopRequested:
+                return 0
+            except (redis.exceptions.ConnectionError, redis.exceptions.TimeoutError) as exc:
+                log.warning("Redis unreachable (%s); retrying in %.1f s", exc, wait)
+            if worker is not None and worker._stop_requested:
+                return 0
+            deadline = time.monotonic() + wait
+            while not stop["requested"] and time.monotonic() < deadline:
+                time.sleep(0.1)
+            wait = min(wait * 2, MAX_RECONNECT_WAIT_S)
+        return 0
+    finally:
+        reaper.stop()
+        logs.bind_worker(None)
