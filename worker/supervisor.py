@@ -90,12 +90,29 @@ def describe_exit(ret_val: int | None) -> str:
     return "the mesher process ended without a result"
 
 
+class _JobBindingQueue(Queue):
+    """The worker logs a job's id the moment it takes it off the queue."""
+
+    @classmethod
+    def dequeue_any(cls, *args, **kwargs):
+        result = super().dequeue_any(*args, **kwargs)
+        if result is not None:
+            logs.bind_job(record_id_of(result[0]))
+        return result
+
+
+def _stop_requested(worker: Worker) -> bool:
+    """SIGTERM/SIGINT reached RQ's handler (idle: it raised StopRequested; busy: it set a flag)."""
+    return bool(worker._stop_requested or getattr(worker, "_shutdown_requested_date", None))
+
+
 class BccWorker(Worker):
     """An RQ worker that keeps our job records true when work horses or workers die."""
 
     def __init__(self, *args, shutdown_grace_s: float = DEFAULT_SHUTDOWN_GRACE_S,
                  timeout_grace_s: float = DEFAULT_TIMEOUT_GRACE_S, **kwargs):
         kwargs.setdefault("serializer", JSONSerializer)
+        kwargs.setdefault("queue_class", _JobBindingQueue)
         super().__init__(*args, **kwargs)
         self.shutdown_grace_s = shutdown_grace_s
         self.timeout_grace_s = timeout_grace_s
@@ -250,7 +267,7 @@ def run_worker(settings: WorkerSettings, *, burst: bool = False, log_level: str 
                 conn = connect(settings.redis_url)
                 conn.ping()
                 worker = BccWorker(
-                    [Queue(QUEUE_NAME, connection=conn, serializer=JSONSerializer)],
+                    [_JobBindingQueue(QUEUE_NAME, connection=conn, serializer=JSONSerializer)],
                     connection=conn, name=settings.name, serializer=JSONSerializer,
                     job_monitoring_interval=settings.heartbeat_s, worker_ttl=settings.worker_ttl_s,
                     shutdown_grace_s=settings.shutdown_grace_s,
@@ -258,14 +275,14 @@ def run_worker(settings: WorkerSettings, *, burst: bool = False, log_level: str 
                 logs.bind_worker(worker.name)
                 wait = 0.5
                 worker.work(burst=burst, logging_level=log_level)
-                if worker._stop_requested or burst:
+                if _stop_requested(worker) or burst:
                     return 0
                 log.warning("worker loop ended (Redis trouble); reconnecting")
             except StopRequested:
                 return 0
             except (redis.exceptions.ConnectionError, redis.exceptions.TimeoutError) as exc:
                 log.warning("Redis unreachable (%s); retrying in %.1f s", exc, wait)
-            if worker is not None and worker._stop_requested:
+            if worker is not None and _stop_requested(worker):
                 return 0
             deadline = time.monotonic() + wait
             while not stop["requested"] and time.monotonic() < deadline:
@@ -275,3 +292,20 @@ def run_worker(settings: WorkerSettings, *, burst: bool = False, log_level: str 
     finally:
         reaper.stop()
         logs.bind_worker(None)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m worker.supervisor [--burst] [--name NAME]``: one worker, settings from env."""
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="python -m worker.supervisor", description=main.__doc__)
+    parser.add_argument("--burst", action="store_true", help="quit when the queue is empty")
+    parser.add_argument("--name", help="worker name (default: host.pid.random)")
+    parser.add_argument("--log-level", default=os.environ.get("BCCMESH_LOG_LEVEL", "INFO"))
+    args = parser.parse_args(argv)
+    return run_worker(WorkerSettings.from_env(name=args.name), burst=args.burst,
+                      log_level=args.log_level)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,114 @@
+"""Real processes for the ops tests: workers (python -m worker.supervisor), job submission
+through the record contract, waiting for states."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+
+import psutil
+from rq import Queue
+from rq.serializers import JSONSerializer
+
+ROOT = Path(__file__).resolve().parents[2]
+
+#: small fault-tolerance settings so that the tests see detection within seconds
+FAST = {"BCCMESH_HEARTBEAT_S": "1", "BCCMESH_LOST_AFTER_S": "4", "BCCMESH_REAPER_INTERVAL_S": "1",
+        "BCCMESH_TIMEOUT_GRACE_S": "1", "BCCMESH_SHUTDOWN_GRACE_S": "30"}
+
+
+def env_for(redis_url: str, **extra: str) -> dict[str, str]:
+    env = dict(os.environ)
+    env.update(FAST)
+    env.update({"BCCMESH_REDIS_URL": redis_url, "PYTHONPATH": str(ROOT), "PYTHONUNBUFFERED": "1"})
+    env.update(extra)
+    return env
+
+
+class WorkerProc:
+    def __init__(self, redis_url: str, logdir: Path, name: str, **env: str):
+        self.name = name
+        self.log_path = Path(logdir) / f"{name}.log"
+        self._log = open(self.log_path, "wb")
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "worker.supervisor", "--name", name], cwd=ROOT,
+            env=env_for(redis_url, **env), stdout=self._log, stderr=subprocess.STDOUT)
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def horse_pids(self) -> list[int]:
+        try:
+            return [c.pid for c in psutil.Process(self.pid).children()]
+        except psutil.NoSuchProcess:
+            return []
+
+    def log_lines(self) -> list[str]:
+        return self.log_path.read_text(errors="replace").splitlines()
+
+    def stop(self) -> None:
+        if self.alive():
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(5)
+            except subprocess.TimeoutExpired:
+                pass
+        if self.alive():
+            for pid in self.horse_pids():
+                try:
+                    os.kill(pid, signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
+            self.proc.kill()
+            self.proc.wait()
+        self._log.close()
+
+
+def _now() -> str:
+    return datetime.now(timezone.utc).isoformat().replace("+00:00", "Z")
+
+
+def submit_fixture(conn, job_id: str, func: str, *args, timeout: int = 60) -> None:
+    """A queued job record (Redis contract) whose RQ job runs fixture ``func``."""
+    conn.hset(f"bccmesh:job:{job_id}", mapping={
+        "id": job_id, "owner": "ops-test", "status": "queued", "created_at": _now(),
+        "input_kind": "csg", "input_name": "fixture", "attempts": 0, "options": "{}"})
+    q = Queue("bccmesh", connection=conn, serializer=JSONSerializer)
+    q.enqueue(func, job_id, *args, job_id=job_id, job_timeout=timeout, result_ttl=600,
+              failure_ttl=600)
+
+
+def record(conn, job_id: str) -> dict[str, str]:
+    rec = conn.hgetall(f"bccmesh:job:{job_id}")
+    return {(k.decode() if isinstance(k, bytes) else k): (v.decode() if isinstance(v, bytes) else v)
+            for k, v in rec.items()}
+
+
+def error_class(rec: dict) -> str | None:
+    return json.loads(rec["error"]).get("error_class") if rec.get("error") else None
+
+
+def wait_for(predicate, timeout: float, what: str, interval: float = 0.1):
+    deadline = time.monotonic() + timeout
+    while True:
+        value = predicate()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+        time.sleep(interval)
+
+
+def wait_status(conn, job_id: str, statuses, timeout: float) -> dict[str, str]:
+    statuses = {statuses} if isinstance(statuses, str) else set(statuses)
+    return wait_for(lambda: (r := record(conn, job_id)).get("status") in statuses and r,
+                    timeout, f"job {job_id} to reach {sorted(statuses)}")

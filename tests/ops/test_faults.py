@@ -1,0 +1,145 @@
+"""Faults against real processes: a private redis-server, real worker processes
+(worker.supervisor) running fixture jobs that die, hang or get their worker killed."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import time
+
+import psutil
+import pytest
+import redis
+
+from worker.reaper import ReaperThread
+from tests.ops.procs import WorkerProc, error_class, record, submit_fixture, wait_for, wait_status
+
+J = "tests.ops.jobs."
+
+
+@pytest.fixture
+def conn(redis_server):
+    return redis.Redis.from_url(redis_server.url)
+
+
+@pytest.fixture
+def workers(redis_server, tmp_path):
+    started: list[WorkerProc] = []
+
+    def start(name: str, **env) -> WorkerProc:
+        w = WorkerProc(redis_server.url, tmp_path, name, **env)
+        started.append(w)
+        return w
+
+    yield start
+    for w in started:
+        w.stop()
+
+
+def test_abort_in_work_horse_fails_crash_and_worker_goes_on(conn, workers):
+    w = workers("w-abort")
+    submit_fixture(conn, "j-abort", J + "abort_job")
+    submit_fixture(conn, "j-after", J + "sleep_job", 0.2)
+    rec = wait_status(conn, "j-abort", "failed", 30)
+    assert error_class(rec) == "crash"
+    assert "signal 6" in json.loads(rec["error"])["detail"]
+    after = wait_status(conn, "j-after", "succeeded", 30)
+    assert after["worker"] == rec["worker"] == "w-abort" and w.alive()
+
+    # JSON logs: every line is one object; the lines about a job carry its id
+    entries = [json.loads(line) for line in w.log_lines()]
+    assert any(e["job_id"] == "j-abort" and "fixture job started" in e["message"] for e in entries)
+    assert any(e["job_id"] == "j-abort" and "signal 6" in e["message"] for e in entries)
+    for e in entries:
+        if "j-after" in e["message"]:
+            assert e["job_id"] == "j-after", e
+
+
+def test_kill9_of_a_worker_mid_job(conn, workers):
+    a, b = workers("w-a"), workers("w-b")
+    wait_for(lambda: conn.scard("rq:workers:bccmesh") == 2, 20, "two workers registered")
+    submit_fixture(conn, "j-kill", J + "sleep_job", 3)
+    rec = wait_status(conn, "j-kill", "running", 20)
+    victim = {"w-a": a, "w-b": b}[rec["worker"]]
+    horses = victim.horse_pids()
+    os.kill(victim.pid, signal.SIGKILL)
+    victim.proc.wait()
+    t0 = time.monotonic()
+    # the horse dies with its worker: the job never runs twice at once
+    wait_for(lambda: not any(psutil.pid_exists(p) and psutil.Process(p).status() != "zombie"
+                             for p in horses), 10, "the orphaned horse to die")
+    rec = wait_status(conn, "j-kill", ("succeeded", "failed"), 90)
+    print(f"killed worker's job ended {rec['status']} after {time.monotonic() - t0:.1f} s")
+    if rec["status"] == "succeeded":
+        assert rec["worker"] != victim.name and rec["runs"] == "2" and rec["losses"] == "1"
+    else:
+        assert error_class(rec) == "lost"
+    time.sleep(2)
+    assert record(conn, "j-kill")["status"] == rec["status"], "never running after that"
+
+
+def test_twice_lost_fails_lost(redis_server, conn, workers):
+    # No worker outlives the job here: the reaper runs where the API runs it, beside them.
+    api_side = ReaperThread(lambda: redis.Redis.from_url(redis_server.url), interval_s=1,
+                            lost_after_s=4)
+    api_side.start()
+    try:
+        submit_fixture(conn, "j-cursed", J + "sleep_job", 30)
+        for i in range(2):
+            w = workers(f"w-doomed{i}")
+            rec = wait_status(conn, "j-cursed", "running", 30)
+            assert rec["worker"] == w.name
+            os.kill(w.pid, signal.SIGKILL)
+            w.proc.wait()
+            if i == 0:
+                wait_status(conn, "j-cursed", "queued", 30)
+        rec = wait_status(conn, "j-cursed", "failed", 30)
+        assert error_class(rec) == "lost" and rec["runs"] == "2"
+        assert conn.llen("rq:queue:bccmesh") == 0
+    finally:
+        api_side.stop()
+
+
+def test_sigterm_mid_job_lets_it_finish(conn, workers):
+    w = workers("w-term")
+    submit_fixture(conn, "j-term", J + "sleep_job", 2)
+    wait_status(conn, "j-term", "running", 20)
+    w.proc.send_signal(signal.SIGTERM)
+    rec = wait_status(conn, "j-term", "succeeded", 30)
+    assert w.proc.wait(20) == 0 and rec["runs"] == "1"
+
+
+def test_sigterm_past_the_grace_hands_the_job_back(conn, workers):
+    w = workers("w-leaving", BCCMESH_SHUTDOWN_GRACE_S="1")
+    submit_fixture(conn, "j-handback", J + "sleep_job", 20)
+    wait_status(conn, "j-handback", "running", 20)
+    w.proc.send_signal(signal.SIGTERM)
+    assert w.proc.wait(20) == 0
+    rec = record(conn, "j-handback")
+    assert rec["status"] == "queued" and rec.get("losses", "0") == "0"
+    assert conn.lrange("rq:queue:bccmesh", 0, -1) == [b"j-handback"]
+
+
+def test_job_over_its_time_limit_fails_timeout(conn, workers):
+    workers("w-clock")
+    submit_fixture(conn, "j-slow", J + "busy_job", 30, timeout=2)
+    submit_fixture(conn, "j-deaf", J + "deaf_job", 30, timeout=2)
+    rec = wait_status(conn, "j-slow", "failed", 30)
+    assert error_class(rec) == "timeout"
+    rec = wait_status(conn, "j-deaf", "failed", 30)
+    assert error_class(rec) == "timeout"
+
+
+def test_worker_survives_a_redis_restart(redis_server, conn, workers):
+    w = workers("w-patient")
+    wait_for(lambda: conn.scard("rq:workers:bccmesh") == 1, 20, "worker registered")
+    submit_fixture(conn, "j-before", J + "sleep_job", 0.1)
+    wait_status(conn, "j-before", "succeeded", 20)
+    redis_server.stop()
+    time.sleep(3)
+    redis_server.start()
+    conn = redis.Redis.from_url(redis_server.url)
+    assert record(conn, "j-before")["status"] == "succeeded", "the append-only file kept it"
+    submit_fixture(conn, "j-afterwards", J + "sleep_job", 0.1)
+    wait_status(conn, "j-afterwards", "succeeded", 40)
+    assert w.alive()
