@@ -137,12 +137,9 @@ def make_worker(settings: Settings, name: str | None = None) -> BccWorker:
 
 
 def run(args: argparse.Namespace) -> int:
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    settings = get_settings()
-    w = make_worker(settings, name=args.name)
-    w.work(with_scheduler=False, burst=args.burst, logging_level="INFO",
-           max_jobs=args.max_jobs)
-    return 0
+    # worker.supervisor: this worker plus reconnecting, reaping, graceful SIGTERM, JSON logs
+    from .supervisor import run_worker
+    return run_worker(get_settings(), name=args.name, burst=args.burst, max_jobs=args.max_jobs)
 
 
 def register(subparsers) -> None:
