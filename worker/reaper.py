@@ -28,12 +28,17 @@ from rq.job import Job
 from rq.registry import FailedJobRegistry
 from rq.serializers import JSONSerializer
 
+from worker import jobmetrics, records
+
 log = logging.getLogger("bccmesh.reaper")
+
+TITLES = {"lost": "The job's worker vanished", "crash": "The mesher process died",
+          "timeout": "The job ran over its time limit"}
 
 #: the one RQ queue of bccmesh and the function every job runs (BRIEF: Redis contract)
 QUEUE_NAME = "bccmesh"
 JOB_FUNC = "worker.tasks.run_job"
-JOB_KEY_PREFIX = "bccmesh:job:"
+JOB_KEY_PREFIX = "bccmesh:job:"  # = records.job_key(id)
 LOCK_KEY = "bccmesh:reaper:lock"
 
 #: a job whose worker vanished this many times fails with error_class lost
@@ -67,21 +72,6 @@ def _parse_time(value) -> datetime | None:
 
 def job_key(job_id: str) -> str:
     return f"{JOB_KEY_PREFIX}{job_id}"
-
-
-def problem(error_class: str, detail: str) -> str:
-    """A job's ``error`` field: a problem object (RFC 9457) with our ``error_class``."""
-    titles = {
-        "crash": "The mesher process died",
-        "timeout": "The job ran over its time limit",
-        "lost": "The job's worker vanished",
-    }
-    return json.dumps({
-        "type": f"https://bccmesh.dev/problems/job-{error_class}",
-        "title": titles.get(error_class, "The job failed"),
-        "detail": detail,
-        "error_class": error_class,
-    })
 
 
 def _decode(rec: dict) -> dict[str, str]:
@@ -162,12 +152,21 @@ def fail(conn: redis.Redis, job_id: str, error_class: str, detail: str, *,
             stale = [e.composite_key for e in job.get_executions()] if job is not None else []
             pipe.multi()
             pipe.hset(key, mapping={"status": "failed", "finished_at": isoformat(utcnow()),
-                                    "error": problem(error_class, detail)})
+                                    "error": json.dumps(records.problem(
+                                        error_class, TITLES.get(error_class, "The job failed"),
+                                        detail, 500))})
+            if rec.get("owner"):
+                pipe.srem(records.owner_active_key(rec["owner"]), job_id)
             if stale:
                 pipe.zrem(queue.started_job_registry.key, *stale)
             pipe.execute()
         except redis.WatchError:
             return False
+    try:
+        jobmetrics.record_finished(conn, {**rec, "status": "failed", "error": json.dumps(
+            {"error_class": error_class}), "finished_at": isoformat(utcnow())})
+    except redis.exceptions.RedisError:
+        pass
     log.warning("job %s failed (%s): %s", job_id, error_class, detail, extra={"job_id": job_id})
     return True
 

@@ -26,14 +26,14 @@ from rq import Queue, Worker
 from rq.serializers import JSONSerializer
 from rq.exceptions import StopRequested
 
-from worker import logs
-from worker.reaper import (DEFAULT_INTERVAL_S, DEFAULT_LOST_AFTER_S, JOB_FUNC, QUEUE_NAME,
-                           ReaperThread, fail, isoformat, job_key, requeue, utcnow)
+from service.settings import Settings, get_settings
+from worker import jobmetrics, logs, records
+from worker.cli import BccWorker
+from worker.reaper import (DEFAULT_INTERVAL_S, DEFAULT_LOST_AFTER_S, JOB_FUNC, ReaperThread,
+                           requeue)
 
 log = logging.getLogger("bccmesh.worker")
 
-#: how often a busy worker renews the job's heartbeat_at (and RQ's own heartbeats)
-DEFAULT_HEARTBEAT_S = 5
 #: how long SIGTERM waits for the running job before handing it back to the queue
 DEFAULT_SHUTDOWN_GRACE_S = 20.0
 #: the horse gets SIGALRM at the job's timeout; if it cannot react (stuck in C++), the worker
@@ -44,15 +44,6 @@ DEFAULT_TIMEOUT_GRACE_S = 10.0
 DEFAULT_WORKER_TTL_S = 60
 #: reconnect backoff: 0.5 s, 1 s, 2 s, ... at most this
 MAX_RECONNECT_WAIT_S = 10.0
-
-# Redis Lua: renew the heartbeat only of a record that still exists (never resurrect a deleted job)
-_HEARTBEAT_LUA = """
-if redis.call('EXISTS', KEYS[1]) == 1 then
-  redis.call('HSET', KEYS[1], 'heartbeat_at', ARGV[1], 'worker', ARGV[2])
-  return 1
-end
-return 0
-"""
 
 _PR_SET_PDEATHSIG = 1
 
@@ -73,23 +64,6 @@ def _die_with_parent() -> None:
         return
 
 
-def describe_exit(ret_val: int | None) -> str:
-    if ret_val is not None and os.WIFSIGNALED(ret_val):
-        sig = os.WTERMSIG(ret_val)
-        try:
-            name = signal.Signals(sig).name
-        except ValueError:
-            name = f"signal {sig}"
-        why = {signal.SIGKILL: " (killed, e.g. by the out-of-memory killer)",
-               signal.SIGSEGV: " (segmentation fault)",
-               signal.SIGABRT: " (aborted)",
-               signal.SIGBUS: " (bus error)"}.get(sig, "")
-        return f"the mesher process died of signal {sig} {name}{why}"
-    if ret_val is not None and os.WIFEXITED(ret_val):
-        return f"the mesher process exited with status {os.WEXITSTATUS(ret_val)} without a result"
-    return "the mesher process ended without a result"
-
-
 class _JobBindingQueue(Queue):
     """The worker logs a job's id the moment it takes it off the queue."""
 
@@ -106,8 +80,10 @@ def _stop_requested(worker: Worker) -> bool:
     return bool(worker._stop_requested or getattr(worker, "_shutdown_requested_date", None))
 
 
-class BccWorker(Worker):
-    """An RQ worker that keeps our job records true when work horses or workers die."""
+class ResilientWorker(BccWorker):
+    """The service's worker (records kept in step with the horse, allow-list, retention) plus:
+    the horse dies with its worker, a horse deaf to SIGALRM is killed soon after its time limit,
+    SIGTERM finishes or hands back the job, job ids in every log line, job metrics."""
 
     def __init__(self, *args, shutdown_grace_s: float = DEFAULT_SHUTDOWN_GRACE_S,
                  timeout_grace_s: float = DEFAULT_TIMEOUT_GRACE_S, **kwargs):
@@ -119,7 +95,6 @@ class BccWorker(Worker):
         self.max_connection_wait_time = MAX_RECONNECT_WAIT_S
         self._kill_reason: str | None = None
         self._stop_signal_at: float | None = None
-        self._heartbeat_script = self.connection.register_script(_HEARTBEAT_LUA)
 
     # -- the worker process ------------------------------------------------------------------
 
@@ -128,17 +103,22 @@ class BccWorker(Worker):
         logs.bind_job(rid)
         self._kill_reason = None
         try:
-            self._renew_heartbeat(rid)
             super().execute_job(job, queue)
         finally:
+            self._count_finished(rid)
             logs.bind_job(None)
 
-    def _renew_heartbeat(self, rid: str) -> None:
-        self._heartbeat_script(keys=[job_key(rid)], args=[isoformat(utcnow()), self.name])
+    def _count_finished(self, rid: str) -> None:
+        try:
+            rec = records.get(self.connection, rid)
+            if rec is not None and rec.status in records.FINAL:
+                h = rec.to_hash()
+                jobmetrics.record_finished(self.connection, h, self.settings.storage_dir)
+        except Exception:  # metrics never break the job's bookkeeping
+            log.warning("could not count job %s in the metrics", rid, exc_info=True)
 
     def maintain_heartbeats(self, job):
         super().maintain_heartbeats(job)
-        self._renew_heartbeat(record_id_of(job))
         if self._kill_reason is not None:
             return
         worked = self.current_job_working_time
@@ -169,34 +149,30 @@ class BccWorker(Worker):
         super().request_force_stop(signum, frame)
 
     def handle_work_horse_killed(self, job, retpid, ret_val, rusage):
-        super().handle_work_horse_killed(job, retpid, ret_val, rusage)
         if self._kill_reason == "shutdown":
-            return  # handle_job_failure below puts it back on the queue
-        rid = record_id_of(job)
+            log.info("work horse stopped for shutdown; the job goes back to the queue")
+            return  # not a crash: handle_job_failure below hands the job back
         if self._kill_reason == "timeout":
-            fail(self.connection, rid, "timeout",
-                 f"the job ran over its time limit of {job.timeout} s and was stopped")
-        else:
-            fail(self.connection, rid, "crash", describe_exit(ret_val))
+            # (RQ zeroes the working time before this hook, so the reason is ours to tell)
+            records.transition(self.connection, record_id_of(job), records.FAILED,
+                               only_from=records.ACTIVE, finished_at=records.now_iso(),
+                               error=records.problem(
+                                   "timeout", "Timed out",
+                                   f"the job ran longer than its limit of {job.timeout} s and "
+                                   "was stopped", 504))
+            return
+        super().handle_work_horse_killed(job, retpid, ret_val, rusage)
 
     def handle_job_failure(self, job, queue, started_job_registry=None, exc_string=""):
-        stopped_by_user = self._stopped_job_id == job.id
+        if not self.is_horse and self._kill_reason == "shutdown":
+            # RQ's own bookkeeping only (not the service's "failed"), then back on the queue
+            Worker.handle_job_failure(self, job, queue, started_job_registry=started_job_registry,
+                                      exc_string=exc_string)
+            requeue(self.connection, record_id_of(job),
+                    reason="worker shut down before the job finished", count_loss=False)
+            return
         super().handle_job_failure(job, queue, started_job_registry=started_job_registry,
                                    exc_string=exc_string)
-        if stopped_by_user:
-            return  # a DELETE: the service has set the record to canceled
-        rid = record_id_of(job)
-        if not self.is_horse and self._kill_reason == "shutdown":
-            requeue(self.connection, rid, reason="worker shut down before the job finished",
-                    count_loss=False)
-            return
-        # Whatever made RQ fail the job, our record must not stay `running`: the task records
-        # its own outcome; this only catches what it could not (SIGALRM, an error in the task).
-        if "JobTimeoutException" in (exc_string or ""):
-            fail(self.connection, rid, "timeout",
-                 f"the job ran over its time limit of {job.timeout} s")
-        else:
-            fail(self.connection, rid, "crash", "the job ended without a result")
 
     # -- the work horse ----------------------------------------------------------------------
 
@@ -210,52 +186,51 @@ class BccWorker(Worker):
 # ---- running one worker ----------------------------------------------------------------------
 
 @dataclass
-class WorkerSettings:
-    """Fault-tolerance settings of a worker (env ``BCCMESH_...``)."""
+class OpsSettings:
+    """Fault-tolerance settings of a worker, environment ``BCCMESH_...`` (the rest, Redis URL,
+    queue, heartbeat interval, limits, comes from service.settings)."""
 
-    redis_url: str
-    heartbeat_s: int = DEFAULT_HEARTBEAT_S
     lost_after_s: float = DEFAULT_LOST_AFTER_S
     reaper_interval_s: float = DEFAULT_INTERVAL_S
     shutdown_grace_s: float = DEFAULT_SHUTDOWN_GRACE_S
     timeout_grace_s: float = DEFAULT_TIMEOUT_GRACE_S
     worker_ttl_s: int = DEFAULT_WORKER_TTL_S
-    name: str | None = None
 
     @classmethod
-    def from_env(cls, redis_url: str | None = None, **overrides) -> "WorkerSettings":
+    def from_env(cls) -> "OpsSettings":
         env = os.environ
-        kw = {
-            "redis_url": redis_url or env.get("BCCMESH_REDIS_URL", "redis://127.0.0.1:6379/0"),
-            "heartbeat_s": int(env.get("BCCMESH_HEARTBEAT_S", DEFAULT_HEARTBEAT_S)),
-            "lost_after_s": float(env.get("BCCMESH_LOST_AFTER_S", DEFAULT_LOST_AFTER_S)),
-            "reaper_interval_s": float(env.get("BCCMESH_REAPER_INTERVAL_S", DEFAULT_INTERVAL_S)),
-            "shutdown_grace_s": float(env.get("BCCMESH_SHUTDOWN_GRACE_S",
-                                              DEFAULT_SHUTDOWN_GRACE_S)),
-            "timeout_grace_s": float(env.get("BCCMESH_TIMEOUT_GRACE_S", DEFAULT_TIMEOUT_GRACE_S)),
-            "worker_ttl_s": int(env.get("BCCMESH_WORKER_TTL_S", DEFAULT_WORKER_TTL_S)),
-        }
-        kw.update({k: v for k, v in overrides.items() if v is not None})
-        return cls(**kw)
+        return cls(
+            lost_after_s=float(env.get("BCCMESH_LOST_AFTER_S", DEFAULT_LOST_AFTER_S)),
+            reaper_interval_s=float(env.get("BCCMESH_REAPER_INTERVAL_S", DEFAULT_INTERVAL_S)),
+            shutdown_grace_s=float(env.get("BCCMESH_SHUTDOWN_GRACE_S", DEFAULT_SHUTDOWN_GRACE_S)),
+            timeout_grace_s=float(env.get("BCCMESH_TIMEOUT_GRACE_S", DEFAULT_TIMEOUT_GRACE_S)),
+            worker_ttl_s=int(env.get("BCCMESH_WORKER_TTL_S", DEFAULT_WORKER_TTL_S)))
 
 
-def connect(url: str) -> redis.Redis:
-    """A client that fails fast when Redis is away (RQ raises the read timeout for BLPOP)."""
-    return redis.Redis.from_url(url, socket_connect_timeout=3, socket_timeout=10,
+def connect(url: str, socket_timeout: float | None = None) -> redis.Redis:
+    """A client that gives up connecting after 3 s (RQ sets the read timeout above its BLPOP)."""
+    return redis.Redis.from_url(url, socket_connect_timeout=3, socket_timeout=socket_timeout,
                                 socket_keepalive=True, health_check_interval=15)
 
 
-def run_worker(settings: WorkerSettings, *, burst: bool = False, log_level: str = "INFO") -> int:
-    """Run one worker until SIGTERM/SIGINT (or, with ``burst``, until the queue is empty),
-    reconnecting to Redis as often as it takes. Returns the exit status."""
+def run_worker(settings: Settings | None = None, ops: OpsSettings | None = None, *,
+               name: str | None = None, burst: bool = False, max_jobs: int | None = None,
+               log_level: str = "INFO") -> int:
+    """Run one worker until SIGTERM/SIGINT (with ``burst``: until the queue is empty; with
+    ``max_jobs``: after that many jobs), reconnecting to Redis as often as it takes, and reaping
+    the jobs of vanished workers in the background. Returns the exit status."""
+    settings = settings or get_settings()
+    ops = ops or OpsSettings.from_env()
+    if not settings.redis_url:
+        raise SystemExit("bccmesh worker: BCCMESH_REDIS_URL is not set")
     logs.configure(log_level)
     stop = {"requested": False}
 
-    def on_signal(signum, frame):  # between RQ work loops (reconnecting): just stop
+    def on_signal(signum, frame):  # between RQ work loops (while reconnecting): just stop
         stop["requested"] = True
 
-    reaper = ReaperThread(lambda: connect(settings.redis_url), interval_s=settings.reaper_interval_s,
-                          lost_after_s=settings.lost_after_s)
+    reaper = ReaperThread(lambda: connect(settings.redis_url, socket_timeout=10),
+                          interval_s=ops.reaper_interval_s, lost_after_s=ops.lost_after_s)
     reaper.start()
     wait = 0.5
     try:
@@ -266,16 +241,18 @@ def run_worker(settings: WorkerSettings, *, burst: bool = False, log_level: str 
             try:
                 conn = connect(settings.redis_url)
                 conn.ping()
-                worker = BccWorker(
-                    [_JobBindingQueue(QUEUE_NAME, connection=conn, serializer=JSONSerializer)],
-                    connection=conn, name=settings.name, serializer=JSONSerializer,
-                    job_monitoring_interval=settings.heartbeat_s, worker_ttl=settings.worker_ttl_s,
-                    shutdown_grace_s=settings.shutdown_grace_s,
-                    timeout_grace_s=settings.timeout_grace_s)
+                worker = ResilientWorker(
+                    [_JobBindingQueue(settings.queue_name, connection=conn,
+                                      serializer=JSONSerializer)],
+                    connection=conn, name=name, settings=settings,
+                    default_result_ttl=settings.result_ttl_s,
+                    job_monitoring_interval=max(1, int(settings.heartbeat_s)),
+                    worker_ttl=ops.worker_ttl_s, shutdown_grace_s=ops.shutdown_grace_s,
+                    timeout_grace_s=ops.timeout_grace_s)
                 logs.bind_worker(worker.name)
                 wait = 0.5
-                worker.work(burst=burst, logging_level=log_level)
-                if _stop_requested(worker) or burst:
+                worker.work(burst=burst, logging_level=log_level, max_jobs=max_jobs)
+                if _stop_requested(worker) or burst or max_jobs is not None:
                     return 0
                 log.warning("worker loop ended (Redis trouble); reconnecting")
             except StopRequested:
@@ -303,8 +280,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--name", help="worker name (default: host.pid.random)")
     parser.add_argument("--log-level", default=os.environ.get("BCCMESH_LOG_LEVEL", "INFO"))
     args = parser.parse_args(argv)
-    return run_worker(WorkerSettings.from_env(name=args.name), burst=args.burst,
-                      log_level=args.log_level)
+    return run_worker(name=args.name, burst=args.burst, log_level=args.log_level)
 
 
 if __name__ == "__main__":

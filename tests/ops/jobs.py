@@ -1,20 +1,18 @@
-"""Fixture jobs that misbehave on purpose (RQ's tests/fixtures.py habit). They play the part of
-worker.tasks.run_job on a job record of the Redis contract: mark it running, then die, hang or
-finish."""
+"""Fixture jobs that misbehave on purpose (RQ's tests/fixtures.py habit), allowed in the test
+workers through BCCMESH_WORKER_EXTRA_TASKS. Each starts its record like worker.tasks.run_job
+does (worker.tasks.start), then dies, hangs or finishes."""
 from __future__ import annotations
 
 import logging
 import os
+import signal
 import time
-from datetime import datetime, timezone
 
 from rq import get_current_job
 
+from worker import records, tasks
+
 log = logging.getLogger("tests.ops.jobs")
-
-
-def _now() -> str:
-    return datetime.now(timezone.utc).isoformat().replace("+00:00", "Z")
 
 
 def _conn():
@@ -22,19 +20,17 @@ def _conn():
 
 
 def _start(job_id: str) -> None:
-    key = f"bccmesh:job:{job_id}"
-    with _conn().pipeline() as pipe:  # one transaction: a test sees all of it or nothing
-        pipe.hset(key, mapping={"status": "running", "started_at": _now(),
-                                "worker": os.environ.get("RQ_WORKER_ID", "")})
-        pipe.hincrby(key, "attempts", 1)
-        pipe.hincrby(key, "runs", 1)  # the tests count how often a job really ran
-        pipe.execute()
+    conn = _conn()
+    conn.hincrby(records.job_key(job_id), "runs", 1)  # the tests count how often a job ran
+    if tasks.start(conn, job_id) is None:
+        raise RuntimeError(f"job {job_id} was not queued")
     log.info("fixture job started")
 
 
 def _finish(job_id: str) -> None:
-    _conn().hset(f"bccmesh:job:{job_id}", mapping={"status": "succeeded", "finished_at": _now(),
-                                                    "progress_fraction": 1})
+    records.transition(_conn(), job_id, records.SUCCEEDED, only_from=(records.RUNNING,),
+                       finished_at=records.now_iso(), progress_stage="done",
+                       progress_fraction=1.0)
     log.info("fixture job finished")
 
 
@@ -66,7 +62,8 @@ def busy_job(job_id: str, seconds: float) -> None:
 def deaf_job(job_id: str, seconds: float) -> None:
     """Ignores SIGALRM, like a core stuck in C++ without returning to Python: only the worker
     can stop it."""
-    import signal
-
     signal.signal(signal.SIGALRM, signal.SIG_IGN)
     sleep_job(job_id, seconds)
+
+
+FIXTURES = ",".join(f"{__name__}.{f}" for f in ("abort_job", "sleep_job", "busy_job", "deaf_job"))

@@ -19,25 +19,35 @@ ROOT = Path(__file__).resolve().parents[2]
 
 #: small fault-tolerance settings so that the tests see detection within seconds
 FAST = {"BCCMESH_HEARTBEAT_S": "1", "BCCMESH_LOST_AFTER_S": "4", "BCCMESH_REAPER_INTERVAL_S": "1",
-        "BCCMESH_TIMEOUT_GRACE_S": "1", "BCCMESH_SHUTDOWN_GRACE_S": "30"}
+        "BCCMESH_TIMEOUT_GRACE_S": "1", "BCCMESH_SHUTDOWN_GRACE_S": "30",
+        "BCCMESH_PROGRESS_INTERVAL_S": "0.05"}
 
 
-def env_for(redis_url: str, **extra: str) -> dict[str, str]:
-    env = dict(os.environ)
+def env_for(redis_url: str, storage: Path | None = None, **extra: str) -> dict[str, str]:
+    from tests.ops.jobs import FIXTURES
+
+    env = {k: v for k, v in os.environ.items() if not k.startswith("BCCMESH_")}
     env.update(FAST)
-    env.update({"BCCMESH_REDIS_URL": redis_url, "PYTHONPATH": str(ROOT), "PYTHONUNBUFFERED": "1"})
+    env.update({"BCCMESH_REDIS_URL": redis_url, "PYTHONPATH": str(ROOT), "PYTHONUNBUFFERED": "1",
+                "BCCMESH_WORKER_EXTRA_TASKS": FIXTURES, "OMP_NUM_THREADS": "1"})
+    if storage is not None:
+        env["BCCMESH_STORAGE_DIR"] = str(storage)
     env.update(extra)
     return env
 
 
 class WorkerProc:
+    """``bccmesh worker --name NAME`` (as ``python -m worker.cli``, the way ``bccmesh serve``
+    starts its workers)."""
+
     def __init__(self, redis_url: str, logdir: Path, name: str, **env: str):
         self.name = name
         self.log_path = Path(logdir) / f"{name}.log"
         self._log = open(self.log_path, "wb")
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "worker.supervisor", "--name", name], cwd=ROOT,
-            env=env_for(redis_url, **env), stdout=self._log, stderr=subprocess.STDOUT)
+            [sys.executable, "-m", "worker.cli", "--name", name], cwd=ROOT,
+            env=env_for(redis_url, Path(logdir) / "storage", **env), stdout=self._log,
+            stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
 
     @property
     def pid(self) -> int:
@@ -78,10 +88,12 @@ def _now() -> str:
 
 
 def submit_fixture(conn, job_id: str, func: str, *args, timeout: int = 60) -> None:
-    """A queued job record (Redis contract) whose RQ job runs fixture ``func``."""
-    conn.hset(f"bccmesh:job:{job_id}", mapping={
-        "id": job_id, "owner": "ops-test", "status": "queued", "created_at": _now(),
-        "input_kind": "csg", "input_name": "fixture", "attempts": 0, "options": "{}"})
+    """A queued job record (worker.records, as the API creates it) whose RQ job runs fixture
+    ``func`` instead of worker.tasks.run_job."""
+    from worker import records
+
+    records.create(conn, records.JobRecord(id=job_id, owner="ops-test", input_name="fixture",
+                                           timeout_s=timeout))
     q = Queue("bccmesh", connection=conn, serializer=JSONSerializer)
     q.enqueue(func, job_id, *args, job_id=job_id, job_timeout=timeout, result_ttl=600,
               failure_ttl=600)

@@ -42,7 +42,7 @@ def test_abort_in_work_horse_fails_crash_and_worker_goes_on(conn, workers):
     submit_fixture(conn, "j-after", J + "sleep_job", 0.2)
     rec = wait_status(conn, "j-abort", "failed", 30)
     assert error_class(rec) == "crash"
-    assert "signal 6" in json.loads(rec["error"])["detail"]
+    assert "SIGABRT" in json.loads(rec["error"])["detail"]
     after = wait_status(conn, "j-after", "succeeded", 30)
     assert after["worker"] == rec["worker"] == "w-abort" and w.alive()
 
