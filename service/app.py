@@ -42,6 +42,18 @@ def install_hook(fn: Callable[[FastAPI], None]) -> Callable[[FastAPI], None]:
     return fn
 
 
+def _install_metrics(app: FastAPI, metrics) -> None:
+    """The operations hook: ``service.metrics`` either has ``install(app)``, or a pure ASGI
+    ``MetricsMiddleware`` and ``router_for(get_redis)`` serving ``/metrics``."""
+    if hasattr(metrics, "install"):
+        metrics.install(app)
+        return
+    if hasattr(metrics, "MetricsMiddleware"):
+        app.add_middleware(metrics.MetricsMiddleware)
+    if hasattr(metrics, "router_for"):
+        app.include_router(metrics.router_for(lambda: app.state.redis))
+
+
 def _redis_for(settings: Settings):
     if not settings.redis_url:
         raise RuntimeError("BCCMESH_REDIS_URL is not set (bccmesh serve starts a private Redis)")
@@ -72,7 +84,7 @@ def create_app(settings: Optional[Settings] = None, *, redis_client=None) -> Fas
     app.include_router(jobs.router)
 
     if importlib.util.find_spec("service.metrics") is not None:
-        importlib.import_module("service.metrics").install(app)
+        _install_metrics(app, importlib.import_module("service.metrics"))
     for hook in _hooks:
         hook(app)
 

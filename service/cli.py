@@ -34,28 +34,29 @@ def _free_port() -> int:
 
 
 def start_private_redis(storage_dir: Path) -> tuple[subprocess.Popen, str]:
-    """A redis-server for this service only: data (append-only file) under the storage folder,
-    a unix socket there (a free local port when the path is too long for a socket)."""
+    """A redis-server for this service only: its data (append-only file on) under the storage
+    folder, bound to 127.0.0.1 on a free port with a random password, so no other local user
+    can reach it."""
     exe = shutil.which("redis-server")
     if exe is None:
         raise SystemExit("bccmesh serve: BCCMESH_REDIS_URL is unset and redis-server is not "
                          "installed; install Redis or point BCCMESH_REDIS_URL at one")
+    import secrets
+
+    import redis
     rdir = (storage_dir / "redis").resolve()
     rdir.mkdir(parents=True, exist_ok=True)
-    sock = rdir / "redis.sock"
-    args = [exe, "--dir", str(rdir), "--appendonly", "yes", "--save", "",
-            "--daemonize", "no", "--protected-mode", "yes", "--loglevel", "warning",
-            "--logfile", str(rdir / "redis.log")]
-    if len(str(sock)) < 100:
-        sock.unlink(missing_ok=True)
-        args += ["--port", "0", "--unixsocket", str(sock), "--unixsocketperm", "700"]
-        url = f"unix://{sock}"
-    else:
-        port = _free_port()
-        args += ["--port", str(port), "--bind", "127.0.0.1"]
-        url = f"redis://127.0.0.1:{port}/0"
+    password = secrets.token_hex(16)
+    port = _free_port()
+    conf = rdir / "redis.conf"
+    fd = os.open(conf, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "w") as f:  # the password stays out of the process list
+        f.write(f"requirepass {password}\n")
+    args = [exe, str(conf), "--dir", str(rdir), "--appendonly", "yes", "--save", "",
+            "--daemonize", "no", "--bind", "127.0.0.1", "--port", str(port),
+            "--loglevel", "warning", "--logfile", str(rdir / "redis.log")]
+    url = f"redis://:{password}@127.0.0.1:{port}/0"
     proc = subprocess.Popen(args, stdin=subprocess.DEVNULL)
-    import redis
     deadline = time.monotonic() + 20
     while True:
         try:

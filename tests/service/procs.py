@@ -19,18 +19,20 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 class RedisProc:
+    """On a free port of 127.0.0.1 (never the system one on 6379), data in a tmp dir."""
+
     def __init__(self):
         self.dir = Path(tempfile.mkdtemp(prefix="bccr-"))
-        self.sock = self.dir / "redis.sock"
-        self.url = f"unix://{self.sock}"
+        self.port = free_port()
+        assert self.port != 6379
+        self.url = f"redis://127.0.0.1:{self.port}/0"
         self.proc = None
 
     def start(self) -> "RedisProc":
         exe = shutil.which("redis-server")
         assert exe, "redis-server is not installed"
         self.proc = subprocess.Popen(
-            [exe, "--port", "0", "--unixsocket", str(self.sock), "--unixsocketperm", "700",
-             "--dir", str(self.dir), "--appendonly", "yes", "--save", "", "--loglevel", "warning"],
+            [exe, "--port", str(self.port), "--bind", "127.0.0.1", "--dir", str(self.dir), "--appendonly", "yes", "--save", "", "--loglevel", "warning"],
             stdout=subprocess.DEVNULL, stdin=subprocess.DEVNULL)
         deadline = time.monotonic() + 20
         while True:

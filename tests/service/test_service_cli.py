@@ -61,7 +61,7 @@ def _submit(env, url, *args, cwd):
 def test_serve_starts_a_private_redis_with_aof(served):
     url, base, _env = served
     rdir = base / "storage" / "redis"
-    assert (rdir / "redis.sock").exists()
+    assert oct((rdir / "redis.conf").stat().st_mode & 0o777) == "0o600"
     # append-only file on, under the storage folder
     assert any(p.name.startswith("appendonly") for p in rdir.iterdir())
     assert httpx.get(url + "/readyz").json()["checks"] == {"redis": True, "storage": True}
