@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,6 +32,8 @@ from . import defaults as d
 from . import limits, problems
 from .settings import Settings
 from .storage import AtomicWriter, Storage, new_job_id
+
+log = logging.getLogger("bccmesh.service")
 
 VOLUME_SUFFIXES = (".nii.gz", ".npy", ".npz", ".raw", ".tif", ".tiff", ".nrrd", ".nii", ".mha",
                    ".mhd", ".zip")
@@ -168,15 +171,30 @@ async def read_multipart(request: Request, storage: Storage, job_id: str, cap: i
 
 # --- validation ---------------------------------------------------------------------------------
 
+def _no_constant(name: str):
+    raise ValueError(f"{name} is not a JSON number")
+
+
+def loads(text, field: str):
+    """Strict JSON: no NaN/Infinity, bounded nesting; errors are 422 naming ``field``."""
+    try:
+        return json.loads(text, parse_constant=_no_constant)
+    except json.JSONDecodeError as e:
+        raise problems.invalid(f"{field}: not valid JSON: {e.msg} at line {e.lineno} column "
+                               f"{e.colno}", field=field) from None
+    except UnicodeDecodeError:
+        raise problems.invalid(f"{field}: not valid JSON: not UTF-8", field=field) from None
+    except RecursionError:
+        raise problems.invalid(f"{field}: JSON nested too deeply", field=field) from None
+    except ValueError as e:
+        raise problems.invalid(f"{field}: not valid JSON: {e}", field=field) from None
+
+
 def parse_options(raw) -> MeshOptions:
     if raw is None:
         return MeshOptions()
     if isinstance(raw, str):
-        try:
-            raw = json.loads(raw) if raw.strip() else {}
-        except json.JSONDecodeError as e:
-            raise problems.invalid(f"options: not valid JSON: {e.msg} at line {e.lineno} column "
-                                   f"{e.colno}", field="options") from None
+        raw = loads(raw, "options") if raw.strip() else {}
     if not isinstance(raw, dict):
         raise problems.invalid("options: must be a JSON object", field="options")
     try:
@@ -190,11 +208,18 @@ def parse_csg(spec) -> tuple[list[float], dict]:
     from mesher.csg import parse_spec
     try:
         parsed = parse_spec(spec)
+        lo, hi = _box_of(parsed)
     except InputError as e:
         field = "csg" + ("." + e.field if e.field else "")
         raise problems.invalid(f"{field}: {e.detail}", field=field) from None
-    lo, hi = _box_of(parsed)
-    return [h - l for l, h in zip(lo, hi)], spec
+    except (ValueError, TypeError, ArithmeticError, RecursionError) as e:
+        raise problems.invalid(f"csg: not a valid CSG spec ({type(e).__name__})",
+                               field="csg") from None
+    extent = [h - l for l, h in zip(lo, hi)]
+    if not all(math.isfinite(x) and x > 0 for x in extent):
+        raise problems.invalid("csg.box: the domain box must have a positive, finite extent",
+                               field="csg.box")
+    return extent, spec
 
 
 def _box_of(parsed) -> tuple[tuple, tuple]:
@@ -217,7 +242,8 @@ def peek_volume(path: Path, opts: MeshOptions, settings: Settings, name: str) ->
     except InputError as e:
         raise problems.invalid(f"volume: {name}: {_strip(e.detail, path, name)}",
                                field="volume") from None
-    except (OSError, ValueError) as e:
+    except Exception as e:  # whatever a reader trips over in a file is the file's problem
+        log.info("peek of %s failed: %s", name, type(e).__name__)
         raise problems.invalid(f"volume: {name} is not a readable volume "
                                f"({type(e).__name__})", field="volume") from None
     voxels = math.prod(int(s) for s in shape)
@@ -226,6 +252,9 @@ def peek_volume(path: Path, opts: MeshOptions, settings: Settings, name: str) ->
             "MAX_VOXELS", settings.max_voxels,
             f"the volume has {voxels} voxels {tuple(int(s) for s in shape)}, over MAX_VOXELS = "
             f"{settings.max_voxels}")
+    if len(shape) < 3 or voxels == 0:
+        raise problems.invalid(f"volume: {name} has no voxels (shape {tuple(shape)})",
+                               field="volume")
     return tuple(int(s) for s in shape)
 
 
@@ -307,6 +336,8 @@ async def submit(request: Request, owner: str, settings: Settings, r: redis.Redi
             shape = await anyio.to_thread.run_sync(
                 peek_volume, storage.path(job_id, up.stored_as), opts, settings, up.file_name)
             extent, voxel = limits.volume_extent(shape, opts)
+            if not all(x > 0 for x in extent):
+                raise problems.invalid("options.crop: the crop leaves no voxel", field="options.crop")
             kind, input_name, input_file, payload = "volume", up.file_name, up.stored_as, None
         else:
             raise problems.Problem(
@@ -356,12 +387,7 @@ async def submit(request: Request, owner: str, settings: Settings, r: redis.Redi
 
 
 def _json_submission(body: bytes):
-    try:
-        doc = json.loads(body)
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        where = f" at line {e.lineno} column {e.colno}" if isinstance(e, json.JSONDecodeError) else ""
-        msg = e.msg if isinstance(e, json.JSONDecodeError) else "not UTF-8"
-        raise problems.invalid(f"body: not valid JSON: {msg}{where}", field="body") from None
+    doc = loads(body, "body")
     if not isinstance(doc, dict):
         raise problems.invalid("body: must be a JSON object {csg, options}", field="body")
     unknown = sorted(set(doc) - {"csg", "options"})

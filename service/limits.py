@@ -15,6 +15,10 @@ from mesher.options import MeshOptions
 from . import defaults as d
 
 
+#: Estimates are clipped here (absurd sizes must not overflow).
+ESTIMATE_CAP = 10 ** 18
+
+
 def default_sizes(extent: Sequence[float], voxel: Optional[float]) -> tuple[float, float]:
     """(h_max, h_min) when the options leave them open (the mesher domains' rules)."""
     if voxel is not None:
@@ -41,11 +45,15 @@ def estimate_tets(extent: Sequence[float], opts: MeshOptions, *, voxel: Optional
     h_s = max(opts.h_surface or h_min, h_min)
     volume = ext[0] * ext[1] * ext[2]
     box_area = 2 * (ext[0] * ext[1] + ext[1] * ext[2] + ext[0] * ext[2])
-    n_bulk = d.TETS_PER_BCC_CELL * volume / h_max ** 3
-    n_surface = d.SURFACE_TETS_PER_AREA * surface_factor * box_area / h_s ** 2
-    # never more than the box filled at h_surface
-    n_full = d.TETS_PER_BCC_CELL * volume / h_s ** 3
-    return int(math.ceil(max(n_bulk, min(n_bulk + n_surface, n_full))))
+    try:
+        n_bulk = d.TETS_PER_BCC_CELL * volume / h_max ** 3
+        n_surface = d.SURFACE_TETS_PER_AREA * surface_factor * box_area / h_s ** 2
+        # never more than the box filled at h_surface
+        n_full = d.TETS_PER_BCC_CELL * volume / h_s ** 3
+        n = max(n_bulk, min(n_bulk + n_surface, n_full))
+    except (ZeroDivisionError, OverflowError):  # sizes so small that the powers underflow
+        return ESTIMATE_CAP
+    return int(math.ceil(n)) if math.isfinite(n) and n < ESTIMATE_CAP else ESTIMATE_CAP
 
 
 def timeout_for(estimated_tets: int, cap_s: int) -> int:

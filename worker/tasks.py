@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import os
 import time
 from typing import Optional
@@ -105,7 +106,8 @@ def run_job(job_id: str) -> dict:
             if not progress("write", (i + 1) / (len(d.MESH_FILES) + 1)):
                 raise mesher.Canceled("canceled")
         stats = mesher.compute_stats(mesh, opts)
-        storage.write_bytes(job_id, d.STATS_FILE, json.dumps(stats, indent=1).encode())
+        storage.write_bytes(job_id, d.STATS_FILE,
+                            json.dumps(_finite(stats), indent=1, allow_nan=False).encode())
     except mesher.Canceled:
         storage.delete(job_id)
         return {"job": job_id, "status": records.CANCELED}
@@ -128,6 +130,21 @@ def run_job(job_id: str) -> dict:
         storage.delete(job_id)
         return {"job": job_id, "status": records.CANCELED}
     return {"job": job_id, "status": records.SUCCEEDED}
+
+
+def _finite(x):
+    """Strict JSON for clients: NaN/Infinity (e.g. the quality of an empty region) become null."""
+    if isinstance(x, float):
+        return x if math.isfinite(x) else None
+    if isinstance(x, dict):
+        return {k: _finite(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_finite(v) for v in x]
+    if hasattr(x, "item") and hasattr(x, "dtype"):  # numpy scalars
+        return _finite(x.item())
+    if hasattr(x, "tolist"):
+        return _finite(x.tolist())
+    return x
 
 
 def _clean(msg: str, storage: Storage) -> str:

@@ -170,3 +170,17 @@ def test_every_error_is_a_problem(idle):
         assert anon.get("/v1/jobs").headers["WWW-Authenticate"].startswith("Bearer")
     with idle.client(None, headers={"Authorization": "Bearer wrong"}) as wrong:
         _problem(wrong.post("/v1/jobs", json={"csg": SPHERE}), 401)
+
+
+@pytest.mark.parametrize("body", [
+    b'{"csg": {"box": {"min": [0,0,0], "max": [1,1,1]}, "shape": {"sphere": {"center": [0,0,0], "radius": 1}}}, "options": {"h_max": NaN}}',
+    b'{"csg": {"box": {"min": [0,0,0], "max": [1,1,1]}, "shape": {"sphere": {"center": [0,0,0], "radius": 1}}}, "options": {"h_max": 1e-300}}',
+    b'{"csg": {"box": {"min": [0,0,0], "max": [0,1,1]}, "shape": {"sphere": {"center": [0,0,0], "radius": 1}}}}',
+    b'{"csg": ' + b'[' * 100000 + b']' * 100000 + b'}',
+    b'{"csg": 5}', b'[]', b'{"options": {}}', b'{"csg": {}, "extra": 1}',
+])
+def test_odd_submissions_are_4xx_problems(idle, body):
+    with idle.client("carol") as c:
+        r = c.post("/v1/jobs", content=body, headers={"content-type": "application/json"})
+        assert r.status_code in (413, 422), r.text
+        _problem(r, r.status_code)
