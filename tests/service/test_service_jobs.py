@@ -181,3 +181,25 @@ def test_readyz_checks_redis_and_storage(stack):
     r = httpx.get(f"{stack.url}/readyz")
     assert r.status_code == 200 and r.json() == {"status": "ok",
                                                  "checks": {"redis": True, "storage": True}}
+
+
+def test_worker_runs_only_allowed_functions(stack, tmp_path):
+    """A JSON job names its function by a dotted path: the worker refuses one that is not on
+    its allow-list (worker.tasks.run_job + BCCMESH_WORKER_EXTRA_TASKS) and fails the record."""
+    from worker import queue as rq_queue
+    from worker import records
+    r = rq_queue.connect(stack.redis.url)
+    from tests.service.procs import ROOT
+    marker = ROOT / ("d" * 32)  # what os.mkdir(job_id) would create in the worker's directory
+    rec = records.JobRecord(id="d" * 32, owner="mallory", input_kind="csg")
+    records.create(r, rec)
+    rq_queue.enqueue(r, rec.id, timeout_s=60, result_ttl_s=60, failure_ttl_s=60,
+                     function="os.mkdir")
+    deadline = time.monotonic() + 30
+    while records.status(r, rec.id) == "queued":
+        assert time.monotonic() < deadline
+        time.sleep(0.1)
+    got = records.get(r, rec.id)
+    assert got.status == "failed" and "not allowed" in got.error["detail"]
+    assert not marker.exists()
+    records.delete(r, rec.id, "mallory")
