@@ -352,6 +352,7 @@ async def submit(request: Request, owner: str, settings: Settings, r: redis.Redi
                 if rec is not None:
                     storage.delete(job_id)
                     return rec, False
+                r.delete(_idem_key(owner, idem))  # its job was removed: the key is free again
         factor = d.SURFACE_FACTOR_CSG if kind == "csg" else d.SURFACE_FACTOR_VOLUME
         estimate = limits.estimate_tets(extent, opts, voxel=voxel, surface_factor=factor)
         max_tets = check_tets(estimate, opts, settings)

@@ -155,7 +155,13 @@ def test_idempotency_key(idle):
             cb.delete(f"/v1/jobs/{r.json()['id']}")
         listed = [j["id"] for j in c.get("/v1/jobs").json()["items"]]
         assert listed.count(a.json()["id"]) == 1
-        c.delete(f"/v1/jobs/{a.json()['id']}")
+        assert c.delete(f"/v1/jobs/{a.json()['id']}").json()["status"] == "canceled"
+        # the canceled job still answers for its key; once removed, the key makes a new job
+        assert c.post("/v1/jobs", json=body, headers=h).json()["id"] == a.json()["id"]
+        assert c.delete(f"/v1/jobs/{a.json()['id']}").status_code == 204
+        again = c.post("/v1/jobs", json=body, headers=h)
+        assert again.status_code == 202 and again.json()["id"] != a.json()["id"]
+        c.delete(f"/v1/jobs/{again.json()['id']}")
 
 
 def test_every_error_is_a_problem(idle):
