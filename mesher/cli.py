@@ -17,7 +17,9 @@ import argparse
 import json
 import os
 import sys
+import time
 import typing
+import warnings
 from pathlib import Path
 
 from .errors import Canceled, InputError, MesherError
@@ -136,6 +138,7 @@ class _ProgressBar:
         self.enabled = enabled
         self._progress = None
         self._task = None
+        self._stage = None
 
     def __enter__(self):
         if self.enabled:
@@ -151,8 +154,12 @@ class _ProgressBar:
 
     def __call__(self, stage: str, fraction: float) -> bool:
         if self._progress is not None:
-            self._progress.update(self._task, description=str(stage),
+            stage = str(stage)
+            self._progress.update(self._task, description=stage,
                                   completed=max(0.0, min(1.0, float(fraction))))
+            if stage != self._stage:  # show every stage, however short
+                self._stage = stage
+                self._progress.refresh()
         return True
 
     def stage(self, name: str) -> None:
@@ -196,7 +203,9 @@ def cmd_mesh(args) -> int:
         domain = load_domain(inp, options)
         mesh = generate(domain, options, progress=bar)
         bar.stage("writing")
+        t0 = time.perf_counter()
         files = write_mesh(mesh, out, fmt)
+        mesh.timings_s["write"] = time.perf_counter() - t0
         stats = None
         if args.stats:
             bar.stage("statistics")
@@ -277,6 +286,9 @@ def _fail(message: str, code: int) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     debug = bool(os.environ.get("BCCMESH_DEBUG"))
+    if not debug:
+        # Import-time notices of the extension are not the user's business on a command line.
+        warnings.filterwarnings("ignore", message="nanobind: ", category=RuntimeWarning)
     try:
         parser = build_parser()
         args = parser.parse_args(argv)
