@@ -64,6 +64,7 @@ def configure(level: str | int = "INFO", stream=None) -> logging.Handler:
         root.removeHandler(old)
     root.addHandler(handler)
     root.setLevel(level)
+    logging.captureWarnings(True)  # warnings too, as JSON lines with the job id
     for name in ("rq.worker", "rq.job", "rq.queue", "rq.registry"):
         lg = logging.getLogger(name)
         for old in list(lg.handlers):

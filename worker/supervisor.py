@@ -213,6 +213,27 @@ def connect(url: str, socket_timeout: float | None = None) -> redis.Redis:
                                 socket_keepalive=True, health_check_interval=15)
 
 
+def _preload() -> None:
+    """Import the mesher once in the worker, so that each forked work horse starts with it
+    loaded (instead of importing numpy, meshio and the core anew for every job)."""
+    import importlib
+
+    try:
+        import mesher
+
+        for name in ("mesher.io", "mesher.io.readers", "mesher.io.writers", "mesher.api",
+                     "mesher.domain", "mesher.csg", "mesher.stats", "mesher.channel", "meshio",
+                     "worker.tasks"):
+            try:
+                importlib.import_module(name)
+            except ImportError:
+                pass
+        for attr in ("generate", "write_mesh", "compute_stats"):  # lazy attributes
+            getattr(mesher, attr, None)
+    except ImportError as exc:  # a worker without the core fails its jobs, visibly
+        log.error("the mesher cannot be imported: %s", exc)
+
+
 def run_worker(settings: Settings | None = None, ops: OpsSettings | None = None, *,
                name: str | None = None, burst: bool = False, max_jobs: int | None = None,
                log_level: str = "INFO") -> int:
@@ -224,6 +245,7 @@ def run_worker(settings: Settings | None = None, ops: OpsSettings | None = None,
     if not settings.redis_url:
         raise SystemExit("bccmesh worker: BCCMESH_REDIS_URL is not set")
     logs.configure(log_level)
+    _preload()
     stop = {"requested": False}
 
     def on_signal(signum, frame):  # between RQ work loops (while reconnecting): just stop

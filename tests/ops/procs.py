@@ -124,3 +124,48 @@ def wait_status(conn, job_id: str, statuses, timeout: float) -> dict[str, str]:
     statuses = {statuses} if isinstance(statuses, str) else set(statuses)
     return wait_for(lambda: (r := record(conn, job_id)).get("status") in statuses and r,
                     timeout, f"job {job_id} to reach {sorted(statuses)}")
+
+
+class ApiProc:
+    """``bccmesh serve --workers 0`` on a free port: the API alone, as the compose file runs it."""
+
+    def __init__(self, redis_url: str, workdir: Path, keys_file: Path, **env: str):
+        from tests.ops.redisproc import free_port
+
+        self.port = free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.log_path = Path(workdir) / "api.log"
+        self.env = env_for(redis_url, Path(workdir) / "storage",
+                           BCCMESH_API_KEYS_FILE=str(keys_file), **env)
+        self.proc: subprocess.Popen | None = None
+
+    def start(self) -> "ApiProc":
+        import httpx
+
+        self._log = open(self.log_path, "ab")
+        exe = Path(sys.executable).with_name("bccmesh")
+        self.proc = subprocess.Popen(
+            [str(exe), "serve", "--workers", "0", "--host", "127.0.0.1", "--port", str(self.port),
+             "--log-level", "warning"], cwd=ROOT, env=self.env, stdout=self._log,
+            stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+        deadline = time.monotonic() + 30
+        while True:
+            try:
+                if httpx.get(self.url + "/healthz", timeout=1).status_code == 200:
+                    return self
+            except httpx.HTTPError:
+                pass
+            if self.proc.poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError("the API did not start: " + self.log_path.read_text()[-3000:])
+            time.sleep(0.1)
+
+    def stop(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        if self.proc is not None:
+            self._log.close()

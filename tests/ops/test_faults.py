@@ -22,20 +22,6 @@ def conn(redis_server):
     return redis.Redis.from_url(redis_server.url)
 
 
-@pytest.fixture
-def workers(redis_server, tmp_path):
-    started: list[WorkerProc] = []
-
-    def start(name: str, **env) -> WorkerProc:
-        w = WorkerProc(redis_server.url, tmp_path, name, **env)
-        started.append(w)
-        return w
-
-    yield start
-    for w in started:
-        w.stop()
-
-
 def test_abort_in_work_horse_fails_crash_and_worker_goes_on(conn, workers):
     w = workers("w-abort")
     submit_fixture(conn, "j-abort", J + "abort_job")
