@@ -427,9 +427,9 @@ def cancel_or_delete(r: redis.Redis, storage: Storage, rec: JobRecord) -> Option
 
 # --- presentation -------------------------------------------------------------------------------
 
-def public(rec: JobRecord, storage: Storage, base: str = "") -> dict:
+def public(rec: JobRecord, storage: Storage, base: str = "", with_stats: bool = True) -> dict:
     stats = None
-    if rec.status == records.SUCCEEDED:
+    if with_stats and rec.status == records.SUCCEEDED:
         try:
             stats = json.loads(storage.path(rec.id, d.STATS_FILE).read_text())
         except (OSError, ValueError):

@@ -112,12 +112,12 @@ def run_job(job_id: str) -> dict:
         storage.delete(job_id)
         return {"job": job_id, "status": records.CANCELED}
     except mesher.LimitError as e:
-        _fail(r, job_id, records.problem("input", "Limit exceeded", _clean(e.detail, storage),
+        _fail(r, job_id, records.problem("input", "Limit exceeded", _detail(e, rec, storage),
                                          413, limit=e.limit, value=e.value, field=e.field))
         return {"job": job_id, "status": records.FAILED}
     except mesher.InputError as e:
         _fail(r, job_id, records.problem("input", "The input cannot be meshed",
-                                         _clean(e.detail, storage), 422, field=e.field))
+                                         _detail(e, rec, storage), 422, field=e.field))
         return {"job": job_id, "status": records.FAILED}
     except FileNotFoundError:
         if records.status(r, job_id) == records.CANCELED:  # its folder was deleted under us
@@ -145,6 +145,14 @@ def _finite(x):
     if hasattr(x, "tolist"):
         return _finite(x.tolist())
     return x
+
+
+def _detail(e, rec: records.JobRecord, storage: Storage) -> str:
+    """The error's field and message, with the stored file's name replaced by the client's."""
+    msg = f"{e.field}: {e.detail}" if getattr(e, "field", None) else str(e.detail)
+    if rec.input_file and rec.input_name:
+        msg = msg.replace(rec.input_file, rec.input_name)
+    return _clean(msg, storage)
 
 
 def _clean(msg: str, storage: Storage) -> str:

@@ -81,13 +81,15 @@ async def submit_job(request: Request, owner: CurrentOwner, settings: SettingsDe
 
 
 @router.get("", operation_id="list_jobs", response_model=JobList,
-            summary="The caller's jobs, newest first", responses=_err(401, 422, 503))
+            summary="The caller's jobs, newest first (items without stats: follow links.stats)",
+            responses=_err(401, 422, 503))
 def list_jobs(request: Request, owner: CurrentOwner, r: RedisDep, storage: StorageDep,
               limit: Annotated[int, Query(ge=1, le=d.PAGE_LIMIT_MAX)] = d.PAGE_LIMIT,
               offset: Annotated[int, Query(ge=0, le=2**31 - 1)] = 0):
     recs, total = records.list_owner(r, owner, offset, limit)
     nxt = f"/v1/jobs?limit={limit}&offset={offset + limit}" if offset + limit < total else None
-    return {"items": [jobs.public(x, storage) for x in recs], "total": total, "limit": limit,
+    return {"items": [jobs.public(x, storage, with_stats=False) for x in recs], "total": total,
+            "limit": limit,
             "offset": offset, "next": nxt}
 
 
