@@ -299,11 +299,14 @@ def _upload(c, src: Path, options: dict, quiet: bool):
 
 def _wait(c, job: dict, quiet: bool) -> dict:
     last = None
+    pause = 0.2
     while job["status"] in ("queued", "running"):
-        time.sleep(float(min(5, max(0.2, 0.5))))
+        time.sleep(pause)
         resp = c.get(f"/v1/jobs/{job['id']}")
         _check(resp, ok=(200,))
         job = resp.json()
+        # poll quickly at first, then at the server's Retry-After pace
+        pause = min(float(resp.headers.get("Retry-After", 1)), pause * 1.5)
         line = f"{job['status']} {job['progress'].get('stage') or ''} " \
                f"{100 * job['progress'].get('fraction', 0):5.1f} %"
         if not quiet and line != last:

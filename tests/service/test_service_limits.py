@@ -82,27 +82,35 @@ def test_content_length_over_max_upload_is_413(idle):
 
 
 def test_chunked_upload_over_cap_is_refused_before_the_end(idle):
-    """A chunked body (no Content-Length) of 64 MiB against a 1 MiB cap: the server answers 413
-    while the client is still sending, so it never read the body whole."""
+    """A chunked body (no Content-Length) of 64 MiB from a generator against a 1 MiB cap: the
+    server answers 413 while the client is still sending, so it never read the body whole, and
+    leaves no partial file behind."""
     host, port = "127.0.0.1", idle.api.port
     boundary = "bccmeshtestboundary"
-    head = (f"--{boundary}\r\nContent-Disposition: form-data; name=\"volume\"; "
-            f"filename=\"big.raw\"\r\nContent-Type: application/octet-stream\r\n\r\n").encode()
-    total, chunk = 64 << 20, b"\0" * (64 << 10)
+    total = 64 << 20
+    pulled = {"bytes": 0}
+
+    def body():
+        head = (f"--{boundary}\r\nContent-Disposition: form-data; name=\"volume\"; "
+                f"filename=\"big.raw\"\r\nContent-Type: application/octet-stream\r\n\r\n").encode()
+        yield head
+        chunk = b"\0" * (64 << 10)
+        while pulled["bytes"] < total:
+            yield chunk
+
     s = socket.create_connection((host, port))
     s.sendall((f"POST /v1/jobs HTTP/1.1\r\nHost: {host}\r\nAuthorization: Bearer {KEYS['carol']}\r\n"
                f"Content-Type: multipart/form-data; boundary={boundary}\r\n"
                "Transfer-Encoding: chunked\r\n\r\n").encode())
-    s.sendall(b"%x\r\n%s\r\n" % (len(head), head))
-    sent, reply = len(head), b""
+    reply = b""
     try:
-        while sent < total:
+        for piece in body():
             r, _, _ = select.select([s], [], [], 0.002)
-            if r:
+            if r:  # the server answered: stop sending, as a real client would
                 reply = s.recv(65536)
                 break
-            s.sendall(b"%x\r\n%s\r\n" % (len(chunk), chunk))
-            sent += len(chunk)
+            s.sendall(b"%x\r\n%s\r\n" % (len(piece), piece))
+            pulled["bytes"] += len(piece)
         else:
             s.sendall(b"0\r\n\r\n")
         s.settimeout(10)
@@ -116,8 +124,12 @@ def test_chunked_upload_over_cap_is_refused_before_the_end(idle):
     finally:
         s.close()
     assert reply.startswith(b"HTTP/1.1 413"), reply[:200]
-    assert b"MAX_UPLOAD_BYTES" in reply or b"problem+json" in reply
+    assert b"application/problem+json" in reply
+    sent = pulled["bytes"]
     assert sent < total // 4, f"the client could send {sent} of {total} bytes"
+    leftovers = [p for p in (idle.storage / "jobs").rglob("*") if "big.raw" in p.name
+                 or p.name.startswith(".tmp-")]
+    assert leftovers == []
 
 
 def test_too_many_active_jobs_is_429_with_retry_after(idle):
