@@ -51,6 +51,10 @@ class BccWorker(Worker):
         kw.setdefault("work_horse_killed_handler", self._horse_killed)
         super().__init__(*args, **kw)
 
+    def execute_job(self, job, queue):
+        self._job_t0 = time.monotonic()
+        return super().execute_job(job, queue)
+
     # --- which functions may run ------------------------------------------------------------
     def perform_job(self, job, queue) -> bool:
         if job.func_name not in self.settings.allowed_tasks:
@@ -67,7 +71,9 @@ class BccWorker(Worker):
     def _horse_killed(self, job, retpid, ret_val, rusage) -> None:
         """The work horse died (signal or non-zero exit) without finishing the job."""
         timeout = job.timeout if job.timeout and job.timeout > 0 else None
-        if timeout is not None and self.current_job_working_time >= timeout:
+        # RQ zeroes its working time before this hook: measure from our own start mark
+        worked = time.monotonic() - getattr(self, "_job_t0", time.monotonic())
+        if timeout is not None and worked >= timeout:
             err = records.problem("timeout", "Timed out",
                                   f"the job ran longer than its limit of {timeout} s", 504)
         else:
