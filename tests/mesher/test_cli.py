@@ -119,13 +119,13 @@ def test_mesh_sphere_writes_a_valid_mesh_and_stats(tmp_path):
     assert "out.msh" in r.stdout and f"{rep['n_tets']} tets" in r.stdout
 
 
-def test_format_option_and_vtu(tmp_path):
+def test_format_option_and_vtu(tmp_path, capsys):
     (tmp_path / "sphere.json").write_text(json.dumps(SPHERE))
-    r = run("mesh", "sphere.json", "-o", "out.data", "--format", "vtu", "-q", *FAST, cwd=tmp_path)
+    r = in_process(capsys, "mesh", tmp_path / "sphere.json", "-o", tmp_path / "out.data", "--format", "vtu", "-q", *FAST)
     assert r.returncode == 0, r.stderr
     m = meshio.read(str(tmp_path / "out.data"), file_format="vtu")
     assert "region" in m.cell_data and "quality" in m.cell_data
-    assert (tmp_path / "out_patches.vtu").is_file() or (tmp_path / "out.data_patches.vtu").is_file()
+    assert (tmp_path / "out_patches.vtu").is_file()
     assert r.stdout == ""
 
 
@@ -160,6 +160,7 @@ def test_bad_options_and_usage_are_one_line(tmp_path, capsys):
     assert_one_line_error(in_process(capsys, "mesh", s, "-o", tmp_path / "o.stl"), "extension")
     assert_one_line_error(in_process(capsys, "mesh", tmp_path / "missing.json", "-o", o), "missing.json")
     assert_one_line_error(in_process(capsys, "mesh", s, "-o", tmp_path / "nodir" / "o.msh"), "o.msh")
+    assert_one_line_error(in_process(capsys, "mesh", s, "-o", o, "--stats", tmp_path / "nodir" / "s.json"), "s.json")
     assert not o.exists()
 
 
@@ -168,7 +169,9 @@ def test_progress_bar_on_a_terminal(tmp_path):
     pid, fd = pty.fork()
     if pid == 0:  # child: stdout and stderr are the terminal
         os.chdir(tmp_path)
-        os.execv(sys.executable, BCCMESH + ["mesh", "sphere.json", "-o", "out.msh", *FAST])
+        env = {**os.environ, "TERM": "xterm-256color"}  # a real terminal, not a dumb one
+        env.pop("NO_COLOR", None)
+        os.execve(sys.executable, BCCMESH + ["mesh", "sphere.json", "-o", "out.msh", *FAST], env)
     out = b""
     while True:
         try:
