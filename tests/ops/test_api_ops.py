@@ -61,8 +61,10 @@ def test_redis_restart_queued_job_survives_and_api_answers_503(redis_server, api
 
 
 def test_200_jobs_from_8_clients_on_2_workers(redis_server, api, workers):
-    a = api(BCCMESH_MAX_ACTIVE_JOBS_PER_OWNER="1000")
-    workers("w-1"), workers("w-2")
+    # default loss detection: on a loaded machine a 4 s silence is no proof of a dead worker
+    slow_reaper = {"BCCMESH_LOST_AFTER_S": "30", "BCCMESH_REAPER_INTERVAL_S": "10"}
+    a = api(BCCMESH_MAX_ACTIVE_JOBS_PER_OWNER="1000", **slow_reaper)
+    workers("w-1", **slow_reaper), workers("w-2", **slow_reaper)
     n_clients, per_client = 8, 25
 
     def client_run(k: int) -> list[dict]:
@@ -79,7 +81,7 @@ def test_200_jobs_from_8_clients_on_2_workers(redis_server, api, workers):
                     if j["status"] in FINAL:
                         out.append(j)
                         break
-                    time.sleep(0.2)
+                    time.sleep(0.5)
             return out
 
     t0 = time.monotonic()

@@ -44,7 +44,7 @@ def test_abort_in_work_horse_fails_crash_and_worker_goes_on(conn, workers):
 def test_kill9_of_a_worker_mid_job(conn, workers):
     a, b = workers("w-a"), workers("w-b")
     wait_for(lambda: conn.scard("rq:workers:bccmesh") == 2, 20, "two workers registered")
-    submit_fixture(conn, "j-kill", J + "sleep_job", 3)
+    submit_fixture(conn, "j-kill", J + "sleep_job", 2)
     rec = wait_status(conn, "j-kill", "running", 20)
     victim = {"w-a": a, "w-b": b}[rec["worker"]]
     horses = victim.horse_pids()

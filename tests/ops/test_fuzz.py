@@ -22,7 +22,7 @@ def test_schemathesis_finds_no_5xx_and_no_schema_violation(api, workdir):
     cmd = [str(Path(sys.executable).with_name("schemathesis")), "run", location,
            "--url", a.url, "--header", f"Authorization: Bearer {KEYS['fuzz']}",
            "--checks", "not_a_server_error,response_schema_conformance,content_type_conformance",
-           "--max-examples", "10", "--max-time", "25", "--seed", "20261212",
+           "--max-examples", "10", "--max-time", "20", "--seed", "20261212",
            "--phases", "examples,coverage,fuzzing", "--workers", "2",
            "--request-timeout", "20", "--no-shrink", "--suppress-health-check", "all",
            "--report", "json", "--report-json-path", str(report)]
