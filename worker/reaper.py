@@ -199,7 +199,8 @@ def reap(conn: redis.Redis, *, lost_after_s: float = DEFAULT_LOST_AFTER_S,
                                                      "losses")
             if (status.decode() if isinstance(status, bytes) else status) != "running":
                 continue
-            alive = last_sign_of_life(_decode({"heartbeat_at": hb or "", "started_at": started or ""}))
+            alive = last_sign_of_life(_decode({"heartbeat_at": hb or "",
+                                               "started_at": started or ""}))
             if alive is not None and (now - alive).total_seconds() < lost_after_s:
                 continue
             silent = "never" if alive is None else f"{(now - alive).total_seconds():.0f} s ago"
@@ -239,7 +240,8 @@ class ReaperThread(threading.Thread):
                 conn = conn or self._connect()
                 reap(conn, lost_after_s=self.lost_after_s)
             except redis.exceptions.RedisError as exc:
-                log.warning("reaper: Redis unavailable (%s); retrying in %.0f s", exc, self.interval_s)
+                log.warning("reaper: Redis unavailable (%s); retrying in %.0f s", exc,
+                            self.interval_s)
                 conn = None
             except Exception:  # never let the reaper die silently
                 log.exception("reaper sweep failed")

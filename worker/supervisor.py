@@ -123,7 +123,8 @@ class ResilientWorker(BccWorker):
             return
         worked = self.current_job_working_time
         if job.timeout and job.timeout > 0 and worked > job.timeout + self.timeout_grace_s:
-            log.warning("job over its time limit of %s s and not reacting: stopping it", job.timeout)
+            log.warning("job over its time limit of %s s and not reacting: stopping it",
+                        job.timeout)
             self._kill_reason = "timeout"
             self.kill_horse()
         elif self._stop_signal_at is not None and \
@@ -221,9 +222,9 @@ def _preload() -> None:
     try:
         import mesher
 
-        for name in ("mesher.io", "mesher.io.readers", "mesher.io.writers", "mesher.api",
-                     "mesher.domain", "mesher.csg", "mesher.stats", "mesher.channel", "meshio",
-                     "worker.tasks"):
+        for name in ("mesher._core", "mesher.io", "mesher.io.readers", "mesher.io.writers",
+                     "mesher.api", "mesher.domain", "mesher.csg", "mesher.stats", "mesher.channel",
+                     "meshio", "worker.tasks"):
             try:
                 importlib.import_module(name)
             except ImportError:

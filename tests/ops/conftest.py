@@ -42,7 +42,8 @@ def keys_file(workdir):
     import hashlib
 
     p = workdir / "api_keys"
-    p.write_text("".join(f"{o}:{hashlib.sha256(k.encode()).hexdigest()}\n" for o, k in KEYS.items()))
+    p.write_text("".join(f"{o}:{hashlib.sha256(k.encode()).hexdigest()}\n"
+                         for o, k in KEYS.items()))
     return p
 
 

@@ -106,6 +106,7 @@ def test_200_jobs_from_8_clients_on_2_workers(redis_server, api, workers):
     assert f'bccmesh_jobs_finished_total{{error_class="",state="succeeded"}} {float(n)}' in text
     assert f'bccmesh_mesh_tets_count {float(n)}' in text
     assert 'bccmesh_job_duration_seconds_count{state="succeeded"} %s' % float(n) in text
-    assert f'bccmesh_http_requests_total{{method="POST",route="/v1/jobs",status="202"}} {float(n)}' in text
+    posts = 'bccmesh_http_requests_total{method="POST",route="/v1/jobs",status="202"}'
+    assert f"{posts} {float(n)}" in text
     assert 'route="/v1/jobs/{job_id}",status="200"' in text
     assert "bccmesh_queue_length 0.0" in text and "bccmesh_workers 2.0" in text
