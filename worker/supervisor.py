@@ -210,8 +210,9 @@ class OpsSettings:
 
 def connect(url: str, socket_timeout: float | None = None) -> redis.Redis:
     """A client that gives up connecting after 3 s (RQ sets the read timeout above its BLPOP)."""
+    tcp = {} if url.startswith("unix:") else {"socket_keepalive": True}
     return redis.Redis.from_url(url, socket_connect_timeout=3, socket_timeout=socket_timeout,
-                                socket_keepalive=True, health_check_interval=15)
+                                health_check_interval=15, **tcp)
 
 
 def _preload() -> None:
@@ -280,7 +281,8 @@ def run_worker(settings: Settings | None = None, ops: OpsSettings | None = None,
                 log.warning("worker loop ended (Redis trouble); reconnecting")
             except StopRequested:
                 return 0
-            except (redis.exceptions.ConnectionError, redis.exceptions.TimeoutError) as exc:
+            except (redis.exceptions.ConnectionError, redis.exceptions.TimeoutError,
+                    redis.exceptions.BusyLoadingError, OSError) as exc:
                 log.warning("Redis unreachable (%s); retrying in %.1f s", exc, wait)
             if worker is not None and _stop_requested(worker):
                 return 0

@@ -18,9 +18,10 @@ def free_port() -> int:
 
 
 class RedisServer:
-    def __init__(self, workdir: Path):
+    def __init__(self, workdir: Path, unix_socket: bool = False):
         self.dir = Path(workdir)
         self.dir.mkdir(parents=True, exist_ok=True)
+        self.sock = self.dir / "redis.sock" if unix_socket else None
         self.port = free_port()
         while self.port == 6379:
             self.port = free_port()
@@ -28,17 +29,20 @@ class RedisServer:
 
     @property
     def url(self) -> str:
+        if self.sock is not None:
+            return f"unix://{self.sock}"
         return f"redis://127.0.0.1:{self.port}/0"
 
     def client(self) -> redis.Redis:
-        return redis.Redis(host="127.0.0.1", port=self.port, socket_timeout=5,
-                           decode_responses=True)
+        return redis.Redis.from_url(self.url, socket_timeout=5, decode_responses=True)
 
     def start(self) -> "RedisServer":
         exe = shutil.which("redis-server")
         assert exe, "redis-server is not installed (.ci/run installs it)"
         self.proc = subprocess.Popen(
-            [exe, "--port", str(self.port), "--bind", "127.0.0.1", "--dir", str(self.dir),
+            [exe, *(["--port", "0", "--unixsocket", str(self.sock), "--unixsocketperm", "700"]
+                    if self.sock is not None else ["--port", str(self.port), "--bind", "127.0.0.1"]),
+             "--dir", str(self.dir),
              "--appendonly", "yes", "--appendfsync", "always", "--save", "",
              "--maxmemory-policy", "noeviction", "--daemonize", "no", "--logfile",
              str(self.dir / "redis.log")],

@@ -11,6 +11,7 @@ import psutil
 import pytest
 import redis
 
+from tests.ops.redisproc import RedisServer
 from worker.reaper import ReaperThread
 from tests.ops.procs import WorkerProc, error_class, record, submit_fixture, wait_for, wait_status
 
@@ -116,8 +117,19 @@ def test_job_over_its_time_limit_fails_timeout(conn, workers):
     assert error_class(rec) == "timeout"
 
 
-def test_worker_survives_a_redis_restart(redis_server, conn, workers):
-    w = workers("w-patient")
+def test_worker_survives_a_redis_restart(workdir):
+    """On a unix socket this time (as `bccmesh serve` runs its private Redis)."""
+    redis_server = RedisServer(workdir / "unix-redis", unix_socket=True).start()
+    conn = redis.Redis.from_url(redis_server.url)
+    w = WorkerProc(redis_server.url, workdir, "w-patient")
+    try:
+        _survive_restart(redis_server, conn, w)
+    finally:
+        w.stop()
+        redis_server.stop()
+
+
+def _survive_restart(redis_server, conn, w):
     wait_for(lambda: conn.scard("rq:workers:bccmesh") == 1, 20, "worker registered")
     submit_fixture(conn, "j-before", J + "sleep_job", 0.1)
     wait_status(conn, "j-before", "succeeded", 20)
