@@ -34,8 +34,9 @@ from worker.reaper import (DEFAULT_INTERVAL_S, DEFAULT_LOST_AFTER_S, JOB_FUNC, R
 
 log = logging.getLogger("bccmesh.worker")
 
-#: how long SIGTERM waits for the running job before handing it back to the queue
-DEFAULT_SHUTDOWN_GRACE_S = 20.0
+#: how long SIGTERM waits for the running job before handing it back to the queue (below the
+#: 10 s that `docker stop` and `bccmesh serve` give a process before SIGKILL)
+DEFAULT_SHUTDOWN_GRACE_S = 8.0
 #: the horse gets SIGALRM at the job's timeout; if it cannot react (stuck in C++), the worker
 #: kills it this much later
 DEFAULT_TIMEOUT_GRACE_S = 10.0

@@ -7,9 +7,12 @@ import os
 import signal
 import time
 
+import httpx
 import psutil
 import pytest
 import redis
+
+from tests.ops.conftest import KEYS, SPHERE, TINY
 
 from tests.ops.redisproc import RedisServer
 from worker.reaper import ReaperThread
@@ -23,23 +26,29 @@ def conn(redis_server):
     return redis.Redis.from_url(redis_server.url)
 
 
-def test_abort_in_work_horse_fails_crash_and_worker_goes_on(conn, workers):
+def test_abort_in_work_horse_fails_crash_and_worker_goes_on(conn, workers, api):
     w = workers("w-abort")
     submit_fixture(conn, "j-abort", J + "abort_job")
-    submit_fixture(conn, "j-after", J + "sleep_job", 0.2)
-    rec = wait_status(conn, "j-abort", "failed", 30)
-    assert error_class(rec) == "crash"
-    assert "SIGABRT" in json.loads(rec["error"])["detail"]
-    after = wait_status(conn, "j-after", "succeeded", 30)
-    assert after["worker"] == rec["worker"] == "w-abort" and w.alive()
+    # then a normal job, submitted by a client and meshed by the core
+    with httpx.Client(base_url=api().url, timeout=20,
+                      headers={"Authorization": f"Bearer {KEYS['ops']}"}) as client:
+        r = client.post("/v1/jobs", json={"csg": SPHERE, "options": TINY})
+        assert r.status_code == 202, r.text
+        normal = r.json()["id"]
+        rec = wait_status(conn, "j-abort", "failed", 30)
+        assert error_class(rec) == "crash"
+        assert "SIGABRT" in json.loads(rec["error"])["detail"]
+        after = wait_status(conn, normal, "succeeded", 30)
+        assert after["worker"] == rec["worker"] == "w-abort" and w.alive()
+        assert client.get(f"/v1/jobs/{normal}/stats").json()["n_tets"] > 0
 
     # JSON logs: every line is one object; the lines about a job carry its id
     entries = [json.loads(line) for line in w.log_lines()]
     assert any(e["job_id"] == "j-abort" and "fixture job started" in e["message"] for e in entries)
     assert any(e["job_id"] == "j-abort" and "signal 6" in e["message"] for e in entries)
     for e in entries:
-        if "j-after" in e["message"]:
-            assert e["job_id"] == "j-after", e
+        if normal in e["message"]:
+            assert e["job_id"] == normal, e
 
 
 def test_kill9_of_a_worker_mid_job(conn, workers):
