@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import os
 import time
 from typing import Optional
@@ -105,17 +106,18 @@ def run_job(job_id: str) -> dict:
             if not progress("write", (i + 1) / (len(d.MESH_FILES) + 1)):
                 raise mesher.Canceled("canceled")
         stats = mesher.compute_stats(mesh, opts)
-        storage.write_bytes(job_id, d.STATS_FILE, json.dumps(stats, indent=1).encode())
+        storage.write_bytes(job_id, d.STATS_FILE,
+                            json.dumps(_finite(stats), indent=1, allow_nan=False).encode())
     except mesher.Canceled:
         storage.delete(job_id)
         return {"job": job_id, "status": records.CANCELED}
     except mesher.LimitError as e:
-        _fail(r, job_id, records.problem("input", "Limit exceeded", _clean(e.detail, storage),
+        _fail(r, job_id, records.problem("input", "Limit exceeded", _detail(e, rec, storage),
                                          413, limit=e.limit, value=e.value, field=e.field))
         return {"job": job_id, "status": records.FAILED}
     except mesher.InputError as e:
         _fail(r, job_id, records.problem("input", "The input cannot be meshed",
-                                         _clean(e.detail, storage), 422, field=e.field))
+                                         _detail(e, rec, storage), 422, field=e.field))
         return {"job": job_id, "status": records.FAILED}
     except FileNotFoundError:
         if records.status(r, job_id) == records.CANCELED:  # its folder was deleted under us
@@ -128,6 +130,29 @@ def run_job(job_id: str) -> dict:
         storage.delete(job_id)
         return {"job": job_id, "status": records.CANCELED}
     return {"job": job_id, "status": records.SUCCEEDED}
+
+
+def _finite(x):
+    """Strict JSON for clients: NaN/Infinity (e.g. the quality of an empty region) become null."""
+    if isinstance(x, float):
+        return x if math.isfinite(x) else None
+    if isinstance(x, dict):
+        return {k: _finite(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_finite(v) for v in x]
+    if hasattr(x, "item") and hasattr(x, "dtype"):  # numpy scalars
+        return _finite(x.item())
+    if hasattr(x, "tolist"):
+        return _finite(x.tolist())
+    return x
+
+
+def _detail(e, rec: records.JobRecord, storage: Storage) -> str:
+    """The error's field and message, with the stored file's name replaced by the client's."""
+    msg = f"{e.field}: {e.detail}" if getattr(e, "field", None) else str(e.detail)
+    if rec.input_file and rec.input_name:
+        msg = msg.replace(rec.input_file, rec.input_name)
+    return _clean(msg, storage)
 
 
 def _clean(msg: str, storage: Storage) -> str:
