@@ -34,8 +34,9 @@ from worker.reaper import (DEFAULT_INTERVAL_S, DEFAULT_LOST_AFTER_S, JOB_FUNC, R
 
 log = logging.getLogger("bccmesh.worker")
 
-#: how long SIGTERM waits for the running job before handing it back to the queue
-DEFAULT_SHUTDOWN_GRACE_S = 20.0
+#: how long SIGTERM waits for the running job before handing it back to the queue (below the
+#: 10 s that `docker stop` and `bccmesh serve` give a process before SIGKILL)
+DEFAULT_SHUTDOWN_GRACE_S = 8.0
 #: the horse gets SIGALRM at the job's timeout; if it cannot react (stuck in C++), the worker
 #: kills it this much later
 DEFAULT_TIMEOUT_GRACE_S = 10.0
@@ -123,7 +124,8 @@ class ResilientWorker(BccWorker):
             return
         worked = self.current_job_working_time
         if job.timeout and job.timeout > 0 and worked > job.timeout + self.timeout_grace_s:
-            log.warning("job over its time limit of %s s and not reacting: stopping it", job.timeout)
+            log.warning("job over its time limit of %s s and not reacting: stopping it",
+                        job.timeout)
             self._kill_reason = "timeout"
             self.kill_horse()
         elif self._stop_signal_at is not None and \
@@ -209,8 +211,9 @@ class OpsSettings:
 
 def connect(url: str, socket_timeout: float | None = None) -> redis.Redis:
     """A client that gives up connecting after 3 s (RQ sets the read timeout above its BLPOP)."""
+    tcp = {} if url.startswith("unix:") else {"socket_keepalive": True}
     return redis.Redis.from_url(url, socket_connect_timeout=3, socket_timeout=socket_timeout,
-                                socket_keepalive=True, health_check_interval=15)
+                                health_check_interval=15, **tcp)
 
 
 def _preload() -> None:
@@ -221,9 +224,9 @@ def _preload() -> None:
     try:
         import mesher
 
-        for name in ("mesher.io", "mesher.io.readers", "mesher.io.writers", "mesher.api",
-                     "mesher.domain", "mesher.csg", "mesher.stats", "mesher.channel", "meshio",
-                     "worker.tasks"):
+        for name in ("mesher._core", "mesher.io", "mesher.io.readers", "mesher.io.writers",
+                     "mesher.api", "mesher.domain", "mesher.csg", "mesher.stats", "mesher.channel",
+                     "meshio", "worker.tasks"):
             try:
                 importlib.import_module(name)
             except ImportError:
@@ -279,7 +282,8 @@ def run_worker(settings: Settings | None = None, ops: OpsSettings | None = None,
                 log.warning("worker loop ended (Redis trouble); reconnecting")
             except StopRequested:
                 return 0
-            except (redis.exceptions.ConnectionError, redis.exceptions.TimeoutError) as exc:
+            except (redis.exceptions.ConnectionError, redis.exceptions.TimeoutError,
+                    redis.exceptions.BusyLoadingError, OSError) as exc:
                 log.warning("Redis unreachable (%s); retrying in %.1f s", exc, wait)
             if worker is not None and _stop_requested(worker):
                 return 0

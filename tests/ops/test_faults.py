@@ -7,10 +7,14 @@ import os
 import signal
 import time
 
+import httpx
 import psutil
 import pytest
 import redis
 
+from tests.ops.conftest import KEYS, SPHERE, TINY
+
+from tests.ops.redisproc import RedisServer
 from worker.reaper import ReaperThread
 from tests.ops.procs import WorkerProc, error_class, record, submit_fixture, wait_for, wait_status
 
@@ -22,29 +26,35 @@ def conn(redis_server):
     return redis.Redis.from_url(redis_server.url)
 
 
-def test_abort_in_work_horse_fails_crash_and_worker_goes_on(conn, workers):
+def test_abort_in_work_horse_fails_crash_and_worker_goes_on(conn, workers, api):
     w = workers("w-abort")
     submit_fixture(conn, "j-abort", J + "abort_job")
-    submit_fixture(conn, "j-after", J + "sleep_job", 0.2)
-    rec = wait_status(conn, "j-abort", "failed", 30)
-    assert error_class(rec) == "crash"
-    assert "SIGABRT" in json.loads(rec["error"])["detail"]
-    after = wait_status(conn, "j-after", "succeeded", 30)
-    assert after["worker"] == rec["worker"] == "w-abort" and w.alive()
+    # then a normal job, submitted by a client and meshed by the core
+    with httpx.Client(base_url=api().url, timeout=20,
+                      headers={"Authorization": f"Bearer {KEYS['ops']}"}) as client:
+        r = client.post("/v1/jobs", json={"csg": SPHERE, "options": TINY})
+        assert r.status_code == 202, r.text
+        normal = r.json()["id"]
+        rec = wait_status(conn, "j-abort", "failed", 30)
+        assert error_class(rec) == "crash"
+        assert "SIGABRT" in json.loads(rec["error"])["detail"]
+        after = wait_status(conn, normal, "succeeded", 30)
+        assert after["worker"] == rec["worker"] == "w-abort" and w.alive()
+        assert client.get(f"/v1/jobs/{normal}/stats").json()["n_tets"] > 0
 
     # JSON logs: every line is one object; the lines about a job carry its id
     entries = [json.loads(line) for line in w.log_lines()]
     assert any(e["job_id"] == "j-abort" and "fixture job started" in e["message"] for e in entries)
     assert any(e["job_id"] == "j-abort" and "signal 6" in e["message"] for e in entries)
     for e in entries:
-        if "j-after" in e["message"]:
-            assert e["job_id"] == "j-after", e
+        if normal in e["message"]:
+            assert e["job_id"] == normal, e
 
 
 def test_kill9_of_a_worker_mid_job(conn, workers):
     a, b = workers("w-a"), workers("w-b")
     wait_for(lambda: conn.scard("rq:workers:bccmesh") == 2, 20, "two workers registered")
-    submit_fixture(conn, "j-kill", J + "sleep_job", 3)
+    submit_fixture(conn, "j-kill", J + "sleep_job", 2)
     rec = wait_status(conn, "j-kill", "running", 20)
     victim = {"w-a": a, "w-b": b}[rec["worker"]]
     horses = victim.horse_pids()
@@ -116,8 +126,19 @@ def test_job_over_its_time_limit_fails_timeout(conn, workers):
     assert error_class(rec) == "timeout"
 
 
-def test_worker_survives_a_redis_restart(redis_server, conn, workers):
-    w = workers("w-patient")
+def test_worker_survives_a_redis_restart(workdir):
+    """On a unix socket this time (as `bccmesh serve` runs its private Redis)."""
+    redis_server = RedisServer(workdir / "unix-redis", unix_socket=True).start()
+    conn = redis.Redis.from_url(redis_server.url)
+    w = WorkerProc(redis_server.url, workdir, "w-patient")
+    try:
+        _survive_restart(redis_server, conn, w)
+    finally:
+        w.stop()
+        redis_server.stop()
+
+
+def _survive_restart(redis_server, conn, w):
     wait_for(lambda: conn.scard("rq:workers:bccmesh") == 1, 20, "worker registered")
     submit_fixture(conn, "j-before", J + "sleep_job", 0.1)
     wait_status(conn, "j-before", "succeeded", 20)
