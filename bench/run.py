@@ -1,0 +1,431 @@
+#!/usr/bin/env python3
+"""bccmesh side by side with TetGen, Gmsh, CGAL Mesh_3 and fTetWild, on the same inputs in the
+same run, plus a size sweep of bccmesh alone (time and memory against mesh size).
+
+    python bench/run.py                 # default cases (blob64, berea128, sphere), all meshers
+    python bench/run.py --quick         # blob64 + sphere, then a short sweep (to ~1 M tets)
+    python bench/run.py --only bccmesh,tetgen --cases blob64
+    python bench/run.py --full          # everything: + pack10k, berea400, sweep up to 100 M tets
+
+Each run is its own subprocess (bench/worker.py); its wall time and peak resident memory come
+from the child's own rusage (os.wait4), its pipeline time from the worker's clock (input file
+to tetrahedra in memory: writing excluded). Every output mesh is measured by
+../shared/tools/meshcheck.py, the same ruler for all. Results: bench/results/bench.{json,md},
+bench/results/scaling.{json,png}. See bench/README.md for the meaning of each column.
+"""
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import json
+import os
+import platform
+import resource
+import shlex
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent))
+
+from bench import cases as _cases  # noqa: E402
+from bench.meshers import MESHERS, PEERS, applies  # noqa: E402
+
+MESHCHECK = HERE.parent.parent / "shared" / "tools" / "meshcheck.py"
+SWEEP_SIZES = (12, 16, 24, 32, 48, 64, 96, 128, 160, 200, 256, 320, 400, 500, 600)
+QUICK_CASES = ("blob64", "sphere")
+
+COLUMNS = [
+    # key, header, format
+    ("case", "case", "{}"),
+    ("mesher", "mesher", "{}"),
+    ("n_tets", "tets", "{:,}"),
+    ("seconds", "s", "{:.2f}"),
+    ("tets_per_s", "tets/s", "{:,.0f}"),
+    ("peak_mib", "peak MiB", "{:,.0f}"),
+    ("bytes_per_tet", "B/tet", "{:,.0f}"),
+    ("q_mean", "q mean", "{:.3f}"),
+    ("q_min", "q min", "{:.4f}"),
+    ("dihedral_min_deg", "dih min °", "{:.2f}"),
+    ("dihedral_max_deg", "dih max °", "{:.1f}"),
+    ("volume_error_pct", "vol err %", "{:+.2f}"),
+    ("invalid", "invalid", "{}"),
+    ("status", "status", "{}"),
+]
+RATIO_COLUMNS = [
+    ("case", "case", "{}"),
+    ("peer", "peer", "{}"),
+    ("speed", "tets/s bcc/peer", "{:.1f}×"),
+    ("memory", "B/tet bcc/peer", "{:.2f}"),
+    ("q_mean", "q mean bcc − peer", "{:+.3f}"),
+    ("dihedral_min", "dih min bcc − peer °", "{:+.2f}"),
+    ("volume_error", "|vol err| bcc − peer %", "{:+.2f}"),
+]
+
+
+# ------------------------------------------------------------------------------------------
+# one run
+
+
+def _limit_memory(gib: float):
+    def f():
+        os.setsid()
+        if gib > 0:
+            lim = int(gib * 2 ** 30)
+            resource.setrlimit(resource.RLIMIT_AS, (lim, lim))
+    return f
+
+
+def run_one(mesher: str, case: _cases.Case, work: Path, args) -> dict:
+    """Run ``mesher`` on ``case`` in a fresh process, then meshcheck its mesh. One table row."""
+    d = work / f"{case.name}.{mesher}"
+    if d.exists():
+        shutil.rmtree(d)
+    d.mkdir(parents=True)
+    case_json = d / "case.json"
+    case_json.write_text(json.dumps(case.to_json()))
+    cmd = [sys.executable, str(HERE / "worker.py"), mesher, str(case_json), str(d),
+           "--threads", str(args.threads)]
+    row = {"case": case.name, "mesher": mesher, "status": "error"}
+    t0 = time.perf_counter()
+    p = subprocess.Popen(cmd, stdout=open(d / "stdout.txt", "wb"), stderr=open(d / "stderr.txt", "wb"),
+                         preexec_fn=_limit_memory(args.mem_limit_gib), cwd=str(HERE.parent))
+    status, ru, timed_out = None, None, False
+    while True:
+        pid, st, r = os.wait4(p.pid, os.WNOHANG)
+        if pid:
+            status, ru = st, r
+            break
+        if time.perf_counter() - t0 > args.timeout:
+            timed_out = True
+            os.killpg(p.pid, signal.SIGKILL)
+            _, status, ru = os.wait4(p.pid, 0)
+            break
+        time.sleep(0.02)
+    p.returncode = os.waitstatus_to_exitcode(status)
+    row["wall_s"] = time.perf_counter() - t0
+    row["child_peak_rss"] = ru.ru_maxrss * 1024
+    row["child_cpu_s"] = ru.ru_utime + ru.ru_stime
+    res_path = d / "result.json"
+    res = json.loads(res_path.read_text()) if res_path.exists() else {}
+    if timed_out:
+        row.update(status=f"timeout > {args.timeout:.0f} s")
+        return row
+    if not res:
+        err = (d / "stderr.txt").read_text(errors="replace")[-300:]
+        row.update(status=f"crashed (exit {p.returncode})", error=err)
+        return row
+    row["status"] = res["status"]
+    if res["status"] != "ok":
+        row["error"] = res.get("error", "")
+        if res.get("traceback"):
+            row["traceback"] = res["traceback"]
+        return row
+    n = res["n_tets"]
+    row.update(n_tets=n, n_points=res["n_points"], seconds=res["seconds"], stages=res["stages"],
+               info=res.get("info", {}), rss_start=res["rss_start"], peak_rss=res["peak_rss"],
+               write_s=res.get("write_seconds"))
+    row["tets_per_s"] = n / res["seconds"] if res["seconds"] > 0 else None
+    row["peak_mib"] = res["peak_rss"] / 2 ** 20
+    row["bytes_per_tet"] = (res["peak_rss"] - res["rss_start"]) / n if n else None
+    if res.get("mesh") and n <= args.check_max_tets:
+        check = meshcheck(res["mesh"], args)
+        row["check"] = check
+        if "error" in check:
+            row["status"] = "meshcheck failed"
+        else:
+            row.update({k: check[k] for k in ("q_mean", "q_min", "dihedral_min_deg", "dihedral_max_deg",
+                                              "volume", "inverted", "zero_volume", "nonmanifold_faces",
+                                              "open_boundary_edges")})
+            row["volume_error_pct"] = 100.0 * (check["volume"] - case.ref_volume) / case.ref_volume
+            row["invalid"] = (check["inverted"] + check["zero_volume"] + check["nonmanifold_faces"]
+                              + check["open_boundary_edges"])
+    elif n > args.check_max_tets:
+        row["check"] = {"skipped": f"more than {args.check_max_tets:,} tets"}
+        q = res.get("info", {}).get("stats_q_mean")
+        if q is not None:
+            row["q_mean_own_stats"] = q
+    if not args.keep_meshes and res.get("mesh"):
+        Path(res["mesh"]).unlink(missing_ok=True)
+    return row
+
+
+def meshcheck(mesh_path: str, args) -> dict:
+    t = time.perf_counter()
+    try:
+        out = subprocess.run([sys.executable, str(MESHCHECK), mesh_path, "--json"], capture_output=True,
+                             text=True, timeout=args.timeout)
+    except subprocess.TimeoutExpired:
+        return {"error": "meshcheck timed out"}
+    if out.returncode != 0:
+        return {"error": out.stderr[-500:]}
+    r = json.loads(out.stdout.strip().splitlines()[-1])
+    r["seconds"] = time.perf_counter() - t
+    return r
+
+
+# ------------------------------------------------------------------------------------------
+# tables
+
+
+def fmt(v, f):
+    if v is None or v == "":
+        return "–"
+    try:
+        return f.format(v)
+    except (ValueError, TypeError):
+        return str(v)
+
+
+def markdown_table(rows: list[dict], columns) -> str:
+    head = "| " + " | ".join(h for _, h, _ in columns) + " |"
+    sep = "|" + "|".join("---" for _ in columns) + "|"
+    body = ["| " + " | ".join(fmt(r.get(k), f) for k, _, f in columns) + " |" for r in rows]
+    return "\n".join([head, sep] + body)
+
+
+def ratios(rows: list[dict]) -> list[dict]:
+    """bccmesh / peer on each case, from rows of the same run."""
+    out = []
+    by_case: dict[str, dict[str, dict]] = {}
+    for r in rows:
+        by_case.setdefault(r["case"], {})[r["mesher"]] = r
+    for case, rs in by_case.items():
+        b = rs.get("bccmesh")
+        if not b or b.get("status") != "ok":
+            continue
+        for peer in PEERS:
+            p = rs.get(peer)
+            if not p or p.get("status") != "ok":
+                continue
+            q = {"case": case, "peer": peer}
+
+            def ratio(k):
+                return b[k] / p[k] if b.get(k) and p.get(k) else None
+
+            def diff(k):
+                return b[k] - p[k] if b.get(k) is not None and p.get(k) is not None else None
+
+            q["speed"] = ratio("tets_per_s")
+            q["memory"] = ratio("bytes_per_tet")
+            q["q_mean"] = diff("q_mean")
+            q["dihedral_min"] = diff("dihedral_min_deg")
+            if b.get("volume_error_pct") is not None and p.get("volume_error_pct") is not None:
+                q["volume_error"] = abs(b["volume_error_pct"]) - abs(p["volume_error_pct"])
+            out.append(q)
+    return out
+
+
+def machine() -> dict:
+    cpu = ""
+    try:
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    mem = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    return {"cores": os.cpu_count(), "memory_gib": round(mem / 2 ** 30, 1), "cpu": cpu,
+            "python": platform.python_version(), "load_average_at_start": os.getloadavg()}
+
+
+def versions() -> dict:
+    from importlib import metadata
+
+    out = {}
+    for name in ("bccmesh", "tetgen", "gmsh", "pygalmesh", "wildmeshing", "scikit-image", "numpy"):
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = None
+    return out
+
+
+# ------------------------------------------------------------------------------------------
+# size sweep (bccmesh alone)
+
+
+def sweep(work: Path, args, log) -> list[dict]:
+    rows = []
+    last = None
+    for n in SWEEP_SIZES:
+        if n > args.sweep_max_n:
+            break
+        if last is not None:
+            est = last["n_tets"] * (n / last["n"]) ** 3
+            if est > args.max_tets:
+                log(f"sweep: stop before blob{n} (about {est:,.0f} tets > --max-tets {args.max_tets:,})")
+                break
+        case = _cases.make_case(f"blob{n}", args.cache)
+        r = run_one("bccmesh", case, work, args)
+        r["n"] = n
+        rows.append(r)
+        log(f"sweep blob{n}: {r.get('n_tets', 0):,} tets, {fmt(r.get('seconds'), '{:.2f}')} s, "
+            f"{fmt(r.get('peak_mib'), '{:.0f}')} MiB, {r['status']}")
+        if r["status"] != "ok" or not r.get("n_tets"):
+            break
+        last = r
+    return rows
+
+
+def plot(rows: list[dict], path: Path) -> bool:
+    pts = [r for r in rows if r.get("status") == "ok" and r.get("n_tets")]
+    if not pts:
+        return False
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    n = np.array([r["n_tets"] for r in pts], float)
+    s = np.array([r["seconds"] for r in pts], float)
+    m = np.array([r["peak_rss"] for r in pts], float) / 2 ** 20
+    net = np.array([r["peak_rss"] - r["rss_start"] for r in pts], float) / 2 ** 20
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4.2))
+    ax[0].loglog(n, s, "o-", label="bccmesh (read + mesh + stats)")
+    ref = np.geomspace(max(n.min(), 1e3), max(n.max(), 1e6), 20)
+    ax[0].loglog(ref, ref / 1e6, "k--", lw=0.8, label="1 M tets/s target")
+    ax[0].set_xlabel("tetrahedra")
+    ax[0].set_ylabel("seconds")
+    ax[0].grid(True, which="both", alpha=0.3)
+    ax[0].legend()
+    ax[1].loglog(n, m, "o-", label="peak RSS")
+    ax[1].loglog(n, np.maximum(net, 1e-3), "s-", label="peak RSS − start RSS")
+    ax[1].loglog(ref, ref * 150 / 2 ** 20, "k--", lw=0.8, label="150 B/tet target")
+    ax[1].set_xlabel("tetrahedra")
+    ax[1].set_ylabel("MiB")
+    ax[1].grid(True, which="both", alpha=0.3)
+    ax[1].legend()
+    fig.suptitle("bccmesh on periodic blob volumes (porosity 0.7, edge 2 voxels), "
+                 f"{os.cpu_count()} cores, {_dt.date.today().isoformat()}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return True
+
+
+# ------------------------------------------------------------------------------------------
+
+
+def parse(argv):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="small cases only (blob64, sphere), short sweep")
+    ap.add_argument("--full", action="store_true",
+                    help="all cases (+ pack10k, berea400) and the sweep up to 100 M tets (after hours)")
+    ap.add_argument("--cases", default=None, help="comma-separated case names (" + ", ".join(_cases.CASES) + ")")
+    ap.add_argument("--only", action="append", default=[],
+                    help="run only these meshers and/or cases (comma-separated names; repeatable)")
+    ap.add_argument("--max-tets", type=float, default=None,
+                    help="upper end of the size sweep (default 2e6, --quick 5e5, --full 1.1e8)")
+    ap.add_argument("--no-sweep", action="store_true", help="skip the bccmesh size sweep")
+    ap.add_argument("--sweep-only", action="store_true", help="only the size sweep")
+    ap.add_argument("--sweep-max-n", type=int, default=600, help="largest blob edge in the sweep")
+    ap.add_argument("--threads", type=int, default=0, help="threads for bccmesh and Gmsh (0 = all)")
+    ap.add_argument("--timeout", type=float, default=900, help="seconds per run before it is killed")
+    ap.add_argument("--mem-limit-gib", type=float, default=22.0, help="address-space limit per run")
+    ap.add_argument("--check-max-tets", type=float, default=8e6,
+                    help="meshcheck meshes up to this size (larger ones: bccmesh's own q only)")
+    ap.add_argument("--keep-meshes", action="store_true")
+    ap.add_argument("--out", type=Path, default=HERE / "results")
+    ap.add_argument("--cache", type=Path, default=_cases.DEFAULT_CACHE)
+    ap.add_argument("--work", type=Path, default=None, help="folder for the meshes (default: a temp dir)")
+    a = ap.parse_args(argv)
+    a.only = [x for o in a.only for x in o.split(",") if x]
+    if a.max_tets is None:
+        a.max_tets = 5e5 if a.quick else (1.1e8 if a.full else 2e6)
+    return a
+
+
+def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    args = parse(argv)
+    started = _dt.datetime.now()
+
+    def log(msg):
+        print(f"[{_dt.datetime.now():%H:%M:%S}] {msg}", flush=True)
+
+    only_meshers = [o for o in args.only if o in MESHERS]
+    only_cases = [o for o in args.only if o not in MESHERS]
+    unknown = [o for o in only_cases if o not in _cases.CASES and o != "tiny" and not o.startswith("blob")]
+    if unknown:
+        print(f"bench: unknown name(s) in --only: {', '.join(unknown)} "
+              f"(meshers: {', '.join(MESHERS)}; cases: {', '.join(_cases.CASES)})", file=sys.stderr)
+        return 2
+    if args.cases:
+        case_names = [c for c in args.cases.split(",") if c]
+    elif only_cases:
+        case_names = only_cases
+    elif args.quick:
+        case_names = list(QUICK_CASES)
+    elif args.full:
+        case_names = list(_cases.CASES)
+    else:
+        case_names = [c for c, default in _cases.CASES.items() if default]
+    meshers = only_meshers or list(MESHERS)
+    if args.sweep_only:
+        case_names = []
+
+    args.out.mkdir(parents=True, exist_ok=True)
+    work = args.work or Path(tempfile.mkdtemp(prefix="bccbench-"))
+    work.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for cname in case_names:
+        log(f"case {cname}: preparing")
+        case = _cases.make_case(cname, args.cache)
+        for m in meshers:
+            ok, why = applies(m, case)
+            if not ok:
+                rows.append({"case": cname, "mesher": m, "status": f"skipped: {why}"})
+                continue
+            log(f"case {cname}: {m} ...")
+            r = run_one(m, case, work, args)
+            rows.append(r)
+            log(f"case {cname}: {m}: {r['status']}, {r.get('n_tets', 0):,} tets, "
+                f"{fmt(r.get('seconds'), '{:.2f}')} s, {fmt(r.get('tets_per_s'), '{:,.0f}')} tets/s, "
+                f"q mean {fmt(r.get('q_mean'), '{:.3f}')}, dih min {fmt(r.get('dihedral_min_deg'), '{:.2f}')}"
+                + (f" [{r.get('error', '')[:160]}]" if r.get("error") else ""))
+    sweep_rows = []
+    do_sweep = (not args.no_sweep) and (not only_meshers or "bccmesh" in only_meshers) and \
+        (not only_cases or args.sweep_only)
+    if do_sweep:
+        sweep_rows = sweep(work, args, log)
+    rat = ratios(rows)
+    cmd = "python bench/run.py " + " ".join(shlex.quote(x) for x in argv)
+    finished = _dt.datetime.now()
+    doc = {"started": started.isoformat(timespec="seconds"), "finished": finished.isoformat(timespec="seconds"),
+           "command": cmd.strip(), "machine": machine(), "versions": versions(),
+           "columns": [k for k, _, _ in COLUMNS], "rows": rows, "ratios": rat, "sweep": sweep_rows,
+           "cases": {c: _cases.make_case(c, args.cache).note for c in case_names}}
+    stem = args.out / "bench"
+    (stem.with_suffix(".json")).write_text(json.dumps(doc, indent=1, default=float))
+    md = [f"Measured {started:%Y-%m-%d %H:%M} – {finished:%H:%M} with `{doc['command']}` on "
+          f"{doc['machine']['cores']} cores, {doc['machine']['memory_gib']} GiB ({doc['machine']['cpu']}).", ""]
+    if rows:
+        md += [markdown_table(rows, COLUMNS), ""]
+    if rat:
+        md += ["bccmesh / peer, same run:", "", markdown_table(rat, RATIO_COLUMNS), ""]
+    if sweep_rows:
+        for r in sweep_rows:
+            r["case"] = f"blob{r['n']}"
+        md += ["Size sweep, bccmesh alone (periodic blob n³, edge 2 voxels):", "",
+               markdown_table(sweep_rows, COLUMNS), ""]
+        (args.out / "scaling.json").write_text(json.dumps(sweep_rows, indent=1, default=float))
+        if plot(sweep_rows, args.out / "scaling.png"):
+            md += ["![time and memory against mesh size](scaling.png)", ""]
+    (stem.with_suffix(".md")).write_text("\n".join(md))
+    print("\n".join(md))
+    log(f"wrote {stem}.json, {stem}.md")
+    if args.work is None and not args.keep_meshes:
+        shutil.rmtree(work, ignore_errors=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
