@@ -48,6 +48,32 @@ def available(name: str) -> tuple[bool, str]:
     return True, ""
 
 
+WARM = {
+    "bccmesh": ("mesher", "mesher.api", "mesher.io", "mesher.stats", "mesher.domain", "mesher.csg", "tifffile"),
+    "tetgen": ("tetgen", "skimage.measure", "tifffile"),
+    "gmsh": ("gmsh", "skimage.measure", "tifffile"),
+    "cgal": ("pygalmesh", "tifffile"),
+    "ftetwild": ("wildmeshing", "skimage.measure", "tifffile"),
+}
+
+
+def warm_up(name: str) -> None:
+    """Import what the mesher needs before its clock and its memory baseline start (every
+    mesher alike): library loading is not meshing."""
+    import importlib
+
+    for mod in WARM[name]:
+        try:
+            importlib.import_module(mod)
+        except ImportError:
+            pass
+    try:  # readers register lazily; load them all
+        if name == "bccmesh":
+            import mesher.io.readers  # noqa: F401
+    except ImportError:
+        pass
+
+
 def applies(name: str, case: Case) -> tuple[bool, str]:
     """Whether a mesher is run on a case (the slow peers only on small cases)."""
     if name == "ftetwild" and not case.small:
@@ -59,6 +85,19 @@ def applies(name: str, case: Case) -> tuple[bool, str]:
 
 # ------------------------------------------------------------------------------------------
 # bccmesh
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (str, bool, int, float)) or x is None:
+        return x
+    try:
+        return float(x)
+    except (TypeError, ValueError):
+        return str(x)
 
 
 def run_bccmesh(case: Case, threads: int = 0) -> Result:
@@ -79,7 +118,7 @@ def run_bccmesh(case: Case, threads: int = 0) -> Result:
     stats = mesher.compute_stats(mesh, opts)
     stages["stats"] = time.perf_counter() - t
     info = {"core_timings_s": {k: float(v) for k, v in dict(mesh.timings_s).items()},
-            "core_info": {k: float(v) for k, v in dict(mesh.info).items()},
+            "core_info": _jsonable(dict(mesh.info)),
             "stats_q_mean": stats.get("quality", {}).get("mean"),
             "stats_n_tets": stats.get("n_tets")}
     tets = np.asarray(mesh.tets)

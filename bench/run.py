@@ -47,6 +47,7 @@ COLUMNS = [
     ("n_tets", "tets", "{:,}"),
     ("seconds", "s", "{:.2f}"),
     ("tets_per_s", "tets/s", "{:,.0f}"),
+    ("cpu_s", "CPU s", "{:.2f}"),
     ("peak_mib", "peak MiB", "{:,.0f}"),
     ("bytes_per_tet", "B/tet", "{:,.0f}"),
     ("q_mean", "q mean", "{:.3f}"),
@@ -91,7 +92,8 @@ def run_one(mesher: str, case: _cases.Case, work: Path, args) -> dict:
     case_json.write_text(json.dumps(case.to_json()))
     cmd = [sys.executable, str(HERE / "worker.py"), mesher, str(case_json), str(d),
            "--threads", str(args.threads)]
-    row = {"case": case.name, "mesher": mesher, "status": "error"}
+    row = {"case": case.name, "mesher": mesher, "status": "error", "case_path": case.path,
+           "ref_volume": case.ref_volume}
     t0 = time.perf_counter()
     p = subprocess.Popen(cmd, stdout=open(d / "stdout.txt", "wb"), stderr=open(d / "stderr.txt", "wb"),
                          preexec_fn=_limit_memory(args.mem_limit_gib), cwd=str(HERE.parent))
@@ -128,6 +130,7 @@ def run_one(mesher: str, case: _cases.Case, work: Path, args) -> dict:
         return row
     n = res["n_tets"]
     row.update(n_tets=n, n_points=res["n_points"], seconds=res["seconds"], stages=res["stages"],
+               cpu_s=res.get("cpu_seconds"),
                info=res.get("info", {}), rss_start=res["rss_start"], peak_rss=res["peak_rss"],
                write_s=res.get("write_seconds"))
     row["tets_per_s"] = n / res["seconds"] if res["seconds"] > 0 else None

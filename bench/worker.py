@@ -49,20 +49,23 @@ def main(argv: list[str]) -> int:
         import numpy as np
 
         from bench.cases import Case
-        from bench.meshers import RUNNERS, available
+        from bench.meshers import RUNNERS, available, warm_up
 
         case = Case.from_json(json.loads(Path(a.case_json).read_text()))
         ok, why = available(a.mesher)
         if not ok:
             res.update(status="unavailable", error=why)
             return 0
+        warm_up(a.mesher)
         rss0 = rss_now()
+        cpu0 = time.process_time()
         t0 = time.perf_counter()
         r = RUNNERS[a.mesher](case, a.threads)
         seconds = time.perf_counter() - t0
+        cpu = time.process_time() - cpu0
         peak = peak_rss()
         tets = np.asarray(r.tets)
-        res.update(status="ok", case=case.name, seconds=seconds, stages=r.stages, info=r.info,
+        res.update(status="ok", case=case.name, seconds=seconds, cpu_seconds=cpu, stages=r.stages, info=r.info,
                    n_tets=int(len(tets)), n_points=int(len(r.points)),
                    rss_start=rss0, peak_rss=peak)
         if not a.no_write and len(tets):

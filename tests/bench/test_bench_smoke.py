@@ -1,0 +1,73 @@
+"""Smoke test of the benchmark harness (not a benchmark): bench/run.py on a 12^3 blob volume with
+bccmesh only, plus a two-point size sweep. Checks the table's columns and that its numbers agree
+with each other and with the mesh; never asserts on time."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def bench_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bench")
+    cmd = [sys.executable, str(ROOT / "bench" / "run.py"), "--only", "bccmesh", "--cases", "tiny",
+           "--sweep-max-n", "16", "--out", str(out / "results"), "--cache", str(out / "cache")]
+    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return out / "results", json.loads((out / "results" / "bench.json").read_text())
+
+
+def test_table_has_every_column(bench_run):
+    results, doc = bench_run
+    md = (results / "bench.md").read_text()
+    for header in ("tets", "s", "tets/s", "peak MiB", "B/tet", "q mean", "q min", "dih min °",
+                   "dih max °", "vol err %"):
+        assert f"| {header} |" in md
+    (row,) = [r for r in doc["rows"] if r["case"] == "tiny"]
+    assert row["mesher"] == "bccmesh" and row["status"] == "ok", row.get("error")
+    for key in ("n_tets", "seconds", "tets_per_s", "peak_mib", "bytes_per_tet", "q_mean", "q_min",
+                "dihedral_min_deg", "dihedral_max_deg", "volume_error_pct"):
+        assert row[key] is not None, key
+
+
+def test_numbers_are_consistent(bench_run):
+    _, doc = bench_run
+    (row,) = [r for r in doc["rows"] if r["case"] == "tiny"]
+    assert row["n_tets"] > 0 and row["seconds"] > 0
+    assert row["tets_per_s"] == pytest.approx(row["n_tets"] / row["seconds"], rel=1e-12)
+    assert row["bytes_per_tet"] == pytest.approx((row["peak_rss"] - row["rss_start"]) / row["n_tets"])
+    assert row["peak_mib"] == pytest.approx(row["peak_rss"] / 2 ** 20)
+    # meshcheck's numbers: a valid mesh, q in (0, 1], dihedral angles ordered, the volume near
+    # the voxel fraction of the blob (tiny volume: a coarse mesh, a few per cent at most)
+    check = row["check"]
+    assert check["n_tets"] == row["n_tets"]
+    assert row["invalid"] == 0 and check["inverted"] == 0
+    assert 0 < row["q_min"] <= row["q_mean"] <= 1
+    assert 0 < row["dihedral_min_deg"] < 70.53 < row["dihedral_max_deg"] < 180
+    assert row["volume_error_pct"] == pytest.approx(
+        100 * (check["volume"] - doc_case_volume(doc)) / doc_case_volume(doc))
+    assert abs(row["volume_error_pct"]) < 5
+
+
+def doc_case_volume(doc) -> float:
+    # the reference volume: voxel fraction of the pore phase x box volume, recomputed here
+    import numpy as np
+
+    arr = np.load(Path(doc["rows"][0]["case_path"]))
+    return float(np.count_nonzero(arr == 1))
+
+
+def test_sweep_and_plot(bench_run):
+    results, doc = bench_run
+    sizes = [r["n"] for r in doc["sweep"]]
+    assert sizes == [12, 16]
+    assert all(r["status"] == "ok" for r in doc["sweep"])
+    assert doc["sweep"][1]["n_tets"] > doc["sweep"][0]["n_tets"]
+    png = (results / "scaling.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n"
