@@ -8,7 +8,9 @@ not part of the measured time (the worker does it afterwards).
 
 Sizes: every mesher is asked for the case's target edge ``h`` at the surface and at most
 ``h_max`` inside (TetGen and Gmsh get ``h`` everywhere: they have no cheap grading from a
-voxel surface; CGAL gets a cell circumradius bound and a facet distance of a quarter voxel).
+voxel surface; CGAL Mesh_3 gets the circumradius of the regular tet of edge h as its cell
+bound, h as its surface Delaunay ball bound, facet angle 25°, radius-edge ratio 3 and a facet
+distance of a quarter voxel, its usual settings; perturbation and exudation are on).
 """
 from __future__ import annotations
 
@@ -257,7 +259,9 @@ def run_cgal(case: Case, threads: int = 0) -> Result:
         t = time.perf_counter()
         vol = np.asfortranarray(field.astype(np.uint8).transpose(2, 1, 0))  # [x, y, z]
         m = pygalmesh.generate_from_array(vol, voxel_size=(s, s, s), max_cell_circumradius=radius,
-                                          max_facet_distance=0.25 * s, verbose=False)
+                                          max_radius_surface_delaunay_ball=case.h, min_facet_angle=25.0,
+                                          max_facet_distance=0.25 * s, max_circumradius_edge_ratio=3.0,
+                                          verbose=False)
     else:
         ball = case.path.endswith("sphere.json")
         if not ball:
@@ -266,8 +270,9 @@ def run_cgal(case: Case, threads: int = 0) -> Result:
 
         sph = json.loads(open(case.path).read())["shape"]["sphere"]
         dom = pygalmesh.Ball(sph["center"], sph["radius"])
-        m = pygalmesh.generate_mesh(dom, max_cell_circumradius=radius,
-                                    max_facet_distance=0.05 * case.h, verbose=False)
+        m = pygalmesh.generate_mesh(dom, max_cell_circumradius=radius, max_radius_surface_delaunay_ball=case.h,
+                                    min_facet_angle=25.0, max_facet_distance=0.125 * case.h,
+                                    max_circumradius_edge_ratio=3.0, verbose=False)
     stages["generate"] = time.perf_counter() - t
     tets = np.concatenate([c.data for c in m.cells if c.type == "tetra"])
     return Result(np.asarray(m.points, float), tets, stages, {})
