@@ -51,7 +51,8 @@ def available(name: str) -> tuple[bool, str]:
 
 
 WARM = {
-    "bccmesh": ("mesher", "mesher.api", "mesher.io", "mesher.stats", "mesher.domain", "mesher.csg", "tifffile"),
+    "bccmesh": ("mesher", "mesher.api", "mesher.io", "mesher.stats", "mesher.domain", "mesher.csg",
+                "mesher.preprocess", "scipy.ndimage", "tifffile"),
     "tetgen": ("tetgen", "skimage.measure", "tifffile"),
     "gmsh": ("gmsh", "skimage.measure", "tifffile"),
     "cgal": ("pygalmesh", "tifffile"),
