@@ -260,14 +260,31 @@ def _bad_inputs(d: pathlib.Path):
     np.save(evil, np.array([[[1]]], dtype=object), allow_pickle=True)
     huge = d / "huge.npy"
     huge.write_bytes(npy_header((4000, 4000, 4000)) + bytes(100))
+    cut = d / "cut.npy"  # a header of 40^3 voxels over half of their bytes
+    np.save(cut, np.zeros((40, 40, 40), np.uint8))
+    os.truncate(cut, cut.stat().st_size // 2)
+    bomb = d / "bomb.npz"  # a 200-byte member whose header promises 2048^3 voxels
+    with zipfile.ZipFile(bomb, "w") as zf:
+        zf.writestr("a.npy", npy_header((2048, 2048, 2048)) + bytes(64))
+    box = {"min": [0, 0, 0], "max": [1, 1, 1]}
     node = d / "model.json"
-    node.write_text(json.dumps({"box": {"min": [0, 0, 0], "max": [1, 1, 1]},
-                                "shape": {"blob": {"size": 2}}}))
+    node.write_text(json.dumps({"box": box, "shape": {"blob": {"size": 2}}}))
+    neg = d / "negative.json"
+    neg.write_text(json.dumps({"box": box, "shape": {"sphere": {"center": [0.5, 0.5, 0.5],
+                                                                "radius": -0.2}}}))
+    empty = d / "empty.json"
+    empty.write_text(json.dumps({"box": {"min": [0, 0, 0], "max": [1, 0, 1]},
+                                 "shape": {"sphere": {"center": [0.5, 0.5, 0.5], "radius": 0.2}}}))
+    # (arguments, the file name and the field or word the one line must name)
     return [([str(raw), "--shape", "10", "10", "11", "--dtype", "uint8", "--threshold", "1",
-              "--phase", "above"], "short.raw"),
-            ([str(evil), "--threshold", "0", "--phase", "above"], "evil.npy"),
-            ([str(huge), "--level-set"], "huge.npy"),
-            ([str(node)], "model.json")]
+              "--phase", "above"], "short.raw", "1100"),
+            ([str(cut), "--threshold", "1", "--phase", "above"], "cut.npy", "data"),
+            ([str(huge), "--level-set"], "huge.npy", "max_voxels"),
+            ([str(bomb), "--level-set"], "bomb.npz", "max_voxels"),
+            ([str(evil), "--threshold", "0", "--phase", "above"], "evil.npy", "dtype"),
+            ([str(node)], "model.json", "blob"),
+            ([str(neg)], "negative.json", "radius"),
+            ([str(empty)], "empty.json", "box")]
 
 
 def test_cli_one_line_and_nonzero_exit(tmp_path):
@@ -277,13 +294,17 @@ def test_cli_one_line_and_nonzero_exit(tmp_path):
     exe = pathlib.Path(sys.executable).parent / "bccmesh"
     if not exe.exists():
         pytest.skip("the bccmesh script is not installed")
-    for args, name in _bad_inputs(tmp_path):
-        r = subprocess.run([str(exe), "mesh", *args, "-o", str(tmp_path / "out.msh")],
-                           capture_output=True, text=True, timeout=120)
-        assert r.returncode != 0, (args, r.stdout, r.stderr)
-        err = r.stderr.strip()
+    cases = _bad_inputs(tmp_path)
+    assert len(cases) == 8  # the eight bad inputs of issue 4, each through the real script
+    procs = [subprocess.Popen([str(exe), "mesh", *args, "-o", str(tmp_path / "out.msh")],
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for args, _, _ in cases]  # side by side: each run is mostly interpreter start-up
+    for (args, name, word), p in zip(cases, procs):
+        out, err = p.communicate(timeout=120)
+        assert p.returncode != 0, (args, out, err)
+        err = err.strip()
         assert "Traceback" not in err and len(err.splitlines()) == 1, err
-        assert name in err
+        assert name in err and word in err, (word, err)
         assert not (tmp_path / "out.msh").exists()
 
 
