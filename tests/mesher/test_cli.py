@@ -117,6 +117,28 @@ def test_mesh_sphere_writes_a_valid_mesh_and_stats(tmp_path):
     assert s["patches"]["interface"]["area"] == pytest.approx(rep["boundary_area"], rel=1e-12)
     assert m.field_data["solid"][1] == 3 and m.field_data["interface"][1] == 2
     assert "out.msh" in r.stdout and f"{rep['n_tets']} tets" in r.stdout
+    # every figure of the statistics the CLI wrote equals what the shared ruler, run as a
+    # script, measures on the written file
+    mc_run = subprocess.run([sys.executable, str(ROOT.parent / "shared" / "tools" / "meshcheck.py"),
+                             str(tmp_path / "out.msh"), "--json"], capture_output=True, text=True,
+                            timeout=60)
+    assert mc_run.returncode == 0, mc_run.stderr
+    ruler = json.loads(mc_run.stdout)
+    pairs = {("n_tets",): "n_tets", ("n_nodes",): "n_points", ("volume",): "volume",
+             ("quality", "min"): "q_min", ("quality", "mean"): "q_mean",
+             ("quality", "median"): "q_median", ("quality", "p01"): "q_p01",
+             ("dihedral_deg", "min"): "dihedral_min_deg", ("dihedral_deg", "max"): "dihedral_max_deg",
+             ("diameter", "min"): "diameter_min", ("diameter", "mean"): "diameter_mean",
+             ("diameter", "max"): "diameter_max"}
+    for keys, mk in pairs.items():
+        v = s
+        for k in keys:
+            v = v[k]
+        assert v == pytest.approx(ruler[mk], rel=1e-9, abs=1e-12), (keys, v, ruler[mk])
+    assert s["validity"]["inverted"] == ruler["inverted"] == 0
+    assert s["validity"]["zero_volume"] == ruler["zero_volume"] == 0
+    area = sum(p["area"] for p in s["patches"].values())
+    assert area == pytest.approx(ruler["boundary_area"], rel=1e-9)
 
 
 def test_format_option_and_vtu(tmp_path, capsys):
