@@ -81,6 +81,37 @@ def test_content_length_over_max_upload_is_413(idle):
         assert body["limit"] == "MAX_UPLOAD_BYTES" and body["value"] == 1 << 20
 
 
+@pytest.mark.parametrize("kind", ["multipart", "json"])
+def test_declared_length_over_cap_is_413_before_the_body_is_sent(idle, kind):
+    """A Content-Length of 64 MiB against a 1 MiB cap, with only the first 64 KiB of the body
+    sent: the 413 comes while the rest of the body was never sent (a server that read the body
+    whole would wait for it until the socket timeout, and the test would fail)."""
+    host, port = "127.0.0.1", idle.api.port
+    boundary = "bccmeshtestboundary"
+    ctype = ("application/json" if kind == "json"
+             else f"multipart/form-data; boundary={boundary}")
+    head = (b'{"csg": ' if kind == "json" else
+            (f"--{boundary}\r\nContent-Disposition: form-data; name=\"volume\"; "
+             f"filename=\"big.raw\"\r\nContent-Type: application/octet-stream\r\n\r\n").encode())
+    with socket.create_connection((host, port)) as s:
+        s.settimeout(20)
+        s.sendall((f"POST /v1/jobs HTTP/1.1\r\nHost: {host}\r\n"
+                   f"Authorization: Bearer {KEYS['carol']}\r\nContent-Type: {ctype}\r\n"
+                   f"Content-Length: {64 << 20}\r\n\r\n").encode() + head + b" " * (64 << 10))
+        reply = b""
+        try:
+            while b"\r\n\r\n" not in reply:
+                more = s.recv(65536)
+                if not more:
+                    break
+                reply += more
+        except ConnectionResetError:
+            pass
+    assert reply.startswith(b"HTTP/1.1 413"), reply[:200]
+    assert b"application/problem+json" in reply
+    assert [p for p in (idle.storage / "jobs").rglob("*") if p.name.startswith(".tmp-")] == []
+
+
 def test_chunked_upload_over_cap_is_refused_before_the_end(idle):
     """A chunked body (no Content-Length) of 64 MiB from a generator against a 1 MiB cap: the
     server answers 413 while the client is still sending, so it never read the body whole, and
