@@ -7,7 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from tests.ops.redisproc import RedisServer
+from tests.support.procs import RedisServer, write_keys_file
+from tests.support.specs import SPHERE  # noqa: F401  (the ops tests import it from here)
 
 
 @pytest.fixture
@@ -31,30 +32,23 @@ def redis_server(workdir):
 #: the fixture owners and their API keys (their SHA-256 go into the keys file)
 KEYS = {"ops": "ops-fixture-key-0123456789", "fuzz": "fuzz-fixture-key-9876543210"}
 
-#: tiny CSG jobs (~100 tets, tens of milliseconds in the core)
-SPHERE = {"box": {"min": [0, 0, 0], "max": [1, 1, 1]},
-          "shape": {"sphere": {"center": [0.5, 0.5, 0.5], "radius": 0.3}}}
+#: options of tiny CSG jobs (~100 tets, tens of milliseconds in the core)
 TINY = {"h_max": 0.5, "h_min": 0.25}
 
 
 @pytest.fixture
 def keys_file(workdir):
-    import hashlib
-
-    p = workdir / "api_keys"
-    p.write_text("".join(f"{o}:{hashlib.sha256(k.encode()).hexdigest()}\n"
-                         for o, k in KEYS.items()))
-    return p
+    return write_keys_file(workdir / "api_keys", KEYS)
 
 
 @pytest.fixture
 def workers(redis_server, workdir):
-    from tests.ops.procs import WorkerProc
+    from tests.ops.procs import start_worker
 
     started = []
 
     def start(name: str, **env):
-        w = WorkerProc(redis_server.url, workdir, name, **env)
+        w = start_worker(redis_server.url, workdir, name, **env)
         started.append(w)
         return w
 
@@ -65,12 +59,12 @@ def workers(redis_server, workdir):
 
 @pytest.fixture
 def api(redis_server, workdir, keys_file):
-    from tests.ops.procs import ApiProc
+    from tests.ops.procs import start_api
 
     started = []
 
     def start(**env):
-        a = ApiProc(redis_server.url, workdir, keys_file, **env).start()
+        a = start_api(redis_server.url, workdir, keys_file, **env)
         started.append(a)
         return a
 

@@ -1,21 +1,16 @@
-"""Real processes for the ops tests: workers (python -m worker.supervisor), job submission
-through the record contract, waiting for states."""
+"""The ops tests' processes (tests.support.procs) with fast fault-tolerance settings and the
+fixture jobs allowed, job submission through the record contract, waiting for states."""
 from __future__ import annotations
 
 import json
-import os
-import signal
-import subprocess
-import sys
 import time
 from datetime import datetime, timezone
 from pathlib import Path
 
-import psutil
 from rq import Queue
 from rq.serializers import JSONSerializer
 
-ROOT = Path(__file__).resolve().parents[2]
+from tests.support.procs import ROOT, ApiProc, WorkerProc, clean_env  # noqa: F401  (ROOT re-exported)
 
 #: small fault-tolerance settings so that the tests see detection within seconds
 FAST = {"BCCMESH_HEARTBEAT_S": "1", "BCCMESH_LOST_AFTER_S": "4", "BCCMESH_REAPER_INTERVAL_S": "1",
@@ -26,61 +21,22 @@ FAST = {"BCCMESH_HEARTBEAT_S": "1", "BCCMESH_LOST_AFTER_S": "4", "BCCMESH_REAPER
 def env_for(redis_url: str, storage: Path | None = None, **extra: str) -> dict[str, str]:
     from tests.ops.jobs import FIXTURES
 
-    env = {k: v for k, v in os.environ.items() if not k.startswith("BCCMESH_")}
-    env.update(FAST)
-    env.update({"BCCMESH_REDIS_URL": redis_url, "PYTHONPATH": str(ROOT), "PYTHONUNBUFFERED": "1",
-                "BCCMESH_WORKER_EXTRA_TASKS": FIXTURES, "OMP_NUM_THREADS": "1"})
-    if storage is not None:
-        env["BCCMESH_STORAGE_DIR"] = str(storage)
-    env.update(extra)
-    return env
+    return clean_env({"redis_url": redis_url, "storage_dir": storage,
+                      "worker_extra_tasks": FIXTURES}, **{**FAST, **extra})
 
 
-class WorkerProc:
-    """``bccmesh worker --name NAME`` (as ``python -m worker.cli``, the way ``bccmesh serve``
-    starts its workers)."""
+def start_worker(redis_url: str, logdir: Path, name: str, **env: str) -> WorkerProc:
+    """A worker named NAME whose storage is LOGDIR/storage and log LOGDIR/NAME.log."""
+    logdir = Path(logdir)
+    return WorkerProc(env_for(redis_url, logdir / "storage", **env), logdir / f"{name}.log",
+                      name=name).start()
 
-    def __init__(self, redis_url: str, logdir: Path, name: str, **env: str):
-        self.name = name
-        self.log_path = Path(logdir) / f"{name}.log"
-        self._log = open(self.log_path, "wb")
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "worker.cli", "--name", name], cwd=ROOT,
-            env=env_for(redis_url, Path(logdir) / "storage", **env), stdout=self._log,
-            stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
 
-    @property
-    def pid(self) -> int:
-        return self.proc.pid
-
-    def alive(self) -> bool:
-        return self.proc.poll() is None
-
-    def horse_pids(self) -> list[int]:
-        try:
-            return [c.pid for c in psutil.Process(self.pid).children()]
-        except psutil.NoSuchProcess:
-            return []
-
-    def log_lines(self) -> list[str]:
-        return self.log_path.read_text(errors="replace").splitlines()
-
-    def stop(self) -> None:
-        if self.alive():
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(5)
-            except subprocess.TimeoutExpired:
-                pass
-        if self.alive():
-            for pid in self.horse_pids():
-                try:
-                    os.kill(pid, signal.SIGKILL)
-                except ProcessLookupError:
-                    pass
-            self.proc.kill()
-            self.proc.wait()
-        self._log.close()
+def start_api(redis_url: str, workdir: Path, keys_file: Path, **env: str) -> ApiProc:
+    """``bccmesh serve --workers 0`` over WORKDIR/storage with the fixture keys."""
+    workdir = Path(workdir)
+    return ApiProc(env_for(redis_url, workdir / "storage", BCCMESH_API_KEYS_FILE=str(keys_file),
+                           **env), workdir / "api.log", serve=True).start()
 
 
 def _now() -> str:
@@ -124,48 +80,3 @@ def wait_status(conn, job_id: str, statuses, timeout: float) -> dict[str, str]:
     statuses = {statuses} if isinstance(statuses, str) else set(statuses)
     return wait_for(lambda: (r := record(conn, job_id)).get("status") in statuses and r,
                     timeout, f"job {job_id} to reach {sorted(statuses)}")
-
-
-class ApiProc:
-    """``bccmesh serve --workers 0`` on a free port: the API alone, as the compose file runs it."""
-
-    def __init__(self, redis_url: str, workdir: Path, keys_file: Path, **env: str):
-        from tests.ops.redisproc import free_port
-
-        self.port = free_port()
-        self.url = f"http://127.0.0.1:{self.port}"
-        self.log_path = Path(workdir) / "api.log"
-        self.env = env_for(redis_url, Path(workdir) / "storage",
-                           BCCMESH_API_KEYS_FILE=str(keys_file), **env)
-        self.proc: subprocess.Popen | None = None
-
-    def start(self) -> "ApiProc":
-        import httpx
-
-        self._log = open(self.log_path, "ab")
-        exe = Path(sys.executable).with_name("bccmesh")
-        self.proc = subprocess.Popen(
-            [str(exe), "serve", "--workers", "0", "--host", "127.0.0.1", "--port", str(self.port),
-             "--log-level", "warning"], cwd=ROOT, env=self.env, stdout=self._log,
-            stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
-        deadline = time.monotonic() + 30
-        while True:
-            try:
-                if httpx.get(self.url + "/healthz", timeout=1).status_code == 200:
-                    return self
-            except httpx.HTTPError:
-                pass
-            if self.proc.poll() is not None or time.monotonic() > deadline:
-                raise RuntimeError("the API did not start: " + self.log_path.read_text()[-3000:])
-            time.sleep(0.1)
-
-    def stop(self) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        if self.proc is not None:
-            self._log.close()

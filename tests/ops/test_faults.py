@@ -14,9 +14,9 @@ import redis
 
 from tests.ops.conftest import KEYS, SPHERE, TINY
 
-from tests.ops.redisproc import RedisServer
+from tests.support.procs import RedisServer
 from worker.reaper import ReaperThread
-from tests.ops.procs import WorkerProc, error_class, record, submit_fixture, wait_for, wait_status
+from tests.ops.procs import error_class, start_worker, record, submit_fixture, wait_for, wait_status
 
 J = "tests.ops.jobs."
 
@@ -130,7 +130,7 @@ def test_worker_survives_a_redis_restart(workdir):
     """On a unix socket this time (as `bccmesh serve` runs its private Redis)."""
     redis_server = RedisServer(workdir / "unix-redis", unix_socket=True).start()
     conn = redis.Redis.from_url(redis_server.url)
-    w = WorkerProc(redis_server.url, workdir, "w-patient")
+    w = start_worker(redis_server.url, workdir, "w-patient")
     try:
         _survive_restart(redis_server, conn, w)
     finally:

@@ -3,20 +3,21 @@ worker. Two API instances share the Redis: ``stack`` (keys for alice and bob, a 
 ``idle`` (own queue name with no worker, for limits that need jobs to stay queued)."""
 from __future__ import annotations
 
-import hashlib
 import json
+import shutil
+import tempfile
 from pathlib import Path
 
 import httpx
 import pytest
 
-from tests.service.procs import Api, RedisProc, Worker, env_for
+from tests.support.procs import ApiProc, RedisServer, WorkerProc, clean_env, write_keys_file
 
 from tests.service.common import KEYS
 
 
 class Stack:
-    def __init__(self, api: Api, storage: Path, redis_proc: RedisProc):
+    def __init__(self, api: ApiProc, storage: Path, redis_proc: RedisServer):
         self.api, self.url, self.storage, self.redis = api, api.url, storage, redis_proc
 
     def client(self, owner: str | None = "alice", **kw) -> httpx.Client:
@@ -27,28 +28,30 @@ class Stack:
 
 @pytest.fixture(scope="session")
 def redis_proc():
-    r = RedisProc().start()
+    """On a free port of 127.0.0.1, its data in a private folder (pytest's numbered tmp folders
+    are pruned by other pytest runs on this machine while the server may still use them)."""
+    folder = Path(tempfile.mkdtemp(prefix="bccr-"))
+    r = RedisServer(folder, appendfsync="everysec").start()
     yield r
     r.stop()
+    shutil.rmtree(folder, ignore_errors=True)
 
 
 @pytest.fixture(scope="session")
 def keys_file(tmp_path_factory) -> Path:
-    p = tmp_path_factory.mktemp("keys") / "api_keys.txt"
-    p.write_text("# test owners\n" + "".join(
-        f"{o}:{hashlib.sha256(k.encode()).hexdigest()}\n" for o, k in KEYS.items()))
-    return p
+    return write_keys_file(tmp_path_factory.mktemp("keys") / "api_keys.txt", KEYS)
 
 
 @pytest.fixture(scope="session")
 def stack(redis_proc, keys_file, tmp_path_factory):
     base = tmp_path_factory.mktemp("stack")
     storage = base / "storage"
-    env = env_for(redis_url=redis_proc.url, storage_dir=storage, api_keys_file=keys_file,
-                  max_upload_bytes=8 << 20, max_voxels=200 ** 3, max_tets=3_000_000,
-                  max_active_jobs_per_owner=4, progress_interval_s=0.05, retention_hours=24)
-    api = Api(env, base / "api.log").start()
-    worker = Worker(env, base / "worker.log").start()
+    env = clean_env(dict(redis_url=redis_proc.url, storage_dir=storage, api_keys_file=keys_file,
+                         max_upload_bytes=8 << 20, max_voxels=200 ** 3, max_tets=3_000_000,
+                         max_active_jobs_per_owner=4, progress_interval_s=0.05,
+                         retention_hours=24))
+    api = ApiProc(env, base / "api.log").start()
+    worker = WorkerProc(env, base / "worker.log").start()
     yield Stack(api, storage, redis_proc)
     worker.stop()
     api.stop()
@@ -58,9 +61,9 @@ def stack(redis_proc, keys_file, tmp_path_factory):
 def idle(redis_proc, keys_file, tmp_path_factory):
     base = tmp_path_factory.mktemp("idle")
     storage = base / "storage"
-    env = env_for(redis_url=redis_proc.url, storage_dir=storage, api_keys_file=keys_file,
-                  max_upload_bytes=1 << 20, max_voxels=100 ** 3, max_tets=1_000_000,
-                  max_active_jobs_per_owner=2, queue_name="bccmesh-idle")
-    api = Api(env, base / "api.log").start()
+    env = clean_env(dict(redis_url=redis_proc.url, storage_dir=storage, api_keys_file=keys_file,
+                         max_upload_bytes=1 << 20, max_voxels=100 ** 3, max_tets=1_000_000,
+                         max_active_jobs_per_owner=2, queue_name="bccmesh-idle"))
+    api = ApiProc(env, base / "api.log").start()
     yield Stack(api, storage, redis_proc)
     api.stop()

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from tests.service.common import SMALL, SPHERE
-from tests.service.procs import ROOT, env_for, free_port
+from tests.support.procs import ROOT, clean_env, free_port
 
 BCCMESH = str(Path(sys.executable).with_name("bccmesh"))
 
@@ -27,7 +27,7 @@ BCCMESH = str(Path(sys.executable).with_name("bccmesh"))
 def served(tmp_path_factory):
     base = tmp_path_factory.mktemp("serve")
     port = free_port()
-    env = env_for(storage_dir=base / "storage", progress_interval_s=0.05)
+    env = clean_env({"storage_dir": base / "storage", "progress_interval_s": 0.05})
     log = open(base / "serve.log", "wb")
     proc = subprocess.Popen([BCCMESH, "serve", "--port", str(port), "--workers", "1",
                              "--log-level", "warning"], env=env, cwd=base, stdout=log,
@@ -106,12 +106,12 @@ def test_submit_of_a_failing_job_exits_nonzero_with_the_detail(served, tmp_path)
 def test_keys_add_prints_a_key_and_stores_its_hash(tmp_path):
     f = tmp_path / "keys.txt"
     r = subprocess.run([BCCMESH, "keys", "add", "erin", "--file", str(f)], capture_output=True,
-                       text=True, env=env_for(), timeout=60)
+                       text=True, env=clean_env(), timeout=60)
     assert r.returncode == 0, r.stderr
     key = r.stdout.strip()
     assert f.read_text() == f"erin:{hashlib.sha256(key.encode()).hexdigest()}\n"
     assert key not in f.read_text()
     assert oct(f.stat().st_mode & 0o777) == "0o600"
     r = subprocess.run([BCCMESH, "keys", "add", "bad:name", "--file", str(f)], capture_output=True,
-                       text=True, env=env_for(), timeout=60)
+                       text=True, env=clean_env(), timeout=60)
     assert r.returncode != 0 and "owner" in r.stderr

@@ -16,7 +16,7 @@ from service import auth, limits
 from service.openapi_export import render
 from service.storage import Storage
 from mesher.options import MeshOptions
-from tests.service.procs import ROOT
+from tests.support.procs import ROOT
 from worker import records, retention
 
 

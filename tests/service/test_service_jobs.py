@@ -189,7 +189,7 @@ def test_worker_runs_only_allowed_functions(stack, tmp_path):
     from worker import queue as rq_queue
     from worker import records
     r = rq_queue.connect(stack.redis.url)
-    from tests.service.procs import ROOT
+    from tests.support.procs import ROOT
     marker = ROOT / ("d" * 32)  # what os.mkdir(job_id) would create in the worker's directory
     rec = records.JobRecord(id="d" * 32, owner="mallory", input_kind="csg")
     records.create(r, rec)
