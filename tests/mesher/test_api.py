@@ -146,21 +146,12 @@ def test_package_exports():
 
 def test_two_phase_mesh_in_gmsh(tmp_path, two_phase):
     """The pipeline's two-phase mesh as Gmsh sees it: two volumes and seven surfaces by name."""
-    import gmsh
+    from tests.support.meshfiles import gmsh_physical_groups
 
     m = two_phase
     (path,) = mesher.write_mesh(m, tmp_path / "two.msh")
-    gmsh.initialize(["-noenv"], readConfigFiles=False)
-    try:
-        gmsh.option.setNumber("General.Terminal", 0)
-        gmsh.open(str(path))
-        found = {}
-        for dim, tag in gmsh.model.getPhysicalGroups():
-            n = sum(len(t) for e in gmsh.model.getEntitiesForPhysicalGroup(dim, tag)
-                    for t in gmsh.model.mesh.getElements(dim, e)[1])
-            found[gmsh.model.getPhysicalName(dim, tag)] = (dim, n)
-    finally:
-        gmsh.finalize()
+    groups, _, _ = gmsh_physical_groups(path)
+    found = {name: (dim, n) for (dim, name), n in groups.items()}
     assert found == {**{name: (3, int(np.sum(m.region == rid))) for rid, name in m.region_names.items()},
                      **{name: (2, int(np.sum(m.face_patch == pid))) for pid, name in m.patch_names.items()}}
     assert set(found) == {"solid", "fluid", "interface", "xmin", "xmax", "ymin", "ymax", "zmin", "zmax"}

@@ -18,6 +18,7 @@ import pytest
 from mesher.cli import build_parser, options_from_args
 from mesher.errors import InputError
 from mesher.options import MeshOptions
+from tests.support.meshfiles import MESHCHECK, assert_stats_equal_meshcheck, load_meshcheck
 
 ROOT = Path(__file__).resolve().parents[2]
 BCCMESH = [sys.executable, "-m", "mesher.cli"]
@@ -56,15 +57,6 @@ def assert_one_line_error(r, *words):
         assert w in lines[0], (w, lines[0])
 
 
-def _meshcheck():
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("meshcheck", ROOT.parent / "shared" / "tools" / "meshcheck.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 def test_every_option_field_is_a_flag():
     parser = build_parser()
     mesh = parser._subparsers._group_actions[0].choices["mesh"]
@@ -100,7 +92,7 @@ def test_mesh_sphere_writes_a_valid_mesh_and_stats(tmp_path):
     assert r.returncode == 0, r.stderr
     assert "Traceback" not in r.stderr
     assert r.stderr == ""  # no progress bar on a pipe
-    mc = _meshcheck()
+    mc = load_meshcheck()
     m = meshio.read(str(tmp_path / "out.msh"))
     tets = np.concatenate([c.data for c in m.cells if c.type == "tetra"])
     rep = mc.check(m.points, tets)
@@ -119,24 +111,11 @@ def test_mesh_sphere_writes_a_valid_mesh_and_stats(tmp_path):
     assert "out.msh" in r.stdout and f"{rep['n_tets']} tets" in r.stdout
     # every figure of the statistics the CLI wrote equals what the shared ruler, run as a
     # script, measures on the written file
-    mc_run = subprocess.run([sys.executable, str(ROOT.parent / "shared" / "tools" / "meshcheck.py"),
-                             str(tmp_path / "out.msh"), "--json"], capture_output=True, text=True,
-                            timeout=60)
+    mc_run = subprocess.run([sys.executable, str(MESHCHECK), str(tmp_path / "out.msh"), "--json"],
+                            capture_output=True, text=True, timeout=60)
     assert mc_run.returncode == 0, mc_run.stderr
     ruler = json.loads(mc_run.stdout)
-    pairs = {("n_tets",): "n_tets", ("n_nodes",): "n_points", ("volume",): "volume",
-             ("quality", "min"): "q_min", ("quality", "mean"): "q_mean",
-             ("quality", "median"): "q_median", ("quality", "p01"): "q_p01",
-             ("dihedral_deg", "min"): "dihedral_min_deg", ("dihedral_deg", "max"): "dihedral_max_deg",
-             ("diameter", "min"): "diameter_min", ("diameter", "mean"): "diameter_mean",
-             ("diameter", "max"): "diameter_max"}
-    for keys, mk in pairs.items():
-        v = s
-        for k in keys:
-            v = v[k]
-        assert v == pytest.approx(ruler[mk], rel=1e-9, abs=1e-12), (keys, v, ruler[mk])
-    assert s["validity"]["inverted"] == ruler["inverted"] == 0
-    assert s["validity"]["zero_volume"] == ruler["zero_volume"] == 0
+    assert_stats_equal_meshcheck(s, ruler)
     area = sum(p["area"] for p in s["patches"].values())
     assert area == pytest.approx(ruler["boundary_area"], rel=1e-9)
 

@@ -3,7 +3,6 @@ its figures equal those ../shared/tools/meshcheck.py measures on the written fil
 and volumes are exact on the unit box; `bccmesh stats` reads any mesh file."""
 from __future__ import annotations
 
-import importlib.util
 import json
 import subprocess
 import sys
@@ -17,20 +16,14 @@ from mesher import compute_stats, write_mesh
 from mesher.options import MeshOptions
 from mesher.stats import read_mesh
 from test_writers_meshes import box_mesh
+from tests.support.meshfiles import assert_stats_equal_meshcheck, load_meshcheck
 
 ROOT = Path(__file__).resolve().parents[2]
 SCHEMA = json.loads((ROOT / "openapi" / "stats.schema.json").read_text())
 BCCMESH = [sys.executable, "-m", "mesher.cli"]
 
 
-def _meshcheck():
-    spec = importlib.util.spec_from_file_location("meshcheck", ROOT.parent / "shared" / "tools" / "meshcheck.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-meshcheck = _meshcheck()
+meshcheck = load_meshcheck()
 
 
 def _validate(stats: dict) -> None:
@@ -96,18 +89,7 @@ def test_figures_equal_meshcheck_on_the_written_file(tmp_path, distorted, suffix
     r = meshio.read(str(path), file_format="gmsh" if suffix == ".msh22" else None)
     tets = np.concatenate([c.data for c in r.cells if c.type == "tetra"])
     mc = meshcheck.check(r.points, tets)
-    assert s["n_nodes"] == mc["n_points"] and s["n_tets"] == mc["n_tets"]
-    assert mc["inverted"] == s["validity"]["inverted"] == 0
-    pairs = {("volume",): "volume", ("quality", "min"): "q_min", ("quality", "mean"): "q_mean",
-             ("quality", "median"): "q_median", ("quality", "p01"): "q_p01",
-             ("dihedral_deg", "min"): "dihedral_min_deg", ("dihedral_deg", "max"): "dihedral_max_deg",
-             ("diameter", "min"): "diameter_min", ("diameter", "mean"): "diameter_mean",
-             ("diameter", "max"): "diameter_max"}
-    for keys, mk in pairs.items():
-        v = s
-        for k in keys:
-            v = v[k]
-        assert v == pytest.approx(mc[mk], rel=1e-9, abs=1e-9), (keys, v, mc[mk])
+    assert_stats_equal_meshcheck(s, mc)
     # regions and patches come back by name with the same figures
     ours = compute_stats(distorted)
     assert {k: v["n_tets"] for k, v in s["regions"].items()} == {k: v["n_tets"] for k, v in ours["regions"].items()}

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import os
 
-import gmsh
 import meshio
 import numpy as np
 import pytest
@@ -14,6 +13,7 @@ from mesher import _core, write_mesh
 from mesher.errors import InputError
 from mesher.io.writers import writers
 from test_writers_meshes import big_mesh, box_mesh
+from tests.support.meshfiles import gmsh_physical_groups
 
 FORMATS = {"msh": "m.msh", "msh22": "m.msh22", "vtu": "m.vtu", "xdmf": "m.xdmf", "inp": "m.inp"}
 
@@ -84,20 +84,7 @@ def test_vtu_quality_and_patch_file(tmp_path, two_phase):
 def test_gmsh_lists_physical_groups_by_name(tmp_path, two_phase, fmt):
     m = two_phase
     (path,) = write_mesh(m, tmp_path / FORMATS[fmt])
-    gmsh.initialize(["-noenv"], readConfigFiles=False)
-    try:
-        gmsh.option.setNumber("General.Terminal", 0)
-        gmsh.open(str(path))
-        found = {}
-        for dim, tag in gmsh.model.getPhysicalGroups():
-            n = 0
-            for ent in gmsh.model.getEntitiesForPhysicalGroup(dim, tag):
-                _, elem_tags, _ = gmsh.model.mesh.getElements(dim, ent)
-                n += sum(len(t) for t in elem_tags)
-            found[(dim, gmsh.model.getPhysicalName(dim, tag))] = n
-        node_tags, coords, _ = gmsh.model.mesh.getNodes()
-    finally:
-        gmsh.finalize()
+    found, node_tags, coords = gmsh_physical_groups(path)
     expected = {(3, name): int(np.sum(m.region == rid)) for rid, name in m.region_names.items()}
     expected.update({(2, name): int(np.sum(m.face_patch == pid)) for pid, name in m.patch_names.items()})
     assert found == expected
