@@ -67,6 +67,20 @@ def test_serve_starts_a_private_redis_with_aof(served):
     assert httpx.get(url + "/readyz").json()["checks"] == {"redis": True, "storage": True}
 
 
+def test_serve_without_host_binds_loopback_only(served):
+    """No keys file, no --host: the service runs open, for one local user, so it listens on
+    127.0.0.1 only."""
+    import psutil
+
+    url, _base, _env = served
+    port = int(url.rsplit(":", 1)[1])
+    listening = [c.laddr.ip for c in psutil.net_connections("inet")
+                 if c.status == psutil.CONN_LISTEN and c.laddr.port == port]
+    assert listening == ["127.0.0.1"]
+    # and it is open: a request without a key is answered
+    assert httpx.get(url + "/v1/jobs").status_code == 200
+
+
 def test_submit_wait_writes_a_valid_mesh(served, tmp_path):
     url, _base, env = served
     spec = tmp_path / "sphere.json"
