@@ -158,3 +158,32 @@ def test_storage_writes_through_a_temporary_name(tmp_path):
         st.writer("c" * 32, "mesh.msh")  # a deleted job folder is never recreated
     with pytest.raises(ValueError):
         st.job_dir("../etc")
+
+
+def test_progress_is_forwarded_at_most_once_per_interval(monkeypatch):
+    """The worker's progress callback writes (stage, fraction) to the record at most once per
+    BCCMESH_PROGRESS_INTERVAL_S within a stage, at once on a new stage, and tells the core to
+    stop once the record is no longer running (a clock of our own: no timing in the test)."""
+    from worker import records, tasks
+
+    clock = {"t": 100.0}
+    writes = []
+    status = {"now": records.RUNNING}
+    monkeypatch.setattr(tasks.time, "monotonic", lambda: clock["t"])
+    monkeypatch.setattr(records, "set_progress",
+                        lambda r, job_id, stage, fraction: writes.append((stage, fraction))
+                        or status["now"])
+    fwd = tasks.ProgressForwarder(None, "j", interval=0.25)
+    for i in range(1000):  # the core calls back every 10 ms for 10 s of refinement
+        assert fwd("refine", i / 1000) is True
+        clock["t"] += 0.01
+    assert 38 <= len(writes) <= 41  # 10 s / 0.25 s, and the first call
+    assert all(0 <= f <= 1 for _, f in writes)
+    assert fwd("conform", 0.0) is True and writes[-1] == ("conform", 0.0)  # a new stage: at once
+    fwd("conform", 1.5)  # within the interval: not written
+    assert writes[-1] == ("conform", 0.0)
+    clock["t"] += 1
+    status["now"] = records.CANCELED
+    assert fwd("conform", 2.0) is False and writes[-1] == ("conform", 1.0)  # clamped
+    clock["t"] += 0.01
+    assert fwd("conform", 0.5) is False  # stays canceled without asking the record again
