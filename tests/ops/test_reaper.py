@@ -84,3 +84,17 @@ def test_requeue_leaves_a_record_that_changed(redis_server):
     assert not reaper.requeue(conn, "j-fin", reason="test", count_loss=True)
     assert not reaper.fail(conn, "j-fin", "lost", "test")
     assert redis_server.client().hget(reaper.job_key("j-fin"), "status") == "succeeded"
+
+
+def test_default_settings_detect_a_vanished_worker_within_60_s(monkeypatch):
+    """Issue 7: a job whose worker vanished is noticed within 60 s at the default settings: its
+    last heartbeat is at most lost_after_s old when the reaper, every reaper_interval_s, looks;
+    and a live worker's heartbeat comes often enough never to look lost."""
+    from service import defaults
+    from worker.supervisor import OpsSettings
+
+    for name in ("BCCMESH_LOST_AFTER_S", "BCCMESH_REAPER_INTERVAL_S"):
+        monkeypatch.delenv(name, raising=False)
+    ops = OpsSettings.from_env()
+    assert ops.lost_after_s + ops.reaper_interval_s <= 60
+    assert 0 < defaults.HEARTBEAT_S <= ops.lost_after_s / 3
