@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from tests.service.common import SMALL, SPHERE
-from tests.service.procs import ROOT, env_for, free_port
+from tests.support.procs import ROOT, clean_env, free_port
 
 BCCMESH = str(Path(sys.executable).with_name("bccmesh"))
 
@@ -27,7 +27,7 @@ BCCMESH = str(Path(sys.executable).with_name("bccmesh"))
 def served(tmp_path_factory):
     base = tmp_path_factory.mktemp("serve")
     port = free_port()
-    env = env_for(storage_dir=base / "storage", progress_interval_s=0.05)
+    env = clean_env({"storage_dir": base / "storage", "progress_interval_s": 0.05})
     log = open(base / "serve.log", "wb")
     proc = subprocess.Popen([BCCMESH, "serve", "--port", str(port), "--workers", "1",
                              "--log-level", "warning"], env=env, cwd=base, stdout=log,
@@ -65,6 +65,20 @@ def test_serve_starts_a_private_redis_with_aof(served):
     # append-only file on, under the storage folder
     assert any(p.name.startswith("appendonly") for p in rdir.iterdir())
     assert httpx.get(url + "/readyz").json()["checks"] == {"redis": True, "storage": True}
+
+
+def test_serve_without_host_binds_loopback_only(served):
+    """No keys file, no --host: the service runs open, for one local user, so it listens on
+    127.0.0.1 only."""
+    import psutil
+
+    url, _base, _env = served
+    port = int(url.rsplit(":", 1)[1])
+    listening = [c.laddr.ip for c in psutil.net_connections("inet")
+                 if c.status == psutil.CONN_LISTEN and c.laddr.port == port]
+    assert listening == ["127.0.0.1"]
+    # and it is open: a request without a key is answered
+    assert httpx.get(url + "/v1/jobs").status_code == 200
 
 
 def test_submit_wait_writes_a_valid_mesh(served, tmp_path):
@@ -106,12 +120,12 @@ def test_submit_of_a_failing_job_exits_nonzero_with_the_detail(served, tmp_path)
 def test_keys_add_prints_a_key_and_stores_its_hash(tmp_path):
     f = tmp_path / "keys.txt"
     r = subprocess.run([BCCMESH, "keys", "add", "erin", "--file", str(f)], capture_output=True,
-                       text=True, env=env_for(), timeout=60)
+                       text=True, env=clean_env(), timeout=60)
     assert r.returncode == 0, r.stderr
     key = r.stdout.strip()
     assert f.read_text() == f"erin:{hashlib.sha256(key.encode()).hexdigest()}\n"
     assert key not in f.read_text()
     assert oct(f.stat().st_mode & 0o777) == "0o600"
     r = subprocess.run([BCCMESH, "keys", "add", "bad:name", "--file", str(f)], capture_output=True,
-                       text=True, env=env_for(), timeout=60)
+                       text=True, env=clean_env(), timeout=60)
     assert r.returncode != 0 and "owner" in r.stderr
