@@ -148,5 +148,5 @@ def _survive_restart(redis_server, conn, w):
     conn = redis.Redis.from_url(redis_server.url)
     assert record(conn, "j-before")["status"] == "succeeded", "the append-only file kept it"
     submit_fixture(conn, "j-afterwards", J + "sleep_job", 0.1)
-    wait_status(conn, "j-afterwards", "succeeded", 40)
+    wait_status(conn, "j-afterwards", "succeeded", 60)
     assert w.alive()

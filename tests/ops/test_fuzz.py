@@ -23,7 +23,7 @@ def test_schemathesis_finds_no_5xx_and_no_schema_violation(api, workdir):
            "--url", a.url, "--header", f"Authorization: Bearer {KEYS['fuzz']}",
            "--checks", "not_a_server_error,response_schema_conformance,content_type_conformance",
            "--max-examples", "10", "--max-time", "20", "--seed", "20261212",
-           "--phases", "examples,coverage,fuzzing", "--workers", "2",
+           "--phases", "examples,coverage,fuzzing", "--workers", "1",
            "--request-timeout", "20", "--no-shrink", "--suppress-health-check", "all",
            "--report", "json", "--report-json-path", str(report)]
     run = subprocess.run(cmd, cwd=workdir, capture_output=True, text=True, timeout=120)
