@@ -1,12 +1,23 @@
-// Optimization-based smoothing, paper §3.4 (Eq. 2), node by node with backtracking line search
-// along the finite-difference gradient of the node's local objective, in the subspace its
-// constraints allow.
+// Optimization-based smoothing, paper §3.4 (Eq. 2), node by node: a backtracking line search
+// along the negative analytic gradient of the node's local objective, in the subspace its
+// constraints allow, turned (when needed) so that to first order it also keeps the local
+// minimum and the sum of q.
+//
+// Cost structure: per node, the incident tets are gathered once into a local array with the
+// parts that do not depend on the node's position (opposite face normal and area, opposite edge
+// lengths), so that a trial position costs three face areas and three edge lengths per tet;
+// trials stop at the first tet that falls below the current local minimum or once the partial
+// objective exceeds the current one. Nodes whose neighbourhood has not changed since they last
+// failed to move are skipped. The sweeps run on slabs of the domain (even slabs in parallel,
+// then odd ones), each slab in node order, so that the result does not depend on the number of
+// threads and each thread walks a compact part of the mesh.
 #include "smooth.hpp"
 
 #include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <cmath>
+#include <thread>
 #include <vector>
 
 #include "conform.hpp"
@@ -24,49 +35,111 @@ constexpr double BCC_Q = 0.9 - 1e-9;
 constexpr double RESCUE_Q = 0.2;
 constexpr int RESCUE_SWEEPS = 4;
 
-// Moves shorter than this fraction of the node's shortest edge count as converged.
-constexpr double IDLE_MOVE = 0.02;
+// Moves shorter than this fraction of the node's shortest edge count as converged: they do not
+// wake the neighbours, and the node itself sleeps until a neighbour moves further.
+constexpr double IDLE_MOVE = 0.1;
 
-// q of the tet (x, u, v, w) and its gradient with respect to x; (x, u, v, w) must be an even
-// permutation of a positively oriented tet, so that V = -dot(x - u, (v - u) x (w - u)) / 6.
-// q = 9 (r/R)^2 = 46656 V^4 / (A^2 s), with A the total face area and s the product formula
-// of the circumradius (24 V R = sqrt(s)). Returns 0 (grad untouched) when degenerate/inverted.
-inline double tet_q_grad(const Vec3& x, const Vec3& u, const Vec3& v, const Vec3& w, Vec3* grad_lnq) {
-  const Vec3 n = cross(v - u, w - u);
-  const double V = -dot(x - u, n) / 6.0;
-  if (!(V > 0)) return 0.0;
-  const Vec3 xu = u - x, xv = v - x, xw = w - x;
+// Largest trial step, as a fraction of the node's shortest edge; halvings of the line search.
+constexpr double MAX_STEP = 0.3;
+constexpr int LINE_STEPS = 10;
+// Surface nodes: trials along a projected chord that does not descend, before giving up.
+constexpr int CHORD_TRIALS = 2;
+
+// The step direction keeps at least this cosine with the gradients of the sum of q and of the
+// minimum q (steepest descent of P turned into their half-spaces when it leaves them), so that
+// the line search finds moves that also keep the sum and the minimum.
+constexpr double TURN_MARGIN = 0.3;
+
+// One incident tet of the node being relaxed, as (x, u, v, w), an even permutation of a
+// positively oriented tet, with what does not depend on x: n = (v - u) x (w - u) (then
+// 6 V = -dot(x - u, n)), a0 = |n|, and the lengths of the edges opposite to xu, xv, xw.
+struct LocalTet {
+  Vec3 u, v, w, n;
+  double a0, Lu, Lv, Lw;
+  double q;  // at the node's current position (for the order of trial evaluations)
+};
+
+// q = 9 (r/R)^2 = 144 (6V)^4 / ((2A)^2 s), A the total face area, s the product formula of the
+// circumradius (24 V R = sqrt(s)); 0 when degenerate or inverted.
+inline double local_q(const LocalTet& t, const Vec3& x) {
+  const double V6 = -dot(x - t.u, t.n);
+  if (!(V6 > 0)) return 0.0;
+  const Vec3 xu = t.u - x, xv = t.v - x, xw = t.w - x;
+  const double A2 = t.a0 + norm(cross(xu, xv)) + norm(cross(xv, xw)) + norm(cross(xw, xu));
+  const double p1 = norm(xu) * t.Lu, p2 = norm(xv) * t.Lv, p3 = norm(xw) * t.Lw;
+  const double s = (p1 + p2 + p3) * (p1 + p2 - p3) * (p1 - p2 + p3) * (-p1 + p2 + p3);
+  if (!(s > 0)) return 0.0;
+  const double V2 = V6 * V6;
+  return 144.0 * V2 * V2 / (A2 * A2 * s);
+}
+
+// q and grad(ln q) with respect to x; 0 (grad untouched) when degenerate or inverted.
+inline double local_q_grad(const LocalTet& t, const Vec3& x, Vec3& grad_lnq) {
+  const double V6 = -dot(x - t.u, t.n);
+  if (!(V6 > 0)) return 0.0;
+  const Vec3 xu = t.u - x, xv = t.v - x, xw = t.w - x;
   const Vec3 N1 = cross(xu, xv), N2 = cross(xv, xw), N3 = cross(xw, xu);
-  const double a1 = norm(N1), a2 = norm(N2), a3 = norm(N3), a0 = norm(n);
-  const double A = 0.5 * (a0 + a1 + a2 + a3);
+  const double a1 = norm(N1), a2 = norm(N2), a3 = norm(N3);
+  const double A2 = t.a0 + a1 + a2 + a3;
   const double eu = norm(xu), ev = norm(xv), ew = norm(xw);
-  const double Lu = norm(w - v), Lv = norm(u - w), Lw = norm(v - u);
-  const double p1 = eu * Lu, p2 = ev * Lv, p3 = ew * Lw;
-  const double A1 = p1 + p2 + p3, A2 = p1 + p2 - p3, A3 = p1 - p2 + p3, A4 = -p1 + p2 + p3;
-  const double s = A1 * A2 * A3 * A4;
-  if (!(s > 0) || !(A > 0)) return 0.0;
-  const double q = 46656.0 * V * V * V * V / (A * A * s);
-  if (grad_lnq) {
-    const Vec3 gV = (-1.0 / 6.0) * n;
-    Vec3 gA(0, 0, 0);
-    // triangle (x, p, r) with N = (p - x) x (r - x): grad A = 1/2 (p - r) x N/|N|
-    if (a1 > 0) gA = gA + (0.5 / a1) * cross(u - v, N1);
-    if (a2 > 0) gA = gA + (0.5 / a2) * cross(v - w, N2);
-    if (a3 > 0) gA = gA + (0.5 / a3) * cross(w - u, N3);
-    const double d1 = A2 * A3 * A4 + A1 * A3 * A4 + A1 * A2 * A4 - A1 * A2 * A3;
-    const double d2 = A2 * A3 * A4 + A1 * A3 * A4 - A1 * A2 * A4 + A1 * A2 * A3;
-    const double d3 = A2 * A3 * A4 - A1 * A3 * A4 + A1 * A2 * A4 + A1 * A2 * A3;
-    Vec3 gs(0, 0, 0);
-    if (eu > 0) gs = gs + (-d1 * Lu / eu) * xu;
-    if (ev > 0) gs = gs + (-d2 * Lv / ev) * xv;
-    if (ew > 0) gs = gs + (-d3 * Lw / ew) * xw;
-    *grad_lnq = (4.0 / V) * gV - (2.0 / A) * gA - (1.0 / s) * gs;
-  }
+  const double p1 = eu * t.Lu, p2 = ev * t.Lv, p3 = ew * t.Lw;
+  const double B1 = p1 + p2 + p3, B2 = p1 + p2 - p3, B3 = p1 - p2 + p3, B4 = -p1 + p2 + p3;
+  const double s = B1 * B2 * B3 * B4;
+  if (!(s > 0) || !(A2 > 0)) return 0.0;
+  const double V2 = V6 * V6;
+  const double q = 144.0 * V2 * V2 / (A2 * A2 * s);
+  // ln q = 4 ln V6 - 2 ln A2 - ln s + const; grad V6 = -n
+  // triangle (x, p, r) with N = (p - x) x (r - x): grad |N| = (p - r) x N / |N|
+  Vec3 gA(0, 0, 0);
+  if (a1 > 0) gA = gA + (1.0 / a1) * cross(t.u - t.v, N1);
+  if (a2 > 0) gA = gA + (1.0 / a2) * cross(t.v - t.w, N2);
+  if (a3 > 0) gA = gA + (1.0 / a3) * cross(t.w - t.u, N3);
+  const double d1 = B2 * B3 * B4 + B1 * B3 * B4 + B1 * B2 * B4 - B1 * B2 * B3;
+  const double d2 = B2 * B3 * B4 + B1 * B3 * B4 - B1 * B2 * B4 + B1 * B2 * B3;
+  const double d3 = B2 * B3 * B4 - B1 * B3 * B4 + B1 * B2 * B4 + B1 * B2 * B3;
+  Vec3 gs(0, 0, 0);
+  if (eu > 0) gs = gs + (-d1 * t.Lu / eu) * xu;
+  if (ev > 0) gs = gs + (-d2 * t.Lv / ev) * xv;
+  if (ew > 0) gs = gs + (-d3 * t.Lw / ew) * xw;
+  grad_lnq = (-4.0 / V6) * t.n - (2.0 / A2) * gA - (1.0 / s) * gs;
   return q;
 }
 
 // even permutations bringing local vertex j to the front
 constexpr int EVEN[4][4] = {{0, 1, 2, 3}, {1, 0, 3, 2}, {2, 3, 0, 1}, {3, 2, 1, 0}};
+
+// Per-thread scratch of relax(): no allocation per node.
+struct Scratch {
+  std::vector<LocalTet> tets;
+  std::vector<int32_t> order;  // of tets, ascending q
+};
+
+// Runs fn(item, scratch) for every item of [0, n), items handed out in chunks to `threads`
+// threads as they become free.
+template <class Fn>
+void dynamic_for(std::size_t n, int threads, std::size_t chunk, Fn&& fn) {
+  const int nt = int(std::min<std::size_t>(std::max(1, threads), (n + chunk - 1) / chunk));
+  if (nt <= 1) {
+    Scratch sc;
+    for (std::size_t i = 0; i < n; ++i) fn(i, sc);
+    return;
+  }
+  std::atomic<std::size_t> next(0);
+  auto work = [&] {
+    Scratch sc;
+    for (;;) {
+      const std::size_t b = next.fetch_add(chunk);
+      if (b >= n) break;
+      const std::size_t e = std::min(n, b + chunk);
+      for (std::size_t i = b; i < e; ++i) fn(i, sc);
+    }
+  };
+  std::vector<std::thread> pool;
+  pool.reserve(nt - 1);
+  for (int k = 1; k < nt; ++k) pool.emplace_back(work);
+  work();
+  for (auto& t : pool) t.join();
+}
 
 struct Smoother {
   TetMesh& m;
@@ -86,26 +159,48 @@ struct Smoother {
 
   double inv_pow(double q) const { return expo == 3.0 ? 1.0 / (q * q * q) : std::pow(q, -expo); }
 
-  // local objective F = sum q^-m, min q and sum q of the tets of active node a with the node at
-  // x; grad (if given) = dF/dx. false if a tet degenerates or inverts.
-  bool eval(int32_t a, int32_t node, const Vec3& x, double& F, double& qmin, double& qsum, Vec3* grad) const {
+  // Local objective at x over the gathered tets with gradients: F = sum q^-m, its gradient gF,
+  // the sum of q and its gradient gS, the minimum q and the gradient gM of that tet's q. Stores
+  // each tet's q. false if a tet degenerates or inverts.
+  bool eval_grad(std::vector<LocalTet>& lt, const Vec3& x, double& F, Vec3& gF, double& qsum, Vec3& gS,
+                 double& qmin, Vec3& gM) const {
     F = 0;
     qsum = 0;
     qmin = 1e300;
-    if (grad) *grad = Vec3(0, 0, 0);
-    for (int64_t k = toff[a]; k < toff[a + 1]; ++k) {
-      const int32_t* v = &m.tets[4 * std::size_t(tinc[k])];
-      int j = 0;
-      while (v[j] != node) ++j;
-      const int* e = EVEN[j];
+    gF = gS = gM = Vec3(0, 0, 0);
+    for (LocalTet& t : lt) {
       Vec3 g;
-      const double q = tet_q_grad(x, p(v[e[1]]), p(v[e[2]]), p(v[e[3]]), grad ? &g : nullptr);
+      const double q = local_q_grad(t, x, g);
       if (!(q > 1e-12)) return false;
+      t.q = q;
       const double f = inv_pow(q);
-      qmin = std::min(qmin, q);
-      qsum += q;
       F += f;
-      if (grad) *grad = *grad + (-expo * f) * g;
+      gF = gF + (-expo * f) * g;
+      qsum += q;
+      gS = gS + q * g;
+      if (q < qmin) {
+        qmin = q;
+        gM = q * g;
+      }
+    }
+    return true;
+  }
+
+  // A trial position y: false as soon as a tet's q falls below q_floor (or to it when strict),
+  // degenerates, or the partial objective reaches F_ceiling. The tets are in ascending order of
+  // their q at the current position, so that failing trials fail early.
+  bool eval_trial(const std::vector<LocalTet>& lt, const std::vector<int32_t>& order, const Vec3& y, double q_floor, bool strict, double F_ceiling,
+                  double& F, double& qmin, double& qsum) const {
+    F = 0;
+    qsum = 0;
+    qmin = 1e300;
+    for (const int32_t i : order) {
+      const double q = local_q(lt[i], y);
+      if (!(q > 1e-12) || q < q_floor || (strict && q == q_floor)) return false;
+      F += inv_pow(q);
+      if (!(F < F_ceiling)) return false;
+      qsum += q;
+      qmin = std::min(qmin, q);
     }
     return true;
   }
@@ -149,22 +244,14 @@ struct Smoother {
     return true;
   }
 
-  // one node, at time stamp `now`: up to `steps` steps along the constrained negative gradient
+  // one node, at time stamp `now`: up to `steps` steps along the constrained descent direction
   // with backtracking; returns the number of accepted moves
-  int relax(int32_t a, int steps, int32_t now, bool rescue = false) {
+  int relax(int32_t a, int steps, int32_t now, bool rescue, Scratch& sc) {
     const int32_t node = act[a];
     const uint8_t c = cons[node];
     const bool surf = c & NODE_SURFACE;
     const int nbox = __builtin_popcount(c & NODE_BOX_BITS);
     if (nbox >= 3 || (surf && nbox >= 2)) return 0;
-    Vec3 x = p(node);
-    int plane_axis = -1;
-    double plane_value = 0;
-    if (surf && nbox == 1) {
-      const int f = __builtin_ctz(c & NODE_BOX_BITS);
-      plane_axis = f / 2;
-      plane_value = x[plane_axis];
-    }
     // skip when nothing around the node changed since it last failed to move
     if (idle_at[a] >= 0 && !rescue) {
       int32_t last = moved_at[node];
@@ -174,71 +261,111 @@ struct Smoother {
       }
       if (idle_at[a] > last) return 0;
     }
+    Vec3 x = p(node);
+    const Vec3 p0 = x;
+    // gather the incident tets
+    std::vector<LocalTet>& lt = sc.tets;
+    lt.clear();
     double L2 = 1e300;
     for (int64_t k = toff[a]; k < toff[a + 1]; ++k) {
       const int32_t* v = &m.tets[4 * std::size_t(tinc[k])];
-      for (int j = 0; j < 4; ++j)
-        if (v[j] != node) {
-          const Vec3 d = p(v[j]) - x;
-          L2 = std::min(L2, dot(d, d));
-        }
+      int j = 0;
+      while (v[j] != node) ++j;
+      const int* e = EVEN[j];
+      LocalTet t;
+      t.u = p(v[e[1]]);
+      t.v = p(v[e[2]]);
+      t.w = p(v[e[3]]);
+      t.n = cross(t.v - t.u, t.w - t.u);
+      t.a0 = norm(t.n);
+      t.Lu = norm(t.w - t.v);
+      t.Lv = norm(t.u - t.w);
+      t.Lw = norm(t.v - t.u);
+      t.q = 0;
+      const Vec3 du = t.u - x, dv = t.v - x, dw = t.w - x;
+      L2 = std::min(L2, std::min(dot(du, du), std::min(dot(dv, dv), dot(dw, dw))));
+      lt.push_back(t);
     }
     const double L = std::sqrt(L2);
-    const Vec3 p0 = x;
     if (!(L > 0) || !(L2 < 1e300)) return 0;
-    double F0, q0, s0;
-    Vec3 g;
-    if (!eval(a, node, x, F0, q0, s0, &g)) return 0;
-    if (rescue && q0 >= RESCUE_Q) return 0;
+    int plane_axis = -1;
+    double plane_value = 0;
+    if (surf && nbox == 1) {
+      plane_axis = __builtin_ctz(c & NODE_BOX_BITS) / 2;
+      plane_value = x[plane_axis];
+    }
     int moves = 0;
     for (int it = 0; it < steps; ++it) {
-      Vec3 n;
+      double F0, s0, q0;
+      Vec3 gF, gS, gM;
+      if (!eval_grad(lt, x, F0, gF, s0, gS, q0, gM)) break;
+      if (rescue && q0 >= RESCUE_Q) break;
+      // the subspace the constraints allow: an orthogonal projector P
+      Vec3 n(0, 0, 0), t(0, 0, 0);
+      int mode = 0;  // 0 free or box axes zeroed, 1 tangent plane of n, 2 line along t
       if (surf) {
         n = normal(a);
         const double nl = norm(n);
         if (!(nl > 0)) break;
         n = (1.0 / nl) * n;
+        mode = 1;
         if (plane_axis >= 0) {
           // on surface ∩ box face: along the curve, re-projected within the plane
           Vec3 e(0, 0, 0);
           e[plane_axis] = 1;
-          Vec3 t = cross(n, e);
+          t = cross(n, e);
           const double tl = norm(t);
           if (!(tl > 1e-6)) break;
           t = (1.0 / tl) * t;
-          g = dot(g, t) * t;
-          g[plane_axis] = 0;
+          t[plane_axis] = 0;
           n = cross(e, t);
           n[plane_axis] = 0;
-        } else {
-          g = g - dot(g, n) * n;
+          mode = 2;
         }
-      } else {
+      }
+      auto P = [&](Vec3 g) {
+        if (mode == 1) return g - dot(g, n) * n;
+        if (mode == 2) return dot(g, t) * t;
         for (int ax = 0; ax < 3; ++ax)
           if (c & (3u << (2 * ax))) g[ax] = 0;
+        return g;
+      };
+      const Vec3 gF3 = gF, gS3 = gS, gM3 = gM;
+      gF = P(gF);
+      gS = P(gS);
+      gM = P(gM);
+      Vec3 d;
+      if (!direction(gF, gS, gM, !rescue, P, d)) break;
+      // trial tets in ascending order of q (insertion sort: a few dozen tets)
+      std::vector<int32_t>& order = sc.order;
+      order.resize(lt.size());
+      for (std::size_t i = 0; i < lt.size(); ++i) {
+        std::size_t j = i;
+        for (; j > 0 && lt[order[j - 1]].q > lt[i].q; --j) order[j] = order[j - 1];
+        order[j] = int32_t(i);
       }
-      const double gl = norm(g);
-      if (!(gl > 0) || !std::isfinite(gl)) break;
-      const Vec3 d = (-1.0 / gl) * g;
       bool accepted = false;
-      double step = rescue ? 0.3 * L : std::min(step0[a], 0.3 * L);
-      for (int bt = 0; bt < 10 && !accepted; ++bt, step *= 0.5) {
+      double step = rescue ? MAX_STEP * L : std::min(step0[a], MAX_STEP * L);
+      for (int bt = 0; bt < LINE_STEPS && !accepted; ++bt, step *= 0.5) {
         Vec3 y = x + step * d;
         if (surf) {
           Vec3 z;
           if (!project(y, n, std::max(2.0 * step, 0.05 * L), z)) continue;
           y = z;
           if (plane_axis >= 0) y[plane_axis] = plane_value;
+          // the projected chord: once it no longer descends (or leaves the half-spaces of the
+          // sum and the minimum of q) to first order, shorter steps will not either
+          const Vec3 e = y - x;
+          if (!(dot(e, gF3) < 0) || dot(e, gM3) < 0 || (!rescue && dot(e, gS3) < 0)) {
+            if (bt >= CHORD_TRIALS) break;
+          }
         }
-        double F1, q1, s1;
-        if (!eval(a, node, y, F1, q1, s1, nullptr)) continue;
         // the paper's rule (P decreases, min q kept) and the sum of q kept; in rescue sweeps over
         // nodes of slivers, the local min must rise instead
-        if (q1 < q0 || !(F1 < F0) || (rescue ? !(q1 > q0) : s1 < s0)) continue;
+        double F1, q1, s1;
+        if (!eval_trial(lt, order, y, q0, rescue, F0, F1, q1, s1)) continue;
+        if (!rescue && s1 < s0) continue;
         x = y;
-        F0 = F1;
-        q0 = q1;
-        s0 = s1;
         accepted = true;
         step0[a] = 2.0 * step;
       }
@@ -250,13 +377,64 @@ struct Smoother {
       m.points[3 * node + 1] = x.y;
       m.points[3 * node + 2] = x.z;
       ++moves;
-      if (it + 1 < steps && !eval(a, node, x, F0, q0, s0, &g)) break;
     }
     // a node that barely moved neither wakes its neighbours nor stays awake itself
     const Vec3 d0 = x - p0;
     if (moves && dot(d0, d0) > IDLE_MOVE * IDLE_MOVE * L2) moved_at[node] = now;
     else idle_at[a] = now;
     return moves;
+  }
+
+  // The unit descent direction: -gF, turned into the half-spaces dot(d, gS) >= 0 (when keep_sum)
+  // and dot(d, gM) >= 0 if it leaves them (gradients already projected into the allowed
+  // subspace). false when no direction descends and keeps both to first order.
+  template <class Proj>
+  static bool direction(const Vec3& gF, const Vec3& gS, const Vec3& gM, bool keep_sum, Proj&& P, Vec3& d) {
+    const double mu = TURN_MARGIN;
+    const double fl = norm(gF);
+    if (!(fl > 0) || !std::isfinite(fl)) return false;
+    const Vec3 d0 = (-1.0 / fl) * gF;
+    const double sl = keep_sum ? norm(gS) : 0.0, ml = norm(gM);
+    const Vec3 us = sl > 0 ? (1.0 / sl) * gS : Vec3(0, 0, 0);
+    const Vec3 um = ml > 0 ? (1.0 / ml) * gM : Vec3(0, 0, 0);
+    const double need_s = sl > 0 ? 0.99 * mu : 0.0, need_m = ml > 0 ? 0.99 * mu : 0.0;
+    auto ok = [&](const Vec3& e) {
+      return dot(e, us) >= need_s && dot(e, um) >= need_m && dot(e, gF) < 0;
+    };
+    // e turned towards the unit normal u until their cosine is mu
+    auto turn = [&](const Vec3& e, const Vec3& u) {
+      Vec3 r = e - dot(e, u) * u;
+      const double rl = norm(r);
+      if (!(rl > 1e-12)) return Vec3(0, 0, 0);
+      return (std::sqrt(1 - mu * mu) / rl) * r + mu * u;
+    };
+    if (ok(d0)) {
+      d = d0;
+      return true;
+    }
+    if (sl > 0 && dot(d0, us) < need_s) {
+      const Vec3 e = turn(d0, us);
+      if (ok(e)) { d = e; return true; }
+    }
+    if (ml > 0 && dot(d0, um) < need_m) {
+      const Vec3 e = turn(d0, um);
+      if (ok(e)) { d = e; return true; }
+    }
+    if (sl > 0 && ml > 0) {
+      // both: along the intersection line of the two planes, on d0's side, tilted into both
+      Vec3 cl = P(cross(us, um));
+      const double cn = norm(cl);
+      if (cn > 1e-9) {
+        cl = (1.0 / cn) * cl;
+        Vec3 e = dot(d0, cl) >= 0 ? cl : -1.0 * cl;
+        // e + k (us + um): cosines k (1 + c) / |.| with c = us.um
+        const double cc = dot(us, um), k = mu / std::sqrt(std::max(1e-12, (1 + cc) * (1 + cc) - 2 * (1 + cc) * mu * mu));
+        e = e + k * (us + um);
+        e = (1.0 / norm(e)) * e;
+        if (ok(e)) { d = e; return true; }
+      }
+    }
+    return false;
   }
 };
 
@@ -290,16 +468,16 @@ void smooth(TetMesh& mesh, const Indicator& obj, const Box& box, const MeshOptio
   // active nodes: those of a tet that is not an unsplit BCC tet
   std::vector<uint8_t> active(n, 0);
   {
-    std::vector<uint8_t> low(nt, 0);
+    std::vector<std::atomic<uint8_t>> flag(n);
+    for (auto& f : flag) f.store(0, std::memory_order_relaxed);
     parallel_for(nt, threads, [&](std::size_t b, std::size_t e) {
       for (std::size_t t = b; t < e; ++t) {
         const int32_t* v = &mesh.tets[4 * t];
-        low[t] = tet_quality(s.p(v[0]), s.p(v[1]), s.p(v[2]), s.p(v[3])) < BCC_Q;
+        if (tet_quality(s.p(v[0]), s.p(v[1]), s.p(v[2]), s.p(v[3])) < BCC_Q)
+          for (int j = 0; j < 4; ++j) flag[v[j]].store(1, std::memory_order_relaxed);
       }
     });
-    for (std::size_t t = 0; t < nt; ++t)
-      if (low[t])
-        for (int j = 0; j < 4; ++j) active[mesh.tets[4 * t + j]] = 1;
+    for (std::size_t i = 0; i < n; ++i) active[i] = flag[i].load(std::memory_order_relaxed);
   }
   std::vector<int32_t> aid(n, -1);
   for (std::size_t i = 0; i < n; ++i) {
@@ -349,18 +527,36 @@ void smooth(TetMesh& mesh, const Indicator& obj, const Box& box, const MeshOptio
   std::vector<int32_t> colour(na, -1);
   int ncol = 0;
   {
+    // colours of the neighbours: a bit mask for the first 64, a list beyond (rare)
     std::vector<uint8_t> used;
     for (std::size_t a = 0; a < na; ++a) {
-      used.assign(ncol + 1, 0);
+      uint64_t mask = 0;
+      bool many = false;
       for (int64_t k = s.toff[a]; k < s.toff[a + 1]; ++k) {
         const int32_t* v = &mesh.tets[4 * std::size_t(s.tinc[k])];
         for (int j = 0; j < 4; ++j) {
           const int32_t b = aid[v[j]];
-          if (b >= 0 && colour[b] >= 0) used[colour[b]] = 1;
+          if (b < 0 || colour[b] < 0) continue;
+          if (colour[b] < 64) mask |= uint64_t(1) << colour[b];
+          else many = true;
         }
       }
       int c = 0;
-      while (used[c]) ++c;
+      if (~mask) {
+        c = __builtin_ctzll(~mask);
+      } else {
+        used.assign(ncol + 1, 0);
+        if (many)
+          for (int64_t k = s.toff[a]; k < s.toff[a + 1]; ++k) {
+            const int32_t* v = &mesh.tets[4 * std::size_t(s.tinc[k])];
+            for (int j = 0; j < 4; ++j) {
+              const int32_t b = aid[v[j]];
+              if (b >= 0 && colour[b] >= 64) used[colour[b]] = 1;
+            }
+          }
+        c = 64;
+        while (used[c]) ++c;
+      }
       colour[a] = c;
       ncol = std::max(ncol, c + 1);
     }
@@ -377,36 +573,36 @@ void smooth(TetMesh& mesh, const Indicator& obj, const Box& box, const MeshOptio
     for (int c = 0; c < ncol; ++c) {
       const auto& nodes = by_colour[c];
       const int32_t now = int32_t(it * ncol + c + 1);
-      parallel_for(nodes.size(), threads, [&](std::size_t b, std::size_t e) {
-        long long local = 0;
-        for (std::size_t k = b; k < e; ++k) local += s.relax(nodes[k], 1, now);
-        moves += local;
-      }, 256);
+      dynamic_for(nodes.size(), threads, 256, [&](std::size_t k, Scratch& sc) {
+        if (s.relax(nodes[k], 1, now, false, sc)) moves.fetch_add(1, std::memory_order_relaxed);
+      });
     }
     progress("smooth", double(it + 1) / (sweeps + RESCUE_SWEEPS));
   }
   // rescue sweeps: the active nodes of tets below RESCUE_Q, by colour
   std::vector<std::vector<int32_t>> rescue(ncol);
   {
-    std::vector<uint8_t> bad(na, 0);
-    for (std::size_t t = 0; t < nt; ++t) {
-      const int32_t* v = &mesh.tets[4 * t];
-      if (tet_quality(s.p(v[0]), s.p(v[1]), s.p(v[2]), s.p(v[3])) >= RESCUE_Q) continue;
-      for (int j = 0; j < 4; ++j)
-        if (aid[v[j]] >= 0) bad[aid[v[j]]] = 1;
-    }
+    std::vector<std::atomic<uint8_t>> bad(na);
+    for (auto& f : bad) f.store(0, std::memory_order_relaxed);
+    parallel_for(nt, threads, [&](std::size_t b, std::size_t e) {
+      for (std::size_t t = b; t < e; ++t) {
+        const int32_t* v = &mesh.tets[4 * t];
+        if (tet_quality(s.p(v[0]), s.p(v[1]), s.p(v[2]), s.p(v[3])) >= RESCUE_Q) continue;
+        for (int j = 0; j < 4; ++j)
+          if (aid[v[j]] >= 0) bad[aid[v[j]]].store(1, std::memory_order_relaxed);
+      }
+    });
     for (std::size_t a = 0; a < na; ++a)
-      if (bad[a]) rescue[colour[a]].push_back(int32_t(a));
+      if (bad[a].load(std::memory_order_relaxed)) rescue[colour[a]].push_back(int32_t(a));
   }
   for (int it = 0; it < RESCUE_SWEEPS; ++it) {
     for (int c = 0; c < ncol; ++c) {
       const auto& nodes = rescue[c];
       const int32_t now = int32_t((sweeps + it) * ncol + c + 1);
-      parallel_for(nodes.size(), threads, [&](std::size_t b, std::size_t e) {
-        long long local = 0;
-        for (std::size_t k = b; k < e; ++k) local += s.relax(nodes[k], 4, now, true);
-        moves += local;
-      }, 256);
+      dynamic_for(nodes.size(), threads, 256, [&](std::size_t k, Scratch& sc) {
+        const int mv = s.relax(nodes[k], 4, now, true, sc);
+        if (mv) moves.fetch_add(mv, std::memory_order_relaxed);
+      });
     }
     progress("smooth", double(sweeps + it + 1) / (sweeps + RESCUE_SWEEPS));
   }
