@@ -8,9 +8,9 @@
 // lengths), so that a trial position costs three face areas and three edge lengths per tet;
 // trials stop at the first tet that falls below the current local minimum or once the partial
 // objective exceeds the current one. Nodes whose neighbourhood has not changed since they last
-// failed to move are skipped. The sweeps run on slabs of the domain (even slabs in parallel,
-// then odd ones), each slab in node order, so that the result does not depend on the number of
-// threads and each thread walks a compact part of the mesh.
+// failed to move are skipped. Each colour of nodes (no two of one colour share a tet) is handed
+// out to the threads in chunks as they become free; the result does not depend on the number of
+// threads.
 #include "smooth.hpp"
 
 #include <algorithm>
