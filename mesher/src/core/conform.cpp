@@ -71,6 +71,33 @@ inline uint64_t edge_key(int32_t a, int32_t b) {
 
 constexpr int TET_EDGES[6][2] = {{0, 1}, {0, 2}, {0, 3}, {1, 2}, {1, 3}, {2, 3}};
 
+// Runs fn(begin, end, out) over [0, n) in contiguous chunks on `threads` threads, each chunk
+// appending to its own list; the lists are concatenated in chunk order, so the result is the same
+// for any thread count.
+template <class T, class Fn>
+std::vector<T> gather(std::size_t n, int threads, Fn&& fn, std::size_t grain = 1 << 14) {
+  const std::size_t nt = std::min<std::size_t>(std::max(1, threads), (n + grain - 1) / grain);
+  std::vector<T> out;
+  if (nt <= 1) {
+    if (n) fn(std::size_t(0), n, out);
+    return out;
+  }
+  std::vector<std::vector<T>> part(nt);
+  std::vector<std::thread> pool;
+  pool.reserve(nt);
+  for (std::size_t k = 0; k < nt; ++k)
+    pool.emplace_back([&, k] { fn(n * k / nt, n * (k + 1) / nt, part[k]); });
+  for (auto& t : pool) t.join();
+  std::size_t total = 0;
+  for (auto& p : part) total += p.size();
+  out.reserve(total);
+  for (auto& p : part) {
+    out.insert(out.end(), p.begin(), p.end());
+    std::vector<T>().swap(p);
+  }
+  return out;
+}
+
 // Shorter diagonal of the planar quad p0 p1 p2 p3 (cyclic order); ties go to the diagonal
 // through the smallest node id, so that both tets sharing the quad choose the same one.
 inline bool diag02(const Work& w, int32_t p0, int32_t p1, int32_t p2, int32_t p3) {
@@ -90,6 +117,7 @@ class Clipper {
 
   void run() {
     classify();
+    if (!any_out_ && s_.is_plane) return;  // no node beyond the plane: nothing crosses or drops
     find_crossing();
     if (cross_tets_.empty() && !any_out_) return;  // nothing straddles, nothing to drop
     compute_points();
@@ -151,33 +179,14 @@ class Clipper {
   }
 
   void find_crossing() {
-    const std::size_t m = w_.nt();
-    // per-thread lists, concatenated in order (deterministic)
-    const int nt = std::max(1, threads_);
-    std::vector<std::vector<int32_t>> part(nt);
-    std::atomic<int> next(0);
-    std::vector<std::pair<std::size_t, std::size_t>> ranges(nt);
-    parallel_for(m, nt, [&](std::size_t b, std::size_t e) {
-      // find which slot this range is: ranges are contiguous, record by begin
-      std::vector<int32_t> local;
+    cross_tets_ = gather<int32_t>(w_.nt(), threads_, [&](std::size_t b, std::size_t e, std::vector<int32_t>& local) {
       for (std::size_t t = b; t < e; ++t) {
         const int32_t* v = &w_.T[4 * t];
-        int ni = 0, no = 0;
-        for (int k = 0; k < 4; ++k) {
-          ni += side_[v[k]] < 0;
-          no += side_[v[k]] > 0;
-        }
-        if (ni && no) local.push_back(int32_t(t));
+        const int s0 = side_[v[0]], s1 = side_[v[1]], s2 = side_[v[2]], s3 = side_[v[3]];
+        const bool in = (s0 < 0) | (s1 < 0) | (s2 < 0) | (s3 < 0), out = (s0 > 0) | (s1 > 0) | (s2 > 0) | (s3 > 0);
+        if (in & out) local.push_back(int32_t(t));
       }
-      const int slot = next++;
-      ranges[slot] = {b, e};
-      part[slot] = std::move(local);
-    }, 1 << 14);
-    std::vector<int> order(next.load());
-    std::iota(order.begin(), order.end(), 0);
-    std::sort(order.begin(), order.end(), [&](int a, int b) { return ranges[a].first < ranges[b].first; });
-    cross_tets_.clear();
-    for (int k : order) cross_tets_.insert(cross_tets_.end(), part[k].begin(), part[k].end());
+    });
     edges_.clear();
     for (int32_t t : cross_tets_) {
       const int32_t* v = &w_.T[4 * t];
@@ -264,20 +273,28 @@ class Clipper {
       }
     }
     const std::size_t nc = cand_nodes_.size();
+    // the tets touching a candidate, found by one parallel scan, then the CSR over those only
+    const std::vector<int32_t> near = gather<int32_t>(w_.nt(), threads_, [&](std::size_t b, std::size_t e,
+                                                                               std::vector<int32_t>& local) {
+      for (std::size_t t = b; t < e; ++t) {
+        const int32_t* v = &w_.T[4 * t];
+        if ((cand_of_[v[0]] & cand_of_[v[1]] & cand_of_[v[2]] & cand_of_[v[3]]) < 0) continue;  // no candidate among them
+        local.push_back(int32_t(t));
+      }
+    });
     inc_off_.assign(nc + 1, 0);
-    const std::size_t m = w_.nt();
-    for (std::size_t t = 0; t < m; ++t)
+    for (int32_t t : near)
       for (int j = 0; j < 4; ++j) {
-        const int32_t c = cand_of_[w_.T[4 * t + j]];
+        const int32_t c = cand_of_[w_.T[4 * std::size_t(t) + j]];
         if (c >= 0) ++inc_off_[c + 1];
       }
     for (std::size_t c = 0; c < nc; ++c) inc_off_[c + 1] += inc_off_[c];
     inc_.assign(inc_off_[nc], 0);
     std::vector<int64_t> pos(inc_off_.begin(), inc_off_.end() - 1);
-    for (std::size_t t = 0; t < m; ++t)
+    for (int32_t t : near)
       for (int j = 0; j < 4; ++j) {
-        const int32_t c = cand_of_[w_.T[4 * t + j]];
-        if (c >= 0) inc_[pos[c]++] = int32_t(t);
+        const int32_t c = cand_of_[w_.T[4 * std::size_t(t) + j]];
+        if (c >= 0) inc_[pos[c]++] = t;
       }
   }
 
@@ -523,7 +540,6 @@ class Clipper {
   void split_pass() {
     out_T_.clear();
     out_R_.clear();
-    std::vector<uint8_t> crossing_now(cross_tets_.size(), 0);
     for (std::size_t k = 0; k < cross_tets_.size(); ++k) {
       const int32_t t = cross_tets_[k];
       int ni = 0, no = 0;
@@ -531,32 +547,48 @@ class Clipper {
         ni += side_[w_.T[4 * t + j]] < 0;
         no += side_[w_.T[4 * t + j]] > 0;
       }
-      if (ni && no) {
-        crossing_now[k] = 1;
-        split_tet(t);
-      }
+      if (ni && no) split_tet(t);
     }
-    // keep / drop / label the rest in place, then append the pieces
+    // keep / drop / label the rest in place (codes in parallel: -1 drop or replaced, else the
+    // region), then append the pieces
     const std::size_t m = w_.nt();
-    std::size_t wpos = 0, ck = 0;
-    for (std::size_t t = 0; t < m; ++t) {
-      if (ck < cross_tets_.size() && cross_tets_[ck] == int32_t(t)) {
-        const bool replaced = crossing_now[ck++];
-        if (replaced) continue;
+    std::vector<int8_t> code(m);
+    std::atomic<bool> any_gone(false);
+    parallel_for(m, threads_, [&](std::size_t b, std::size_t e) {
+      bool gone = false;
+      for (std::size_t t = b; t < e; ++t) {
+        const int32_t* v = &w_.T[4 * t];
+        int ni = 0, no = 0;
+        for (int j = 0; j < 4; ++j) {
+          ni += side_[v[j]] < 0;
+          no += side_[v[j]] > 0;
+        }
+        int8_t c;
+        if (ni && no) {
+          c = -1;  // crossing now: replaced by its pieces
+        } else {
+          const int8_t sd = ni ? -1 : (no ? 1 : all_nio_side(v));
+          if (sd < 0 ? !keep_in_ : !keep_out_) c = -1;
+          else c = s_.is_plane ? w_.R[t] : int8_t(sd < 0 ? 0 : 1);
+        }
+        code[t] = c;
+        gone |= c < 0;
       }
-      const int32_t* v = &w_.T[4 * t];
-      int ni = 0, no = 0;
-      for (int j = 0; j < 4; ++j) {
-        ni += side_[v[j]] < 0;
-        no += side_[v[j]] > 0;
+      if (gone) any_gone = true;
+    }, 1 << 14);
+    std::size_t wpos = 0;
+    if (!any_gone) {
+      std::copy(code.begin(), code.end(), w_.R.begin());
+      wpos = m;
+    } else {
+      for (std::size_t t = 0; t < m; ++t) {
+        if (code[t] < 0) continue;
+        if (wpos != t) std::copy(&w_.T[4 * t], &w_.T[4 * t] + 4, &w_.T[4 * wpos]);
+        w_.R[wpos] = code[t];
+        ++wpos;
       }
-      int8_t sd = ni ? -1 : (no ? 1 : all_nio_side(v));
-      if (sd < 0 ? !keep_in_ : !keep_out_) continue;
-      int8_t r = s_.is_plane ? w_.R[t] : int8_t(sd < 0 ? 0 : 1);
-      if (wpos != t) std::copy(v, v + 4, &w_.T[4 * wpos]);
-      w_.R[wpos] = r;
-      ++wpos;
     }
+    std::vector<int8_t>().swap(code);
     w_.T.resize(4 * wpos);
     w_.R.resize(wpos);
     w_.T.insert(w_.T.end(), out_T_.begin(), out_T_.end());
@@ -575,27 +607,46 @@ void refresh_values(Work& w, const Indicator& obj, int threads) {
 
 // Boundary triangles of each region (patch by the box face all three nodes lie on, else
 // interface), outward for their region; the interface between two regions appears once.
-void extract_faces(const Work& w, TetMesh& out) {
+void extract_faces(const Work& w, TetMesh& out, int threads) {
   static const int F[4][3] = {{1, 2, 3}, {0, 3, 2}, {0, 1, 3}, {0, 2, 1}};  // outward faces
   struct Face { int32_t k[3]; int32_t tet; int8_t local; };
-  std::vector<Face> faces;
   const std::size_t m = w.nt();
-  for (std::size_t t = 0; t < m; ++t) {
-    const int32_t* v = &w.T[4 * t];
-    for (int f = 0; f < 4; ++f) {
-      const int32_t a = v[F[f][0]], b = v[F[f][1]], c = v[F[f][2]];
-      if (!w.flag[a] || !w.flag[b] || !w.flag[c]) continue;
-      Face fc{{a, b, c}, int32_t(t), int8_t(f)};
-      std::sort(fc.k, fc.k + 3);
-      faces.push_back(fc);
+  // candidate faces (all three nodes constrained), gathered in tet order
+  std::vector<Face> found = gather<Face>(m, threads, [&](std::size_t b, std::size_t e, std::vector<Face>& local) {
+    for (std::size_t t = b; t < e; ++t) {
+      const int32_t* v = &w.T[4 * t];
+      const int nf = (w.flag[v[0]] != 0) + (w.flag[v[1]] != 0) + (w.flag[v[2]] != 0) + (w.flag[v[3]] != 0);
+      if (nf < 3) continue;
+      for (int f = 0; f < 4; ++f) {
+        const int32_t a = v[F[f][0]], b = v[F[f][1]], c = v[F[f][2]];
+        if (!w.flag[a] || !w.flag[b] || !w.flag[c]) continue;
+        Face fc{{a, b, c}, int32_t(t), int8_t(f)};
+        std::sort(fc.k, fc.k + 3);
+        local.push_back(fc);
+      }
+    }
+  });
+  // counting sort by the smallest node id (stable: tet order kept), then each bucket by
+  // (k1, k2, tet): the same order as one comparison sort on (k0, k1, k2, tet)
+  std::vector<Face> faces(found.size());
+  {
+    std::vector<int64_t> off(w.nn() + 1, 0);
+    for (const Face& fc : found) ++off[std::size_t(fc.k[0]) + 1];
+    for (std::size_t i = 0; i < w.nn(); ++i) off[i + 1] += off[i];
+    for (const Face& fc : found) faces[off[fc.k[0]]++] = fc;
+    std::vector<Face>().swap(found);
+    std::size_t b = 0;
+    for (std::size_t i = 0; i < w.nn(); ++i) {
+      const std::size_t e = std::size_t(off[i]);
+      if (e - b > 1)
+        std::sort(faces.begin() + b, faces.begin() + e, [](const Face& x, const Face& y) {
+          if (x.k[1] != y.k[1]) return x.k[1] < y.k[1];
+          if (x.k[2] != y.k[2]) return x.k[2] < y.k[2];
+          return x.tet < y.tet;
+        });
+      b = e;
     }
   }
-  std::sort(faces.begin(), faces.end(), [](const Face& x, const Face& y) {
-    if (x.k[0] != y.k[0]) return x.k[0] < y.k[0];
-    if (x.k[1] != y.k[1]) return x.k[1] < y.k[1];
-    if (x.k[2] != y.k[2]) return x.k[2] < y.k[2];
-    return x.tet < y.tet;
-  });
   auto push = [&](const Face& fc, int8_t patch, int8_t region) {
     const int32_t* v = &w.T[4 * fc.tet];
     for (int j = 0; j < 3; ++j) out.faces.push_back(v[F[fc.local][j]]);
@@ -663,9 +714,9 @@ void drop_outside_box(Work& w, const Box& box, int threads) {
 // whose two ends are on it (a saddle of the indicator between lattice nodes), so the tets around
 // the edge alternate between the regions. The edge is split at its midpoint, a pinned IN or OUT
 // node by the indicator there, and the clip by the object runs again on what now crosses.
-std::vector<uint64_t> pinched_edges(const Work& w) {
+std::vector<uint64_t> pinched_edges(const Work& w, int threads) {
   TetMesh tmp;
-  extract_faces(w, tmp);
+  extract_faces(w, tmp, threads);
   std::vector<uint64_t> e[2];
   const std::size_t nf = tmp.face_patch.size();
   for (std::size_t f = 0; f < nf; ++f) {
@@ -755,8 +806,15 @@ TetMesh conform(TemplateMesh&& tmpl, const Indicator& obj, const Box& box, const
   if (tmpl.node_value.size() != n0) throw InputError("template mesh: node_value has the wrong length");
   if (!tmpl.node_box.empty() && tmpl.node_box.size() != n0)
     throw InputError("template mesh: node_box has the wrong length");
-  for (int32_t id : tmpl.tets)
-    if (id < 0 || std::size_t(id) >= n0) throw InputError("template mesh: tet node id out of range");
+  {
+    std::atomic<bool> bad(false);
+    parallel_for(tmpl.tets.size(), threads, [&](std::size_t b, std::size_t e) {
+      bool any = false;
+      for (std::size_t k = b; k < e; ++k) any |= uint32_t(tmpl.tets[k]) >= uint32_t(n0);
+      if (any) bad = true;
+    }, 1 << 16);
+    if (bad) throw InputError("template mesh: tet node id out of range");
+  }
 
   Work w;
   w.P = std::move(tmpl.points);
@@ -802,7 +860,7 @@ TetMesh conform(TemplateMesh&& tmpl, const Indicator& obj, const Box& box, const
     // both sides are kept until pinches are undone, then the material selects
     Clipper(w, cnt, s, opt, threads, true, true).run();
     for (int round = 0; round < (std::getenv("BCC_NOPINCH") ? 0 : 4); ++round) {
-      const std::vector<uint64_t> bad = pinched_edges(w);
+      const std::vector<uint64_t> bad = pinched_edges(w, threads);
       if (bad.empty()) break;
       cnt.pinches += double(split_edges_at_midpoints(w, bad, obj));
       Clipper(w, cnt, s, opt, threads, true, true).run();
@@ -843,7 +901,7 @@ TetMesh conform(TemplateMesh&& tmpl, const Indicator& obj, const Box& box, const
     c.T = std::move(w.T);
     c.R = std::move(w.R);
     w = Work();
-    extract_faces(c, out);
+    extract_faces(c, out, threads);
     out.points = std::move(c.P);
     out.tets = std::move(c.T);
     out.region = std::move(c.R);
