@@ -823,6 +823,7 @@ TetMesh conform(TemplateMesh&& tmpl, const Indicator& obj, const Box& box, const
   w.flag.assign(n0, 0);
   if (!tmpl.node_box.empty())
     for (std::size_t i = 0; i < n0; ++i) w.flag[i] = tmpl.node_box[i] & NODE_BOX_BITS;
+  w.R.reserve(m0 + m0 / 4);  // room for the pieces (pages never written are never resident)
   w.R.assign(m0, 0);
   {
     std::vector<uint8_t>().swap(tmpl.node_box);
@@ -905,6 +906,9 @@ TetMesh conform(TemplateMesh&& tmpl, const Indicator& obj, const Box& box, const
     out.points = std::move(c.P);
     out.tets = std::move(c.T);
     out.region = std::move(c.R);
+    // the tets of the other material and beyond the box were written once: give their pages back
+    out.tets.shrink_to_fit();
+    out.region.shrink_to_fit();
   }
   out.info["nodes_shifted"] = cnt.shifted;
   out.info["nodes_forced"] = cnt.forced;

@@ -440,7 +440,9 @@ bool Refiner::size_round(int l, int round) {
   sized_.reserve(grow + grow / 8);
   hmask_.reserve(grow + grow / 8);
   checked_.reserve(grow + grow / 8);
-  V_.reserve(nkey_.size() + 3 * R.size());
+  // About one new node per red tet (its six midpoints are shared with its neighbours); a short
+  // estimate only costs a rehash, an ample one keeps a mostly empty table for the whole run.
+  V_.reserve(nkey_.size() + R.size() + R.size() / 4);
   constexpr std::size_t kB = 8, kC = 4;
   for (std::size_t k = 0; k < R.size(); ++k) {
     if (k + kB < R.size())
@@ -545,8 +547,41 @@ TemplateMesh Refiner::output() {
     }
   });
   const int n = frame_.levels();
-  M.tets.reserve(T_.size() * 4 * 5 / 4);
-  M.tet_level.reserve(T_.size() * 5 / 4);
+  // the bookkeeping of the rules is done with: free it before the output arrays grow
+  std::vector<uint8_t>().swap(sized_);
+  std::vector<uint32_t>().swap(checked_);
+  std::vector<StampGrid>().swap(grids_);
+  std::vector<float>().swap(dist_);
+  // Output size, and the node ids of the green midpoints in tet order (one for (a), the face's
+  // three for (d)), so that the node hash is freed before the output arrays are written.
+  std::size_t n_out = 0;
+  std::vector<uint32_t> green_mid;
+  {
+    uint64_t mk[6];
+    for (std::size_t ti = 0; ti < T_.size(); ++ti) {
+      const uint8_t h = L_[ti] < n ? hmask_[ti] : 0;
+      n_out += h == 0 ? 1 : (__builtin_popcount(h) == 1 ? 2 : 4);
+      if (h == 0) continue;
+      const Tet& t = T_[ti];
+      for (int e = 0; e < 6; ++e)
+        if (h & (1u << e)) mk[e] = morton::mid(nkey_[t[kEdge[e][0]]], nkey_[t[kEdge[e][1]]]);
+      if (__builtin_popcount(h) == 1) {
+        green_mid.push_back(V_.find(mk[__builtin_ctz(h)]));
+      } else if (kClose.face[h] >= 0) {
+        const int f = kClose.face[h];
+        const int i = kFaceVerts[f][0], j = kFaceVerts[f][1], k = kFaceVerts[f][2];
+        green_mid.push_back(V_.find(mk[edge_id(i, j)]));
+        green_mid.push_back(V_.find(mk[edge_id(i, k)]));
+        green_mid.push_back(V_.find(mk[edge_id(j, k)]));
+      }
+    }
+  }
+  const double hash_bytes = double(V_.memory_bytes());
+  V_ = KeyIndexMap();
+  // a quarter more capacity than the template needs, for the pieces conformity adds: pages of
+  // it that are never written are never resident, and conform appends without reallocating
+  M.tets.reserve(4 * (n_out + n_out / 4));
+  M.tet_level.reserve(n_out);
   double n_green_a = 0, n_green_d = 0;
   // All red tets are positive (initial ones made so, children by construction); green children
   // of a positive tet in these vertex orders are positive too.
@@ -554,19 +589,17 @@ TemplateMesh Refiner::output() {
     M.tets.insert(M.tets.end(), {int32_t(a), int32_t(b), int32_t(c), int32_t(d)});
     M.tet_level.push_back(lev);
   };
-  uint64_t mk[6];
+  std::size_t gm = 0;
   for (std::size_t ti = 0; ti < T_.size(); ++ti) {
     const Tet& t = T_[ti];
     const int8_t lev = L_[ti];
     // Every tet below level n was checked in the last sweeps with nothing added since.
     const uint8_t h = lev < n ? hmask_[ti] : 0;
-    if (h != 0)
-      for (int e = 0; e < 6; ++e) mk[e] = morton::mid(nkey_[t[kEdge[e][0]]], nkey_[t[kEdge[e][1]]]);
     if (h == 0) {
       emit(t[0], t[1], t[2], t[3], lev);
     } else if (__builtin_popcount(h) == 1) {  // (a): bisect one edge
       const int e = __builtin_ctz(h);
-      const uint32_t mi = V_.find(mk[e]);
+      const uint32_t mi = green_mid[gm++];
       Tet c1 = t, c2 = t;
       c1[kEdge[e][0]] = mi;
       c2[kEdge[e][1]] = mi;
@@ -576,7 +609,8 @@ TemplateMesh Refiner::output() {
     } else if (kClose.face[h] >= 0) {  // (d): the three midpoints of one face
       const int f = kClose.face[h];
       const int i = kFaceVerts[f][0], j = kFaceVerts[f][1], k = kFaceVerts[f][2], o = 6 - i - j - k;
-      const uint32_t mij = V_.find(mk[edge_id(i, j)]), mik = V_.find(mk[edge_id(i, k)]), mjk = V_.find(mk[edge_id(j, k)]);
+      const uint32_t mij = green_mid[gm], mik = green_mid[gm + 1], mjk = green_mid[gm + 2];
+      gm += 3;
       if (f == 0 || f == 2) {  // (d) children: the signs for faces 1 and 3 are opposite
         emit(t[i], mij, mik, t[o], lev);
         emit(t[j], mjk, mij, t[o], lev);
@@ -609,7 +643,7 @@ TemplateMesh Refiner::output() {
   M.info["h_min"] = sz_.h_min;
   M.info["h_surface"] = sz_.h_surface;
   M.info["roughness_voxel"] = sz_.roughness_voxel;
-  M.info["hash_bytes"] = double(V_.memory_bytes());
+  M.info["hash_bytes"] = hash_bytes;
   M.timings_s["refine_closure"] = seconds_since(t0);
   return M;
 }
