@@ -729,14 +729,31 @@ std::vector<uint64_t> pinched_edges(const Work& w, int threads) {
       if (shared) e[1].push_back(k);
     }
   }
+  // count each edge by bucketing on its smaller node id (a few entries per bucket) rather than
+  // sorting the whole list
   std::vector<uint64_t> bad;
+  std::vector<int64_t> off;
+  std::vector<uint32_t> hi;
   for (auto& list : e) {
-    std::sort(list.begin(), list.end());
-    for (std::size_t i = 0; i < list.size();) {
-      std::size_t j = i;
-      while (j < list.size() && list[j] == list[i]) ++j;
-      if (j - i > 2) bad.push_back(list[i]);
-      i = j;
+    off.assign(w.nn() + 1, 0);
+    for (uint64_t k : list) ++off[(k >> 32) + 1];
+    for (std::size_t i = 0; i < w.nn(); ++i) off[i + 1] += off[i];
+    hi.resize(list.size());
+    for (uint64_t k : list) hi[off[k >> 32]++] = uint32_t(k & 0xffffffffu);
+    std::vector<uint64_t>().swap(list);
+    std::size_t b = 0;
+    for (std::size_t lo = 0; lo < w.nn(); ++lo) {
+      const std::size_t end = std::size_t(off[lo]);
+      if (end - b > 2) {
+        std::sort(hi.begin() + b, hi.begin() + end);
+        for (std::size_t i = b; i < end;) {
+          std::size_t j = i;
+          while (j < end && hi[j] == hi[i]) ++j;
+          if (j - i > 2) bad.push_back((uint64_t(lo) << 32) | hi[i]);
+          i = j;
+        }
+      }
+      b = end;
     }
   }
   std::sort(bad.begin(), bad.end());

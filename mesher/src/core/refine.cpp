@@ -435,11 +435,16 @@ bool Refiner::size_round(int l, int round) {
     throw LimitError("the template mesh would have more than " + std::to_string(grow) + " tets at level " +
                      std::to_string(l) + ", more than max_tets = " + std::to_string(max_tets_) +
                      "; raise h_min or h_surface, or max_tets");
-  T_.reserve(grow + grow / 8);
-  L_.reserve(grow + grow / 8);
-  sized_.reserve(grow + grow / 8);
-  hmask_.reserve(grow + grow / 8);
-  checked_.reserve(grow + grow / 8);
+  // Grow the tet arrays rarely and far ahead (capacity never written is never resident), so the
+  // rules' red refinements append without copying the arrays each round.
+  if (T_.capacity() < grow + grow / 8) {
+    const std::size_t cap = 2 * grow;
+    T_.reserve(cap);
+    L_.reserve(cap);
+    sized_.reserve(cap);
+    hmask_.reserve(cap);
+    checked_.reserve(cap);
+  }
   // About one new node per red tet (its six midpoints are shared with its neighbours); a short
   // estimate only costs a rehash, an ample one keeps a mostly empty table for the whole run.
   V_.reserve(nkey_.size() + R.size() + R.size() / 4);
