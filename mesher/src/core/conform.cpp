@@ -248,7 +248,9 @@ class Clipper {
   }
 
   // min q of the tets incident to candidate ci with node x at position p; 0 if any inverts
-  double min_q_with(int32_t x, int32_t ci, const Vec3& p) const {
+  // min q of the tets incident to candidate ci with node x at position p; 0 if any inverts. Stops
+  // at the first tet below `limit` (its q is returned: the decision q >= limit is unchanged).
+  double min_q_with(int32_t x, int32_t ci, const Vec3& p, double limit = 0) const {
     double qmin = 1e300;
     for (int64_t k = inc_off_[ci]; k < inc_off_[ci + 1]; ++k) {
       const int32_t* v = &w_.T[4 * inc_[k]];
@@ -256,6 +258,7 @@ class Clipper {
       for (int j = 0; j < 4; ++j) q[j] = v[j] == x ? p : w_.p(v[j]);
       qmin = std::min(qmin, tet_quality(q[0], q[1], q[2], q[3]));
       if (qmin <= 0) return 0;
+      if (qmin < limit) return qmin;
     }
     return qmin;
   }
@@ -327,19 +330,59 @@ class Clipper {
     std::sort(entries.begin(), entries.end(), [](const Entry& a, const Entry& b) {
       return a.d < b.d || (a.d == b.d && (a.node < b.node || (a.node == b.node && a.edge < b.edge)));
     });
+    // The entries are committed strictly in order (the result is the sequential one). Per block
+    // of entries, the quality test of each candidate's first eligible entry is evaluated first in
+    // parallel on the positions at the block's start; at commit it is reused unless a vertex of
+    // one of the candidate's tets moved earlier in the block, and recomputed then.
+    const double limit = opt_.shift_quality;
     std::vector<uint8_t> tried(cand_nodes_.size(), 0);
-    for (const Entry& e : entries) {
-      const int32_t x = e.node, ci = cand_of_[x];
-      if (tried[ci] || side_[x] == 0) continue;
+    std::vector<uint32_t> seen(cand_nodes_.size(), 0), moved(w_.nn(), 0);
+    auto other_end = [&](const Entry& e) {
       const uint64_t k = edges_[e.edge];
       const int32_t u = int32_t(k >> 32), v = int32_t(k & 0xffffffffu);
-      const int32_t y = x == u ? v : u;
-      if (side_[y] == 0) continue;  // the other end moved: this edge no longer crosses
-      if (!may_move(x, y)) continue;
-      tried[ci] = 1;
-      if (min_q_with(x, ci, ep_[e.edge]) >= opt_.shift_quality) {
-        move_to_surface(x, ep_[e.edge]);
-        cnt_.shifted += 1;
+      return e.node == u ? v : u;
+    };
+    constexpr std::size_t kBlock = 8192;
+    std::vector<double> qspec;
+    std::vector<uint32_t> spec;  // entry offsets within the block
+    for (std::size_t b0 = 0, block = 1; b0 < entries.size(); b0 += kBlock, ++block) {
+      const std::size_t b1 = std::min(entries.size(), b0 + kBlock);
+      const uint32_t stamp = uint32_t(block);
+      spec.clear();
+      qspec.assign(b1 - b0, std::numeric_limits<double>::quiet_NaN());
+      for (std::size_t i = b0; i < b1; ++i) {
+        const Entry& e = entries[i];
+        const int32_t x = e.node, ci = cand_of_[x], y = other_end(e);
+        if (tried[ci] || seen[ci] == stamp || side_[x] == 0 || side_[y] == 0 || !may_move(x, y)) continue;
+        seen[ci] = stamp;
+        spec.push_back(uint32_t(i - b0));
+      }
+      parallel_for(spec.size(), threads_, [&](std::size_t b, std::size_t e) {
+        for (std::size_t k = b; k < e; ++k) {
+          const Entry& en = entries[b0 + spec[k]];
+          qspec[spec[k]] = min_q_with(en.node, cand_of_[en.node], ep_[en.edge], limit);
+        }
+      }, 256);
+      for (std::size_t i = b0; i < b1; ++i) {
+        const Entry& e = entries[i];
+        const int32_t x = e.node, ci = cand_of_[x];
+        if (tried[ci] || side_[x] == 0) continue;
+        const int32_t y = other_end(e);
+        if (side_[y] == 0) continue;  // the other end moved: this edge no longer crosses
+        if (!may_move(x, y)) continue;
+        tried[ci] = 1;
+        double q = qspec[i - b0];
+        bool fresh = !std::isnan(q);
+        for (int64_t k = inc_off_[ci]; fresh && k < inc_off_[ci + 1]; ++k) {
+          const int32_t* v = &w_.T[4 * inc_[k]];
+          fresh = moved[v[0]] != stamp && moved[v[1]] != stamp && moved[v[2]] != stamp && moved[v[3]] != stamp;
+        }
+        if (!fresh) q = min_q_with(x, ci, ep_[e.edge], limit);
+        if (q >= limit) {
+          move_to_surface(x, ep_[e.edge]);
+          moved[x] = stamp;
+          cnt_.shifted += 1;
+        }
       }
     }
   }
