@@ -445,10 +445,7 @@ bool Refiner::size_round(int l, int round) {
     hmask_.reserve(cap);
     checked_.reserve(cap);
   }
-  // About one new node per red tet (its six midpoints are shared with its neighbours), reserved
-  // twice over: the table stays at most about a quarter full, so the probes of the rules stay
-  // short, without the mostly empty table that six midpoints per red tet would reserve.
-  V_.reserve(2 * (nkey_.size() + R.size() + R.size() / 4));
+  V_.reserve(nkey_.size() + 3 * R.size());
   constexpr std::size_t kB = 8, kC = 4;
   for (std::size_t k = 0; k < R.size(); ++k) {
     if (k + kB < R.size())
