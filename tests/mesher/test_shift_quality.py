@@ -97,3 +97,8 @@ def test_shift_quality_must_be_positive(tmp_path):
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
     assert "shift" in r.stderr and "Traceback" not in r.stderr
     assert MeshOptions(shift_quality=1e-3).shift_quality == 1e-3
+    # the core refuses it too, for callers that bypass the options model
+    p, t, nb = bcc_template(*UNIT, 0.25)
+    with pytest.raises(_core.CoreInputError, match="shift_quality"):
+        _core._conform_template(p, t, nb, CsgDomain(SPHERE).indicator(), *UNIT,
+                                {"shift_quality": 0.0})

@@ -22,8 +22,8 @@ void check_box(const Box& box) {
 TetMesh conform_and_smooth(TemplateMesh&& tmpl, const Indicator& obj, const Box& box,
                            const MeshOptions& opt, const Progress& progress) {
   check_box(box);
-  if (opt.shift_quality < 0 || opt.shift_quality >= 0.9)
-    throw InputError("shift_quality must lie in [0, 0.9)");
+  if (!(opt.shift_quality > 0) || opt.shift_quality >= 0.9)
+    throw InputError("shift_quality must lie in (0, 0.9): at 0 a shift may flatten a tet");
   if (opt.smooth_iterations < 0) throw InputError("smooth_iterations must not be negative");
   if (opt.smooth_exponent < 1) throw InputError("smooth_exponent must be at least 1");
   std::map<std::string, double> tinfo = tmpl.info, ttime = tmpl.timings_s;
