@@ -29,9 +29,19 @@ test: venv
 up: venv
 	$(VENV)/bin/bccmesh serve
 
+# The peers, each on its own: one that cannot be installed here (no wheel, no CGAL headers for
+# pygalmesh) is left out and its rows in the table say "not installed".
+BENCH_PEERS := 'tetgen>=0.6' 'gmsh>=4.12' 'wildmeshing>=0.4'
+BENCH_ARGS ?=
+
 bench: venv
-	$(PIP) install -q -e '.[bench]' --no-build-isolation
-	$(PY) bench/run.py
+	$(PIP) install -q 'psutil>=5.9'
+	@for p in $(BENCH_PEERS); do $(PIP) install -q "$$p" || echo "bench: $$p not installed"; done
+	@if $(PY) -c 'import pygalmesh' 2>/dev/null; then :; \
+	elif [ -d /usr/include/CGAL ] && [ -d /usr/include/eigen3 ]; then \
+	  nice $(PIP) install -q 'pygalmesh>=0.10' || echo "bench: pygalmesh not installed"; \
+	else echo "bench: pygalmesh not installed (needs apt-get install libcgal-dev libeigen3-dev)"; fi
+	$(PY) bench/run.py $(BENCH_ARGS)
 
 openapi: venv
 	$(PY) -m service.openapi_export > openapi/openapi.json

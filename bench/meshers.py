@@ -34,10 +34,32 @@ class Result:
     info: dict
 
 
+MODULES = {"bccmesh": "mesher._core", "tetgen": "tetgen", "gmsh": "gmsh", "cgal": "pygalmesh",
+           "ftetwild": "wildmeshing"}
+# how to get each peer (what `make bench` tries; a failed install leaves a "not installed" row)
+INSTALL = {"bccmesh": "make venv", "tetgen": "pip install tetgen", "gmsh": "pip install gmsh",
+           "cgal": "apt-get install libcgal-dev libeigen3-dev; pip install pygalmesh",
+           "ftetwild": "pip install wildmeshing"}
+
+
+def installed(name: str) -> tuple[bool, str]:
+    """Whether the mesher's module is installed, without importing it (the parent process of the
+    benchmark stays small); why not, as the status of its row."""
+    import importlib.util
+
+    mod = MODULES[name]
+    try:
+        found = importlib.util.find_spec(mod) is not None
+    except (ImportError, ValueError):
+        found = False
+    if found:
+        return True, ""
+    return False, f"not installed: {mod.split('.')[0]} ({INSTALL[name]})"
+
+
 def available(name: str) -> tuple[bool, str]:
     """Whether a mesher can run here, and why not."""
-    mod = {"bccmesh": "mesher._core", "tetgen": "tetgen", "gmsh": "gmsh", "cgal": "pygalmesh",
-           "ftetwild": "wildmeshing"}[name]
+    mod = MODULES[name]
     try:
         __import__(mod)
     except Exception as exc:  # an absent or broken package: reported in the table, not fatal

@@ -34,7 +34,7 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
 from bench import cases as _cases  # noqa: E402
-from bench.meshers import MESHERS, PEERS, applies  # noqa: E402
+from bench.meshers import MESHERS, PEERS, applies, installed  # noqa: E402
 
 MESHCHECK = HERE.parent.parent / "shared" / "tools" / "meshcheck.py"
 SWEEP_SIZES = (12, 16, 24, 32, 48, 64, 96, 128, 160, 200, 256, 320, 400, 500, 600)
@@ -56,6 +56,9 @@ COLUMNS = [
     ("dihedral_max_deg", "dih max °", "{:.1f}"),
     ("volume_error_pct", "vol err %", "{:+.2f}"),
     ("invalid", "invalid", "{}"),
+    ("speed_ratio", "tets/s bcc/peer", "{:.1f}×"),
+    ("q_ratio", "q mean bcc/peer", "{:.2f}"),
+    ("load_1min", "load", "{:.1f}"),
     ("status", "status", "{}"),
 ]
 RATIO_COLUMNS = [
@@ -63,7 +66,9 @@ RATIO_COLUMNS = [
     ("peer", "peer", "{}"),
     ("speed", "tets/s bcc/peer", "{:.1f}×"),
     ("memory", "B/tet bcc/peer", "{:.2f}"),
+    ("q_ratio", "q mean bcc/peer", "{:.2f}"),
     ("q_mean", "q mean bcc − peer", "{:+.3f}"),
+    ("q_min_ratio", "q min bcc/peer", "{:.1f}"),
     ("dihedral_min", "dih min bcc − peer °", "{:+.2f}"),
     ("volume_error", "|vol err| bcc − peer %", "{:+.2f}"),
 ]
@@ -93,7 +98,8 @@ def run_one(mesher: str, case: _cases.Case, work: Path, args) -> dict:
     cmd = [sys.executable, str(HERE / "worker.py"), mesher, str(case_json), str(d),
            "--threads", str(args.threads)]
     row = {"case": case.name, "mesher": mesher, "status": "error", "case_path": case.path,
-           "ref_volume": case.ref_volume}
+           "ref_volume": case.ref_volume, "load_at_start": os.getloadavg()}
+    row["load_1min"] = row["load_at_start"][0]
     t0 = time.perf_counter()
     p = subprocess.Popen(cmd, stdout=open(d / "stdout.txt", "wb"), stderr=open(d / "stderr.txt", "wb"),
                          preexec_fn=_limit_memory(args.mem_limit_gib), cwd=str(HERE.parent))
@@ -216,10 +222,14 @@ def ratios(rows: list[dict]) -> list[dict]:
 
             q["speed"] = ratio("tets_per_s")
             q["memory"] = ratio("bytes_per_tet")
+            q["q_ratio"] = ratio("q_mean")
+            q["q_min_ratio"] = ratio("q_min")
             q["q_mean"] = diff("q_mean")
             q["dihedral_min"] = diff("dihedral_min_deg")
             if b.get("volume_error_pct") is not None and p.get("volume_error_pct") is not None:
                 q["volume_error"] = abs(b["volume_error_pct"]) - abs(p["volume_error_pct"])
+            # the same numbers on the peer's own row of the main table
+            p["speed_ratio"], p["q_ratio"] = q["speed"], q["q_ratio"]
             out.append(q)
     return out
 
@@ -254,8 +264,16 @@ def versions() -> dict:
 # size sweep (bccmesh alone)
 
 
-def sweep(work: Path, args, log) -> list[dict]:
-    rows = []
+def case_key(case: _cases.Case) -> str:
+    """Same input file and options: the same run (the sweep reuses a main-table row of it)."""
+    return json.dumps([case.path, case.options], sort_keys=True)
+
+
+def sweep(work: Path, args, log, rows: list[dict], save, done: dict | None = None) -> list[dict]:
+    """bccmesh alone on blob n^3 for growing n, appending to ``rows`` (saved after each run), up
+    to --max-tets (estimated from the last size before a run is started). ``done``: bccmesh rows
+    of this run by case_key, reused rather than run twice (e.g. blob64 of the main table)."""
+    done = done or {}
     last = None
     for n in SWEEP_SIZES:
         if n > args.sweep_max_n:
@@ -266,9 +284,15 @@ def sweep(work: Path, args, log) -> list[dict]:
                 log(f"sweep: stop before blob{n} (about {est:,.0f} tets > --max-tets {args.max_tets:,})")
                 break
         case = _cases.make_case(f"blob{n}", args.cache)
-        r = run_one("bccmesh", case, work, args)
+        prev = done.get(case_key(case))
+        if prev is not None and prev.get("status") == "ok":
+            r = dict(prev, same_run_as=f"{prev['case']} in the main table")
+        else:
+            r = run_one("bccmesh", case, work, args)
         r["n"] = n
+        r["case"] = f"blob{n}"
         rows.append(r)
+        save()
         log(f"sweep blob{n}: {r.get('n_tets', 0):,} tets, {fmt(r.get('seconds'), '{:.2f}')} s, "
             f"{fmt(r.get('peak_mib'), '{:.0f}')} MiB, {r['status']}")
         if r["status"] != "ok" or not r.get("n_tets"):
@@ -315,6 +339,63 @@ def plot(rows: list[dict], path: Path) -> bool:
 
 
 # ------------------------------------------------------------------------------------------
+# results
+
+
+def command_line(argv) -> str:
+    """The command as it was typed, as far as this process can tell (niceness included)."""
+    try:
+        nice = os.getpriority(os.PRIO_PROCESS, 0)
+    except OSError:
+        nice = 0
+    py = sys.executable
+    try:
+        py = os.path.relpath(py, HERE.parent) if Path(py).is_relative_to(HERE.parent) else py
+    except ValueError:
+        pass
+    run = os.path.relpath(HERE / "run.py", Path.cwd()) if Path.cwd() == HERE.parent else str(HERE / "run.py")
+    cmd = " ".join([py, run] + [shlex.quote(x) for x in argv])
+    return (f"nice -n {nice} " if nice else "") + cmd
+
+
+def write_results(args, rows, sweep_rows, case_names, cmd, started, load0, final=False) -> str:
+    """bench.json and bench.md (and scaling.json / scaling.png) from the rows so far; called
+    after every run, so that an interrupted benchmark leaves what it measured."""
+    rat = ratios(rows)
+    finished = _dt.datetime.now(_dt.timezone.utc)
+    mach = machine()
+    mach["load_average_at_start"] = load0
+    doc = {"started": started.isoformat(timespec="seconds"), "finished": finished.isoformat(timespec="seconds"),
+           "complete": final, "command": cmd, "machine": mach, "versions": versions(),
+           "settings": {"timeout_s": args.timeout, "mem_limit_gib": args.mem_limit_gib,
+                        "threads": args.threads, "max_tets": args.max_tets},
+           "columns": [k for k, _, _ in COLUMNS], "rows": rows, "ratios": rat, "sweep": sweep_rows,
+           "cases": {c: _cases.make_case(c, args.cache).note for c in case_names}}
+    stem = args.out / "bench"
+    stem.with_suffix(".json").write_text(json.dumps(doc, indent=1, default=float))
+    la = ", ".join(f"{x:.2f}" for x in load0)
+    md = [f"Measured {started:%Y-%m-%d %H:%M} – {finished:%H:%M} UTC{'' if final else ' (incomplete)'} "
+          f"with `{cmd}` on {mach['cpu']}, {mach['cores']} cores, {mach['memory_gib']} GiB; "
+          f"load average at start {la} (1, 5, 15 min; the machine is shared, see the load column); "
+          f"timeout {args.timeout:.0f} s per run.", ""]
+    if rows:
+        md += [markdown_table(rows, COLUMNS), ""]
+    if rat:
+        md += ["bccmesh / peer, same run:", "", markdown_table(rat, RATIO_COLUMNS), ""]
+    if sweep_rows:
+        md += ["Size sweep, bccmesh alone (periodic blob n³, porosity 0.7, edge 2 voxels):", "",
+               markdown_table(sweep_rows, COLUMNS), ""]
+        (args.out / "scaling.json").write_text(json.dumps(
+            {"command": cmd, "machine": mach, "started": doc["started"], "rows": sweep_rows},
+            indent=1, default=float))
+        if final and plot(sweep_rows, args.out / "scaling.png"):
+            md += ["![time and memory against mesh size](scaling.png)", ""]
+    text = "\n".join(md)
+    stem.with_suffix(".md").write_text(text)
+    return text
+
+
+# ------------------------------------------------------------------------------------------
 
 
 def parse(argv):
@@ -331,7 +412,8 @@ def parse(argv):
     ap.add_argument("--sweep-only", action="store_true", help="only the size sweep")
     ap.add_argument("--sweep-max-n", type=int, default=600, help="largest blob edge in the sweep")
     ap.add_argument("--threads", type=int, default=0, help="threads for bccmesh and Gmsh (0 = all)")
-    ap.add_argument("--timeout", type=float, default=900, help="seconds per run before it is killed")
+    ap.add_argument("--timeout", type=float, default=300,
+                    help="seconds per run before it is killed (the row then says timeout)")
     ap.add_argument("--mem-limit-gib", type=float, default=22.0, help="address-space limit per run")
     ap.add_argument("--check-max-tets", type=float, default=8e6,
                     help="meshcheck meshes up to this size (larger ones: bccmesh's own q only)")
@@ -349,7 +431,7 @@ def parse(argv):
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     args = parse(argv)
-    started = _dt.datetime.now()
+    started = _dt.datetime.now(_dt.timezone.utc)
 
     def log(msg):
         print(f"[{_dt.datetime.now():%H:%M:%S}] {msg}", flush=True)
@@ -378,53 +460,44 @@ def main(argv=None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     work = args.work or Path(tempfile.mkdtemp(prefix="bccbench-"))
     work.mkdir(parents=True, exist_ok=True)
-    rows = []
+    rows: list[dict] = []
+    sweep_rows: list[dict] = []
+    cmd = command_line(argv)
+    load0 = os.getloadavg()
+    done: dict[str, dict] = {}
+
+    def save(final: bool = False) -> str:
+        return write_results(args, rows, sweep_rows, case_names, cmd, started, load0, final)
+
     for cname in case_names:
         log(f"case {cname}: preparing")
         case = _cases.make_case(cname, args.cache)
         for m in meshers:
-            ok, why = applies(m, case)
+            ok, why = installed(m)
+            if ok:
+                ok, why = applies(m, case)
+                why = "" if ok else f"skipped: {why}"
             if not ok:
-                rows.append({"case": cname, "mesher": m, "status": f"skipped: {why}"})
+                rows.append({"case": cname, "mesher": m, "status": why})
+                log(f"case {cname}: {m}: {why}")
                 continue
             log(f"case {cname}: {m} ...")
             r = run_one(m, case, work, args)
             rows.append(r)
+            if m == "bccmesh":
+                done[case_key(case)] = r
+            save()
             log(f"case {cname}: {m}: {r['status']}, {r.get('n_tets', 0):,} tets, "
                 f"{fmt(r.get('seconds'), '{:.2f}')} s, {fmt(r.get('tets_per_s'), '{:,.0f}')} tets/s, "
                 f"q mean {fmt(r.get('q_mean'), '{:.3f}')}, dih min {fmt(r.get('dihedral_min_deg'), '{:.2f}')}"
                 + (f" [{r.get('error', '')[:160]}]" if r.get("error") else ""))
-    sweep_rows = []
     do_sweep = (not args.no_sweep) and (not only_meshers or "bccmesh" in only_meshers) and \
         (not only_cases or args.sweep_only)
     if do_sweep:
-        sweep_rows = sweep(work, args, log)
-    rat = ratios(rows)
-    cmd = "python bench/run.py " + " ".join(shlex.quote(x) for x in argv)
-    finished = _dt.datetime.now()
-    doc = {"started": started.isoformat(timespec="seconds"), "finished": finished.isoformat(timespec="seconds"),
-           "command": cmd.strip(), "machine": machine(), "versions": versions(),
-           "columns": [k for k, _, _ in COLUMNS], "rows": rows, "ratios": rat, "sweep": sweep_rows,
-           "cases": {c: _cases.make_case(c, args.cache).note for c in case_names}}
-    stem = args.out / "bench"
-    (stem.with_suffix(".json")).write_text(json.dumps(doc, indent=1, default=float))
-    md = [f"Measured {started:%Y-%m-%d %H:%M} – {finished:%H:%M} with `{doc['command']}` on "
-          f"{doc['machine']['cores']} cores, {doc['machine']['memory_gib']} GiB ({doc['machine']['cpu']}).", ""]
-    if rows:
-        md += [markdown_table(rows, COLUMNS), ""]
-    if rat:
-        md += ["bccmesh / peer, same run:", "", markdown_table(rat, RATIO_COLUMNS), ""]
-    if sweep_rows:
-        for r in sweep_rows:
-            r["case"] = f"blob{r['n']}"
-        md += ["Size sweep, bccmesh alone (periodic blob n³, edge 2 voxels):", "",
-               markdown_table(sweep_rows, COLUMNS), ""]
-        (args.out / "scaling.json").write_text(json.dumps(sweep_rows, indent=1, default=float))
-        if plot(sweep_rows, args.out / "scaling.png"):
-            md += ["![time and memory against mesh size](scaling.png)", ""]
-    (stem.with_suffix(".md")).write_text("\n".join(md))
-    print("\n".join(md))
-    log(f"wrote {stem}.json, {stem}.md")
+        sweep(work, args, log, sweep_rows, save, done)
+    md = save(final=True)
+    print(md)
+    log(f"wrote {args.out / 'bench'}.json, .md")
     if args.work is None and not args.keep_meshes:
         shutil.rmtree(work, ignore_errors=True)
     return 0

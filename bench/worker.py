@@ -54,7 +54,7 @@ def main(argv: list[str]) -> int:
         case = Case.from_json(json.loads(Path(a.case_json).read_text()))
         ok, why = available(a.mesher)
         if not ok:
-            res.update(status="unavailable", error=why)
+            res.update(status=f"unavailable: {why}"[:160], error=why)
             return 0
         warm_up(a.mesher)
         rss0 = rss_now()

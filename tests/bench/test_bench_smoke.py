@@ -27,12 +27,15 @@ def test_table_has_every_column(bench_run):
     results, doc = bench_run
     md = (results / "bench.md").read_text()
     for header in ("tets", "s", "tets/s", "peak MiB", "B/tet", "q mean", "q min", "dih min °",
-                   "dih max °", "vol err %"):
+                   "dih max °", "vol err %", "invalid", "tets/s bcc/peer", "q mean bcc/peer", "load"):
         assert f"| {header} |" in md
+    # the load of the shared machine when the run started, and the command, in both files
+    assert len(doc["machine"]["load_average_at_start"]) == 3 and "load average at start" in md
+    assert "bench/run.py --only bccmesh --cases tiny" in doc["command"] and doc["complete"]
     (row,) = [r for r in doc["rows"] if r["case"] == "tiny"]
     assert row["mesher"] == "bccmesh" and row["status"] == "ok", row.get("error")
     for key in ("n_tets", "seconds", "tets_per_s", "peak_mib", "bytes_per_tet", "q_mean", "q_min",
-                "dihedral_min_deg", "dihedral_max_deg", "volume_error_pct"):
+                "dihedral_min_deg", "dihedral_max_deg", "volume_error_pct", "invalid", "load_1min"):
         assert row[key] is not None, key
 
 
@@ -69,5 +72,45 @@ def test_sweep_and_plot(bench_run):
     assert sizes == [12, 16]
     assert all(r["status"] == "ok" for r in doc["sweep"])
     assert doc["sweep"][1]["n_tets"] > doc["sweep"][0]["n_tets"]
+    # blob12 of the sweep is the tiny case of the table (same file, same options): not run twice
+    (tiny,) = [r for r in doc["rows"] if r["case"] == "tiny"]
+    assert doc["sweep"][0]["same_run_as"] == "tiny in the main table"
+    assert doc["sweep"][0]["n_tets"] == tiny["n_tets"] and doc["sweep"][0]["seconds"] == tiny["seconds"]
     png = (results / "scaling.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_ratios_come_from_rows_of_the_same_run():
+    # ratios pair each peer row with the bccmesh row of the same case in the same list, and put
+    # the speed and quality ratios on the peer's own row of the main table too
+    sys.path.insert(0, str(ROOT))
+    from bench.run import ratios
+
+    def row(case, mesher, n, s, q, qmin=0.1, dmin=5.0, vol=-1.0, status="ok"):
+        return {"case": case, "mesher": mesher, "status": status, "n_tets": n, "seconds": s,
+                "tets_per_s": n / s, "bytes_per_tet": 100.0, "q_mean": q, "q_min": qmin,
+                "dihedral_min_deg": dmin, "volume_error_pct": vol}
+
+    rows = [row("a", "bccmesh", 1000, 0.5, 0.8, 0.3, 20.0, -0.5), row("a", "tetgen", 400, 2.0, 0.5),
+            row("a", "gmsh", 100, 1.0, 0.6, status="timeout > 300 s"),
+            row("b", "bccmesh", 10, 1.0, 0.9), row("b", "cgal", 10, 10.0, 0.45, vol=-3.0)]
+    rat = ratios(rows)
+    assert [(r["case"], r["peer"]) for r in rat] == [("a", "tetgen"), ("b", "cgal")]
+    a, b = rat
+    assert a["speed"] == pytest.approx(2000 / 200) and rows[1]["speed_ratio"] == a["speed"]
+    assert a["q_ratio"] == pytest.approx(0.8 / 0.5) and rows[1]["q_ratio"] == a["q_ratio"]
+    assert a["q_min_ratio"] == pytest.approx(3.0) and a["dihedral_min"] == pytest.approx(15.0)
+    assert a["volume_error"] == pytest.approx(0.5 - 1.0)
+    assert b["speed"] == pytest.approx(10.0) and b["q_ratio"] == pytest.approx(2.0)
+    assert b["volume_error"] == pytest.approx(1.0 - 3.0)
+    assert "speed_ratio" not in rows[2]  # a timed-out run has no ratio
+
+
+def test_a_missing_peer_is_reported_not_fatal(monkeypatch):
+    sys.path.insert(0, str(ROOT))
+    from bench import meshers
+
+    monkeypatch.setitem(meshers.MODULES, "ftetwild", "no_such_mesher_module")
+    ok, why = meshers.installed("ftetwild")
+    assert not ok and why.startswith("not installed: no_such_mesher_module")
+    assert meshers.installed("bccmesh") == (True, "")
