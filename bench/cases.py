@@ -46,6 +46,10 @@ class Case:
     surface_origin: tuple = (0.0, 0.0, 0.0)
     note: str = ""
     small: bool = True        # fTetWild only runs on small cases
+    # a case too big for a run bounded by --max-tets: its size is estimated from a smaller case of
+    # the same run, ``estimate_from``'s bccmesh tets times ``estimate_factor``
+    estimate_from: str = ""
+    estimate_factor: float = 0.0
 
     def to_json(self) -> dict:
         return dataclasses.asdict(self)
@@ -188,6 +192,7 @@ def _build(name: str, cache: Path) -> Case:
         opts = dict(threshold=127.5, phase="below", h_min=1.0, h_surface=1.0, h_max=8.0)
         return _voxel_case(name, path, arr.shape, frac, 1.0, 8.0, opts, inside_value=0,
                            threshold=127.5, inside_below=True, small=False,
+                           estimate_from="berea128", estimate_factor=(arr.size / 128 ** 3),
                            note="Berea sandstone 400^3 (pore = 0), voxel resolution at the surface")
     if name == "sphere":
         r = 0.4
@@ -225,10 +230,11 @@ def _build(name: str, cache: Path) -> Case:
 
 
 # name -> in the default (quick) selection
+# (in this order: the big cases first, the small ones, on which every peer runs, last)
 CASES = {
-    "blob64": True,
+    "pack10k": True,
     "berea128": True,
     "sphere": True,
-    "pack10k": False,
+    "blob64": True,
     "berea400": False,
 }

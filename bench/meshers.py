@@ -8,9 +8,10 @@ not part of the measured time (the worker does it afterwards).
 
 Sizes: every mesher is asked for the case's target edge ``h`` at the surface and at most
 ``h_max`` inside (TetGen and Gmsh get ``h`` everywhere: they have no cheap grading from a
-voxel surface; CGAL Mesh_3 gets the circumradius of the regular tet of edge h as its cell
-bound, h as its surface Delaunay ball bound, facet angle 25°, radius-edge ratio 3 and a facet
-distance of a quarter voxel, its usual settings; perturbation and exudation are on).
+voxel surface; CGAL Mesh_3 gets the circumradius of the regular tet of edge h, h·√6/4, as its
+cell bound and the circumradius of the equilateral triangle of edge h, h/√3, as its surface
+Delaunay ball bound, with its usual facet angle 25°, radius-edge ratio 3 and a facet distance
+of a quarter voxel; perturbation and exudation are on, pygalmesh's default).
 """
 from __future__ import annotations
 
@@ -276,13 +277,14 @@ def run_cgal(case: Case, threads: int = 0) -> Result:
     stages = {}
     t = time.perf_counter()
     radius = case.h * math.sqrt(6) / 4  # circumradius of the regular tet of edge h
+    facet = case.h / math.sqrt(3)       # circumradius of the equilateral triangle of edge h
     if case.kind == "volume":
         field, s, _ = read_inside(case)
         stages["read"] = time.perf_counter() - t
         t = time.perf_counter()
         vol = np.asfortranarray(field.astype(np.uint8).transpose(2, 1, 0))  # [x, y, z]
         m = pygalmesh.generate_from_array(vol, voxel_size=(s, s, s), max_cell_circumradius=radius,
-                                          max_radius_surface_delaunay_ball=case.h, min_facet_angle=25.0,
+                                          max_radius_surface_delaunay_ball=facet, min_facet_angle=25.0,
                                           max_facet_distance=0.25 * s, max_circumradius_edge_ratio=3.0,
                                           verbose=False)
     else:
@@ -293,7 +295,7 @@ def run_cgal(case: Case, threads: int = 0) -> Result:
 
         sph = json.loads(open(case.path).read())["shape"]["sphere"]
         dom = pygalmesh.Ball(sph["center"], sph["radius"])
-        m = pygalmesh.generate_mesh(dom, max_cell_circumradius=radius, max_radius_surface_delaunay_ball=case.h,
+        m = pygalmesh.generate_mesh(dom, max_cell_circumradius=radius, max_radius_surface_delaunay_ball=facet,
                                     min_facet_angle=25.0, max_facet_distance=0.125 * case.h,
                                     max_circumradius_edge_ratio=3.0, verbose=False)
     stages["generate"] = time.perf_counter() - t

@@ -38,7 +38,7 @@ from bench.meshers import MESHERS, PEERS, applies, installed  # noqa: E402
 
 MESHCHECK = HERE.parent.parent / "shared" / "tools" / "meshcheck.py"
 SWEEP_SIZES = (12, 16, 24, 32, 48, 64, 96, 128, 160, 200, 256, 320, 400, 500, 600)
-QUICK_CASES = ("blob64", "sphere")
+QUICK_CASES = ("sphere", "blob64")
 
 COLUMNS = [
     # key, header, format
@@ -368,7 +368,8 @@ def write_results(args, rows, sweep_rows, case_names, cmd, started, load0, final
     doc = {"started": started.isoformat(timespec="seconds"), "finished": finished.isoformat(timespec="seconds"),
            "complete": final, "command": cmd, "machine": mach, "versions": versions(),
            "settings": {"timeout_s": args.timeout, "mem_limit_gib": args.mem_limit_gib,
-                        "threads": args.threads, "max_tets": args.max_tets},
+                        "threads": args.threads, "max_tets": args.max_tets,
+                        "max_case_tets": args.max_case_tets},
            "columns": [k for k, _, _ in COLUMNS], "rows": rows, "ratios": rat, "sweep": sweep_rows,
            "cases": {c: _cases.make_case(c, args.cache).note for c in case_names}}
     stem = args.out / "bench"
@@ -408,6 +409,9 @@ def parse(argv):
                     help="run only these meshers and/or cases (comma-separated names; repeatable)")
     ap.add_argument("--max-tets", type=float, default=None,
                     help="upper end of the size sweep (default 2e6, --quick 5e5, --full 1.1e8)")
+    ap.add_argument("--max-case-tets", type=float, default=None,
+                    help="skip a case whose estimated size is larger (berea400, estimated from berea128; "
+                         "default 2e7, --full 2e8)")
     ap.add_argument("--no-sweep", action="store_true", help="skip the bccmesh size sweep")
     ap.add_argument("--sweep-only", action="store_true", help="only the size sweep")
     ap.add_argument("--sweep-max-n", type=int, default=600, help="largest blob edge in the sweep")
@@ -425,6 +429,8 @@ def parse(argv):
     a.only = [x for o in a.only for x in o.split(",") if x]
     if a.max_tets is None:
         a.max_tets = 5e5 if a.quick else (1.1e8 if a.full else 2e6)
+    if a.max_case_tets is None:
+        a.max_case_tets = 2e8 if a.full else 2e7
     return a
 
 
@@ -472,9 +478,18 @@ def main(argv=None) -> int:
     for cname in case_names:
         log(f"case {cname}: preparing")
         case = _cases.make_case(cname, args.cache)
+        too_big = ""
+        small = done.get(case_key(_cases.make_case(case.estimate_from, args.cache))) if case.estimate_from else None
+        if small and small.get("n_tets"):
+            est = small["n_tets"] * case.estimate_factor
+            if est > args.max_case_tets:
+                too_big = (f"skipped: about {est / 1e6:,.0f} M tets ({case.estimate_from} × "
+                           f"{case.estimate_factor:.1f}) > --max-case-tets {args.max_case_tets:.3g}")
         for m in meshers:
             ok, why = installed(m)
-            if ok:
+            if too_big:
+                ok, why = False, too_big
+            elif ok:
                 ok, why = applies(m, case)
                 why = "" if ok else f"skipped: {why}"
             if not ok:
