@@ -104,8 +104,11 @@ def applies(name: str, case: Case) -> tuple[bool, str]:
     """Whether a mesher is run on a case (the slow peers only on small cases)."""
     if name == "ftetwild" and not case.small:
         return False, "fTetWild only on small cases"
-    if name == "cgal" and case.name in ("pack10k", "berea400"):
-        return False, "CGAL too slow for this case on 2 cores"
+    if name == "cgal" and case.name == "pack10k":
+        # pygalmesh has no implicit union of 10 000 balls but a Python callback per point
+        return False, "CGAL: no 10 000-ball domain in pygalmesh without a Python call per point"
+    if name == "cgal" and case.name == "berea400":
+        return False, "CGAL times out on berea128 already, 30 times smaller"
     return True, ""
 
 

@@ -68,7 +68,7 @@ RATIO_COLUMNS = [
     ("memory", "B/tet bcc/peer", "{:.2f}"),
     ("q_ratio", "q mean bcc/peer", "{:.2f}"),
     ("q_mean", "q mean bcc − peer", "{:+.3f}"),
-    ("q_min_ratio", "q min bcc/peer", "{:.1f}"),
+    ("q_min_ratio", "q min bcc/peer", "{:.3g}"),
     ("dihedral_min", "dih min bcc − peer °", "{:+.2f}"),
     ("volume_error", "|vol err| bcc − peer %", "{:+.2f}"),
 ]
