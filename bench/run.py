@@ -2,10 +2,12 @@
 """bccmesh side by side with TetGen, Gmsh, CGAL Mesh_3 and fTetWild, on the same inputs in the
 same run, plus a size sweep of bccmesh alone (time and memory against mesh size).
 
-    python bench/run.py                 # default cases (blob64, berea128, sphere), all meshers
-    python bench/run.py --quick         # blob64 + sphere, then a short sweep (to ~1 M tets)
+    python bench/run.py                 # default cases (pack10k, berea128, sphere, blob64), all meshers,
+                                        # then a sweep of bccmesh to ~2 M tets (--max-tets)
+    python bench/run.py --quick         # sphere + blob64, then a short sweep (to ~0.5 M tets)
     python bench/run.py --only bccmesh,tetgen --cases blob64
-    python bench/run.py --full          # everything: + pack10k, berea400, sweep up to 100 M tets
+    python bench/run.py --full          # everything: + berea400, sweep up to ~100 M tets
+    python bench/run.py --render bench/results/bench.json   # rewrite bench.md from the JSON
 
 Each run is its own subprocess (bench/worker.py); its wall time and peak resident memory come
 from the child's own rusage (os.wait4), its pipeline time from the worker's clock (input file
@@ -374,26 +376,36 @@ def write_results(args, rows, sweep_rows, case_names, cmd, started, load0, final
            "cases": {c: _cases.make_case(c, args.cache).note for c in case_names}}
     stem = args.out / "bench"
     stem.with_suffix(".json").write_text(json.dumps(doc, indent=1, default=float))
-    la = ", ".join(f"{x:.2f}" for x in load0)
-    md = [f"Measured {started:%Y-%m-%d %H:%M} – {finished:%H:%M} UTC{'' if final else ' (incomplete)'} "
-          f"with `{cmd}` on {mach['cpu']}, {mach['cores']} cores, {mach['memory_gib']} GiB; "
-          f"load average at start {la} (1, 5, 15 min; the machine is shared, see the load column); "
-          f"timeout {args.timeout:.0f} s per run.", ""]
-    if rows:
-        md += [markdown_table(rows, COLUMNS), ""]
-    if rat:
-        md += ["bccmesh / peer, same run:", "", markdown_table(rat, RATIO_COLUMNS), ""]
     if sweep_rows:
-        md += ["Size sweep, bccmesh alone (periodic blob n³, porosity 0.7, edge 2 voxels):", "",
-               markdown_table(sweep_rows, COLUMNS), ""]
         (args.out / "scaling.json").write_text(json.dumps(
             {"command": cmd, "machine": mach, "started": doc["started"], "rows": sweep_rows},
             indent=1, default=float))
-        if final and plot(sweep_rows, args.out / "scaling.png"):
-            md += ["![time and memory against mesh size](scaling.png)", ""]
-    text = "\n".join(md)
+    has_plot = bool(final and sweep_rows and plot(sweep_rows, args.out / "scaling.png"))
+    text = render(doc, has_plot)
     stem.with_suffix(".md").write_text(text)
     return text
+
+
+def render(doc: dict, has_plot: bool = False) -> str:
+    """bench.md from the bench.json document (also: ``run.py --render bench.json``)."""
+    started = _dt.datetime.fromisoformat(doc["started"])
+    finished = _dt.datetime.fromisoformat(doc["finished"])
+    mach, cmd = doc["machine"], doc["command"]
+    la = ", ".join(f"{x:.2f}" for x in mach["load_average_at_start"])
+    md = [f"Measured {started:%Y-%m-%d %H:%M} – {finished:%H:%M} UTC{'' if doc['complete'] else ' (incomplete)'} "
+          f"with `{cmd}` on {mach['cpu']}, {mach['cores']} cores, {mach['memory_gib']} GiB; "
+          f"load average at start {la} (1, 5, 15 min; the machine is shared, see the load column); "
+          f"timeout {doc['settings']['timeout_s']:.0f} s per run.", ""]
+    if doc["rows"]:
+        md += [markdown_table(doc["rows"], COLUMNS), ""]
+    if doc["ratios"]:
+        md += ["bccmesh / peer, same run:", "", markdown_table(doc["ratios"], RATIO_COLUMNS), ""]
+    if doc["sweep"]:
+        md += ["Size sweep, bccmesh alone (periodic blob n³, porosity 0.7, edge 2 voxels):", "",
+               markdown_table(doc["sweep"], COLUMNS), ""]
+        if has_plot:
+            md += ["![time and memory against mesh size](scaling.png)", ""]
+    return "\n".join(md)
 
 
 # ------------------------------------------------------------------------------------------
@@ -401,9 +413,9 @@ def write_results(args, rows, sweep_rows, case_names, cmd, started, load0, final
 
 def parse(argv):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--quick", action="store_true", help="small cases only (blob64, sphere), short sweep")
+    ap.add_argument("--quick", action="store_true", help="small cases only (sphere, blob64), short sweep")
     ap.add_argument("--full", action="store_true",
-                    help="all cases (+ pack10k, berea400) and the sweep up to 100 M tets (after hours)")
+                    help="all cases (+ berea400) and the sweep up to 100 M tets (on the machine alone)")
     ap.add_argument("--cases", default=None, help="comma-separated case names (" + ", ".join(_cases.CASES) + ")")
     ap.add_argument("--only", action="append", default=[],
                     help="run only these meshers and/or cases (comma-separated names; repeatable)")
@@ -436,6 +448,13 @@ def parse(argv):
 
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["--render"]:  # rewrite bench.md from a bench.json, measuring nothing
+        src = Path(argv[1])
+        doc = json.loads(src.read_text())
+        doc["ratios"] = ratios(doc["rows"])
+        png = (src.parent / "scaling.png").exists()
+        src.with_suffix(".md").write_text(render(doc, png and bool(doc["sweep"])))
+        return 0
     args = parse(argv)
     started = _dt.datetime.now(_dt.timezone.utc)
 

@@ -114,3 +114,14 @@ def test_a_missing_peer_is_reported_not_fatal(monkeypatch):
     ok, why = meshers.installed("ftetwild")
     assert not ok and why.startswith("not installed: no_such_mesher_module")
     assert meshers.installed("bccmesh") == (True, "")
+
+
+def test_render_rebuilds_the_markdown_from_the_json(bench_run, tmp_path):
+    results, _ = bench_run
+    copy = tmp_path / "bench.json"
+    copy.write_text((results / "bench.json").read_text())
+    (tmp_path / "scaling.png").write_bytes((results / "scaling.png").read_bytes())
+    proc = subprocess.run([sys.executable, str(ROOT / "bench" / "run.py"), "--render", str(copy)],
+                          cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert (tmp_path / "bench.md").read_text() == (results / "bench.md").read_text()
