@@ -8,9 +8,10 @@ not part of the measured time (the worker does it afterwards).
 
 Sizes: every mesher is asked for the case's target edge ``h`` at the surface and at most
 ``h_max`` inside (TetGen and Gmsh get ``h`` everywhere: they have no cheap grading from a
-voxel surface; CGAL Mesh_3 gets the circumradius of the regular tet of edge h as its cell
-bound, h as its surface Delaunay ball bound, facet angle 25°, radius-edge ratio 3 and a facet
-distance of a quarter voxel, its usual settings; perturbation and exudation are on).
+voxel surface; CGAL Mesh_3 gets the circumradius of the regular tet of edge h, h·√6/4, as its
+cell bound and the circumradius of the equilateral triangle of edge h, h/√3, as its surface
+Delaunay ball bound, with its usual facet angle 25°, radius-edge ratio 3 and a facet distance
+of a quarter voxel; perturbation and exudation are on, pygalmesh's default).
 """
 from __future__ import annotations
 
@@ -34,10 +35,32 @@ class Result:
     info: dict
 
 
+MODULES = {"bccmesh": "mesher._core", "tetgen": "tetgen", "gmsh": "gmsh", "cgal": "pygalmesh",
+           "ftetwild": "wildmeshing"}
+# how to get each peer (what `make bench` tries; a failed install leaves a "not installed" row)
+INSTALL = {"bccmesh": "make venv", "tetgen": "pip install tetgen", "gmsh": "pip install gmsh",
+           "cgal": "apt-get install libcgal-dev libeigen3-dev; pip install pygalmesh",
+           "ftetwild": "pip install wildmeshing"}
+
+
+def installed(name: str) -> tuple[bool, str]:
+    """Whether the mesher's module is installed, without importing it (the parent process of the
+    benchmark stays small); why not, as the status of its row."""
+    import importlib.util
+
+    mod = MODULES[name]
+    try:
+        found = importlib.util.find_spec(mod) is not None
+    except (ImportError, ValueError):
+        found = False
+    if found:
+        return True, ""
+    return False, f"not installed: {mod.split('.')[0]} ({INSTALL[name]})"
+
+
 def available(name: str) -> tuple[bool, str]:
     """Whether a mesher can run here, and why not."""
-    mod = {"bccmesh": "mesher._core", "tetgen": "tetgen", "gmsh": "gmsh", "cgal": "pygalmesh",
-           "ftetwild": "wildmeshing"}[name]
+    mod = MODULES[name]
     try:
         __import__(mod)
     except Exception as exc:  # an absent or broken package: reported in the table, not fatal
@@ -81,8 +104,11 @@ def applies(name: str, case: Case) -> tuple[bool, str]:
     """Whether a mesher is run on a case (the slow peers only on small cases)."""
     if name == "ftetwild" and not case.small:
         return False, "fTetWild only on small cases"
-    if name == "cgal" and case.name in ("pack10k", "berea400"):
-        return False, "CGAL too slow for this case on 2 cores"
+    if name == "cgal" and case.name == "pack10k":
+        # pygalmesh has no implicit union of 10 000 balls but a Python callback per point
+        return False, "CGAL: no 10 000-ball domain in pygalmesh without a Python call per point"
+    if name == "cgal" and case.name == "berea400":
+        return False, "CGAL times out on berea128 already, 30 times smaller"
     return True, ""
 
 
@@ -254,13 +280,14 @@ def run_cgal(case: Case, threads: int = 0) -> Result:
     stages = {}
     t = time.perf_counter()
     radius = case.h * math.sqrt(6) / 4  # circumradius of the regular tet of edge h
+    facet = case.h / math.sqrt(3)       # circumradius of the equilateral triangle of edge h
     if case.kind == "volume":
         field, s, _ = read_inside(case)
         stages["read"] = time.perf_counter() - t
         t = time.perf_counter()
         vol = np.asfortranarray(field.astype(np.uint8).transpose(2, 1, 0))  # [x, y, z]
         m = pygalmesh.generate_from_array(vol, voxel_size=(s, s, s), max_cell_circumradius=radius,
-                                          max_radius_surface_delaunay_ball=case.h, min_facet_angle=25.0,
+                                          max_radius_surface_delaunay_ball=facet, min_facet_angle=25.0,
                                           max_facet_distance=0.25 * s, max_circumradius_edge_ratio=3.0,
                                           verbose=False)
     else:
@@ -271,7 +298,7 @@ def run_cgal(case: Case, threads: int = 0) -> Result:
 
         sph = json.loads(open(case.path).read())["shape"]["sphere"]
         dom = pygalmesh.Ball(sph["center"], sph["radius"])
-        m = pygalmesh.generate_mesh(dom, max_cell_circumradius=radius, max_radius_surface_delaunay_ball=case.h,
+        m = pygalmesh.generate_mesh(dom, max_cell_circumradius=radius, max_radius_surface_delaunay_ball=facet,
                                     min_facet_angle=25.0, max_facet_distance=0.125 * case.h,
                                     max_circumradius_edge_ratio=3.0, verbose=False)
     stages["generate"] = time.perf_counter() - t
