@@ -1,6 +1,7 @@
 """Quality statistics of a mesh: the JSON of DESIGN §4, written beside the mesh by the CLI and
 served by the HTTP API. Measures are those of ../shared/tools/meshcheck.py (q = 9 (r/R)^2,
-dihedral angles, diameter D = longest edge), computed per tet in the core (core/metrics.hpp).
+dihedral angles, diameter D = longest edge), computed in one parallel pass of the core
+(core/metrics.hpp, mesh_stats) without per-tet arrays.
 Table III's columns (paper §5) are under ``table_iii``; the histograms of q and D are those of
 Fig. 12-13. Schema: openapi/stats.schema.json.
 """
@@ -19,11 +20,7 @@ from .errors import InputError
 Q_BINS = 20          # q histogram over [0, 1]
 DIHEDRAL_BINS = 36   # 5-degree bins over [0, 180]
 DIAMETER_BINS = 20   # over [min D, max D]
-
-
-def _hist(values: np.ndarray, edges: np.ndarray) -> dict:
-    counts, _ = np.histogram(values, bins=edges)
-    return {"bin_edges": [float(e) for e in edges], "counts": [int(c) for c in counts]}
+P01 = 0.01           # the low quantile of q reported beside the median
 
 
 def _box_volume(mesh) -> float:
@@ -37,55 +34,38 @@ def _box_volume(mesh) -> float:
     return float(np.prod(ext))
 
 
-def _triangle_areas(points: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    out = np.empty(len(faces))
-    step = 1 << 20
-    for s in range(0, len(faces), step):
-        f = faces[s:s + step]
-        a, b, c = points[f[:, 0]], points[f[:, 1]], points[f[:, 2]]
-        out[s:s + step] = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
-    return out
-
-
 def peak_memory_bytes() -> int:
     """Peak resident set size of this process (ru_maxrss: KiB on Linux, bytes on macOS)."""
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     return int(rss if sys.platform == "darwin" else rss * 1024)
 
 
+def _order_ranks(n: int) -> tuple[list[int], float]:
+    """0-based ranks of the sorted q that numpy's median and 1 % quantile read, and the weight
+    of the quantile's upper neighbour (numpy's "linear" method)."""
+    vi = (n - 1) * P01
+    lo = int(np.floor(vi))
+    return sorted({(n - 1) // 2, n // 2, lo, min(lo + 1, n - 1)}), vi - lo
+
+
+def _lerp(a: float, b: float, t: float) -> float:
+    """numpy's quantile interpolation between neighbours a <= b, value for value."""
+    diff = b - a
+    return float(b - diff * (1 - t)) if t >= 0.5 else float(a + diff * t)
+
+
 def compute_stats(mesh, options=None, domain_info: dict | None = None) -> dict:
     """The statistics JSON (DESIGN §4) of a ``mesher.Mesh``. ``options``: the MeshOptions (or
-    dict) the mesh was made with; ``domain_info``: what the input's preprocessing did."""
+    dict) the mesh was made with; ``domain_info``: what the input's preprocessing did.
+
+    All figures come from one call into the core (``_core.mesh_stats``: one parallel pass over
+    the tets, one over the faces, no per-tet arrays); the median and the 1 % quantile are the
+    exact order statistics numpy's ``median`` / ``quantile`` give."""
     from . import __version__, _core
 
-    if len(mesh.tets) == 0:
+    n = len(mesh.tets)
+    if n == 0:
         raise InputError("the mesh has no tetrahedra", field="tets")
-    m = _core.tet_metrics(mesh.points, mesh.tets, DIHEDRAL_BINS, 0)
-    q, svol, diam = m["q"], m["volume"], m["diameter"]
-    vol = np.abs(svol)
-    total = float(vol.sum())
-    box_vol = _box_volume(mesh)
-    frac = (lambda v: float(v / box_vol) if box_vol > 0 else None)
-
-    regions = {}
-    for rid, name in sorted(mesh.region_names.items()):
-        sel = mesh.region == rid
-        n = int(sel.sum())
-        if n == 0:
-            continue
-        rv = float(vol[sel].sum())
-        regions[name] = {"id": int(rid), "n_tets": n, "volume": rv, "volume_fraction": frac(rv),
-                         "mean_q": float(q[sel].mean()), "mean_diameter": float(diam[sel].mean())}
-
-    areas = _triangle_areas(mesh.points, mesh.faces)
-    patches = {}
-    for pid, name in sorted(mesh.patch_names.items()):
-        sel = mesh.face_patch == pid
-        patches[name] = {"id": int(pid), "n_faces": int(sel.sum()), "area": float(areas[sel].sum())}
-
-    dmin, dmax = float(diam.min()), float(diam.max())
-    d_edges = np.linspace(dmin, dmax if dmax > dmin else dmin + 1.0, DIAMETER_BINS + 1)
-    a_edges = np.linspace(0.0, 180.0, DIHEDRAL_BINS + 1)
     info = dict(mesh.info or {})
     if info.get("resolved_options"):  # generate() made the mesh: the options with defaults filled
         opts = dict(info["resolved_options"])
@@ -95,28 +75,64 @@ def compute_stats(mesh, options=None, domain_info: dict | None = None) -> dict:
         opts = options.model_dump(mode="json")
     else:
         opts = dict(options)
+    threads = int((opts or {}).get("threads") or 0)
+
+    ranks, p01_weight = _order_ranks(n)
+    q_edges = np.linspace(0.0, 1.0, Q_BINS + 1)
+    try:
+        m = _core.mesh_stats(mesh.points, mesh.tets, mesh.region, mesh.faces, mesh.face_patch,
+                             q_edges.tolist(), DIHEDRAL_BINS, DIAMETER_BINS, ranks, threads)
+    except _core.CoreInputError as exc:
+        raise InputError(str(exc)) from None
+    at = dict(zip(ranks, m["q_at_ranks"]))
+    median = at[n // 2] if n % 2 else (at[n // 2 - 1] + at[n // 2]) / 2.0
+    vi_lo = int(np.floor((n - 1) * P01))
+    p01 = _lerp(at[vi_lo], at[min(vi_lo + 1, n - 1)], p01_weight)
+
+    total = float(m["volume"])
+    box_vol = _box_volume(mesh)
+    frac = (lambda v: float(v / box_vol) if box_vol > 0 else None)
+
+    regions = {}
+    for rid, name in sorted(mesh.region_names.items()):
+        g = m["regions"].get(int(rid))
+        if not g:
+            continue
+        rv = float(g["volume"])
+        regions[name] = {"id": int(rid), "n_tets": int(g["n_tets"]), "volume": rv,
+                         "volume_fraction": frac(rv), "mean_q": float(g["q_sum"] / g["n_tets"]),
+                         "mean_diameter": float(g["diameter_sum"] / g["n_tets"])}
+
+    patches = {}
+    for pid, name in sorted(mesh.patch_names.items()):
+        g = m["patches"].get(int(pid), {"n_faces": 0, "area": 0.0})
+        patches[name] = {"id": int(pid), "n_faces": int(g["n_faces"]), "area": float(g["area"])}
+
+    a_edges = np.linspace(0.0, 180.0, DIHEDRAL_BINS + 1)
     preprocessing = domain_info if domain_info is not None else info.get("input")
-    q_mean = float(q.mean())
+    q_mean = float(m["q_sum"] / n)
+    d_mean = float(m["diameter_sum"] / n)
 
     return {
         "n_nodes": int(len(mesh.points)),
-        "n_tets": int(len(mesh.tets)),
+        "n_tets": int(n),
         "volume": total,
         "volume_fraction": frac(total),
         "box_volume": box_vol,
         "regions": regions,
-        "quality": {"min": float(q.min()), "mean": q_mean, "median": float(np.median(q)),
-                    "p01": float(np.quantile(q, 0.01)),
-                    "histogram": _hist(q, np.linspace(0.0, 1.0, Q_BINS + 1))},
-        "dihedral_deg": {"min": float(m["dihedral_min"].min()), "max": float(m["dihedral_max"].max()),
+        "quality": {"min": float(m["q_min"]), "mean": q_mean, "median": float(median),
+                    "p01": float(p01),
+                    "histogram": {"bin_edges": [float(e) for e in q_edges],
+                                  "counts": [int(c) for c in m["q_counts"]]}},
+        "dihedral_deg": {"min": float(m["dihedral_min"]), "max": float(m["dihedral_max"]),
                          "histogram": {"bin_edges": [float(e) for e in a_edges],
                                        "counts": [int(c) for c in m["dihedral_counts"]]}},
-        "diameter": {"min": dmin, "mean": float(diam.mean()), "max": dmax,
-                     "histogram": _hist(diam, d_edges)},
+        "diameter": {"min": float(m["diameter_min"]), "mean": d_mean, "max": float(m["diameter_max"]),
+                     "histogram": {"bin_edges": [float(e) for e in m["diameter_edges"]],
+                                   "counts": [int(c) for c in m["diameter_counts"]]}},
         "patches": patches,
-        "validity": {"inverted": int(np.sum(svol < 0)), "zero_volume": int(np.sum(svol == 0))},
-        "table_iii": {"n_tet": int(len(mesh.tets)), "mean_q": q_mean,
-                      "mean_diameter": float(diam.mean()), "volume": total,
+        "validity": {"inverted": int(m["inverted"]), "zero_volume": int(m["zero_volume"])},
+        "table_iii": {"n_tet": int(n), "mean_q": q_mean, "mean_diameter": d_mean, "volume": total,
                       "volume_fraction": frac(total)},
         "preprocessing": _jsonable(preprocessing) if preprocessing else {},
         "core": _jsonable(info.get("core", {})),

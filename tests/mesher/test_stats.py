@@ -128,3 +128,62 @@ def test_stats_command_bad_file_is_one_line(tmp_path, capsys):
         assert "Traceback" not in err
         assert len(err.strip().splitlines()) == 1, err
         assert err.startswith("bccmesh: error: ") and path.name in err
+
+
+def test_core_figures_equal_the_per_tet_measures_for_any_thread_count(distorted):
+    """_core.mesh_stats (one pass, no per-tet arrays) against numpy on _core.tet_metrics'
+    per-tet arrays: histograms and order statistics exactly, sums to rounding; the same result
+    on 1, 2 and 3 threads. Many tets so that the work is split into several blocks."""
+    from mesher import _core
+
+    base = box_mesh(24, split_x=0.5)
+    rng = np.random.default_rng(3)
+    pts = base.points.copy()
+    inner = np.all((pts > 1e-9) & (pts < 1 - 1e-9), axis=1) & (np.abs(pts[:, 0] - 0.5) > 1e-9)
+    pts[inner] += rng.uniform(-0.006, 0.006, size=(int(inner.sum()), 3))  # a sixth of a cell
+    tets, region = base.tets, base.region
+    n = len(tets)
+    assert n > 3 * (1 << 14)
+    ranks = [0, 17, (n - 1) // 2, n // 2, n - 1]
+    q_edges = list(np.linspace(0.0, 1.0, 21))
+    runs = [_core.mesh_stats(pts, tets, region, base.faces, base.face_patch, q_edges, 36, 20, ranks, t)
+            for t in (1, 2, 3)]
+    assert runs[0] == runs[1] == runs[2]
+    s = runs[0]
+    m = _core.tet_metrics(pts, tets, 36, 1)
+    q, d = m["q"], m["diameter"]
+    assert s["q_at_ranks"] == [float(x) for x in np.sort(q)[ranks]]
+    assert s["q_counts"] == np.histogram(q, q_edges)[0].tolist()
+    assert s["dihedral_counts"] == m["dihedral_counts"].tolist()
+    d_edges = np.linspace(d.min(), d.max(), 21)
+    assert s["diameter_edges"] == d_edges.tolist()
+    assert s["diameter_counts"] == np.histogram(d, d_edges)[0].tolist()
+    assert (s["q_min"], s["diameter_min"], s["diameter_max"]) == (q.min(), d.min(), d.max())
+    assert (s["dihedral_min"], s["dihedral_max"]) == (m["dihedral_min"].min(), m["dihedral_max"].max())
+    assert s["volume"] == pytest.approx(1.0, rel=1e-13)
+    assert s["q_sum"] == pytest.approx(q.sum(), rel=1e-13)
+    for rid in (0, 1):
+        sel = region == rid
+        g = s["regions"][rid]
+        assert g["n_tets"] == int(sel.sum())
+        assert g["volume"] == pytest.approx(0.5, rel=1e-13)
+        assert g["q_sum"] == pytest.approx(q[sel].sum(), rel=1e-13)
+        assert g["diameter_sum"] == pytest.approx(d[sel].sum(), rel=1e-13)
+    assert (s["inverted"], s["zero_volume"]) == (0, 0)
+    assert {s["patches"][p]["n_faces"] for p in range(1, 7)} == {2 * 24 * 24}
+    for p in range(1, 7):
+        assert s["patches"][p]["area"] == pytest.approx(1.0, rel=1e-13)
+
+
+def test_core_rejects_bad_node_ids(distorted):
+    from mesher import _core
+
+    m = distorted
+    bad = m.tets.copy()
+    bad[3, 2] = len(m.points)
+    with pytest.raises(_core.CoreInputError, match="node id"):
+        _core.mesh_stats(m.points, bad, m.region, m.faces, m.face_patch, [0.0, 1.0])
+    bad_faces = m.faces.copy()
+    bad_faces[0, 0] = -1
+    with pytest.raises(_core.CoreInputError, match="faces: a node id"):
+        _core.mesh_stats(m.points, m.tets, m.region, bad_faces, m.face_patch, [0.0, 1.0])
