@@ -8,7 +8,6 @@ statistics JSON reports it).
 from __future__ import annotations
 
 import numpy as np
-from scipy import ndimage
 
 from .errors import InputError
 from .io.volume import Volume, outside_value, rule_mask
@@ -42,6 +41,8 @@ def gaussian(vol: Volume, sigma: float, source: str | None = None) -> Volume:
     if a.dtype.kind == "b":
         raise InputError("a Gaussian filter applies to grey data, this volume is boolean",
                          field="gaussian_sigma", source=source)
+    from scipy import ndimage  # imported when used: it costs a third of a second
+
     out = ndimage.gaussian_filter(a.astype(np.float32, copy=False), float(sigma),
                                   output=np.float32, mode="nearest")
     info = dict(vol.info)
@@ -54,6 +55,8 @@ def remove_islands(a: np.ndarray, mask: np.ndarray, rule: dict, *, keep_largest:
     """Drop inside components (face-connected) that are not the largest (``keep_largest``) or
     have fewer than ``min_voxels`` voxels: their voxels are set, in place in ``a`` and ``mask``,
     to a value that is outside under ``rule``. Returns what was removed."""
+    from scipy import ndimage
+
     lab, n = ndimage.label(mask, structure=ndimage.generate_binary_structure(3, CONNECTIVITY))
     report = {"components": int(n), "components_removed": 0, "voxels_removed": 0}
     if n <= 1 and not min_voxels:
