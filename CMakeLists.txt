@@ -21,6 +21,12 @@ add_library(bcccore STATIC ${CORE_SOURCES})
 target_include_directories(bcccore PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/mesher/src/core)
 target_link_libraries(bcccore PUBLIC Threads::Threads)
 target_compile_options(bcccore PRIVATE -O3 -Wall -Wextra -Wno-unused-parameter)
+# The statistics kernel is written for the vectoriser: square roots without errno, selects
+# without trap semantics (the values are the same; no FMA is enabled, so nothing is contracted).
+if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
+  set_source_files_properties(${CMAKE_CURRENT_SOURCE_DIR}/mesher/src/core/metrics.cpp
+    PROPERTIES COMPILE_OPTIONS "-fno-math-errno;-fno-trapping-math")
+endif()
 
 # The binding: one thin module, private to the mesher package.
 file(GLOB BIND_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/mesher/src/bind/*.cpp)

@@ -113,48 +113,71 @@ struct SlotSums {
   GroupSums result() const { return {count, volume.value(), q.value(), diameter.value()}; }
 };
 
-// Per-tet measures with the arithmetic of tet_quality() and tet_metrics(), sharing the face
-// normals and edge lengths between them (the same values, bit for bit, without contraction).
-struct Measure {
-  double q, volume, diameter;
-  double cos_dihedral[6];  // clamp(-n_i . n_j) of the unit outward normals, pairs (i < j)
+// Per-tet measures of a batch of tets, with the arithmetic of tet_quality() and tet_metrics()
+// (the same values, bit for bit: no contraction), sharing the face normals and edge lengths
+// between them. Structure of arrays over kBatch tets, so that the compiler vectorises the square
+// roots and divisions (metrics.cpp is built with -fno-math-errno); on x86-64 Linux a second
+// AVX2 version is chosen at load time when the processor has it (same values: no FMA).
+constexpr int kBatch = 16;
+
+struct Batch {
+  double q[kBatch], volume[kBatch], diameter[kBatch];
+  double cos_dihedral[6][kBatch];  // clamp(-u_i . u_j) of the unit outward face normals, i < j
 };
 
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__linux__)
+#define BCC_BATCH_CLONES __attribute__((target_clones("avx2", "default")))
+#else
+#define BCC_BATCH_CLONES
+#endif
+
+// tets[idx[k]] for k < count; the rest of the batch repeats the first tet.
 template <bool kDihedral>
-inline void measure(const double* points, const int32_t* v, Measure& m) {
-  auto P = [&](int i) {
-    const double* p = points + 3 * static_cast<std::size_t>(v[i]);
-    return Vec3(p[0], p[1], p[2]);
-  };
-  const Vec3 a = P(0), b = P(1), c = P(2), d = P(3);
-  const Vec3 ba = b - a, ca = c - a, da = d - a, cb = c - b, db = d - b, dc = d - c;
-  // Face normals opposite a, b, c, d (outward for a positively oriented tet); n1 and n3 are
-  // the exact negatives of the cross products in tet_quality's face areas, so the norms agree.
-  const Vec3 n[4] = {cross(cb, db), cross(da, ca), cross(ba, da), cross(ca, ba)};
-  const double nn[4] = {norm(n[0]), norm(n[1]), norm(n[2]), norm(n[3])};
-  const double l_ba = norm(ba), l_ca = norm(ca), l_da = norm(da), l_cb = norm(cb), l_db = norm(db),
-               l_dc = norm(dc);
-  m.volume = dot(cross(ba, ca), da) / 6.0;
-  m.diameter = std::max({l_ba, l_ca, l_da, l_cb, l_db, l_dc});
-  m.q = 0.0;
-  const double vol = m.volume;
-  if (vol > 0) {
-    const double area = 0.5 * nn[0] + 0.5 * nn[1] + 0.5 * nn[2] + 0.5 * nn[3];
-    const double r_in = 3.0 * vol / area;
-    const double p1 = l_ba * l_dc, p2 = l_ca * l_db, p3 = l_da * l_cb;
-    const double s = (p1 + p2 + p3) * (p1 + p2 - p3) * (p1 - p2 + p3) * (-p1 + p2 + p3);
-    if (s > 0) {
-      const double R = std::sqrt(s) / (24.0 * vol);
-      const double ratio = r_in / R;
-      m.q = 9.0 * ratio * ratio;
+BCC_BATCH_CLONES void measure_batch(const double* points, const int32_t* tets, const std::size_t* idx,
+                                    int count, Batch& out) {
+  double X[4][3][kBatch];
+  for (int k = 0; k < kBatch; ++k) {
+    const int32_t* v = tets + 4 * idx[k < count ? k : 0];
+    for (int i = 0; i < 4; ++i) {
+      const double* p = points + 3 * static_cast<std::size_t>(v[i]);
+      X[i][0][k] = p[0];
+      X[i][1][k] = p[1];
+      X[i][2][k] = p[2];
     }
   }
-  if constexpr (kDihedral) {
-    Vec3 u[4];
-    for (int i = 0; i < 4; ++i) u[i] = nn[i] > 1e-300 ? (1.0 / nn[i]) * n[i] : n[i];
-    int k = 0;
-    for (int i = 0; i < 4; ++i)
-      for (int j = i + 1; j < 4; ++j) m.cos_dihedral[k++] = std::clamp(-dot(u[i], u[j]), -1.0, 1.0);
+  for (int k = 0; k < kBatch; ++k) {
+    const Vec3 a(X[0][0][k], X[0][1][k], X[0][2][k]), b(X[1][0][k], X[1][1][k], X[1][2][k]),
+        c(X[2][0][k], X[2][1][k], X[2][2][k]), d(X[3][0][k], X[3][1][k], X[3][2][k]);
+    const Vec3 ba = b - a, ca = c - a, da = d - a, cb = c - b, db = d - b, dc = d - c;
+    // Face normals opposite a, b, c, d (outward for a positively oriented tet); n1 and n3 are
+    // the exact negatives of the cross products of tet_quality's face areas: the norms agree.
+    const Vec3 n0 = cross(cb, db), n1 = cross(da, ca), n2 = cross(ba, da), n3 = cross(ca, ba);
+    const double nn0 = norm(n0), nn1 = norm(n1), nn2 = norm(n2), nn3 = norm(n3);
+    const double l_ba = norm(ba), l_ca = norm(ca), l_da = norm(da), l_cb = norm(cb),
+                 l_db = norm(db), l_dc = norm(dc);
+    const double vol = dot(cross(ba, ca), da) / 6.0;
+    out.volume[k] = vol;
+    out.diameter[k] = std::max(std::max(std::max(l_ba, l_ca), std::max(l_da, l_cb)), std::max(l_db, l_dc));
+    const double area = 0.5 * nn0 + 0.5 * nn1 + 0.5 * nn2 + 0.5 * nn3;
+    const double r_in = 3.0 * vol / area;
+    const double p1 = l_ba * l_dc, p2 = l_ca * l_db, p3 = l_da * l_cb;
+    const double sq = (p1 + p2 + p3) * (p1 + p2 - p3) * (p1 - p2 + p3) * (-p1 + p2 + p3);
+    const double R = std::sqrt(sq > 0 ? sq : 1.0) / (24.0 * vol);
+    const double ratio = r_in / R;
+    out.q[k] = ((vol > 0) & (sq > 0)) ? 9.0 * ratio * ratio : 0.0;
+    if constexpr (kDihedral) {
+      const double i0 = 1.0 / nn0, i1 = 1.0 / nn1, i2 = 1.0 / nn2, i3 = 1.0 / nn3;
+      const double s0 = nn0 > 1e-300 ? i0 : 1.0, s1 = nn1 > 1e-300 ? i1 : 1.0,
+                   s2 = nn2 > 1e-300 ? i2 : 1.0, s3 = nn3 > 1e-300 ? i3 : 1.0;
+      const Vec3 u0 = s0 * n0, u1 = s1 * n1, u2 = s2 * n2, u3 = s3 * n3;
+      auto cl = [](double x) { return x < -1.0 ? -1.0 : (x > 1.0 ? 1.0 : x); };
+      out.cos_dihedral[0][k] = cl(-dot(u0, u1));
+      out.cos_dihedral[1][k] = cl(-dot(u0, u2));
+      out.cos_dihedral[2][k] = cl(-dot(u0, u3));
+      out.cos_dihedral[3][k] = cl(-dot(u1, u2));
+      out.cos_dihedral[4][k] = cl(-dot(u1, u3));
+      out.cos_dihedral[5][k] = cl(-dot(u2, u3));
+    }
   }
 }
 
@@ -193,25 +216,34 @@ class DihedralBins {
       desc_[k - 1] = from_ordered_key(lo);
     }
     desc_[bins - 1] = -INFINITY;  // sentinel
-    for (int i = 0; i <= kCells; ++i) {
-      const double c_up = std::min(1.0, -1.0 + (i + 1) * (2.0 / kCells) + 1e-9);
-      table_[i] = static_cast<uint8_t>(count(c_up, 0));
+    // A table fine enough that no cell holds two thresholds: then one step finishes the count.
+    for (cells_ = 1024;; cells_ *= 2) {
+      table_.assign(cells_ + 1, 0);
+      bool fine_enough = true;
+      for (int i = 0; i <= cells_; ++i) {
+        const double c_lo = -1.0 + i * (2.0 / cells_) - 1e-9, c_up = c_lo + 2.0 / cells_ + 2e-9;
+        table_[i] = static_cast<uint8_t>(count(std::min(1.0, c_up)));
+        fine_enough &= count(std::max(-1.0, c_lo)) - table_[i] <= 1;
+      }
+      if (fine_enough || cells_ >= (1 << 20)) break;
     }
   }
   int operator()(double c) const {
-    const double x = (c + 1.0) * (kCells / 2.0);
-    const int cell = x > 0 ? (x < kCells ? static_cast<int>(x) : kCells) : 0;
-    return count(c, table_[cell]);
+    const double x = (c + 1.0) * (cells_ / 2.0);
+    const int cell = x > 0 ? (x < cells_ ? static_cast<int>(x) : cells_) : 0;
+    const int from = table_[cell];
+    return from + (desc_[from] >= c);
   }
 
  private:
-  static constexpr int kCells = 1024;
-  int count(double c, int from) const {
-    while (desc_[from] >= c) ++from;
-    return from;
+  int count(double c) const {
+    int k = 0;
+    while (desc_[k] >= c) ++k;
+    return k;
   }
   std::vector<double> desc_;
-  uint8_t table_[kCells + 1];
+  std::vector<uint8_t> table_;
+  int cells_ = 0;
 };
 
 // numpy.histogram's bins over ascending edges: -1 outside [edges[0], edges.back()].
@@ -341,6 +373,7 @@ MeshStats mesh_stats(const StatsInput& in) {
   std::vector<BlockSums> block_sums(n_blocks);
   std::atomic<std::size_t> next_block{0};
   std::atomic<bool> bad_id{false};
+  const uint32_t n_points32 = static_cast<uint32_t>(std::min<std::size_t>(in.n_points, UINT32_MAX));
 
   run_threads(nt, [&](int w) {
     Local& L = local[w];
@@ -349,39 +382,47 @@ MeshStats mesh_stats(const StatsInput& in) {
     L.dihedral_counts.assign(in.dihedral_bins, 0);
     std::vector<SlotSums> slot(256);
     std::vector<uint8_t> touched;
-    Measure m;
+    Batch m;
+    std::size_t idx[kBatch];
     for (std::size_t blk; (blk = next_block.fetch_add(1)) < n_blocks && !bad_id;) {
       const std::size_t begin = blk * kBlock, end = std::min(n, begin + kBlock);
-      for (std::size_t t = begin; t < end; ++t) {
-        const int32_t* v = in.tets + 4 * t;
-        bool ok = true;
-        for (int i = 0; i < 4; ++i) ok &= v[i] >= 0 && static_cast<std::size_t>(v[i]) < in.n_points;
-        if (!ok) {
-          bad_id = true;
-          return;
-        }
-        measure<true>(in.points, v, m);
-        const uint8_t s = static_cast<uint8_t>(in.region[t]);
-        SlotSums& g = slot[s];
-        if (g.count++ == 0) touched.push_back(s);
-        g.volume.add(std::fabs(m.volume));
-        g.q.add(m.q);
-        g.diameter.add(m.diameter);
-        L.inverted += m.volume < 0;
-        L.zero += m.volume == 0;
-        L.q_min = std::min(L.q_min, m.q);
-        L.d_min = std::min(L.d_min, m.diameter);
-        L.d_max = std::max(L.d_max, m.diameter);
-        const uint16_t fb = fine_bin(m.q);
-        ++L.fine[fb];
-        qbin[t] = fb;
-        diam[t] = m.diameter;
-        const int qb = q_bins(m.q);
-        if (qb >= 0) ++L.q_counts[qb];
-        for (double c : m.cos_dihedral) {
-          L.c_min = std::min(L.c_min, c);
-          L.c_max = std::max(L.c_max, c);
-          ++L.dihedral_counts[dihedral_bins(c)];
+      uint32_t out_of_range = 0;  // node ids as unsigned: negative ones are large
+      for (std::size_t i = 4 * begin; i < 4 * end; ++i)
+        out_of_range |= static_cast<uint32_t>(in.tets[i]) >= n_points32;
+      if (out_of_range) {
+        bad_id = true;
+        return;
+      }
+      for (std::size_t t0 = begin; t0 < end; t0 += kBatch) {
+        const int count = static_cast<int>(std::min<std::size_t>(kBatch, end - t0));
+        for (int k = 0; k < kBatch; ++k) idx[k] = t0 + k;
+        measure_batch<true>(in.points, in.tets, idx, count, m);
+        for (int k = 0; k < count; ++k) {
+          const std::size_t t = t0 + k;
+          const double q = m.q[k], vol = m.volume[k], dm = m.diameter[k];
+          const uint8_t s = static_cast<uint8_t>(in.region[t]);
+          SlotSums& g = slot[s];
+          if (g.count++ == 0) touched.push_back(s);
+          g.volume.add(std::fabs(vol));
+          g.q.add(q);
+          g.diameter.add(dm);
+          L.inverted += vol < 0;
+          L.zero += vol == 0;
+          L.q_min = std::min(L.q_min, q);
+          L.d_min = std::min(L.d_min, dm);
+          L.d_max = std::max(L.d_max, dm);
+          const uint16_t fb = fine_bin(q);
+          ++L.fine[fb];
+          qbin[t] = fb;
+          diam[t] = dm;
+          const int qb = q_bins(q);
+          if (qb >= 0) ++L.q_counts[qb];
+          for (int j = 0; j < 6; ++j) {
+            const double c = m.cos_dihedral[j][k];
+            L.c_min = std::min(L.c_min, c);
+            L.c_max = std::max(L.c_max, c);
+            ++L.dihedral_counts[dihedral_bins(c)];
+          }
         }
       }
       flush_block(slot.data(), touched, block_sums[blk]);
@@ -439,16 +480,26 @@ MeshStats mesh_stats(const StatsInput& in) {
     const std::size_t begin = n * w / nt, end = n * (w + 1) / nt;
     auto& dc = d_counts[w];
     auto& col = collected[w];
-    Measure m;
+    Batch m;
+    std::size_t idx[kBatch];
+    int tk[kBatch];
+    int count = 0;
+    auto flush = [&] {
+      measure_batch<false>(in.points, in.tets, idx, count, m);
+      for (int k = 0; k < count; ++k) col[tk[k]].push_back(m.q[k]);
+      count = 0;
+    };
     for (std::size_t t = begin; t < end; ++t) {
       const int db = d_bins(diam[t]);
       if (db >= 0) ++dc[db];
       const int k = target_of[qbin[t]];
       if (k >= 0) {
-        measure<false>(in.points, in.tets + 4 * t, m);
-        col[k].push_back(m.q);
+        idx[count] = t;
+        tk[count] = k;
+        if (++count == kBatch) flush();
       }
     }
+    if (count) flush();
   });
   std::vector<uint16_t>().swap(qbin);
   std::vector<double>().swap(diam);
