@@ -201,8 +201,11 @@ def cmd_mesh(args) -> int:
             raise InputError("the output folder does not exist", source=str(target))
     with _ProgressBar(sys.stderr.isatty() and not args.quiet) as bar:
         bar.stage("reading")
+        t0 = time.perf_counter()
         domain = load_domain(inp, options)
+        t_read = time.perf_counter() - t0
         mesh = generate(domain, options, progress=bar)
+        mesh.timings_s["read"] = t_read
         bar.stage("writing")
         t0 = time.perf_counter()
         files = write_mesh(mesh, out, fmt)

@@ -11,6 +11,7 @@ import contextlib
 import io
 import resource
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -77,6 +78,7 @@ def compute_stats(mesh, options=None, domain_info: dict | None = None) -> dict:
         opts = dict(options)
     threads = int((opts or {}).get("threads") or 0)
 
+    t0 = time.perf_counter()
     ranks, p01_weight = _order_ranks(n)
     q_edges = np.linspace(0.0, 1.0, Q_BINS + 1)
     try:
@@ -136,7 +138,8 @@ def compute_stats(mesh, options=None, domain_info: dict | None = None) -> dict:
                       "volume_fraction": frac(total)},
         "preprocessing": _jsonable(preprocessing) if preprocessing else {},
         "core": _jsonable(info.get("core", {})),
-        "timings_s": {str(k): float(v) for k, v in (mesh.timings_s or {}).items()},
+        "timings_s": {**{str(k): float(v) for k, v in (mesh.timings_s or {}).items()},
+                      "stats": time.perf_counter() - t0},
         "peak_memory_bytes": peak_memory_bytes(),
         "options": opts,
         "version": __version__,
