@@ -242,7 +242,12 @@ def cmd_stats(args) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
+#: subcommands of this module; plug-ins (which import the service and the workers) are not
+#: loaded to run them
+BUILTIN_COMMANDS = ("mesh", "stats")
+
+
+def build_parser(plugins: bool = True) -> argparse.ArgumentParser:
     from . import __version__
 
     parser = _Parser(prog=PROG, description="Tetrahedral meshes of voxel volumes and CSG shapes.")
@@ -267,7 +272,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plot", metavar="PNG", help="write the histograms of q and D (paper Fig. 12-13)")
     p.set_defaults(func=cmd_stats)
 
-    _load_plugins(sub)
+    if plugins:
+        _load_plugins(sub)
     return parser
 
 
@@ -294,8 +300,9 @@ def main(argv: list[str] | None = None) -> int:
         # Import-time notices of the extension are not the user's business on a command line.
         warnings.filterwarnings("ignore", message="nanobind: ", category=RuntimeWarning)
     try:
-        parser = build_parser()
-        args = parser.parse_args(argv)
+        given = sys.argv[1:] if argv is None else list(argv)
+        parser = build_parser(plugins=not (given and given[0] in BUILTIN_COMMANDS))
+        args = parser.parse_args(given)
         if not getattr(args, "func", None):
             parser.print_help(sys.stderr)
             return EXIT_INPUT
