@@ -209,8 +209,8 @@ def read_mesh(path: str | Path):
             tri_tags.append(tag if tag is not None else np.zeros(len(block.data), int))
     if not tets:
         raise InputError("the file has no tetrahedra", source=path.name)
-    tets = np.concatenate(tets)
-    tet_tags = np.concatenate(tet_tags).astype(np.int64)
+    tets = _joined(tets)
+    tet_tags = _joined(tet_tags)
     if path.suffix.lower() == ".vtu":
         side = path.with_name(path.name[:-4] + "_patches.vtu")
         if side.is_file():
@@ -219,13 +219,12 @@ def read_mesh(path: str | Path):
             tri_tags = [np.asarray(s.cell_data["patch"][i]) for i, c in enumerate(s.cells)
                         if c.type == "triangle"] if "patch" in s.cell_data else []
             names[2].update({int(np.ravel(v)[0]): str(k) for k, v in (s.field_data or {}).items()})
-    faces = np.concatenate(tris) if tris else np.zeros((0, 3), np.int32)
-    face_tags = np.concatenate(tri_tags).astype(np.int64) if tri_tags else np.zeros(0, np.int64)
+    faces = _joined(tris) if tris else np.zeros((0, 3), np.int32)
+    face_tags = _joined(tri_tags) if tri_tags else np.zeros(0, np.int64)
 
     # Compact ids (int8 in Mesh) in tag order, names where the file has them.
     def compact(tags, dim, default):
-        uniq = np.unique(tags)
-        ids = np.searchsorted(uniq, tags).astype(np.int8)
+        uniq, ids = _compact_ids(tags)
         out = {}
         for i, t in enumerate(uniq):
             out[i] = names[dim].get(int(t)) or (default if len(uniq) == 1 else f"{default}{int(t)}")
@@ -236,6 +235,27 @@ def read_mesh(path: str | Path):
     return Mesh(points=m.points, tets=tets, region=region, faces=faces, face_patch=face_patch,
                 face_region=np.zeros(len(faces), np.int8), patch_names=patch_names,
                 region_names=region_names, timings_s={}, info={"file": path.name})
+
+
+def _joined(blocks: list) -> np.ndarray:
+    """The blocks as one array, without a copy when there is one block."""
+    return np.asarray(blocks[0]) if len(blocks) == 1 else np.concatenate(blocks)
+
+
+def _compact_ids(tags: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The distinct tags (ascending) and each entry's index among them as int8; by a look-up
+    table when the tags span a small range (the usual case: no sort of the whole array)."""
+    tags = np.asarray(tags)
+    if tags.size and np.issubdtype(tags.dtype, np.integer):
+        lo, hi = int(tags.min()), int(tags.max())
+        if hi - lo < (1 << 20):
+            present = np.bincount((tags - lo).astype(np.intp, copy=False), minlength=hi - lo + 1) > 0
+            uniq = np.flatnonzero(present) + lo
+            table = np.zeros(hi - lo + 1, np.int8)
+            table[uniq - lo] = np.arange(len(uniq))
+            return uniq, table[tags - lo]
+    uniq = np.unique(tags)
+    return uniq, np.searchsorted(uniq, tags).astype(np.int8)
 
 
 def plot_histograms(stats: dict, path: str | Path) -> None:
