@@ -29,6 +29,9 @@ constexpr double FORCE_EPS = 1e-3;
 // A node inserted to undo a pinch of the surface (below): never shifted onto the surface.
 constexpr uint8_t NODE_PINNED = 0x80;
 
+// Region code of a tet removed by a clip whose array is compacted later (scoped clips).
+constexpr int8_t TET_GONE = -2;
+
 struct Work {
   std::vector<double> P;      // #nodes by 3
   std::vector<int32_t> T;     // #tets by 4
@@ -115,7 +118,24 @@ class Clipper {
           bool keep_out)
       : w_(w), cnt_(cnt), s_(s), opt_(opt), threads_(threads), keep_in_(keep_in), keep_out_(keep_out) {}
 
+  // Restricts the clip to the tets of `scope` (ascending, none removed): every tet that can cross
+  // the surface, every tet touching one of their nodes, and nothing outside it changes. Removed
+  // tets are then marked TET_GONE in place instead of compacting the array; the pieces are
+  // appended as before (indices from pieces_begin() on).
+  void set_scope(const std::vector<int32_t>* scope) { scope_ = scope; }
+  std::size_t pieces_begin() const { return pieces_begin_; }
+  // nodes moved onto the surface by this clip (pass 1 and forced shifts)
+  const std::vector<int32_t>& moved() const { return moved_; }
+  // tets incident to node x when x was a shift candidate (else empty)
+  template <class Fn>
+  void for_incident(int32_t x, Fn&& fn) const {
+    if (cand_of_.empty() || std::size_t(x) >= cand_of_.size() || cand_of_[x] < 0) return;
+    const int32_t ci = cand_of_[x];
+    for (int64_t k = inc_off_[ci]; k < inc_off_[ci + 1]; ++k) fn(inc_[k]);
+  }
+
   void run() {
+    pieces_begin_ = w_.nt();
     classify();
     if (!any_out_ && s_.is_plane) return;  // no node beyond the plane: nothing crosses or drops
     find_crossing();
@@ -145,6 +165,22 @@ class Clipper {
   std::vector<int32_t> cand_nodes_;
   std::vector<int64_t> inc_off_;
   std::vector<int32_t> inc_;
+  const std::vector<int32_t>* scope_ = nullptr;
+  std::size_t pieces_begin_ = 0;
+  std::vector<int32_t> moved_;
+
+  // gather over the tets of the scope (all tets without one), in ascending tet order
+  template <class T, class Fn>
+  std::vector<T> gather_tets(Fn&& fn) const {
+    if (!scope_)
+      return gather<T>(w_.nt(), threads_, [&](std::size_t b, std::size_t e, std::vector<T>& local) {
+        for (std::size_t t = b; t < e; ++t) fn(t, local);
+      });
+    const std::vector<int32_t>& sc = *scope_;
+    return gather<T>(sc.size(), threads_, [&](std::size_t b, std::size_t e, std::vector<T>& local) {
+      for (std::size_t i = b; i < e; ++i) fn(std::size_t(sc[i]), local);
+    });
+  }
 
   int8_t side_of_value(double v) const { return v < 0 ? -1 : (v > 0 ? 1 : 0); }
 
@@ -179,13 +215,11 @@ class Clipper {
   }
 
   void find_crossing() {
-    cross_tets_ = gather<int32_t>(w_.nt(), threads_, [&](std::size_t b, std::size_t e, std::vector<int32_t>& local) {
-      for (std::size_t t = b; t < e; ++t) {
-        const int32_t* v = &w_.T[4 * t];
-        const int s0 = side_[v[0]], s1 = side_[v[1]], s2 = side_[v[2]], s3 = side_[v[3]];
-        const bool in = (s0 < 0) | (s1 < 0) | (s2 < 0) | (s3 < 0), out = (s0 > 0) | (s1 > 0) | (s2 > 0) | (s3 > 0);
-        if (in & out) local.push_back(int32_t(t));
-      }
+    cross_tets_ = gather_tets<int32_t>([&](std::size_t t, std::vector<int32_t>& local) {
+      const int32_t* v = &w_.T[4 * t];
+      const int s0 = side_[v[0]], s1 = side_[v[1]], s2 = side_[v[2]], s3 = side_[v[3]];
+      const bool in = (s0 < 0) | (s1 < 0) | (s2 < 0) | (s3 < 0), out = (s0 > 0) | (s1 > 0) | (s2 > 0) | (s3 > 0);
+      if (in & out) local.push_back(int32_t(t));
     });
     edges_.clear();
     for (int32_t t : cross_tets_) {
@@ -277,13 +311,10 @@ class Clipper {
     }
     const std::size_t nc = cand_nodes_.size();
     // the tets touching a candidate, found by one parallel scan, then the CSR over those only
-    const std::vector<int32_t> near = gather<int32_t>(w_.nt(), threads_, [&](std::size_t b, std::size_t e,
-                                                                               std::vector<int32_t>& local) {
-      for (std::size_t t = b; t < e; ++t) {
-        const int32_t* v = &w_.T[4 * t];
-        if ((cand_of_[v[0]] & cand_of_[v[1]] & cand_of_[v[2]] & cand_of_[v[3]]) < 0) continue;  // no candidate among them
-        local.push_back(int32_t(t));
-      }
+    const std::vector<int32_t> near = gather_tets<int32_t>([&](std::size_t t, std::vector<int32_t>& local) {
+      const int32_t* v = &w_.T[4 * t];
+      if ((cand_of_[v[0]] & cand_of_[v[1]] & cand_of_[v[2]] & cand_of_[v[3]]) < 0) return;  // no candidate among them
+      local.push_back(int32_t(t));
     });
     inc_off_.assign(nc + 1, 0);
     for (int32_t t : near)
@@ -380,6 +411,7 @@ class Clipper {
         if (!fresh) q = min_q_with(x, ci, ep_[e.edge], limit);
         if (q >= limit) {
           move_to_surface(x, ep_[e.edge]);
+          moved_.push_back(x);
           moved[x] = stamp;
           cnt_.shifted += 1;
         }
@@ -400,6 +432,7 @@ class Clipper {
       const int32_t ci = cand_of_[x];
       if (may_move(x, y) && min_q_with(x, ci, ep_[i]) > 0) {
         move_to_surface(x, ep_[i]);
+        moved_.push_back(x);
       } else if (s_.is_plane) {
         // must lie exactly on the plane: keep the node where it is and split normally
         continue;
@@ -580,6 +613,19 @@ class Clipper {
     return s_.obj->value(c) <= 0 ? -1 : 1;
   }
 
+  // -1: the tet is dropped or replaced by its pieces; else its region after the clip
+  int8_t tet_code(const int32_t* v, int8_t region) const {
+    int ni = 0, no = 0;
+    for (int j = 0; j < 4; ++j) {
+      ni += side_[v[j]] < 0;
+      no += side_[v[j]] > 0;
+    }
+    if (ni && no) return -1;  // crossing now: replaced by its pieces
+    const int8_t sd = ni ? -1 : (no ? 1 : all_nio_side(v));
+    if (sd < 0 ? !keep_in_ : !keep_out_) return -1;
+    return s_.is_plane ? region : int8_t(sd < 0 ? 0 : 1);
+  }
+
   void split_pass() {
     out_T_.clear();
     out_R_.clear();
@@ -592,6 +638,21 @@ class Clipper {
       }
       if (ni && no) split_tet(t);
     }
+    if (scope_) {
+      // only tets of the scope can change: label them in place, mark the removed ones
+      const std::vector<int32_t>& sc = *scope_;
+      parallel_for(sc.size(), threads_, [&](std::size_t b, std::size_t e) {
+        for (std::size_t i = b; i < e; ++i) {
+          const std::size_t t = std::size_t(sc[i]);
+          const int8_t c = tet_code(&w_.T[4 * t], w_.R[t]);
+          w_.R[t] = c < 0 ? TET_GONE : c;
+        }
+      }, 1 << 12);
+      pieces_begin_ = w_.nt();
+      w_.T.insert(w_.T.end(), out_T_.begin(), out_T_.end());
+      w_.R.insert(w_.R.end(), out_R_.begin(), out_R_.end());
+      return;
+    }
     // keep / drop / label the rest in place (codes in parallel: -1 drop or replaced, else the
     // region), then append the pieces
     const std::size_t m = w_.nt();
@@ -600,20 +661,7 @@ class Clipper {
     parallel_for(m, threads_, [&](std::size_t b, std::size_t e) {
       bool gone = false;
       for (std::size_t t = b; t < e; ++t) {
-        const int32_t* v = &w_.T[4 * t];
-        int ni = 0, no = 0;
-        for (int j = 0; j < 4; ++j) {
-          ni += side_[v[j]] < 0;
-          no += side_[v[j]] > 0;
-        }
-        int8_t c;
-        if (ni && no) {
-          c = -1;  // crossing now: replaced by its pieces
-        } else {
-          const int8_t sd = ni ? -1 : (no ? 1 : all_nio_side(v));
-          if (sd < 0 ? !keep_in_ : !keep_out_) c = -1;
-          else c = s_.is_plane ? w_.R[t] : int8_t(sd < 0 ? 0 : 1);
-        }
+        const int8_t c = tet_code(&w_.T[4 * t], w_.R[t]);
         code[t] = c;
         gone |= c < 0;
       }
@@ -634,6 +682,7 @@ class Clipper {
     std::vector<int8_t>().swap(code);
     w_.T.resize(4 * wpos);
     w_.R.resize(wpos);
+    pieces_begin_ = wpos;
     w_.T.insert(w_.T.end(), out_T_.begin(), out_T_.end());
     w_.R.insert(w_.R.end(), out_R_.begin(), out_R_.end());
   }
@@ -856,6 +905,108 @@ std::size_t split_edges_at_midpoints(Work& w, const std::vector<uint64_t>& edges
   return done;
 }
 
+// Removes the tets marked TET_GONE, keeping the order of the others.
+void compact_gone(Work& w) {
+  std::size_t wpos = 0;
+  for (std::size_t t = 0; t < w.nt(); ++t) {
+    if (w.R[t] == TET_GONE) continue;
+    if (wpos != t) {
+      std::copy(&w.T[4 * t], &w.T[4 * t] + 4, &w.T[4 * wpos]);
+      w.R[wpos] = w.R[t];
+    }
+    ++wpos;
+  }
+  w.T.resize(4 * wpos);
+  w.R.resize(wpos);
+}
+
+// The six box-plane clips, each restricted to the tets near the box faces. A node is "safe" for a
+// plane when it is not on it and lies strictly inside it farther than the snap distance: it is IN
+// for that clip and does not move. The zone Z holds every node of every tet with a node not safe
+// for a plane still to come; the scope is every tet touching Z, so that the crossing tets, their
+// shift candidates and all the candidates' tets lie in it. Nodes moved by a clip onto its plane
+// may be unsafe for a later plane: their tets' nodes join Z (and the scope is gathered again if
+// Z grew). The result is the one of six whole-mesh clips: tets outside the scope are all-IN for
+// every plane, kept with their region, and relative tet order is unchanged (removed tets are
+// marked and dropped once at the end).
+void clip_box_planes(Work& w, Counters& cnt, const Box& box, const MeshOptions& opt, int threads,
+                     const Progress& progress) {
+  const double planes[6] = {box.lo.x, box.hi.x, box.lo.y, box.hi.y, box.lo.z, box.hi.z};
+  const double snap = 1e-12 * std::max(std::max(box.hi.x - box.lo.x, box.hi.y - box.lo.y), box.hi.z - box.lo.z);
+  // safe for planes f0..5 (unsafe: flagged on a face, or within snap of / beyond a plane)
+  auto safe_from = [&](int32_t i, int f0) {
+    if (w.flag[i] & NODE_BOX_BITS & ~((1u << f0) - 1)) return false;
+    for (int f = f0; f < 6; ++f) {
+      const double x = w.P[3 * std::size_t(i) + f / 2], c = planes[f];
+      if (!((f % 2 == 0 ? x > c : x < c) && std::fabs(x - c) > snap)) return false;
+    }
+    return true;
+  };
+  std::vector<uint8_t> zone(w.nn(), 0);
+  {
+    std::vector<uint8_t> unsafe(w.nn(), 0);
+    parallel_for(w.nn(), threads, [&](std::size_t b, std::size_t e) {
+      for (std::size_t i = b; i < e; ++i) unsafe[i] = !safe_from(int32_t(i), 0);
+    }, 1 << 14);
+    const std::vector<int32_t> near = gather<int32_t>(w.nt(), threads, [&](std::size_t b, std::size_t e,
+                                                                           std::vector<int32_t>& local) {
+      for (std::size_t t = b; t < e; ++t) {
+        const int32_t* v = &w.T[4 * t];
+        if (unsafe[v[0]] | unsafe[v[1]] | unsafe[v[2]] | unsafe[v[3]]) local.push_back(int32_t(t));
+      }
+    });
+    for (int32_t t : near)
+      for (int j = 0; j < 4; ++j) zone[w.T[4 * std::size_t(t) + j]] = 1;
+  }
+  std::vector<int32_t> scope;
+  auto gather_scope = [&] {
+    scope = gather<int32_t>(w.nt(), threads, [&](std::size_t b, std::size_t e, std::vector<int32_t>& local) {
+      for (std::size_t t = b; t < e; ++t) {
+        if (w.R[t] == TET_GONE) continue;
+        const int32_t* v = &w.T[4 * t];
+        if (zone[v[0]] | zone[v[1]] | zone[v[2]] | zone[v[3]]) local.push_back(int32_t(t));
+      }
+    });
+  };
+  gather_scope();
+  bool any_gone = false;
+  for (int f = 0; f < 6; ++f) {
+    Surface s;
+    s.is_plane = true;
+    s.face = f;
+    s.axis = f / 2;
+    s.c = planes[f];
+    s.lo = (f % 2) == 0;
+    s.snap = snap;
+    Clipper clip(w, cnt, s, opt, threads, true, false);
+    clip.set_scope(&scope);
+    clip.run();
+    // the new nodes lie only in the pieces, whose nodes are all in Z
+    zone.resize(w.nn(), 1);
+    bool grew = false;
+    if (f < 5)
+      for (int32_t x : clip.moved())
+        if (!safe_from(x, f + 1))
+          clip.for_incident(x, [&](int32_t t) {
+            for (int j = 0; j < 4; ++j) {
+              uint8_t& z = zone[w.T[4 * std::size_t(t) + j]];
+              grew |= !z;
+              z = 1;
+            }
+          });
+    const std::size_t p0 = clip.pieces_begin();
+    std::size_t k = 0;
+    for (int32_t t : scope)
+      if (w.R[t] != TET_GONE) scope[k++] = t;
+    any_gone |= k < scope.size();
+    scope.resize(k);
+    if (grew) gather_scope();
+    else for (std::size_t t = p0; t < w.nt(); ++t) scope.push_back(int32_t(t));
+    progress("conform", 0.1 * (f + 1));
+  }
+  if (any_gone) compact_gone(w);
+}
+
 }  // namespace
 
 TetMesh conform(TemplateMesh&& tmpl, const Indicator& obj, const Box& box, const MeshOptions& opt,
@@ -902,17 +1053,7 @@ TetMesh conform(TemplateMesh&& tmpl, const Indicator& obj, const Box& box, const
 
   Counters cnt;
   drop_outside_box(w, box, threads);
-  for (int f = 0; f < 6; ++f) {
-    Surface s;
-    s.is_plane = true;
-    s.face = f;
-    s.axis = f / 2;
-    s.c = planes[f];
-    s.lo = (f % 2) == 0;
-    s.snap = 1e-12 * std::max(std::max(box.hi.x - box.lo.x, box.hi.y - box.lo.y), box.hi.z - box.lo.z);
-    Clipper(w, cnt, s, opt, threads, true, false).run();
-    progress("conform", 0.1 * (f + 1));
-  }
+  clip_box_planes(w, cnt, box, opt, threads, progress);
   refresh_values(w, obj, threads);
   progress("conform", 0.65);
   {
