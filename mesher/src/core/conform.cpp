@@ -854,22 +854,28 @@ std::vector<uint64_t> pinched_edges(const Work& w, int threads) {
 }
 
 // Splits every tet around each edge of `edges` (skipping edges whose tets another edge of this
-// round already splits) at the edge midpoint; returns the number of edges split.
-std::size_t split_edges_at_midpoints(Work& w, const std::vector<uint64_t>& edges, const Indicator& obj) {
+// round already splits) at the edge midpoint; returns the number of edges split. `changed`
+// receives the tets rewritten or added.
+std::size_t split_edges_at_midpoints(Work& w, const std::vector<uint64_t>& edges, const Indicator& obj,
+                                     int threads, std::vector<int32_t>& changed) {
   std::vector<uint8_t> mark(w.nn(), 0);
   for (uint64_t k : edges) { mark[k >> 32] = 1; mark[k & 0xffffffffu] = 1; }
   // ring tets per edge
-  std::vector<std::pair<uint64_t, int32_t>> ring;
+  using RingEntry = std::pair<uint64_t, int32_t>;
   const std::size_t m = w.nt();
-  for (std::size_t t = 0; t < m; ++t) {
-    const int32_t* v = &w.T[4 * t];
-    if (int(mark[v[0]]) + mark[v[1]] + mark[v[2]] + mark[v[3]] < 2) continue;
-    for (auto& ed : TET_EDGES) {
-      const uint64_t k = edge_key(v[ed[0]], v[ed[1]]);
-      if (std::binary_search(edges.begin(), edges.end(), k)) ring.push_back({k, int32_t(t)});
+  std::vector<RingEntry> ring = gather<RingEntry>(m, threads, [&](std::size_t b, std::size_t e,
+                                                                  std::vector<RingEntry>& local) {
+    for (std::size_t t = b; t < e; ++t) {
+      const int32_t* v = &w.T[4 * t];
+      if (int(mark[v[0]]) + mark[v[1]] + mark[v[2]] + mark[v[3]] < 2) continue;
+      for (auto& ed : TET_EDGES) {
+        const uint64_t k = edge_key(v[ed[0]], v[ed[1]]);
+        if (std::binary_search(edges.begin(), edges.end(), k)) local.push_back({k, int32_t(t)});
+      }
     }
-  }
+  });
   std::sort(ring.begin(), ring.end());
+  changed.clear();
   std::vector<uint8_t> claimed(m, 0);
   std::size_t done = 0;
   for (std::size_t i = 0; i < ring.size();) {
@@ -895,6 +901,8 @@ std::size_t split_edges_at_midpoints(Work& w, const std::vector<uint64_t>& edges
           if (u[q] == a) u[q] = mid;  // (mid, b, ...)
         }
         std::copy(v, v + 4, &w.T[4 * t]);
+        changed.push_back(t);
+        changed.push_back(int32_t(w.nt()));
         w.T.insert(w.T.end(), u, u + 4);
         w.R.push_back(w.R[t]);
       }
@@ -1060,12 +1068,38 @@ TetMesh conform(TemplateMesh&& tmpl, const Indicator& obj, const Box& box, const
     Surface s;
     s.obj = &obj;
     // both sides are kept until pinches are undone, then the material selects
-    Clipper(w, cnt, s, opt, threads, true, true).run();
+    Clipper first(w, cnt, s, opt, threads, true, true);
+    first.run();
+    // the pieces of the last clip are at the end of the array
+    std::size_t pieces = w.nt() - first.pieces_begin();
+    std::vector<int32_t> changed, scope;
     for (int round = 0; round < (std::getenv("BCC_NOPINCH") ? 0 : 4); ++round) {
       const std::vector<uint64_t> bad = pinched_edges(w, threads);
       if (bad.empty()) break;
-      cnt.pinches += double(split_edges_at_midpoints(w, bad, obj));
-      Clipper(w, cnt, s, opt, threads, true, true).run();
+      const std::size_t p1 = w.nt(), p0 = p1 - pieces;
+      cnt.pinches += double(split_edges_at_midpoints(w, bad, obj, threads, changed));
+      // Re-clip only where it can change anything. Before the split nothing crosses, so the
+      // crossing tets are among the changed ones; their nodes (zone) hold every shift candidate,
+      // and the tets touching the zone every candidate's tets. Elsewhere a tet keeps its region,
+      // except a piece of the last clip whose nodes are all on the surface: the clip labels it by
+      // the indicator at its centroid, not by the side it was cut on, so those are included too.
+      std::vector<uint8_t> zone(w.nn(), 0);
+      for (int32_t t : changed)
+        for (int j = 0; j < 4; ++j) zone[w.T[4 * std::size_t(t) + j]] = 1;
+      auto nio = [&](int32_t i) { const double x = w.val[i]; return !(x < 0) && !(x > 0); };
+      scope = gather<int32_t>(w.nt(), threads, [&](std::size_t b, std::size_t e, std::vector<int32_t>& local) {
+        for (std::size_t t = b; t < e; ++t) {
+          const int32_t* v = &w.T[4 * t];
+          if ((zone[v[0]] | zone[v[1]] | zone[v[2]] | zone[v[3]]) ||
+              (t >= p0 && t < p1 && nio(v[0]) && nio(v[1]) && nio(v[2]) && nio(v[3])))
+            local.push_back(int32_t(t));
+        }
+      });
+      Clipper again(w, cnt, s, opt, threads, true, true);
+      again.set_scope(&scope);
+      again.run();
+      pieces = w.nt() - again.pieces_begin();
+      compact_gone(w);
     }
     const int8_t keep = opt.material == Material::Inside ? 0 : (opt.material == Material::Outside ? 1 : -1);
     if (keep >= 0) {
