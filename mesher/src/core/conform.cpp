@@ -124,6 +124,8 @@ class Clipper {
   // appended as before (indices from pieces_begin() on).
   void set_scope(const std::vector<int32_t>* scope) { scope_ = scope; }
   std::size_t pieces_begin() const { return pieces_begin_; }
+  // scoped clips: the tets of the scope whose region changed or that were removed
+  const std::vector<int32_t>& relabelled() const { return relabelled_; }
   // nodes moved onto the surface by this clip (pass 1 and forced shifts)
   const std::vector<int32_t>& moved() const { return moved_; }
   // tets incident to node x when x was a shift candidate (else empty)
@@ -166,6 +168,7 @@ class Clipper {
   std::vector<int64_t> inc_off_;
   std::vector<int32_t> inc_;
   const std::vector<int32_t>* scope_ = nullptr;
+  std::vector<int32_t> relabelled_;
   std::size_t pieces_begin_ = 0;
   std::vector<int32_t> moved_;
 
@@ -641,11 +644,13 @@ class Clipper {
     if (scope_) {
       // only tets of the scope can change: label them in place, mark the removed ones
       const std::vector<int32_t>& sc = *scope_;
-      parallel_for(sc.size(), threads_, [&](std::size_t b, std::size_t e) {
+      relabelled_ = gather<int32_t>(sc.size(), threads_, [&](std::size_t b, std::size_t e, std::vector<int32_t>& local) {
         for (std::size_t i = b; i < e; ++i) {
           const std::size_t t = std::size_t(sc[i]);
-          const int8_t c = tet_code(&w_.T[4 * t], w_.R[t]);
-          w_.R[t] = c < 0 ? TET_GONE : c;
+          int8_t c = tet_code(&w_.T[4 * t], w_.R[t]);
+          if (c < 0) c = TET_GONE;
+          if (c != w_.R[t]) local.push_back(int32_t(t));
+          w_.R[t] = c;
         }
       }, 1 << 12);
       pieces_begin_ = w_.nt();
@@ -699,13 +704,15 @@ void refresh_values(Work& w, const Indicator& obj, int threads) {
 
 // Boundary triangles of each region (patch by the box face all three nodes lie on, else
 // interface), outward for their region; the interface between two regions appears once.
-void extract_faces(const Work& w, TetMesh& out, int threads) {
+// With `scope`, only the faces of those tets: exact for every face whose two tets are in it.
+void extract_faces(const Work& w, TetMesh& out, int threads, const std::vector<int32_t>* scope = nullptr) {
   static const int F[4][3] = {{1, 2, 3}, {0, 3, 2}, {0, 1, 3}, {0, 2, 1}};  // outward faces
   struct Face { int32_t k[3]; int32_t tet; int8_t local; };
-  const std::size_t m = w.nt();
+  const std::size_t m = scope ? scope->size() : w.nt();
   // candidate faces (all three nodes constrained), gathered in tet order
   std::vector<Face> found = gather<Face>(m, threads, [&](std::size_t b, std::size_t e, std::vector<Face>& local) {
-    for (std::size_t t = b; t < e; ++t) {
+    for (std::size_t i = b; i < e; ++i) {
+      const std::size_t t = scope ? std::size_t((*scope)[i]) : i;
       const int32_t* v = &w.T[4 * t];
       const int nf = (w.flag[v[0]] != 0) + (w.flag[v[1]] != 0) + (w.flag[v[2]] != 0) + (w.flag[v[3]] != 0);
       if (nf < 3) continue;
@@ -806,9 +813,23 @@ void drop_outside_box(Work& w, const Box& box, int threads) {
 // whose two ends are on it (a saddle of the indicator between lattice nodes), so the tets around
 // the edge alternate between the regions. The edge is split at its midpoint, a pinned IN or OUT
 // node by the indicator there, and the clip by the object runs again on what now crosses.
-std::vector<uint64_t> pinched_edges(const Work& w, int threads) {
+// With `zone`, only the edges with an end in it, from the faces of the tets touching it: all faces
+// through such an edge are found there, with both their tets.
+std::vector<uint64_t> pinched_edges(const Work& w, int threads, const std::vector<uint8_t>* zone = nullptr) {
   TetMesh tmp;
-  extract_faces(w, tmp, threads);
+  if (zone) {
+    const std::vector<uint8_t>& z = *zone;
+    const std::vector<int32_t> near = gather<int32_t>(w.nt(), threads, [&](std::size_t b, std::size_t e,
+                                                                           std::vector<int32_t>& local) {
+      for (std::size_t t = b; t < e; ++t) {
+        const int32_t* v = &w.T[4 * t];
+        if (z[v[0]] | z[v[1]] | z[v[2]] | z[v[3]]) local.push_back(int32_t(t));
+      }
+    });
+    extract_faces(w, tmp, threads, &near);
+  } else {
+    extract_faces(w, tmp, threads);
+  }
   std::vector<uint64_t> e[2];
   const std::size_t nf = tmp.face_patch.size();
   for (std::size_t f = 0; f < nf; ++f) {
@@ -841,7 +862,7 @@ std::vector<uint64_t> pinched_edges(const Work& w, int threads) {
         for (std::size_t i = b; i < end;) {
           std::size_t j = i;
           while (j < end && hi[j] == hi[i]) ++j;
-          if (j - i > 2) bad.push_back((uint64_t(lo) << 32) | hi[i]);
+          if (j - i > 2 && (!zone || (*zone)[lo] || (*zone)[hi[i]])) bad.push_back((uint64_t(lo) << 32) | hi[i]);
           i = j;
         }
       }
@@ -1073,8 +1094,12 @@ TetMesh conform(TemplateMesh&& tmpl, const Indicator& obj, const Box& box, const
     // the pieces of the last clip are at the end of the array
     std::size_t pieces = w.nt() - first.pieces_begin();
     std::vector<int32_t> changed, scope;
+    // after a round, only edges with an end in `touched` can have become or stayed pinched: the
+    // ends of the round's pinched edges and the nodes of every tet the round split, added or
+    // relabelled (a boundary face changes only with one of its two tets)
+    std::vector<uint8_t> touched;
     for (int round = 0; round < (std::getenv("BCC_NOPINCH") ? 0 : 4); ++round) {
-      const std::vector<uint64_t> bad = pinched_edges(w, threads);
+      const std::vector<uint64_t> bad = pinched_edges(w, threads, round ? &touched : nullptr);
       if (bad.empty()) break;
       const std::size_t p1 = w.nt(), p0 = p1 - pieces;
       cnt.pinches += double(split_edges_at_midpoints(w, bad, obj, threads, changed));
@@ -1099,6 +1124,13 @@ TetMesh conform(TemplateMesh&& tmpl, const Indicator& obj, const Box& box, const
       again.set_scope(&scope);
       again.run();
       pieces = w.nt() - again.pieces_begin();
+      zone.resize(w.nn(), 1);  // the clip's new nodes
+      for (uint64_t k : bad) { zone[k >> 32] = 1; zone[k & 0xffffffffu] = 1; }
+      for (int32_t t : again.relabelled())
+        for (int j = 0; j < 4; ++j) zone[w.T[4 * std::size_t(t) + j]] = 1;
+      for (std::size_t t = again.pieces_begin(); t < w.nt(); ++t)
+        for (int j = 0; j < 4; ++j) zone[w.T[4 * t + j]] = 1;
+      touched = std::move(zone);
       compact_gone(w);
     }
     const int8_t keep = opt.material == Material::Inside ? 0 : (opt.material == Material::Outside ? 1 : -1);
