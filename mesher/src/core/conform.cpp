@@ -1089,10 +1089,13 @@ TetMesh conform(TemplateMesh&& tmpl, const Indicator& obj, const Box& box, const
     Surface s;
     s.obj = &obj;
     // both sides are kept until pinches are undone, then the material selects
-    Clipper first(w, cnt, s, opt, threads, true, true);
-    first.run();
     // the pieces of the last clip are at the end of the array
-    std::size_t pieces = w.nt() - first.pieces_begin();
+    std::size_t pieces = 0;
+    {
+      Clipper first(w, cnt, s, opt, threads, true, true);
+      first.run();
+      pieces = w.nt() - first.pieces_begin();
+    }  // its buffers (the pieces among them) are freed here
     std::vector<int32_t> changed, scope;
     // after a round, only edges with an end in `touched` can have become or stayed pinched: the
     // ends of the round's pinched edges and the nodes of every tet the round split, added or
