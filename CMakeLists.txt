@@ -21,6 +21,11 @@ add_library(bcccore STATIC ${CORE_SOURCES})
 target_include_directories(bcccore PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/mesher/src/core)
 target_link_libraries(bcccore PUBLIC Threads::Threads)
 target_compile_options(bcccore PRIVATE -O3 -Wall -Wextra -Wno-unused-parameter)
+# The smoothing kernels loop over structure-of-arrays tets with sqrt and guarded divisions; these
+# two flags (no errno from sqrt, no FP traps assumed) let them vectorise on the baseline ISA.
+# They change no rounding.
+set_source_files_properties(${CMAKE_CURRENT_SOURCE_DIR}/mesher/src/core/smooth.cpp
+  PROPERTIES COMPILE_OPTIONS "-fno-math-errno;-fno-trapping-math")
 
 # The binding: one thin module, private to the mesher package.
 file(GLOB BIND_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/mesher/src/bind/*.cpp)

@@ -61,5 +61,6 @@ int main(int argc, char** argv) {
   printf("smooth wall %.3f cpu %.3f | mean q %.6f min q %.6f min dih %.4f q<0.2 %ld inv %ld | max|ind| at surf %.3g | coords moved %ld hash %.10g\n",
          wall, cpu, qs / nt, qmin, dmin, nbad, inv, maxv, movedn, h);
   for (auto& kv : m.info) printf("  %s=%g", kv.first.c_str(), kv.second);
+  for (auto& kv : m.timings_s) printf("  %s=%.3fs", kv.first.c_str(), kv.second);
   printf("\n");
 }

@@ -44,65 +44,130 @@ constexpr double MAX_STEP = 0.3;
 constexpr int LINE_STEPS = 10;
 // Surface nodes: trials along a projected chord that does not descend, before giving up.
 constexpr int CHORD_TRIALS = 2;
+// Surface nodes: halvings of the projection segment before a trial is evaluated (the rest only
+// for a trial that passes at the coarse position).
+constexpr int COARSE_STEPS = 12;
 
 // The step direction keeps at least this cosine with the gradients of the sum of q and of the
 // minimum q (steepest descent of P turned into their half-spaces when it leaves them), so that
 // the line search finds moves that also keep the sum and the minimum.
 constexpr double TURN_MARGIN = 0.3;
 
-// One incident tet of the node being relaxed, as (x, u, v, w), an even permutation of a
-// positively oriented tet, with what does not depend on x: n = (v - u) x (w - u) (then
-// 6 V = -dot(x - u, n)), a0 = |n|, and the lengths of the edges opposite to xu, xv, xw.
-struct LocalTet {
-  Vec3 u, v, w, n;
-  double a0, Lu, Lv, Lw;
-  double q;  // at the node's current position (for the order of trial evaluations)
+// The incident tets of the node being relaxed, as (x, u, v, w), even permutations of positively
+// oriented tets, stored as structure of arrays (one array per coordinate) so that the loops over
+// them vectorise, with what does not depend on x: n = (v - u) x (w - u) (then 6 V = dot(u - x, n)),
+// a0 = |n|, and the lengths Lu, Lv, Lw of the edges opposite to xu, xv, xw.
+struct Star {
+  enum { UX, UY, UZ, VX, VY, VZ, WX, WY, WZ, NX, NY, NZ, A0, LU, LV, LW, Q, GX, GY, GZ, FIELDS };
+  std::vector<double> buf;
+  std::size_t n = 0, cap = 0;
+  double* f[FIELDS] = {};
+  void resize(std::size_t k) {
+    n = k;
+    if (k > cap) {
+      cap = std::max<std::size_t>(2 * cap, (k + 7) & ~std::size_t(7));
+      buf.assign(FIELDS * cap, 0.0);
+    }
+    for (int i = 0; i < FIELDS; ++i) f[i] = buf.data() + i * cap;
+  }
 };
 
-// q = 9 (r/R)^2 = 144 (6V)^4 / ((2A)^2 s), A the total face area, s the product formula of the
-// circumradius (24 V R = sqrt(s)); 0 when degenerate or inverted.
-inline double local_q(const LocalTet& t, const Vec3& x) {
-  const double V6 = -dot(x - t.u, t.n);
-  if (!(V6 > 0)) return 0.0;
-  const Vec3 xu = t.u - x, xv = t.v - x, xw = t.w - x;
-  const double A2 = t.a0 + norm(cross(xu, xv)) + norm(cross(xv, xw)) + norm(cross(xw, xu));
-  const double p1 = norm(xu) * t.Lu, p2 = norm(xv) * t.Lv, p3 = norm(xw) * t.Lw;
-  const double s = (p1 + p2 + p3) * (p1 + p2 - p3) * (p1 - p2 + p3) * (-p1 + p2 + p3);
-  if (!(s > 0)) return 0.0;
-  const double V2 = V6 * V6;
-  return 144.0 * V2 * V2 / (A2 * A2 * s);
+// q of every tet of the star at x into f[Q]: q = 9 (r/R)^2 = 144 (6V)^4 / ((2A)^2 s), A the total
+// face area, s the product formula of the circumradius (24 V R = sqrt(s)); 0 when degenerate or
+// inverted.
+void star_q(Star& S, const Vec3& x) {
+  const std::size_t n = S.n;
+  const double* __restrict ux = S.f[Star::UX]; const double* __restrict uy = S.f[Star::UY]; const double* __restrict uz = S.f[Star::UZ];
+  const double* __restrict vx = S.f[Star::VX]; const double* __restrict vy = S.f[Star::VY]; const double* __restrict vz = S.f[Star::VZ];
+  const double* __restrict wx = S.f[Star::WX]; const double* __restrict wy = S.f[Star::WY]; const double* __restrict wz = S.f[Star::WZ];
+  const double* __restrict nx = S.f[Star::NX]; const double* __restrict ny = S.f[Star::NY]; const double* __restrict nz = S.f[Star::NZ];
+  const double* __restrict a0 = S.f[Star::A0];
+  const double* __restrict Lu = S.f[Star::LU]; const double* __restrict Lv = S.f[Star::LV]; const double* __restrict Lw = S.f[Star::LW];
+  double* __restrict q = S.f[Star::Q];
+  const double X = x.x, Y = x.y, Z = x.z;
+  // the arrays are distinct: no dependence between iterations
+#pragma GCC ivdep
+  for (std::size_t i = 0; i < n; ++i) {
+    const double aux = ux[i] - X, auy = uy[i] - Y, auz = uz[i] - Z;
+    const double avx = vx[i] - X, avy = vy[i] - Y, avz = vz[i] - Z;
+    const double awx = wx[i] - X, awy = wy[i] - Y, awz = wz[i] - Z;
+    const double V6 = aux * nx[i] + auy * ny[i] + auz * nz[i];
+    const double c1x = auy * avz - auz * avy, c1y = auz * avx - aux * avz, c1z = aux * avy - auy * avx;
+    const double c2x = avy * awz - avz * awy, c2y = avz * awx - avx * awz, c2z = avx * awy - avy * awx;
+    const double c3x = awy * auz - awz * auy, c3y = awz * aux - awx * auz, c3z = awx * auy - awy * aux;
+    const double A2 = a0[i] + std::sqrt(c1x * c1x + c1y * c1y + c1z * c1z) + std::sqrt(c2x * c2x + c2y * c2y + c2z * c2z) +
+                      std::sqrt(c3x * c3x + c3y * c3y + c3z * c3z);
+    const double p1 = std::sqrt(aux * aux + auy * auy + auz * auz) * Lu[i];
+    const double p2 = std::sqrt(avx * avx + avy * avy + avz * avz) * Lv[i];
+    const double p3 = std::sqrt(awx * awx + awy * awy + awz * awz) * Lw[i];
+    const double s = (p1 + p2 + p3) * (p1 + p2 - p3) * (p1 - p2 + p3) * (-p1 + p2 + p3);
+    const double V2 = V6 * V6;
+    const double qq = 144.0 * V2 * V2 / (A2 * A2 * s);
+    q[i] = ((V6 > 0) & (s > 0)) ? qq : 0.0;
+  }
 }
 
-// q and grad(ln q) with respect to x; 0 (grad untouched) when degenerate or inverted.
-inline double local_q_grad(const LocalTet& t, const Vec3& x, Vec3& grad_lnq) {
-  const double V6 = -dot(x - t.u, t.n);
-  if (!(V6 > 0)) return 0.0;
-  const Vec3 xu = t.u - x, xv = t.v - x, xw = t.w - x;
-  const Vec3 N1 = cross(xu, xv), N2 = cross(xv, xw), N3 = cross(xw, xu);
-  const double a1 = norm(N1), a2 = norm(N2), a3 = norm(N3);
-  const double A2 = t.a0 + a1 + a2 + a3;
-  const double eu = norm(xu), ev = norm(xv), ew = norm(xw);
-  const double p1 = eu * t.Lu, p2 = ev * t.Lv, p3 = ew * t.Lw;
-  const double B1 = p1 + p2 + p3, B2 = p1 + p2 - p3, B3 = p1 - p2 + p3, B4 = -p1 + p2 + p3;
-  const double s = B1 * B2 * B3 * B4;
-  if (!(s > 0) || !(A2 > 0)) return 0.0;
-  const double V2 = V6 * V6;
-  const double q = 144.0 * V2 * V2 / (A2 * A2 * s);
-  // ln q = 4 ln V6 - 2 ln A2 - ln s + const; grad V6 = -n
-  // triangle (x, p, r) with N = (p - x) x (r - x): grad |N| = (p - r) x N / |N|
-  Vec3 gA(0, 0, 0);
-  if (a1 > 0) gA = gA + (1.0 / a1) * cross(t.u - t.v, N1);
-  if (a2 > 0) gA = gA + (1.0 / a2) * cross(t.v - t.w, N2);
-  if (a3 > 0) gA = gA + (1.0 / a3) * cross(t.w - t.u, N3);
-  const double d1 = B2 * B3 * B4 + B1 * B3 * B4 + B1 * B2 * B4 - B1 * B2 * B3;
-  const double d2 = B2 * B3 * B4 + B1 * B3 * B4 - B1 * B2 * B4 + B1 * B2 * B3;
-  const double d3 = B2 * B3 * B4 - B1 * B3 * B4 + B1 * B2 * B4 + B1 * B2 * B3;
-  Vec3 gs(0, 0, 0);
-  if (eu > 0) gs = gs + (-d1 * t.Lu / eu) * xu;
-  if (ev > 0) gs = gs + (-d2 * t.Lv / ev) * xv;
-  if (ew > 0) gs = gs + (-d3 * t.Lw / ew) * xw;
-  grad_lnq = (-4.0 / V6) * t.n - (2.0 / A2) * gA - (1.0 / s) * gs;
-  return q;
+// q and grad(ln q) with respect to x of every tet of the star into f[Q], f[GX..GZ]; q = 0 (and
+// the gradient meaningless) when degenerate or inverted.
+void star_q_grad(Star& S, const Vec3& x) {
+  const std::size_t n = S.n;
+  const double* __restrict ux = S.f[Star::UX]; const double* __restrict uy = S.f[Star::UY]; const double* __restrict uz = S.f[Star::UZ];
+  const double* __restrict vx = S.f[Star::VX]; const double* __restrict vy = S.f[Star::VY]; const double* __restrict vz = S.f[Star::VZ];
+  const double* __restrict wx = S.f[Star::WX]; const double* __restrict wy = S.f[Star::WY]; const double* __restrict wz = S.f[Star::WZ];
+  const double* __restrict nx = S.f[Star::NX]; const double* __restrict ny = S.f[Star::NY]; const double* __restrict nz = S.f[Star::NZ];
+  const double* __restrict a0 = S.f[Star::A0];
+  const double* __restrict Lu = S.f[Star::LU]; const double* __restrict Lv = S.f[Star::LV]; const double* __restrict Lw = S.f[Star::LW];
+  double* __restrict q = S.f[Star::Q];
+  double* __restrict gx = S.f[Star::GX]; double* __restrict gy = S.f[Star::GY]; double* __restrict gz = S.f[Star::GZ];
+  const double X = x.x, Y = x.y, Z = x.z;
+  // the arrays are distinct: no dependence between iterations
+#pragma GCC ivdep
+  for (std::size_t i = 0; i < n; ++i) {
+    const double aux = ux[i] - X, auy = uy[i] - Y, auz = uz[i] - Z;
+    const double avx = vx[i] - X, avy = vy[i] - Y, avz = vz[i] - Z;
+    const double awx = wx[i] - X, awy = wy[i] - Y, awz = wz[i] - Z;
+    const double V6 = aux * nx[i] + auy * ny[i] + auz * nz[i];
+    const double c1x = auy * avz - auz * avy, c1y = auz * avx - aux * avz, c1z = aux * avy - auy * avx;
+    const double c2x = avy * awz - avz * awy, c2y = avz * awx - avx * awz, c2z = avx * awy - avy * awx;
+    const double c3x = awy * auz - awz * auy, c3y = awz * aux - awx * auz, c3z = awx * auy - awy * aux;
+    const double a1 = std::sqrt(c1x * c1x + c1y * c1y + c1z * c1z);
+    const double a2 = std::sqrt(c2x * c2x + c2y * c2y + c2z * c2z);
+    const double a3 = std::sqrt(c3x * c3x + c3y * c3y + c3z * c3z);
+    const double A2 = a0[i] + a1 + a2 + a3;
+    const double eu = std::sqrt(aux * aux + auy * auy + auz * auz);
+    const double ev = std::sqrt(avx * avx + avy * avy + avz * avz);
+    const double ew = std::sqrt(awx * awx + awy * awy + awz * awz);
+    const double p1 = eu * Lu[i], p2 = ev * Lv[i], p3 = ew * Lw[i];
+    const double B1 = p1 + p2 + p3, B2 = p1 + p2 - p3, B3 = p1 - p2 + p3, B4 = -p1 + p2 + p3;
+    const double s = B1 * B2 * B3 * B4;
+    const double V2 = V6 * V6;
+    const double qq = 144.0 * V2 * V2 / (A2 * A2 * s);
+    // ln q = 4 ln V6 - 2 ln A2 - ln s + const; grad V6 = -n
+    // triangle (x, p, r) with N = (p - x) x (r - x): grad |N| = (p - r) x N / |N|
+    // (the divisions are unconditional, on safe denominators, so that the loop has no branches)
+    const double i1 = (a1 > 0 ? 1.0 : 0.0) / (a1 > 0 ? a1 : 1.0), i2 = (a2 > 0 ? 1.0 : 0.0) / (a2 > 0 ? a2 : 1.0),
+                 i3 = (a3 > 0 ? 1.0 : 0.0) / (a3 > 0 ? a3 : 1.0);
+    const double e1x = ux[i] - vx[i], e1y = uy[i] - vy[i], e1z = uz[i] - vz[i];
+    const double e2x = vx[i] - wx[i], e2y = vy[i] - wy[i], e2z = vz[i] - wz[i];
+    const double e3x = wx[i] - ux[i], e3y = wy[i] - uy[i], e3z = wz[i] - uz[i];
+    const double gAx = i1 * (e1y * c1z - e1z * c1y) + i2 * (e2y * c2z - e2z * c2y) + i3 * (e3y * c3z - e3z * c3y);
+    const double gAy = i1 * (e1z * c1x - e1x * c1z) + i2 * (e2z * c2x - e2x * c2z) + i3 * (e3z * c3x - e3x * c3z);
+    const double gAz = i1 * (e1x * c1y - e1y * c1x) + i2 * (e2x * c2y - e2y * c2x) + i3 * (e3x * c3y - e3y * c3x);
+    const double d1 = B2 * B3 * B4 + B1 * B3 * B4 + B1 * B2 * B4 - B1 * B2 * B3;
+    const double d2 = B2 * B3 * B4 + B1 * B3 * B4 - B1 * B2 * B4 + B1 * B2 * B3;
+    const double d3 = B2 * B3 * B4 - B1 * B3 * B4 + B1 * B2 * B4 + B1 * B2 * B3;
+    const double ku = (eu > 0 ? -d1 * Lu[i] : 0.0) / (eu > 0 ? eu : 1.0),
+                 kv = (ev > 0 ? -d2 * Lv[i] : 0.0) / (ev > 0 ? ev : 1.0),
+                 kw = (ew > 0 ? -d3 * Lw[i] : 0.0) / (ew > 0 ? ew : 1.0);
+    const double gsx = ku * aux + kv * avx + kw * awx;
+    const double gsy = ku * auy + kv * avy + kw * awy;
+    const double gsz = ku * auz + kv * avz + kw * awz;
+    const double cV = -4.0 / V6, cA = 2.0 / A2, cs = 1.0 / s;
+    gx[i] = cV * nx[i] - cA * gAx - cs * gsx;
+    gy[i] = cV * ny[i] - cA * gAy - cs * gsy;
+    gz[i] = cV * nz[i] - cA * gAz - cs * gsz;
+    q[i] = ((V6 > 0) & (s > 0) & (A2 > 0)) ? qq : 0.0;
+  }
 }
 
 // even permutations bringing local vertex j to the front
@@ -110,8 +175,7 @@ constexpr int EVEN[4][4] = {{0, 1, 2, 3}, {1, 0, 3, 2}, {2, 3, 0, 1}, {3, 2, 1, 
 
 // Per-thread scratch of relax(): no allocation per node.
 struct Scratch {
-  std::vector<LocalTet> tets;
-  std::vector<int32_t> order;  // of tets, ascending q
+  Star star;
 };
 
 // Runs fn(item, scratch) for every item of [0, n), items handed out in chunks to `threads`
@@ -160,49 +224,49 @@ struct Smoother {
   double inv_pow(double q) const { return expo == 3.0 ? 1.0 / (q * q * q) : std::pow(q, -expo); }
 
   // Local objective at x over the gathered tets with gradients: F = sum q^-m, its gradient gF,
-  // the sum of q and its gradient gS, the minimum q and the gradient gM of that tet's q. Stores
-  // each tet's q. false if a tet degenerates or inverts.
-  bool eval_grad(std::vector<LocalTet>& lt, const Vec3& x, double& F, Vec3& gF, double& qsum, Vec3& gS,
-                 double& qmin, Vec3& gM) const {
+  // the sum of q and its gradient gS, the minimum q and the gradient gM of that tet's q. false
+  // if a tet degenerates or inverts.
+  bool eval_grad(Star& S, const Vec3& x, double& F, Vec3& gF, double& qsum, Vec3& gS, double& qmin, Vec3& gM) const {
+    star_q_grad(S, x);
     F = 0;
     qsum = 0;
     qmin = 1e300;
     gF = gS = gM = Vec3(0, 0, 0);
-    for (LocalTet& t : lt) {
-      Vec3 g;
-      const double q = local_q_grad(t, x, g);
-      if (!(q > 1e-12)) return false;
-      t.q = q;
-      const double f = inv_pow(q);
+    const double* q = S.f[Star::Q];
+    const double *gx = S.f[Star::GX], *gy = S.f[Star::GY], *gz = S.f[Star::GZ];
+    for (std::size_t i = 0; i < S.n; ++i) {
+      const double qi = q[i];
+      if (!(qi > 1e-12)) return false;
+      const Vec3 g(gx[i], gy[i], gz[i]);
+      const double f = inv_pow(qi);
       F += f;
       gF = gF + (-expo * f) * g;
-      qsum += q;
-      gS = gS + q * g;
-      if (q < qmin) {
-        qmin = q;
-        gM = q * g;
+      qsum += qi;
+      gS = gS + qi * g;
+      if (qi < qmin) {
+        qmin = qi;
+        gM = qi * g;
       }
     }
     return true;
   }
 
-  // A trial position y: false as soon as a tet's q falls below q_floor (or to it when strict),
-  // degenerates, or the partial objective reaches F_ceiling. The tets are in ascending order of
-  // their q at the current position, so that failing trials fail early.
-  bool eval_trial(const std::vector<LocalTet>& lt, const std::vector<int32_t>& order, const Vec3& y, double q_floor, bool strict, double F_ceiling,
-                  double& F, double& qmin, double& qsum) const {
+  // A trial position y: false if a tet's q falls below q_floor (or to it when strict) or
+  // degenerates, or the objective reaches F_ceiling.
+  bool eval_trial(Star& S, const Vec3& y, double q_floor, bool strict, double F_ceiling, double& F, double& qmin,
+                  double& qsum) const {
+    star_q(S, y);
+    const double* q = S.f[Star::Q];
+    qmin = 1e300;
+    for (std::size_t i = 0; i < S.n; ++i) qmin = std::min(qmin, q[i]);
+    if (!(qmin > 1e-12) || qmin < q_floor || (strict && qmin == q_floor)) return false;
     F = 0;
     qsum = 0;
-    qmin = 1e300;
-    for (const int32_t i : order) {
-      const double q = local_q(lt[i], y);
-      if (!(q > 1e-12) || q < q_floor || (strict && q == q_floor)) return false;
-      F += inv_pow(q);
-      if (!(F < F_ceiling)) return false;
-      qsum += q;
-      qmin = std::min(qmin, q);
+    for (std::size_t i = 0; i < S.n; ++i) {
+      F += inv_pow(q[i]);
+      qsum += q[i];
     }
-    return true;
+    return F < F_ceiling;
   }
 
   Vec3 normal(int32_t a) const {
@@ -214,10 +278,31 @@ struct Smoother {
     return n;
   }
 
-  // bisection of the indicator on the segment x - s n, x + s n; false without a sign change
-  bool project(const Vec3& x, const Vec3& n, double s, Vec3& out) const {
+  // A bracket of the surface on the segment a + [lo, hi] d (indicator < 0 at lo, > 0 at hi).
+  struct Bracket {
+    Vec3 a, d;
+    double lo, hi;
+    Vec3 point() const { return a + (0.5 * (lo + hi)) * d; }
+  };
+
+  void bisect(Bracket& br, int steps) const {
+    for (int k = 0; k < steps && br.lo < br.hi; ++k) {
+      const double mid = 0.5 * (br.lo + br.hi);
+      const double v = obj.value(br.a + mid * br.d);
+      if (v < 0) br.lo = mid;
+      else if (v > 0) br.hi = mid;
+      else br.lo = br.hi = mid;
+    }
+  }
+
+  // The sign change of the indicator on the segment x - s n, x + s n (on the side where the sign
+  // changes first), bracketed by `steps` halvings; false without a sign change.
+  bool project(const Vec3& x, const Vec3& n, double s, int steps, Bracket& br) const {
     const double v0 = obj.value(x);
-    if (v0 == 0) { out = x; return true; }
+    br.lo = br.hi = 0;
+    br.a = x;
+    br.d = Vec3(0, 0, 0);
+    if (v0 == 0) return true;
     // search only on the side where the sign changes: towards outside if x is inside
     const Vec3 far = v0 < 0 ? x + s * n : x - s * n;
     const double vf = obj.value(far);
@@ -231,16 +316,11 @@ struct Smoother {
       else if (v0 > 0 && vo < 0) { a = other; b = x; }
       else return false;
     }
-    const Vec3 d = b - a;
-    double lo = 0, hi = 1;
-    for (int k = 0; k < BISECTION_STEPS; ++k) {
-      const double mid = 0.5 * (lo + hi);
-      const double v = obj.value(a + mid * d);
-      if (v < 0) lo = mid;
-      else if (v > 0) hi = mid;
-      else { lo = hi = mid; break; }
-    }
-    out = a + (0.5 * (lo + hi)) * d;
+    br.a = a;
+    br.d = b - a;
+    br.lo = 0;
+    br.hi = 1;
+    bisect(br, steps);
     return true;
   }
 
@@ -264,27 +344,27 @@ struct Smoother {
     Vec3 x = p(node);
     const Vec3 p0 = x;
     // gather the incident tets
-    std::vector<LocalTet>& lt = sc.tets;
-    lt.clear();
+    Star& S = sc.star;
+    S.resize(std::size_t(toff[a + 1] - toff[a]));
     double L2 = 1e300;
     for (int64_t k = toff[a]; k < toff[a + 1]; ++k) {
       const int32_t* v = &m.tets[4 * std::size_t(tinc[k])];
       int j = 0;
       while (v[j] != node) ++j;
       const int* e = EVEN[j];
-      LocalTet t;
-      t.u = p(v[e[1]]);
-      t.v = p(v[e[2]]);
-      t.w = p(v[e[3]]);
-      t.n = cross(t.v - t.u, t.w - t.u);
-      t.a0 = norm(t.n);
-      t.Lu = norm(t.w - t.v);
-      t.Lv = norm(t.u - t.w);
-      t.Lw = norm(t.v - t.u);
-      t.q = 0;
-      const Vec3 du = t.u - x, dv = t.v - x, dw = t.w - x;
+      const Vec3 u = p(v[e[1]]), vv = p(v[e[2]]), w = p(v[e[3]]);
+      const Vec3 nn = cross(vv - u, w - u);
+      const std::size_t i = std::size_t(k - toff[a]);
+      S.f[Star::UX][i] = u.x; S.f[Star::UY][i] = u.y; S.f[Star::UZ][i] = u.z;
+      S.f[Star::VX][i] = vv.x; S.f[Star::VY][i] = vv.y; S.f[Star::VZ][i] = vv.z;
+      S.f[Star::WX][i] = w.x; S.f[Star::WY][i] = w.y; S.f[Star::WZ][i] = w.z;
+      S.f[Star::NX][i] = nn.x; S.f[Star::NY][i] = nn.y; S.f[Star::NZ][i] = nn.z;
+      S.f[Star::A0][i] = norm(nn);
+      S.f[Star::LU][i] = norm(w - vv);
+      S.f[Star::LV][i] = norm(u - w);
+      S.f[Star::LW][i] = norm(vv - u);
+      const Vec3 du = u - x, dv = vv - x, dw = w - x;
       L2 = std::min(L2, std::min(dot(du, du), std::min(dot(dv, dv), dot(dw, dw))));
-      lt.push_back(t);
     }
     const double L = std::sqrt(L2);
     if (!(L > 0) || !(L2 < 1e300)) return 0;
@@ -298,7 +378,7 @@ struct Smoother {
     for (int it = 0; it < steps; ++it) {
       double F0, s0, q0;
       Vec3 gF, gS, gM;
-      if (!eval_grad(lt, x, F0, gF, s0, gS, q0, gM)) break;
+      if (!eval_grad(S, x, F0, gF, s0, gS, q0, gM)) break;
       if (rescue && q0 >= RESCUE_Q) break;
       // the subspace the constraints allow: an orthogonal projector P
       Vec3 n(0, 0, 0), t(0, 0, 0);
@@ -336,22 +416,22 @@ struct Smoother {
       gM = P(gM);
       Vec3 d;
       if (!direction(gF, gS, gM, !rescue, P, d)) break;
-      // trial tets in ascending order of q (insertion sort: a few dozen tets)
-      std::vector<int32_t>& order = sc.order;
-      order.resize(lt.size());
-      for (std::size_t i = 0; i < lt.size(); ++i) {
-        std::size_t j = i;
-        for (; j > 0 && lt[order[j - 1]].q > lt[i].q; --j) order[j] = order[j - 1];
-        order[j] = int32_t(i);
-      }
       bool accepted = false;
       double step = rescue ? MAX_STEP * L : std::min(step0[a], MAX_STEP * L);
       for (int bt = 0; bt < LINE_STEPS && !accepted; ++bt, step *= 0.5) {
         Vec3 y = x + step * d;
+        Bracket br;
+        int fine = 0;  // halvings still to do once the coarse trial passes
         if (surf) {
-          Vec3 z;
-          if (!project(y, n, std::max(2.0 * step, 0.05 * L), z)) continue;
-          y = z;
+          // the bracket is narrowed to 2^-BISECTION_STEPS of the node's shortest edge (as the
+          // crossing points of conform are to that fraction of their edge), in two stages:
+          // a coarse position first, refined only when the trial passes there
+          const double seg = std::max(2.0 * step, 0.05 * L);
+          const int total = std::max(1, int(std::ceil(std::log2(seg / L))) + BISECTION_STEPS);
+          const int coarse = std::min(total, COARSE_STEPS);
+          fine = total - coarse;
+          if (!project(y, n, seg, coarse, br)) continue;
+          y = br.point();
           if (plane_axis >= 0) y[plane_axis] = plane_value;
           // the projected chord: once it no longer descends (or leaves the half-spaces of the
           // sum and the minimum of q) to first order, shorter steps will not either
@@ -363,7 +443,14 @@ struct Smoother {
         // the paper's rule (P decreases, min q kept) and the sum of q kept; in rescue sweeps over
         // nodes of slivers, the local min must rise instead
         double F1, q1, s1;
-        if (!eval_trial(lt, order, y, q0, rescue, F0, F1, q1, s1)) continue;
+        if (!eval_trial(S, y, q0, rescue, F0, F1, q1, s1)) continue;
+        if (!rescue && s1 < s0) continue;
+        if (fine > 0 && br.lo < br.hi) {
+          bisect(br, fine);
+          y = br.point();
+          if (plane_axis >= 0) y[plane_axis] = plane_value;
+          if (!eval_trial(S, y, q0, rescue, F0, F1, q1, s1)) continue;
+        }
         if (!rescue && s1 < s0) continue;
         x = y;
         accepted = true;
@@ -564,6 +651,7 @@ void smooth(TetMesh& mesh, const Indicator& obj, const Box& box, const MeshOptio
   std::vector<std::vector<int32_t>> by_colour(ncol);
   for (std::size_t a = 0; a < na; ++a) by_colour[colour[a]].push_back(int32_t(a));
 
+  mesh.timings_s["smooth_setup"] = std::chrono::duration<double>(Clock::now() - t0).count();
   s.moved_at.assign(n, 0);
   s.idle_at.assign(na, -1);
   s.step0.assign(na, 1e300);
