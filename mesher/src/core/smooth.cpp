@@ -44,9 +44,6 @@ constexpr double MAX_STEP = 0.3;
 constexpr int LINE_STEPS = 10;
 // Surface nodes: trials along a projected chord that does not descend, before giving up.
 constexpr int CHORD_TRIALS = 2;
-// Surface nodes: halvings of the projection segment before a trial is evaluated (the rest only
-// for a trial that passes at the coarse position).
-constexpr int COARSE_STEPS = 12;
 
 // The step direction keeps at least this cosine with the gradients of the sum of q and of the
 // minimum q (steepest descent of P turned into their half-spaces when it leaves them), so that
@@ -278,31 +275,10 @@ struct Smoother {
     return n;
   }
 
-  // A bracket of the surface on the segment a + [lo, hi] d (indicator < 0 at lo, > 0 at hi).
-  struct Bracket {
-    Vec3 a, d;
-    double lo, hi;
-    Vec3 point() const { return a + (0.5 * (lo + hi)) * d; }
-  };
-
-  void bisect(Bracket& br, int steps) const {
-    for (int k = 0; k < steps && br.lo < br.hi; ++k) {
-      const double mid = 0.5 * (br.lo + br.hi);
-      const double v = obj.value(br.a + mid * br.d);
-      if (v < 0) br.lo = mid;
-      else if (v > 0) br.hi = mid;
-      else br.lo = br.hi = mid;
-    }
-  }
-
-  // The sign change of the indicator on the segment x - s n, x + s n (on the side where the sign
-  // changes first), bracketed by `steps` halvings; false without a sign change.
-  bool project(const Vec3& x, const Vec3& n, double s, int steps, Bracket& br) const {
+  // bisection of the indicator on the segment x - s n, x + s n; false without a sign change
+  bool project(const Vec3& x, const Vec3& n, double s, Vec3& out) const {
     const double v0 = obj.value(x);
-    br.lo = br.hi = 0;
-    br.a = x;
-    br.d = Vec3(0, 0, 0);
-    if (v0 == 0) return true;
+    if (v0 == 0) { out = x; return true; }
     // search only on the side where the sign changes: towards outside if x is inside
     const Vec3 far = v0 < 0 ? x + s * n : x - s * n;
     const double vf = obj.value(far);
@@ -316,11 +292,16 @@ struct Smoother {
       else if (v0 > 0 && vo < 0) { a = other; b = x; }
       else return false;
     }
-    br.a = a;
-    br.d = b - a;
-    br.lo = 0;
-    br.hi = 1;
-    bisect(br, steps);
+    const Vec3 d = b - a;
+    double lo = 0, hi = 1;
+    for (int k = 0; k < BISECTION_STEPS; ++k) {
+      const double mid = 0.5 * (lo + hi);
+      const double v = obj.value(a + mid * d);
+      if (v < 0) lo = mid;
+      else if (v > 0) hi = mid;
+      else { lo = hi = mid; break; }
+    }
+    out = a + (0.5 * (lo + hi)) * d;
     return true;
   }
 
@@ -420,18 +401,10 @@ struct Smoother {
       double step = rescue ? MAX_STEP * L : std::min(step0[a], MAX_STEP * L);
       for (int bt = 0; bt < LINE_STEPS && !accepted; ++bt, step *= 0.5) {
         Vec3 y = x + step * d;
-        Bracket br;
-        int fine = 0;  // halvings still to do once the coarse trial passes
         if (surf) {
-          // the bracket is narrowed to 2^-BISECTION_STEPS of the node's shortest edge (as the
-          // crossing points of conform are to that fraction of their edge), in two stages:
-          // a coarse position first, refined only when the trial passes there
-          const double seg = std::max(2.0 * step, 0.05 * L);
-          const int total = std::max(1, int(std::ceil(std::log2(seg / L))) + BISECTION_STEPS);
-          const int coarse = std::min(total, COARSE_STEPS);
-          fine = total - coarse;
-          if (!project(y, n, seg, coarse, br)) continue;
-          y = br.point();
+          Vec3 z;
+          if (!project(y, n, std::max(2.0 * step, 0.05 * L), z)) continue;
+          y = z;
           if (plane_axis >= 0) y[plane_axis] = plane_value;
           // the projected chord: once it no longer descends (or leaves the half-spaces of the
           // sum and the minimum of q) to first order, shorter steps will not either
@@ -444,13 +417,6 @@ struct Smoother {
         // nodes of slivers, the local min must rise instead
         double F1, q1, s1;
         if (!eval_trial(S, y, q0, rescue, F0, F1, q1, s1)) continue;
-        if (!rescue && s1 < s0) continue;
-        if (fine > 0 && br.lo < br.hi) {
-          bisect(br, fine);
-          y = br.point();
-          if (plane_axis >= 0) y[plane_axis] = plane_value;
-          if (!eval_trial(S, y, q0, rescue, F0, F1, q1, s1)) continue;
-        }
         if (!rescue && s1 < s0) continue;
         x = y;
         accepted = true;
