@@ -55,7 +55,7 @@ constexpr double TURN_MARGIN = 0.3;
 // them vectorise, with what does not depend on x: n = (v - u) x (w - u) (then 6 V = dot(u - x, n)),
 // a0 = |n|, and the lengths Lu, Lv, Lw of the edges opposite to xu, xv, xw.
 struct Star {
-  enum { UX, UY, UZ, VX, VY, VZ, WX, WY, WZ, NX, NY, NZ, A0, LU, LV, LW, Q, GX, GY, GZ, FIELDS };
+  enum { UX, UY, UZ, VX, VY, VZ, WX, WY, WZ, NX, NY, NZ, A0, LU, LV, LW, Q, FQ, GX, GY, GZ, FIELDS };
   std::vector<double> buf;
   std::size_t n = 0, cap = 0;
   double* f[FIELDS] = {};
@@ -220,22 +220,36 @@ struct Smoother {
 
   double inv_pow(double q) const { return expo == 3.0 ? 1.0 / (q * q * q) : std::pow(q, -expo); }
 
+  // inv_pow of each q of the star into f[FQ] (a loop that vectorises for the default exponent)
+  void star_inv_pow(Star& S) const {
+    const double* __restrict q = S.f[Star::Q];
+    double* __restrict fq = S.f[Star::FQ];
+    if (expo == 3.0) {
+#pragma GCC ivdep
+      for (std::size_t i = 0; i < S.n; ++i) fq[i] = 1.0 / (q[i] * q[i] * q[i]);
+    } else {
+      for (std::size_t i = 0; i < S.n; ++i) fq[i] = std::pow(q[i], -expo);
+    }
+  }
+
   // Local objective at x over the gathered tets with gradients: F = sum q^-m, its gradient gF,
   // the sum of q and its gradient gS, the minimum q and the gradient gM of that tet's q. false
   // if a tet degenerates or inverts.
   bool eval_grad(Star& S, const Vec3& x, double& F, Vec3& gF, double& qsum, Vec3& gS, double& qmin, Vec3& gM) const {
     star_q_grad(S, x);
+    star_inv_pow(S);
     F = 0;
     qsum = 0;
     qmin = 1e300;
     gF = gS = gM = Vec3(0, 0, 0);
     const double* q = S.f[Star::Q];
+    const double* fq = S.f[Star::FQ];
     const double *gx = S.f[Star::GX], *gy = S.f[Star::GY], *gz = S.f[Star::GZ];
     for (std::size_t i = 0; i < S.n; ++i) {
       const double qi = q[i];
       if (!(qi > 1e-12)) return false;
       const Vec3 g(gx[i], gy[i], gz[i]);
-      const double f = inv_pow(qi);
+      const double f = fq[i];
       F += f;
       gF = gF + (-expo * f) * g;
       qsum += qi;
@@ -257,10 +271,12 @@ struct Smoother {
     qmin = 1e300;
     for (std::size_t i = 0; i < S.n; ++i) qmin = std::min(qmin, q[i]);
     if (!(qmin > 1e-12) || qmin < q_floor || (strict && qmin == q_floor)) return false;
+    star_inv_pow(S);
+    const double* fq = S.f[Star::FQ];
     F = 0;
     qsum = 0;
     for (std::size_t i = 0; i < S.n; ++i) {
-      F += inv_pow(q[i]);
+      F += fq[i];
       qsum += q[i];
     }
     return F < F_ceiling;
