@@ -50,6 +50,16 @@ constexpr int CHORD_TRIALS = 2;
 // the line search finds moves that also keep the sum and the minimum.
 constexpr double TURN_MARGIN = 0.3;
 
+// Before a loop over the arrays of a Star: they are distinct, no dependence between iterations
+// (local __restrict pointers are not enough for the compiler to vectorise without checks).
+#if defined(__clang__)
+#define NO_ALIAS_LOOP _Pragma("clang loop vectorize(assume_safety)")
+#elif defined(__GNUC__)
+#define NO_ALIAS_LOOP _Pragma("GCC ivdep")
+#else
+#define NO_ALIAS_LOOP
+#endif
+
 // The incident tets of the node being relaxed, as (x, u, v, w), even permutations of positively
 // oriented tets, stored as structure of arrays (one array per coordinate) so that the loops over
 // them vectorise, with what does not depend on x: n = (v - u) x (w - u) (then 6 V = dot(u - x, n)),
@@ -82,8 +92,7 @@ void star_q(Star& S, const Vec3& x) {
   const double* __restrict Lu = S.f[Star::LU]; const double* __restrict Lv = S.f[Star::LV]; const double* __restrict Lw = S.f[Star::LW];
   double* __restrict q = S.f[Star::Q];
   const double X = x.x, Y = x.y, Z = x.z;
-  // the arrays are distinct: no dependence between iterations
-#pragma GCC ivdep
+  NO_ALIAS_LOOP
   for (std::size_t i = 0; i < n; ++i) {
     const double aux = ux[i] - X, auy = uy[i] - Y, auz = uz[i] - Z;
     const double avx = vx[i] - X, avy = vy[i] - Y, avz = vz[i] - Z;
@@ -117,8 +126,7 @@ void star_q_grad(Star& S, const Vec3& x) {
   double* __restrict q = S.f[Star::Q];
   double* __restrict gx = S.f[Star::GX]; double* __restrict gy = S.f[Star::GY]; double* __restrict gz = S.f[Star::GZ];
   const double X = x.x, Y = x.y, Z = x.z;
-  // the arrays are distinct: no dependence between iterations
-#pragma GCC ivdep
+  NO_ALIAS_LOOP
   for (std::size_t i = 0; i < n; ++i) {
     const double aux = ux[i] - X, auy = uy[i] - Y, auz = uz[i] - Z;
     const double avx = vx[i] - X, avy = vy[i] - Y, avz = vz[i] - Z;
@@ -225,7 +233,7 @@ struct Smoother {
     const double* __restrict q = S.f[Star::Q];
     double* __restrict fq = S.f[Star::FQ];
     if (expo == 3.0) {
-#pragma GCC ivdep
+  NO_ALIAS_LOOP
       for (std::size_t i = 0; i < S.n; ++i) fq[i] = 1.0 / (q[i] * q[i] * q[i]);
     } else {
       for (std::size_t i = 0; i < S.n; ++i) fq[i] = std::pow(q[i], -expo);
