@@ -3,11 +3,10 @@
 // constraints allow, turned (when needed) so that to first order it also keeps the local
 // minimum and the sum of q.
 //
-// Cost structure: per node, the incident tets are gathered once into a local array with the
-// parts that do not depend on the node's position (opposite face normal and area, opposite edge
-// lengths), so that a trial position costs three face areas and three edge lengths per tet;
-// trials stop at the first tet that falls below the current local minimum or once the partial
-// objective exceeds the current one. Nodes whose neighbourhood has not changed since they last
+// Cost structure: per node, the incident tets are gathered once into a structure of arrays with
+// the parts that do not depend on the node's position (opposite face normal and area, opposite
+// edge lengths), so that a trial position costs three face areas and three edge lengths per tet,
+// computed for all tets of the star in one branch-free loop that vectorises. Nodes whose neighbourhood has not changed since they last
 // failed to move are skipped. Each colour of nodes (no two of one colour share a tet) is handed
 // out to the threads in chunks as they become free; the result does not depend on the number of
 // threads.
