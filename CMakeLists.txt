@@ -21,10 +21,12 @@ add_library(bcccore STATIC ${CORE_SOURCES})
 target_include_directories(bcccore PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/mesher/src/core)
 target_link_libraries(bcccore PUBLIC Threads::Threads)
 target_compile_options(bcccore PRIVATE -O3 -Wall -Wextra -Wno-unused-parameter)
-# The statistics kernel is written for the vectoriser: square roots without errno, selects
-# without trap semantics (the values are the same; no FMA is enabled, so nothing is contracted).
+# The statistics and smoothing kernels are written for the vectoriser: square roots without
+# errno, selects and guarded divisions without trap semantics. The values are the same (no FMA
+# is enabled, so nothing is contracted, and no rounding changes).
 if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
   set_source_files_properties(${CMAKE_CURRENT_SOURCE_DIR}/mesher/src/core/metrics.cpp
+    ${CMAKE_CURRENT_SOURCE_DIR}/mesher/src/core/smooth.cpp
     PROPERTIES COMPILE_OPTIONS "-fno-math-errno;-fno-trapping-math")
 endif()
 
