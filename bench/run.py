@@ -98,13 +98,13 @@ def run_one(mesher: str, case: _cases.Case, work: Path, args) -> dict:
     case_json = d / "case.json"
     case_json.write_text(json.dumps(case.to_json()))
     cmd = [sys.executable, str(HERE / "worker.py"), mesher, str(case_json), str(d),
-           "--threads", str(args.threads)]
+           "--threads", str(args.threads), "--write-max-tets", str(args.check_max_tets)]
     row = {"case": case.name, "mesher": mesher, "status": "error", "case_path": case.path,
            "ref_volume": case.ref_volume, "load_at_start": os.getloadavg()}
     row["load_1min"] = row["load_at_start"][0]
     t0 = time.perf_counter()
     p = subprocess.Popen(cmd, stdout=open(d / "stdout.txt", "wb"), stderr=open(d / "stderr.txt", "wb"),
-                         preexec_fn=_limit_memory(args.mem_limit_gib), cwd=str(HERE.parent))
+                         preexec_fn=_limit_memory(args.mem_limit_gib), cwd=str(d))  # scratch files of a peer stay in its run folder
     status, ru, timed_out = None, None, False
     while True:
         pid, st, r = os.wait4(p.pid, os.WNOHANG)

@@ -1,6 +1,6 @@
 """Run one mesher on one case in this process (started by bench/run.py, one process per run).
 
-usage: worker.py MESHER CASE_JSON OUT_DIR [--threads N] [--no-write]
+usage: worker.py MESHER CASE_JSON OUT_DIR [--threads N] [--no-write] [--write-max-tets N]
 
 Writes OUT_DIR/result.json: seconds per stage and in total (input file to tetrahedra in memory,
 writing excluded), resident memory at start (after the mesher's modules are imported), peak
@@ -41,6 +41,8 @@ def main(argv: list[str]) -> int:
     ap.add_argument("out_dir")
     ap.add_argument("--threads", type=int, default=0)
     ap.add_argument("--no-write", action="store_true")
+    ap.add_argument("--write-max-tets", type=float, default=float("inf"),
+                    help="write mesh.vtu (for meshcheck) only up to this many tets")
     a = ap.parse_args(argv)
     out = Path(a.out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -68,7 +70,7 @@ def main(argv: list[str]) -> int:
         res.update(status="ok", case=case.name, seconds=seconds, cpu_seconds=cpu, stages=r.stages, info=r.info,
                    n_tets=int(len(tets)), n_points=int(len(r.points)),
                    rss_start=rss0, peak_rss=peak)
-        if not a.no_write and len(tets):
+        if not a.no_write and 0 < len(tets) <= a.write_max_tets:
             import meshio
 
             t = time.perf_counter()
