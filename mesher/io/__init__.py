@@ -104,6 +104,16 @@ def peek_volume(path, options=None, *, max_voxels: Optional[int] = None
     return h.shape, np.dtype(h.dtype).newbyteorder("=")
 
 
+def _first_given(option, header, default: float) -> tuple[tuple[float, float, float], str]:
+    """The option when given, else the file header's value, else the default on every axis;
+    with where it came from."""
+    if option is not None:
+        return tuple(float(v) for v in option), "options"
+    if header is not None:
+        return tuple(float(v) for v in header), "header"
+    return (default, default, default), "default"
+
+
 def read_volume(path, options=None, *, max_voxels: Optional[int] = None) -> Volume:
     """The volume in a file: array [z, y, x] (native byte order), spacing and origin (x, y, z).
     Spacing/origin: the ``spacing``/``origin`` options when given, else the file header's, else
@@ -117,18 +127,8 @@ def read_volume(path, options=None, *, max_voxels: Optional[int] = None) -> Volu
     o = ctx.options
     info = {"source": ctx.source, "format": reader.name, "shape": list(h.shape),
             "dtype": a.dtype.name, **h.info}
-    if o.spacing is not None:
-        spacing, info["spacing_from"] = tuple(float(v) for v in o.spacing), "options"
-    elif h.spacing is not None:
-        spacing, info["spacing_from"] = tuple(float(v) for v in h.spacing), "header"
-    else:
-        spacing, info["spacing_from"] = (1.0, 1.0, 1.0), "default"
-    if o.origin is not None:
-        origin, info["origin_from"] = tuple(float(v) for v in o.origin), "options"
-    elif h.origin is not None:
-        origin, info["origin_from"] = tuple(float(v) for v in h.origin), "header"
-    else:
-        origin, info["origin_from"] = (0.0, 0.0, 0.0), "default"
+    spacing, info["spacing_from"] = _first_given(o.spacing, h.spacing, 1.0)
+    origin, info["origin_from"] = _first_given(o.origin, h.origin, 0.0)
     if min(spacing) <= 0 or not all(np.isfinite(spacing)) or not all(np.isfinite(origin)):
         raise InputError(f"spacing {spacing} / origin {origin} must be finite, spacing > 0",
                          field="spacing", source=ctx.source)
