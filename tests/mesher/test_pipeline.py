@@ -134,3 +134,13 @@ def test_bad_options_and_box_are_refused():
         generate(dom, h_max=0.25, h_min=0.06, material="liquid")
     with pytest.raises(ValueError, match="box"):
         _core.generate(dom.indicator(), [0, 0, 0], [1, 0, 1], {"h_max": 0.25})
+
+
+def test_same_mesh_on_one_or_two_threads(ct_dir):
+    """Refinement, conformity and smoothing give the same mesh, bit for bit, on 1 and 2 threads."""
+    vol = tifffile.imread(ct_dir / "berea_128.tif")[:40, :40, :40]
+    dom = VoxelDomain(vol, rule=InsideRule("threshold", threshold=127, phase="below"))
+    m1, m2 = (generate(dom, h_max=8, h_min=1, threads=t) for t in (1, 2))
+    assert len(m1["tets"]) > 100_000
+    for key in ("points", "tets", "region", "faces", "face_patch", "face_region"):
+        np.testing.assert_array_equal(m1[key], m2[key], err_msg=key)

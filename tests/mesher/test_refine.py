@@ -196,3 +196,32 @@ def test_progress_reports_and_cancels():
     with pytest.raises(Boom):
         _core.build_template(_core._SphereIndicator(C, 0.3), [0, 0, 0], [1, 1, 1],
                              dict(h_max=0.25, h_min=1 / 32), explode)
+
+
+@pytest.mark.parametrize("case", ["sphere_rotated", "torus_outside", "ct_crop"])
+def test_template_is_the_same_on_any_thread_count(case, ct_dir):
+    """The refinement gives the same nodes in the same order and the same tets for 1, 2 and 3
+    threads. Each case has several blocks of 2^16 red tets, so the green closure is split."""
+    if case == "sphere_rotated":
+        ind, box = _core._SphereIndicator(C, 0.3), ([0, 0, 0], [1, 1, 1])
+        opts = dict(h_max=0.125, h_min=1 / 64, orientation="rotated")
+    elif case == "torus_outside":
+        from mesher.domain import CsgDomain
+        dom = CsgDomain({"box": {"min": [0, 0, 0], "max": [1, 1, 1]},
+                         "shape": {"torus": {"center": C, "axis": [0.3, 0.2, 1], "major": 0.3,
+                                             "minor": 0.1}}})
+        ind, box = dom.indicator(), dom.box
+        opts = dict(h_max=0.125, h_min=1 / 64, material="outside")
+    else:
+        tifffile = pytest.importorskip("tifffile")
+        from mesher.domain import InsideRule, VoxelDomain
+        vol = tifffile.imread(ct_dir / "berea_128.tif")[:48, :48, :48]
+        dom = VoxelDomain(vol, rule=InsideRule("threshold", threshold=127, phase="below"))
+        ind, box = dom.indicator(), dom.box
+        opts = dict(h_max=8, h_min=1)
+    runs = [_core.build_template(ind, *box, dict(opts, threads=t)) for t in (1, 2, 3)]
+    assert runs[0]["info"]["n_red_tets"] > 3 * 65536
+    for m in runs[1:]:
+        for key in ("points", "tets", "tet_level", "node_value", "node_box"):
+            np.testing.assert_array_equal(m[key], runs[0][key], err_msg=key)
+        assert m["info"] == runs[0]["info"]
