@@ -123,6 +123,30 @@ class StampGrid {
   void touch(const std::array<int64_t, 3>& raw, uint32_t stamp) {
     stamp_[index(raw[0] >> shift_, raw[1] >> shift_, raw[2] >> shift_)] = stamp;
   }
+  // The cells of a box in 32 bits: the first cell's index and whether the box reaches into the
+  // next cell along x, y, z (a tet of the grid's level meets at most two per axis); kAny when
+  // that does not fit.
+  static constexpr uint32_t kAny = ~uint32_t(0);
+  uint32_t code(const int64_t lo[3], const int64_t hi[3]) const {
+    uint32_t span = 0;
+    for (int d = 0; d < 3; ++d) {
+      const int64_t a = lo[d] >> shift_, b = hi[d] >> shift_;
+      if (b > a + 1) return kAny;
+      span |= uint32_t(b - a) << d;
+    }
+    const std::size_t i = index(lo[0] >> shift_, lo[1] >> shift_, lo[2] >> shift_);
+    if (i >= (std::size_t(1) << 28)) return kAny;
+    return uint32_t(i) << 3 | span;
+  }
+  uint32_t latest(uint32_t code) const {
+    const std::size_t i0 = code >> 3, sy = dim_[0], sz = dim_[0] * dim_[1];
+    uint32_t m = 0;
+    for (std::size_t z = 0; z <= ((code >> 2) & 1); ++z)
+      for (std::size_t y = 0; y <= ((code >> 1) & 1); ++y)
+        for (std::size_t x = 0; x <= (code & 1); ++x) m = std::max(m, stamp_[i0 + z * sz + y * sy + x]);
+    return m;
+  }
+  void prefetch(uint32_t code) const { __builtin_prefetch(&stamp_[code >> 3]); }
   // Latest stamp over the cells meeting the box [lo, hi] (raw coordinates).
   uint32_t latest(const int64_t lo[3], const int64_t hi[3]) const {
     uint32_t m = 0;
@@ -468,25 +492,38 @@ bool Refiner::size_round(int l, int round) {
 }
 
 void Refiner::closure_loop(int l, double f0) {
-  std::vector<uint32_t> C, next;
+  // Candidates with the stamp cells of their bounding box (high word; kAny: not known yet), so
+  // that a tet judged again in a later sweep is judged without decoding its keys.
+  constexpr uint32_t kAny = StampGrid::kAny;
+  auto entry = [](uint32_t ti, uint32_t code) { return uint64_t(code) << 32 | ti; };
+  std::vector<uint64_t> C, next;
   for (uint32_t ti = 0; ti < T_.size(); ++ti)
-    if (L_[ti] <= l - 1) C.push_back(ti);
-  // Whether tet ti needs a check: new, or a node was added in its bounding box since its check.
-  auto needs_check = [&](uint32_t ti) {
+    if (L_[ti] <= l - 1) C.push_back(entry(ti, kAny));
+  // Whether a candidate needs a check: new, or a node was added in its bounding box since its
+  // check. Fills in the candidate's cells.
+  auto needs_check = [&](uint64_t& c) {
+    const uint32_t ti = uint32_t(c);
     if (checked_[ti] == kNever) return true;
-    int64_t lo[3], hi[3];
-    for (int d = 0; d < 3; ++d) {
-      lo[d] = std::numeric_limits<int64_t>::max();
-      hi[d] = 0;
-    }
-    for (uint32_t v : T_[ti]) {
-      const auto raw = morton::decode(nkey_[v]);
+    const StampGrid& g = grids_[L_[ti]];
+    uint32_t code = uint32_t(c >> 32);
+    if (code == kAny) {
+      int64_t lo[3], hi[3];
       for (int d = 0; d < 3; ++d) {
-        lo[d] = std::min(lo[d], raw[d]);
-        hi[d] = std::max(hi[d], raw[d]);
+        lo[d] = std::numeric_limits<int64_t>::max();
+        hi[d] = 0;
       }
+      for (uint32_t v : T_[ti]) {
+        const auto raw = morton::decode(nkey_[v]);
+        for (int d = 0; d < 3; ++d) {
+          lo[d] = std::min(lo[d], raw[d]);
+          hi[d] = std::max(hi[d], raw[d]);
+        }
+      }
+      code = g.code(lo, hi);
+      if (code == kAny) return g.latest(lo, hi) > checked_[ti];
+      c = entry(ti, code);
     }
-    return grids_[L_[ti]].latest(lo, hi) > checked_[ti];
+    return g.latest(code) > checked_[ti];
   };
   // Software pipeline over the candidate list: the memory latency of the tet, its keys and the
   // hash probes of its midpoints is hidden behind the work on the tets before it.
@@ -499,33 +536,44 @@ void Refiner::closure_loop(int l, double f0) {
     const std::size_t nC = C.size();
     for (std::size_t c = 0; c < std::min(nC, kC); ++c) ring[c & 7] = needs_check(C[c]);
     for (std::size_t c = 0; c < nC; ++c) {
-      if (c + kA < nC) __builtin_prefetch(&T_[C[c + kA]]);
-      if (c + kB < nC)
-        for (uint32_t v : T_[C[c + kB]]) __builtin_prefetch(&nkey_[v]);
+      if (c + kB < nC) {
+        const uint64_t cb = C[c + kB];
+        if ((cb >> 32) == kAny) {
+          for (uint32_t v : T_[uint32_t(cb)]) __builtin_prefetch(&nkey_[v]);
+        } else {
+          __builtin_prefetch(&checked_[uint32_t(cb)]);
+          grids_[L_[uint32_t(cb)]].prefetch(uint32_t(cb >> 32));
+        }
+      }
+      if (c + kA < nC) {
+        const uint64_t ca = C[c + kA];
+        __builtin_prefetch(&L_[uint32_t(ca)]);
+        if ((ca >> 32) == kAny) __builtin_prefetch(&T_[uint32_t(ca)]);
+      }
       if (c + kC < nC) {
-        const uint32_t tj = C[c + kC];
-        const bool need = needs_check(tj);
+        const bool need = needs_check(C[c + kC]);
         ring[(c + kC) & 7] = need;
         if (need) {
-          const Tet& t = T_[tj];
+          const Tet& t = T_[uint32_t(C[c + kC])];
           for (int e = 0; e < 6; ++e) V_.prefetch(morton::mid(nkey_[t[kEdge[e][0]]], nkey_[t[kEdge[e][1]]]));
         }
       }
-      const uint32_t ti = C[c];
+      const uint32_t ti = uint32_t(C[c]);
       if (!ring[c & 7]) {
-        next.push_back(ti);
+        next.push_back(C[c]);
         continue;
       }
       const int r = check(ti, l);
       if (r == 2) {
         changed = true;
+        // red: its box and level changed, its children are new
         if (L_[ti] <= l - 1) {
-          next.push_back(ti);
-          for (uint32_t k = uint32_t(T_.size() - 7); k < T_.size(); ++k) next.push_back(k);
+          next.push_back(entry(ti, kAny));
+          for (uint32_t k = uint32_t(T_.size() - 7); k < T_.size(); ++k) next.push_back(entry(k, kAny));
         }
       } else {
         changed |= r == 1;
-        next.push_back(ti);
+        next.push_back(C[c]);
       }
     }
     C.swap(next);
