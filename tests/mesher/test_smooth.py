@@ -95,3 +95,36 @@ def test_berea_crop_smoothing_raises_mean_and_keeps_min(ct_dir):
     check_mesh(m1, ind, (lo, hi), surface_tol=1e-4)
     frac = mesh_volume(m1) / np.prod(np.subtract(hi, lo))
     assert abs(frac - dom.voxel_fraction()) < 0.02
+
+
+def _berea_crop(ct_dir, n=32):
+    vol = tifffile.imread(ct_dir / "berea_128.tif")
+    crop = np.ascontiguousarray(vol[32:32 + n, 32:32 + n, 32:32 + n])
+    dom = VoxelDomain(crop, rule=InsideRule("threshold", threshold=127.5, phase="below"))
+    return dom, dom.box
+
+
+def test_voxel_smoothing_same_on_one_or_two_threads(ct_dir):
+    # surface nodes (regula falsi on the voxel indicator), the wake stamps written by the moving
+    # nodes and the skip of good stars must not depend on how the colours are shared out
+    dom, (lo, hi) = _berea_crop(ct_dir)
+    ind = dom.indicator()
+    p, t, nb = bcc_template(lo, hi, 1.0)
+    m1 = _core._conform_template(p, t, nb, ind, list(lo), list(hi), {"threads": 1})
+    m2 = _core._conform_template(p, t, nb, ind, list(lo), list(hi), {"threads": 2})
+    assert m1["info"]["smooth_moves"] > 0
+    assert np.array_equal(m1["points"], m2["points"])
+
+
+def test_later_sweeps_still_raise_mean_q(ct_dir):
+    # the sweeps after the first visit only woken nodes of stars that are not yet good: they must
+    # still improve the mesh, and the line search's early stop must not cost the minimum
+    dom, (lo, hi) = _berea_crop(ct_dir)
+    ind = dom.indicator()
+    _, one = pair(ind, (lo, hi), 1.0, smooth_iterations=1)
+    m0, four = pair(ind, (lo, hi), 1.0, smooth_iterations=4)
+    q0, q1, q4 = quality_summary(m0), quality_summary(one), quality_summary(four)
+    assert q4["mean_q"] > q1["mean_q"] > q0["mean_q"]
+    assert q4["min_q"] >= q0["min_q"] and q1["min_q"] >= q0["min_q"]
+    assert four["info"]["smooth_moves"] > one["info"]["smooth_moves"]
+    check_mesh(four, ind, (lo, hi), surface_tol=1e-4)

@@ -6,10 +6,13 @@
 // Cost structure: per node, the incident tets are gathered once into a structure of arrays with
 // the parts that do not depend on the node's position (opposite face normal and area, opposite
 // edge lengths), so that a trial position costs three face areas and three edge lengths per tet,
-// computed for all tets of the star in one branch-free loop that vectorises. Nodes whose neighbourhood has not changed since they last
-// failed to move are skipped. Each colour of nodes (no two of one colour share a tet) is handed
-// out to the threads in chunks as they become free; the result does not depend on the number of
-// threads.
+// computed for all tets of the star in one branch-free loop that vectorises. After a rejected
+// trial the next one is placed at the minimum of a quadratic model of the objective, not simply
+// at half the step. Surface nodes are re-projected by regula falsi on the indicator. A node that
+// moves far enough stamps the nodes of its tets as woken; a node that failed to move sleeps until
+// woken, and nodes whose star was already good (QUIET_Q) are not revisited. Each colour of nodes
+// (no two of one colour share a tet) is handed out to the threads in chunks as they become free;
+// the result does not depend on the number of threads.
 #include "smooth.hpp"
 
 #include <algorithm>
@@ -41,6 +44,13 @@ constexpr double IDLE_MOVE = 0.1;
 // Largest trial step, as a fraction of the node's shortest edge; halvings of the line search.
 constexpr double MAX_STEP = 0.3;
 constexpr int LINE_STEPS = 10;
+// Outside the rescue sweeps the line search stops below this fraction of the shortest edge: the
+// moves it would still find are too short to matter (about 1 % of the accepted moves).
+constexpr double MIN_STEP = MAX_STEP / 64;
+// After a node's first visit, the ordinary sweeps skip it while the worst q of its star at its
+// last visit was at least this: such nodes (all tets green children or better) give about a tenth
+// of the gain of the later sweeps for a quarter of their trials.
+constexpr double QUIET_Q = 0.5;
 // Surface nodes: trials along a projected chord that does not descend, before giving up.
 constexpr int CHORD_TRIALS = 2;
 
@@ -174,6 +184,42 @@ void star_q_grad(Star& S, const Vec3& x) {
   }
 }
 
+// The parts of the star that do not depend on the node's position x (see Star); returns the
+// squared length of the shortest edge at x.
+double star_prepare(Star& S, const Vec3& x) {
+  const std::size_t n = S.n;
+  const double* __restrict ux = S.f[Star::UX]; const double* __restrict uy = S.f[Star::UY]; const double* __restrict uz = S.f[Star::UZ];
+  const double* __restrict vx = S.f[Star::VX]; const double* __restrict vy = S.f[Star::VY]; const double* __restrict vz = S.f[Star::VZ];
+  const double* __restrict wx = S.f[Star::WX]; const double* __restrict wy = S.f[Star::WY]; const double* __restrict wz = S.f[Star::WZ];
+  double* __restrict nx = S.f[Star::NX]; double* __restrict ny = S.f[Star::NY]; double* __restrict nz = S.f[Star::NZ];
+  double* __restrict a0 = S.f[Star::A0];
+  double* __restrict Lu = S.f[Star::LU]; double* __restrict Lv = S.f[Star::LV]; double* __restrict Lw = S.f[Star::LW];
+  double* __restrict e2 = S.f[Star::FQ];
+  const double X = x.x, Y = x.y, Z = x.z;
+  NO_ALIAS_LOOP
+  for (std::size_t i = 0; i < n; ++i) {
+    const double ax = vx[i] - ux[i], ay = vy[i] - uy[i], az = vz[i] - uz[i];  // v - u
+    const double bx = wx[i] - ux[i], by = wy[i] - uy[i], bz = wz[i] - uz[i];  // w - u
+    const double cx = ay * bz - az * by, cy = az * bx - ax * bz, cz = ax * by - ay * bx;
+    nx[i] = cx; ny[i] = cy; nz[i] = cz;
+    a0[i] = std::sqrt(cx * cx + cy * cy + cz * cz);
+    const double dx = wx[i] - vx[i], dy = wy[i] - vy[i], dz = wz[i] - vz[i];
+    const double fx = ux[i] - wx[i], fy = uy[i] - wy[i], fz = uz[i] - wz[i];
+    Lu[i] = std::sqrt(dx * dx + dy * dy + dz * dz);
+    Lv[i] = std::sqrt(fx * fx + fy * fy + fz * fz);
+    Lw[i] = std::sqrt(ax * ax + ay * ay + az * az);
+    const double pux = ux[i] - X, puy = uy[i] - Y, puz = uz[i] - Z;
+    const double pvx = vx[i] - X, pvy = vy[i] - Y, pvz = vz[i] - Z;
+    const double pwx = wx[i] - X, pwy = wy[i] - Y, pwz = wz[i] - Z;
+    const double du = pux * pux + puy * puy + puz * puz, dv = pvx * pvx + pvy * pvy + pvz * pvz,
+                 dw = pwx * pwx + pwy * pwy + pwz * pwz;
+    e2[i] = du < dv ? (du < dw ? du : dw) : (dv < dw ? dv : dw);
+  }
+  double L2 = 1e300;
+  for (std::size_t i = 0; i < n; ++i) L2 = std::min(L2, e2[i]);
+  return L2;
+}
+
 // even permutations bringing local vertex j to the front
 constexpr int EVEN[4][4] = {{0, 1, 2, 3}, {1, 0, 3, 2}, {2, 3, 0, 1}, {3, 2, 1, 0}};
 
@@ -219,9 +265,12 @@ struct Smoother {
   std::vector<int32_t> tinc;
   std::vector<int64_t> foff;          // CSR over act: incident interface faces
   std::vector<int32_t> finc;
-  std::vector<int32_t> moved_at;      // per node: time stamp of its last move (0 never)
+  // per node: time stamp of the last move of a node of one of its tets (0 never), written by the
+  // moving node (the nodes of one colour that write one entry all write the same stamp)
+  std::vector<std::atomic<int32_t>> woken_at;
   std::vector<int32_t> idle_at;       // per active node: time stamp of its last refused relax
   std::vector<double> step0;          // per active node: length of the next first trial step
+  std::vector<float> qlast;           // per active node: worst q of its star at its last visit
 
   Vec3 p(int32_t i) const { return {m.points[3 * i], m.points[3 * i + 1], m.points[3 * i + 2]}; }
 
@@ -298,7 +347,12 @@ struct Smoother {
     return n;
   }
 
-  // bisection of the indicator on the segment x - s n, x + s n; false without a sign change
+  // The indicator's zero on the segment x - s n, x + s n (false without a sign change), to the
+  // precision of the conformity stage's bisection (2^-BISECTION_STEPS of the bracket) but by
+  // regula falsi with the Illinois modification: along a segment the voxel indicator is a
+  // piecewise cubic, on which this takes about a third of the evaluations of plain halving. A
+  // step that does not halve the bracket twice in a row is followed by a halving, so it never
+  // takes many more evaluations than bisection.
   bool project(const Vec3& x, const Vec3& n, double s, Vec3& out) const {
     const double v0 = obj.value(x);
     if (v0 == 0) { out = x; return true; }
@@ -306,25 +360,41 @@ struct Smoother {
     const Vec3 far = v0 < 0 ? x + s * n : x - s * n;
     const double vf = obj.value(far);
     Vec3 a, b;
-    if (v0 < 0 && vf > 0) { a = x; b = far; }
-    else if (v0 > 0 && vf < 0) { a = far; b = x; }
+    double fa, fb;
+    if (v0 < 0 && vf > 0) { a = x; b = far; fa = v0; fb = vf; }
+    else if (v0 > 0 && vf < 0) { a = far; b = x; fa = vf; fb = v0; }
     else {
       const Vec3 other = v0 < 0 ? x - s * n : x + s * n;
       const double vo = obj.value(other);
-      if (v0 < 0 && vo > 0) { a = x; b = other; }
-      else if (v0 > 0 && vo < 0) { a = other; b = x; }
+      if (v0 < 0 && vo > 0) { a = x; b = other; fa = v0; fb = vo; }
+      else if (v0 > 0 && vo < 0) { a = other; b = x; fa = vo; fb = v0; }
       else return false;
     }
     const Vec3 d = b - a;
-    double lo = 0, hi = 1;
-    for (int k = 0; k < BISECTION_STEPS; ++k) {
-      const double mid = 0.5 * (lo + hi);
-      const double v = obj.value(a + mid * d);
-      if (v < 0) lo = mid;
-      else if (v > 0) hi = mid;
-      else { lo = hi = mid; break; }
+    constexpr double TOL = 1.0 / double(1 << BISECTION_STEPS);
+    double lo = 0, hi = 1, flo = fa, fhi = fb, t = 0.5;
+    int side = 0, slow = 0;
+    for (int k = 0; k < 4 * BISECTION_STEPS && hi - lo > TOL; ++k) {
+      const double w = hi - lo;
+      t = lo - flo * w / (fhi - flo);
+      if (slow >= 2 || !(t > lo && t < hi)) t = 0.5 * (lo + hi);
+      const double v = obj.value(a + t * d);
+      if (v < 0) {
+        lo = t;
+        flo = v;
+        if (side < 0) fhi *= 0.5;
+        side = -1;
+      } else if (v > 0) {
+        hi = t;
+        fhi = v;
+        if (side > 0) flo *= 0.5;
+        side = 1;
+      } else {
+        break;
+      }
+      slow = hi - lo > 0.5 * w ? slow + 1 : 0;
     }
-    out = a + (0.5 * (lo + hi)) * d;
+    out = a + t * d;
     return true;
   }
 
@@ -338,38 +408,33 @@ struct Smoother {
     if (nbox >= 3 || (surf && nbox >= 2)) return 0;
     // skip when nothing around the node changed since it last failed to move
     if (idle_at[a] >= 0 && !rescue) {
-      int32_t last = moved_at[node];
-      for (int64_t k = toff[a]; k < toff[a + 1]; ++k) {
-        const int32_t* v = &m.tets[4 * std::size_t(tinc[k])];
-        last = std::max(std::max(last, moved_at[v[0]]), std::max(std::max(moved_at[v[1]], moved_at[v[2]]), moved_at[v[3]]));
-      }
+      const int32_t last = woken_at[node].load(std::memory_order_relaxed);
       if (idle_at[a] > last) return 0;
     }
+    if (!rescue && qlast[a] >= QUIET_Q) return 0;
     Vec3 x = p(node);
     const Vec3 p0 = x;
     // gather the incident tets
     Star& S = sc.star;
     S.resize(std::size_t(toff[a + 1] - toff[a]));
-    double L2 = 1e300;
-    for (int64_t k = toff[a]; k < toff[a + 1]; ++k) {
-      const int32_t* v = &m.tets[4 * std::size_t(tinc[k])];
-      int j = 0;
-      while (v[j] != node) ++j;
-      const int* e = EVEN[j];
-      const Vec3 u = p(v[e[1]]), vv = p(v[e[2]]), w = p(v[e[3]]);
-      const Vec3 nn = cross(vv - u, w - u);
-      const std::size_t i = std::size_t(k - toff[a]);
-      S.f[Star::UX][i] = u.x; S.f[Star::UY][i] = u.y; S.f[Star::UZ][i] = u.z;
-      S.f[Star::VX][i] = vv.x; S.f[Star::VY][i] = vv.y; S.f[Star::VZ][i] = vv.z;
-      S.f[Star::WX][i] = w.x; S.f[Star::WY][i] = w.y; S.f[Star::WZ][i] = w.z;
-      S.f[Star::NX][i] = nn.x; S.f[Star::NY][i] = nn.y; S.f[Star::NZ][i] = nn.z;
-      S.f[Star::A0][i] = norm(nn);
-      S.f[Star::LU][i] = norm(w - vv);
-      S.f[Star::LV][i] = norm(u - w);
-      S.f[Star::LW][i] = norm(vv - u);
-      const Vec3 du = u - x, dv = vv - x, dw = w - x;
-      L2 = std::min(L2, std::min(dot(du, du), std::min(dot(dv, dv), dot(dw, dw))));
+    {
+      double *ux = S.f[Star::UX], *uy = S.f[Star::UY], *uz = S.f[Star::UZ];
+      double *vx = S.f[Star::VX], *vy = S.f[Star::VY], *vz = S.f[Star::VZ];
+      double *wx = S.f[Star::WX], *wy = S.f[Star::WY], *wz = S.f[Star::WZ];
+      const double* P = m.points.data();
+      for (int64_t k = toff[a]; k < toff[a + 1]; ++k) {
+        const int32_t* v = &m.tets[4 * std::size_t(tinc[k])];
+        int j = 0;
+        while (v[j] != node) ++j;
+        const int* e = EVEN[j];
+        const double *pu = P + 3 * std::size_t(v[e[1]]), *pv = P + 3 * std::size_t(v[e[2]]), *pw = P + 3 * std::size_t(v[e[3]]);
+        const std::size_t i = std::size_t(k - toff[a]);
+        ux[i] = pu[0]; uy[i] = pu[1]; uz[i] = pu[2];
+        vx[i] = pv[0]; vy[i] = pv[1]; vz[i] = pv[2];
+        wx[i] = pw[0]; wy[i] = pw[1]; wz[i] = pw[2];
+      }
     }
+    const double L2 = star_prepare(S, x);
     const double L = std::sqrt(L2);
     if (!(L > 0) || !(L2 < 1e300)) return 0;
     int plane_axis = -1;
@@ -384,6 +449,7 @@ struct Smoother {
       Vec3 gF, gS, gM;
       if (!eval_grad(S, x, F0, gF, s0, gS, q0, gM)) break;
       if (rescue && q0 >= RESCUE_Q) break;
+      if (it == 0) qlast[a] = float(q0);
       // the subspace the constraints allow: an orthogonal projector P
       Vec3 n(0, 0, 0), t(0, 0, 0);
       int mode = 0;  // 0 free or box axes zeroed, 1 tangent plane of n, 2 line along t
@@ -422,7 +488,9 @@ struct Smoother {
       if (!direction(gF, gS, gM, !rescue, P, d)) break;
       bool accepted = false;
       double step = rescue ? MAX_STEP * L : std::min(step0[a], MAX_STEP * L);
-      for (int bt = 0; bt < LINE_STEPS && !accepted; ++bt, step *= 0.5) {
+      double shrink = 0.5;
+      for (int bt = 0; bt < LINE_STEPS && !accepted && (rescue || step >= MIN_STEP * L); ++bt, step *= shrink) {
+        shrink = 0.5;
         Vec3 y = x + step * d;
         if (surf) {
           Vec3 z;
@@ -438,8 +506,14 @@ struct Smoother {
         }
         // the paper's rule (P decreases, min q kept) and the sum of q kept; in rescue sweeps over
         // nodes of slivers, the local min must rise instead
-        double F1, q1, s1;
-        if (!eval_trial(S, y, q0, rescue, F0, F1, q1, s1)) continue;
+        double F1 = -1, q1, s1;
+        if (!eval_trial(S, y, q0, rescue, F0, F1, q1, s1)) {
+          // P rose: next trial at the minimum of P's quadratic model along this one (value and
+          // slope at x, value here), kept within [0.1, 0.5] of this step
+          const double gd = dot(y - x, gF3);
+          if (F1 >= F0 && gd < 0) shrink = std::min(0.5, std::max(0.1, -gd / (2 * (F1 - F0 - gd))));
+          continue;
+        }
         if (!rescue && s1 < s0) continue;
         x = y;
         accepted = true;
@@ -456,8 +530,14 @@ struct Smoother {
     }
     // a node that barely moved neither wakes its neighbours nor stays awake itself
     const Vec3 d0 = x - p0;
-    if (moves && dot(d0, d0) > IDLE_MOVE * IDLE_MOVE * L2) moved_at[node] = now;
-    else idle_at[a] = now;
+    if (moves && dot(d0, d0) > IDLE_MOVE * IDLE_MOVE * L2) {
+      for (int64_t k = toff[a]; k < toff[a + 1]; ++k) {
+        const int32_t* v = &m.tets[4 * std::size_t(tinc[k])];
+        for (int j = 0; j < 4; ++j) woken_at[v[j]].store(now, std::memory_order_relaxed);
+      }
+    } else {
+      idle_at[a] = now;
+    }
     return moves;
   }
 
@@ -527,7 +607,7 @@ void smooth(TetMesh& mesh, const Indicator& obj, const Box& box, const MeshOptio
     mesh.info["smooth_moves"] = 0;
     return;
   }
-  Smoother s{mesh, obj, opt.smooth_exponent, {}, {}, {}, {}, {}, {}, {}, {}, {}};
+  Smoother s{mesh, obj, opt.smooth_exponent, {}, {}, {}, {}, {}, {}, {}, {}, {}, {}};
   progress("smooth", 0.0);
 
   // constraints: exact box planes, interface triangles
@@ -641,9 +721,11 @@ void smooth(TetMesh& mesh, const Indicator& obj, const Box& box, const MeshOptio
   for (std::size_t a = 0; a < na; ++a) by_colour[colour[a]].push_back(int32_t(a));
 
   mesh.timings_s["smooth_setup"] = std::chrono::duration<double>(Clock::now() - t0).count();
-  s.moved_at.assign(n, 0);
+  s.woken_at = std::vector<std::atomic<int32_t>>(n);
+  for (auto& w : s.woken_at) w.store(0, std::memory_order_relaxed);
   s.idle_at.assign(na, -1);
   s.step0.assign(na, 1e300);
+  s.qlast.assign(na, 0.f);
   std::atomic<long long> moves(0);
   const int sweeps = opt.smooth_iterations;
   for (int it = 0; it < sweeps; ++it) {
