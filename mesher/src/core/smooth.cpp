@@ -269,6 +269,7 @@ struct Smoother {
   // moving node (the nodes of one colour that write one entry all write the same stamp)
   std::vector<std::atomic<int32_t>> woken_at;
   std::vector<int32_t> idle_at;       // per active node: time stamp of its last refused relax
+  std::vector<int32_t> rescue_idle_at;  // the same in the rescue sweeps (which accept otherwise)
   std::vector<double> step0;          // per active node: length of the next first trial step
   std::vector<float> qlast;           // per active node: worst q of its star at its last visit
 
@@ -407,10 +408,10 @@ struct Smoother {
     const int nbox = __builtin_popcount(c & NODE_BOX_BITS);
     if (nbox >= 3 || (surf && nbox >= 2)) return 0;
     // skip when nothing around the node changed since it last failed to move
-    if (idle_at[a] >= 0 && !rescue) {
-      const int32_t last = woken_at[node].load(std::memory_order_relaxed);
-      if (idle_at[a] > last) return 0;
-    }
+    // (exact in the rescue sweeps: there the outcome depends only on the positions of the star,
+    // and every move wakes the neighbours)
+    const int32_t idle = rescue ? rescue_idle_at[a] : idle_at[a];
+    if (idle >= 0 && idle > woken_at[node].load(std::memory_order_relaxed)) return 0;
     if (!rescue && qlast[a] >= QUIET_Q) return 0;
     Vec3 x = p(node);
     const Vec3 p0 = x;
@@ -530,13 +531,13 @@ struct Smoother {
     }
     // a node that barely moved neither wakes its neighbours nor stays awake itself
     const Vec3 d0 = x - p0;
-    if (moves && dot(d0, d0) > IDLE_MOVE * IDLE_MOVE * L2) {
+    if (moves && (rescue || dot(d0, d0) > IDLE_MOVE * IDLE_MOVE * L2)) {
       for (int64_t k = toff[a]; k < toff[a + 1]; ++k) {
         const int32_t* v = &m.tets[4 * std::size_t(tinc[k])];
         for (int j = 0; j < 4; ++j) woken_at[v[j]].store(now, std::memory_order_relaxed);
       }
     } else {
-      idle_at[a] = now;
+      (rescue ? rescue_idle_at : idle_at)[a] = now;
     }
     return moves;
   }
@@ -607,7 +608,7 @@ void smooth(TetMesh& mesh, const Indicator& obj, const Box& box, const MeshOptio
     mesh.info["smooth_moves"] = 0;
     return;
   }
-  Smoother s{mesh, obj, opt.smooth_exponent, {}, {}, {}, {}, {}, {}, {}, {}, {}, {}};
+  Smoother s{mesh, obj, opt.smooth_exponent, {}, {}, {}, {}, {}, {}, {}, {}, {}, {}, {}};
   progress("smooth", 0.0);
 
   // constraints: exact box planes, interface triangles
@@ -679,8 +680,9 @@ void smooth(TetMesh& mesh, const Indicator& obj, const Box& box, const MeshOptio
           if (a >= 0) s.finc[pos[a]++] = int32_t(f);
         }
   }
-  // greedy colouring: no two active nodes of one colour share a tet
-  std::vector<int32_t> colour(na, -1);
+  // greedy colouring: no two active nodes of one colour share a tet (the colours also stored per
+  // node, so that a neighbour's colour is one look-up)
+  std::vector<int32_t> colour(na, -1), node_colour(n, -1);
   int ncol = 0;
   {
     // colours of the neighbours: a bit mask for the first 64, a list beyond (rare)
@@ -691,9 +693,9 @@ void smooth(TetMesh& mesh, const Indicator& obj, const Box& box, const MeshOptio
       for (int64_t k = s.toff[a]; k < s.toff[a + 1]; ++k) {
         const int32_t* v = &mesh.tets[4 * std::size_t(s.tinc[k])];
         for (int j = 0; j < 4; ++j) {
-          const int32_t b = aid[v[j]];
-          if (b < 0 || colour[b] < 0) continue;
-          if (colour[b] < 64) mask |= uint64_t(1) << colour[b];
+          const int32_t cb = node_colour[v[j]];
+          if (cb < 0) continue;
+          if (cb < 64) mask |= uint64_t(1) << cb;
           else many = true;
         }
       }
@@ -705,15 +707,14 @@ void smooth(TetMesh& mesh, const Indicator& obj, const Box& box, const MeshOptio
         if (many)
           for (int64_t k = s.toff[a]; k < s.toff[a + 1]; ++k) {
             const int32_t* v = &mesh.tets[4 * std::size_t(s.tinc[k])];
-            for (int j = 0; j < 4; ++j) {
-              const int32_t b = aid[v[j]];
-              if (b >= 0 && colour[b] >= 64) used[colour[b]] = 1;
-            }
+            for (int j = 0; j < 4; ++j)
+              if (node_colour[v[j]] >= 64) used[node_colour[v[j]]] = 1;
           }
         c = 64;
         while (used[c]) ++c;
       }
       colour[a] = c;
+      node_colour[s.act[a]] = c;
       ncol = std::max(ncol, c + 1);
     }
   }
@@ -724,6 +725,7 @@ void smooth(TetMesh& mesh, const Indicator& obj, const Box& box, const MeshOptio
   s.woken_at = std::vector<std::atomic<int32_t>>(n);
   for (auto& w : s.woken_at) w.store(0, std::memory_order_relaxed);
   s.idle_at.assign(na, -1);
+  s.rescue_idle_at.assign(na, -1);
   s.step0.assign(na, 1e300);
   s.qlast.assign(na, 0.f);
   std::atomic<long long> moves(0);
