@@ -48,9 +48,10 @@ constexpr int LINE_STEPS = 10;
 // moves it would still find are too short to matter (about 1 % of the accepted moves).
 constexpr double MIN_STEP = MAX_STEP / 64;
 // After a node's first visit, the ordinary sweeps skip it while the worst q of its star at its
-// last visit was at least this: such nodes (all tets green children or better) give about a tenth
-// of the gain of the later sweeps for a quarter of their trials.
-constexpr double QUIET_Q = 0.5;
+// last visit was at least this: on Berea and blob volumes such nodes give about a twentieth of
+// the gain in the sum of q of the later sweeps for a tenth of their trials (a lower bound, 0.5,
+// costs a little of the minimum q the rescue sweeps reach).
+constexpr double QUIET_Q = 0.6;
 // Surface nodes: trials along a projected chord that does not descend, before giving up.
 constexpr int CHORD_TRIALS = 2;
 
