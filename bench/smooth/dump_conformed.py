@@ -1,6 +1,8 @@
 """Writes the conformed, unsmoothed mesh of Berea 128³ (threshold 127, pores) and its voxel array
 as raw files for the stand-alone smoothing driver (smooth_alone.cpp):
-    .venv/bin/python bench/smooth/dump_conformed.py OUT_DIR [x0 x1 y0 y1 z0 z1]   (optional crop)"""
+    .venv/bin/python bench/smooth/dump_conformed.py OUT_DIR [x0 x1 y0 y1 z0 z1]   (optional crop)
+or of a volume case of the bench with its options (e.g. the reference input blob64):
+    .venv/bin/python bench/smooth/dump_conformed.py OUT_DIR blob64"""
 import sys, json, numpy as np
 from pathlib import Path
 from mesher.options import MeshOptions
@@ -8,11 +10,18 @@ from mesher.io import load_domain
 from mesher.api import resolve_options
 from mesher import _core
 out = Path(sys.argv[1]); out.mkdir(exist_ok=True)
-crop = [int(x) for x in sys.argv[2:8]] if len(sys.argv) > 2 else None
-kw = dict(threshold=127, phase="below", smooth_iterations=0)
-if crop: kw["crop"] = crop
-opts = MeshOptions(**kw)
-dom = load_domain(Path(__file__).resolve().parents[3] / "shared" / "data" / "ct" / "berea_128.tif", opts)
+if len(sys.argv) == 3:
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+    from bench.cases import make_case
+    case = make_case(sys.argv[2])
+    opts = MeshOptions(**case.options, smooth_iterations=0)
+    dom = load_domain(Path(case.path), opts)
+else:
+    crop = [int(x) for x in sys.argv[2:8]] if len(sys.argv) > 2 else None
+    kw = dict(threshold=127, phase="below", smooth_iterations=0)
+    if crop: kw["crop"] = crop
+    opts = MeshOptions(**kw)
+    dom = load_domain(Path(__file__).resolve().parents[3] / "shared" / "data" / "ct" / "berea_128.tif", opts)
 opts = resolve_options(dom, opts)
 lo, hi = (tuple(float(x) for x in c) for c in dom.box)
 raw = _core.generate(dom.indicator(), lo, hi, opts.core_dict())
