@@ -352,9 +352,9 @@ struct Smoother {
   // The indicator's zero on the segment x - s n, x + s n (false without a sign change), to the
   // precision of the conformity stage's bisection (2^-BISECTION_STEPS of the bracket) but by
   // regula falsi with the Illinois modification: along a segment the voxel indicator is a
-  // piecewise cubic, on which this takes about a third of the evaluations of plain halving. A
-  // step that does not halve the bracket twice in a row is followed by a halving, so it never
-  // takes many more evaluations than bisection.
+  // piecewise cubic, on which this needs less than half the evaluations of plain halving (end
+  // points included; Berea 64³: 2.9 M instead of 6.3 M). After two steps in a row that do not
+  // halve the bracket a halving follows, so it shrinks at least as fast as every third halving.
   bool project(const Vec3& x, const Vec3& n, double s, Vec3& out) const {
     const double v0 = obj.value(x);
     if (v0 == 0) { out = x; return true; }
