@@ -247,3 +247,41 @@ def test_bad_template_is_refused():
     t[0, 0] = len(p) + 5
     with pytest.raises(ValueError, match="out of range"):
         _core._conform_template(p, t, nb, _core._SpheresIndicator([0.5, 0.5, 0.5], [0.3]), [0, 0, 0], [1, 1, 1], {})
+
+
+# --- pinches of the surface --------------------------------------------------------------
+
+# A 16^3 crop ([112:128, 32:48, 48:64] in z, y, x) of the bench's periodic blob volume
+# (bench.cases.blob_volume(136, seed=0), pore = 1), bits packed in C order. Meshed at 2 voxels
+# at the surface it has three pinched edges; the midpoint of one lies on a saddle line of the
+# indicator, where a split node used to land on the surface and leave two pinched half-edges
+# (the repair then doubled its edges every round and gave up with the surface pinched).
+PINCH_BLOB_16 = (
+    "fffffffefffeffffffffffffffff3fff0fff0fff0fff1fff3ffffffffffffff7fffefffcfffcfffcffffffffffffffff"
+    "3fff1fff1fff1fff3fff7ffffffffffffff8fff8fff8fffcfffeffffffffffffffff7fff3fff3fff3fffffffffffffff"
+    "fff0fff0fff8fffcfffeffffffffffffffffffffffffffffffffffffffffffffffe0ffe0fff0fffcffffffffffffffff"
+    "ffffffffffffffffffffffffffffffffffc0ffc0ffe0fff8ffffffffffffffffffffffffffffffffffffc7ff87ff8fff"
+    "ff80ff80ff80ffe0ffffffffffffffffffffffffffffffffefffc3ff83ff03ffff00ff00ff00ff83ffffffffffffffff"
+    "fffffffffffefffee7fec3fe83ff03ffff00fe00fe00ff03ffdffffffffffffffffffffffffefffcfffcc3fe81fe01ff"
+    "ff00fe00fe01ff03ff8ffffffffffffffffffffefffcfffcfff8e3fcc1fc81ffff80ff00ff01ff03ff8fffffffffffff"
+    "fffffffefff8fff8fff0fff8e1fcc0ffbfc0ff81ff83ff07ff0fffbffffffffffffffe7efff0ffe0ffe0ffe0f0f0c07e"
+    "0ff10ff10fe70fff073f003f003f003f003f001e7000fc00fc00fc00f000e0020fff0fff07ff03ff00ff003f003f003f"
+    "003f001e00007800fc00f800f800e00107ff07ff07ff03ff00ff007f003f003f003f001f00003000f800f800f800e001"
+    "03fc03fe03ff03ff01ff007f007f003f003f003f001f10007800f800f800f000"
+)
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_pinch_on_a_saddle_line_is_undone(threads):
+    from mesher.domain import InsideRule, VoxelDomain
+
+    bits = np.unpackbits(np.frombuffer(bytes.fromhex(PINCH_BLOB_16), np.uint8))
+    a = np.ascontiguousarray(bits.reshape(16, 16, 16))
+    dom = VoxelDomain(a, (1.0, 1.0, 1.0), (0.0, 0.0, 0.0), InsideRule("threshold", threshold=0.5, phase="above"))
+    lo, hi = dom.box
+    m = _core.generate(dom.indicator(), list(lo), list(hi),
+                       {"h_min": 2.0, "h_surface": 2.0, "h_max": 8.0, "smooth_iterations": 0,
+                         "threads": threads}, None)
+    assert m["info"]["pinches_split"] >= 2 and m["info"]["pinches_left"] == 0
+    # valid tets, every face in at most two tets, every boundary edge in exactly two triangles
+    check_mesh(m, dom.indicator(), (lo, hi))

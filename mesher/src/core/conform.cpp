@@ -52,7 +52,7 @@ struct Work {
 
 struct Counters {
   double shifted = 0, forced = 0, split = 0, steiner = 0, centre = 0, crossing = 0, pieces = 0;
-  double degenerate = 0, pinches = 0;
+  double degenerate = 0, pinches = 0, pinches_left = 0;
 };
 
 // What the clip is clipped by: a box plane (axis, value, side) or the object's indicator.
@@ -874,6 +874,52 @@ std::vector<uint64_t> pinched_edges(const Work& w, int threads, const std::vecto
   return bad;
 }
 
+// The midpoint of a pinched edge can lie on the surface itself: where the indicator has a saddle
+// line (a trilinear voxel indicator between diagonal voxels) the whole edge is on it. A node put
+// there is IN or OUT only by the sign of a zero; every crossing point on its edges then falls on
+// it, the forced pass makes it NIO, and its two half-edges are pinched again — a repair that
+// doubles its edges every round. The edge's star is re-triangulated from any point that sees all
+// of its link faces, so the node is moved off the edge, a third of the way towards the centroid of
+// one of the ring tets (kept on the box faces both ends lie on; along the edge when that leaves no
+// freedom), to the candidate with a nonzero indicator whose new tets have the best minimum quality.
+// pm and val are left as they are when no candidate qualifies.
+void off_surface_point(const Work& w, const Indicator& obj, int32_t a, int32_t b,
+                       const std::pair<uint64_t, int32_t>* rb, const std::pair<uint64_t, int32_t>* re,
+                       Vec3& pm, double& val) {
+  const Vec3 pa = w.p(a), pb = w.p(b), mid = pm;
+  const uint8_t common = w.flag[a] & w.flag[b] & NODE_BOX_BITS;
+  auto star_quality = [&](const Vec3& p) {
+    double qmin = 1e300;
+    for (const auto* r = rb; r != re; ++r) {
+      const int32_t* v = &w.T[4 * std::size_t(r->second)];
+      Vec3 qa[4], qb[4];
+      for (int j = 0; j < 4; ++j) {
+        qa[j] = v[j] == b ? p : w.p(v[j]);  // (a, p, ...)
+        qb[j] = v[j] == a ? p : w.p(v[j]);  // (p, b, ...)
+      }
+      qmin = std::min(qmin, std::min(tet_quality(qa[0], qa[1], qa[2], qa[3]), tet_quality(qb[0], qb[1], qb[2], qb[3])));
+      if (qmin <= 0) return 0.0;
+    }
+    return qmin;
+  };
+  double best_q = 0;
+  auto consider = [&](const Vec3& p) {
+    const double v = obj.value(p);
+    if (v == 0) return;
+    const double q = star_quality(p);
+    if (q > best_q) { best_q = q; pm = p; val = v; }
+  };
+  for (const auto* r = rb; r != re; ++r) {
+    const int32_t* v = &w.T[4 * std::size_t(r->second)];
+    Vec3 p = mid + (1.0 / 3.0) * (0.25 * (w.p(v[0]) + w.p(v[1]) + w.p(v[2]) + w.p(v[3])) - mid);
+    for (int f = 0; f < 6; ++f)
+      if (common & (1u << f)) p[f / 2] = mid[f / 2];
+    consider(p);
+  }
+  if (best_q > 0) return;
+  for (double t : {0.25, 0.75}) consider(pa + t * (pb - pa));
+}
+
 // Splits every tet around each edge of `edges` (skipping edges whose tets another edge of this
 // round already splits) at the edge midpoint; returns the number of edges split. `changed`
 // receives the tets rewritten or added.
@@ -906,8 +952,9 @@ std::size_t split_edges_at_midpoints(Work& w, const std::vector<uint64_t>& edges
     for (std::size_t k = i; k < j; ++k) free &= !claimed[ring[k].second];
     if (free) {
       const int32_t a = int32_t(ring[i].first >> 32), b = int32_t(ring[i].first & 0xffffffffu);
-      const Vec3 pm = w.p(a) + 0.5 * (w.p(b) - w.p(a));
+      Vec3 pm = w.p(a) + 0.5 * (w.p(b) - w.p(a));
       double val = obj.value(pm);
+      if (val == 0) off_surface_point(w, obj, a, b, &ring[i], &ring[j], pm, val);
       if (val == 0) val = -1e-300;
       const int32_t mid = w.add(pm, uint8_t((w.flag[a] & w.flag[b] & NODE_BOX_BITS) | NODE_PINNED), val);
       for (std::size_t k = i; k < j; ++k) {
@@ -1101,9 +1148,19 @@ TetMesh conform(TemplateMesh&& tmpl, const Indicator& obj, const Box& box, const
     // ends of the round's pinched edges and the nodes of every tet the round split, added or
     // relabelled (a boundary face changes only with one of its two tets)
     std::vector<uint8_t> touched;
-    for (int round = 0; round < (std::getenv("BCC_NOPINCH") ? 0 : 4); ++round) {
+    // Each round splits the pinched edges whose rings no other edge of the round claims; the
+    // search after the last split always runs, so a mesh that leaves the loop with pinches says so
+    // (pinches_left). A round's splits can pinch a neighbouring edge; the rounds converge quickly
+    // once no split node lands on the surface (off_surface_point), the cap only guards against a
+    // repair that would not.
+    constexpr int MAX_PINCH_ROUNDS = 16;
+    for (int round = 0; !std::getenv("BCC_NOPINCH"); ++round) {
       const std::vector<uint64_t> bad = pinched_edges(w, threads, round ? &touched : nullptr);
       if (bad.empty()) break;
+      if (round == MAX_PINCH_ROUNDS) {
+        cnt.pinches_left = double(bad.size());
+        break;
+      }
       const std::size_t p1 = w.nt(), p0 = p1 - pieces;
       cnt.pinches += double(split_edges_at_midpoints(w, bad, obj, threads, changed));
       // Re-clip only where it can change anything. Before the split nothing crosses, so the
@@ -1189,6 +1246,7 @@ TetMesh conform(TemplateMesh&& tmpl, const Indicator& obj, const Box& box, const
   out.info["crossing_edges"] = cnt.crossing;
   out.info["degenerate_pieces"] = cnt.degenerate;
   out.info["pinches_split"] = cnt.pinches;
+  out.info["pinches_left"] = cnt.pinches_left;
   out.timings_s["conform"] = std::chrono::duration<double>(Clock::now() - t0).count();
   progress("conform", 1.0);
   return out;
