@@ -14,6 +14,7 @@
 #include <limits>
 #include <numeric>
 #include <cstdlib>
+#include <cstring>
 
 #include "quality.hpp"
 
@@ -99,6 +100,55 @@ std::vector<T> gather(std::size_t n, int threads, Fn&& fn, std::size_t grain = 1
     std::vector<T>().swap(p);
   }
   return out;
+}
+
+// std::sort of v by a strict total order (no two elements equal), halves sorted on two threads
+// and merged: the result does not depend on the thread count.
+template <class T, class Less>
+void sort_total(std::vector<T>& v, Less less, int threads) {
+  if (threads < 2 || v.size() < (1u << 15)) {
+    std::sort(v.begin(), v.end(), less);
+    return;
+  }
+  const auto mid = v.begin() + std::ptrdiff_t(v.size() / 2);
+  std::thread other([&] { std::sort(v.begin(), mid, less); });
+  std::sort(mid, v.end(), less);
+  other.join();
+  std::inplace_merge(v.begin(), mid, v.end(), less);
+}
+
+// Removes the tets marked TET_GONE, keeping the order of the others: each chunk is compacted in
+// place in parallel, then the chunks are moved down in order.
+void compact_gone(Work& w, int threads) {
+  const std::size_t m = w.nt(), grain = std::size_t(1) << 16;
+  const std::size_t nc = std::max<std::size_t>(1, std::min<std::size_t>(std::max(1, threads), (m + grain - 1) / grain));
+  std::vector<std::size_t> kept(nc, 0);
+  parallel_for(nc, int(nc), [&](std::size_t c0, std::size_t c1) {
+    for (std::size_t c = c0; c < c1; ++c) {
+      const std::size_t b = m * c / nc, e = m * (c + 1) / nc;
+      std::size_t wpos = b;
+      for (std::size_t t = b; t < e; ++t) {
+        if (w.R[t] == TET_GONE) continue;
+        if (wpos != t) {
+          std::copy(&w.T[4 * t], &w.T[4 * t] + 4, &w.T[4 * wpos]);
+          w.R[wpos] = w.R[t];
+        }
+        ++wpos;
+      }
+      kept[c] = wpos - b;
+    }
+  }, 1);
+  std::size_t wpos = 0;
+  for (std::size_t c = 0; c < nc; ++c) {
+    const std::size_t b = m * c / nc;
+    if (wpos != b) {
+      std::memmove(&w.T[4 * wpos], &w.T[4 * b], 4 * kept[c] * sizeof(int32_t));
+      std::memmove(&w.R[wpos], &w.R[b], kept[c]);
+    }
+    wpos += kept[c];
+  }
+  w.T.resize(4 * wpos);
+  w.R.resize(wpos);
 }
 
 // Shorter diagonal of the planar quad p0 p1 p2 p3 (cyclic order); ties go to the diagonal
@@ -224,16 +274,40 @@ class Clipper {
       const bool in = (s0 < 0) | (s1 < 0) | (s2 < 0) | (s3 < 0), out = (s0 > 0) | (s1 > 0) | (s2 > 0) | (s3 > 0);
       if (in & out) local.push_back(int32_t(t));
     });
+    // Each crossing edge comes from several tets: bucket the other ends by the smaller node id
+    // (counting sort, a few per bucket), then sort and deduplicate each bucket; the same sorted
+    // unique list as one sort of all keys, without sorting millions of them.
     edges_.clear();
-    for (int32_t t : cross_tets_) {
-      const int32_t* v = &w_.T[4 * t];
-      for (auto& ed : TET_EDGES) {
-        const int32_t a = v[ed[0]], b = v[ed[1]];
-        if (side_[a] * side_[b] < 0) edges_.push_back(edge_key(a, b));
+    {
+      const std::size_t n = w_.nn();
+      std::vector<int32_t> off(n + 1, 0);
+      auto each_edge = [&](auto&& fn) {
+        for (int32_t t : cross_tets_) {
+          const int32_t* v = &w_.T[4 * std::size_t(t)];
+          for (auto& ed : TET_EDGES) {
+            int32_t a = v[ed[0]], b = v[ed[1]];
+            if (side_[a] * side_[b] < 0) {
+              if (a > b) std::swap(a, b);
+              fn(a, b);
+            }
+          }
+        }
+      };
+      each_edge([&](int32_t a, int32_t) { ++off[std::size_t(a) + 1]; });
+      for (std::size_t i = 0; i < n; ++i) off[i + 1] += off[i];
+      std::vector<int32_t> hi(static_cast<std::size_t>(off[n]));
+      {
+        std::vector<int32_t> pos(off.begin(), off.end() - 1);
+        each_edge([&](int32_t a, int32_t b) { hi[std::size_t(pos[a]++)] = b; });
+      }
+      for (std::size_t a = 0; a < n; ++a) {
+        const auto b0 = hi.begin() + off[a], b1 = hi.begin() + off[a + 1];
+        if (b0 == b1) continue;
+        std::sort(b0, b1);
+        for (auto it = b0; it != b1; ++it)
+          if (it == b0 || *it != *(it - 1)) edges_.push_back(edge_key(int32_t(a), *it));
       }
     }
-    std::sort(edges_.begin(), edges_.end());
-    edges_.erase(std::unique(edges_.begin(), edges_.end()), edges_.end());
     cnt_.crossing += double(edges_.size());
   }
 
@@ -319,20 +393,37 @@ class Clipper {
       if ((cand_of_[v[0]] & cand_of_[v[1]] & cand_of_[v[2]] & cand_of_[v[3]]) < 0) return;  // no candidate among them
       local.push_back(int32_t(t));
     });
+    // CSR by chunks of `near` in order: per chunk and candidate a count, then each chunk fills
+    // its slots, so every list stays in ascending tet order for any thread count
+    const std::size_t grain = std::size_t(1) << 16;
+    const std::size_t nk = std::max<std::size_t>(1, std::min<std::size_t>(std::max(1, threads_), (near.size() + grain - 1) / grain));
+    std::vector<std::vector<int64_t>> pos(nk, std::vector<int64_t>(nc, 0));
+    auto chunk = [&](std::size_t k, auto&& fn) {
+      for (std::size_t i = near.size() * k / nk, e = near.size() * (k + 1) / nk; i < e; ++i) {
+        const int32_t* v = &w_.T[4 * std::size_t(near[i])];
+        for (int j = 0; j < 4; ++j) {
+          const int32_t c = cand_of_[v[j]];
+          if (c >= 0) fn(c, near[i]);
+        }
+      }
+    };
+    parallel_for(nk, int(nk), [&](std::size_t k0, std::size_t k1) {
+      for (std::size_t k = k0; k < k1; ++k) chunk(k, [&](int32_t c, int32_t) { ++pos[k][c]; });
+    }, 1);
     inc_off_.assign(nc + 1, 0);
-    for (int32_t t : near)
-      for (int j = 0; j < 4; ++j) {
-        const int32_t c = cand_of_[w_.T[4 * std::size_t(t) + j]];
-        if (c >= 0) ++inc_off_[c + 1];
+    for (std::size_t c = 0; c < nc; ++c) {
+      int64_t o = inc_off_[c];
+      for (std::size_t k = 0; k < nk; ++k) {
+        const int64_t n = pos[k][c];
+        pos[k][c] = o;
+        o += n;
       }
-    for (std::size_t c = 0; c < nc; ++c) inc_off_[c + 1] += inc_off_[c];
-    inc_.assign(inc_off_[nc], 0);
-    std::vector<int64_t> pos(inc_off_.begin(), inc_off_.end() - 1);
-    for (int32_t t : near)
-      for (int j = 0; j < 4; ++j) {
-        const int32_t c = cand_of_[w_.T[4 * std::size_t(t) + j]];
-        if (c >= 0) inc_[pos[c]++] = t;
-      }
+      inc_off_[c + 1] = o;
+    }
+    inc_.assign(std::size_t(inc_off_[nc]), 0);
+    parallel_for(nk, int(nk), [&](std::size_t k0, std::size_t k1) {
+      for (std::size_t k = k0; k < k1; ++k) chunk(k, [&](int32_t c, int32_t t) { inc_[std::size_t(pos[k][c]++)] = t; });
+    }, 1);
   }
 
   // May node x move along the edge to y without leaving the faces it is constrained to?
@@ -354,68 +445,79 @@ class Clipper {
   void shift_pass() {
     build_candidate_incidence();
     struct Entry { double d; int32_t node; int32_t edge; };
-    std::vector<Entry> entries;
-    entries.reserve(2 * edges_.size());
-    for (std::size_t i = 0; i < edges_.size(); ++i) {
-      const int32_t u = int32_t(edges_[i] >> 32), v = int32_t(edges_[i] & 0xffffffffu);
-      entries.push_back({norm(ep_[i] - w_.p(u)), u, int32_t(i)});
-      entries.push_back({norm(ep_[i] - w_.p(v)), v, int32_t(i)});
-    }
-    std::sort(entries.begin(), entries.end(), [](const Entry& a, const Entry& b) {
+    const std::size_t ne = edges_.size();
+    std::vector<Entry> entries(2 * ne);
+    parallel_for(ne, threads_, [&](std::size_t b, std::size_t e) {
+      for (std::size_t i = b; i < e; ++i) {
+        const int32_t u = int32_t(edges_[i] >> 32), v = int32_t(edges_[i] & 0xffffffffu);
+        entries[2 * i] = {norm(ep_[i] - w_.p(u)), u, int32_t(i)};
+        entries[2 * i + 1] = {norm(ep_[i] - w_.p(v)), v, int32_t(i)};
+      }
+    }, 1 << 14);
+    sort_total(entries, [](const Entry& a, const Entry& b) {
       return a.d < b.d || (a.d == b.d && (a.node < b.node || (a.node == b.node && a.edge < b.edge)));
-    });
+    }, threads_);
+    // the commit loops below run serially over the entries in order: their node, candidate and
+    // other end are gathered first (in parallel) so that those loops read them in sequence
+    struct Move { int32_t x, ci, y, edge; };
+    std::vector<Move> mv(entries.size());
+    parallel_for(entries.size(), threads_, [&](std::size_t b, std::size_t e) {
+      for (std::size_t i = b; i < e; ++i) {
+        const Entry& en = entries[i];
+        const uint64_t k = edges_[std::size_t(en.edge)];
+        const int32_t u = int32_t(k >> 32), v = int32_t(k & 0xffffffffu);
+        mv[i] = {en.node, cand_of_[en.node], en.node == u ? v : u, en.edge};
+      }
+    }, 1 << 14);
+    std::vector<Entry>().swap(entries);
     // The entries are committed strictly in order (the result is the sequential one). Per block
     // of entries, the quality test of each candidate's first eligible entry is evaluated first in
     // parallel on the positions at the block's start; at commit it is reused unless a vertex of
-    // one of the candidate's tets moved earlier in the block, and recomputed then.
+    // one of the candidate's tets moved earlier in the block, and recomputed then. A move marks
+    // the candidates of its tets (`dirty`): exactly those whose tets have a vertex that moved.
     const double limit = opt_.shift_quality;
     std::vector<uint8_t> tried(cand_nodes_.size(), 0);
-    std::vector<uint32_t> seen(cand_nodes_.size(), 0), moved(w_.nn(), 0);
-    auto other_end = [&](const Entry& e) {
-      const uint64_t k = edges_[e.edge];
-      const int32_t u = int32_t(k >> 32), v = int32_t(k & 0xffffffffu);
-      return e.node == u ? v : u;
-    };
+    std::vector<uint32_t> seen(cand_nodes_.size(), 0), dirty(cand_nodes_.size(), 0);
     constexpr std::size_t kBlock = 8192;
     std::vector<double> qspec;
     std::vector<uint32_t> spec;  // entry offsets within the block
-    for (std::size_t b0 = 0, block = 1; b0 < entries.size(); b0 += kBlock, ++block) {
-      const std::size_t b1 = std::min(entries.size(), b0 + kBlock);
+    for (std::size_t b0 = 0, block = 1; b0 < mv.size(); b0 += kBlock, ++block) {
+      const std::size_t b1 = std::min(mv.size(), b0 + kBlock);
       const uint32_t stamp = uint32_t(block);
       spec.clear();
       qspec.assign(b1 - b0, std::numeric_limits<double>::quiet_NaN());
       for (std::size_t i = b0; i < b1; ++i) {
-        const Entry& e = entries[i];
-        const int32_t x = e.node, ci = cand_of_[x], y = other_end(e);
-        if (tried[ci] || seen[ci] == stamp || side_[x] == 0 || side_[y] == 0 || !may_move(x, y)) continue;
-        seen[ci] = stamp;
+        const Move& e = mv[i];
+        if (tried[e.ci] || seen[e.ci] == stamp || side_[e.x] == 0 || side_[e.y] == 0 || !may_move(e.x, e.y)) continue;
+        seen[e.ci] = stamp;
         spec.push_back(uint32_t(i - b0));
       }
       parallel_for(spec.size(), threads_, [&](std::size_t b, std::size_t e) {
         for (std::size_t k = b; k < e; ++k) {
-          const Entry& en = entries[b0 + spec[k]];
-          qspec[spec[k]] = min_q_with(en.node, cand_of_[en.node], ep_[en.edge], limit);
+          const Move& en = mv[b0 + spec[k]];
+          qspec[spec[k]] = min_q_with(en.x, en.ci, ep_[en.edge], limit);
         }
       }, 256);
       for (std::size_t i = b0; i < b1; ++i) {
-        const Entry& e = entries[i];
-        const int32_t x = e.node, ci = cand_of_[x];
+        const Move& e = mv[i];
+        const int32_t x = e.x, ci = e.ci, y = e.y;
         if (tried[ci] || side_[x] == 0) continue;
-        const int32_t y = other_end(e);
         if (side_[y] == 0) continue;  // the other end moved: this edge no longer crosses
         if (!may_move(x, y)) continue;
         tried[ci] = 1;
         double q = qspec[i - b0];
-        bool fresh = !std::isnan(q);
-        for (int64_t k = inc_off_[ci]; fresh && k < inc_off_[ci + 1]; ++k) {
-          const int32_t* v = &w_.T[4 * inc_[k]];
-          fresh = moved[v[0]] != stamp && moved[v[1]] != stamp && moved[v[2]] != stamp && moved[v[3]] != stamp;
-        }
+        const bool fresh = !std::isnan(q) && dirty[ci] != stamp;
         if (!fresh) q = min_q_with(x, ci, ep_[e.edge], limit);
         if (q >= limit) {
           move_to_surface(x, ep_[e.edge]);
           moved_.push_back(x);
-          moved[x] = stamp;
+          for (int64_t k = inc_off_[ci]; k < inc_off_[ci + 1]; ++k) {
+            const int32_t* v = &w_.T[4 * inc_[k]];
+            for (int j = 0; j < 4; ++j) {
+              const int32_t c = cand_of_[v[j]];
+              if (c >= 0) dirty[c] = stamp;
+            }
+          }
           cnt_.shifted += 1;
         }
       }
@@ -658,36 +760,21 @@ class Clipper {
       w_.R.insert(w_.R.end(), out_R_.begin(), out_R_.end());
       return;
     }
-    // keep / drop / label the rest in place (codes in parallel: -1 drop or replaced, else the
-    // region), then append the pieces
+    // keep / drop / label the rest in place (in parallel; dropped or replaced tets marked
+    // TET_GONE and removed by a parallel compaction), then append the pieces
     const std::size_t m = w_.nt();
-    std::vector<int8_t> code(m);
     std::atomic<bool> any_gone(false);
     parallel_for(m, threads_, [&](std::size_t b, std::size_t e) {
       bool gone = false;
       for (std::size_t t = b; t < e; ++t) {
         const int8_t c = tet_code(&w_.T[4 * t], w_.R[t]);
-        code[t] = c;
+        w_.R[t] = c < 0 ? TET_GONE : c;
         gone |= c < 0;
       }
       if (gone) any_gone = true;
     }, 1 << 14);
-    std::size_t wpos = 0;
-    if (!any_gone) {
-      std::copy(code.begin(), code.end(), w_.R.begin());
-      wpos = m;
-    } else {
-      for (std::size_t t = 0; t < m; ++t) {
-        if (code[t] < 0) continue;
-        if (wpos != t) std::copy(&w_.T[4 * t], &w_.T[4 * t] + 4, &w_.T[4 * wpos]);
-        w_.R[wpos] = code[t];
-        ++wpos;
-      }
-    }
-    std::vector<int8_t>().swap(code);
-    w_.T.resize(4 * wpos);
-    w_.R.resize(wpos);
-    pieces_begin_ = wpos;
+    if (any_gone) compact_gone(w_, threads_);
+    pieces_begin_ = w_.nt();
     w_.T.insert(w_.T.end(), out_T_.begin(), out_T_.end());
     w_.R.insert(w_.R.end(), out_R_.begin(), out_R_.end());
   }
@@ -778,36 +865,6 @@ void extract_faces(const Work& w, TetMesh& out, int threads, const std::vector<i
 }
 
 
-
-// Tets wholly outside one box plane (no vertex strictly inside it, one strictly outside) are
-// dropped before the clips, so that the margin of the lattice costs one parallel scan.
-void drop_outside_box(Work& w, const Box& box, int threads) {
-  const std::size_t m = w.nt();
-  std::vector<uint8_t> keep(m, 1);
-  parallel_for(m, threads, [&](std::size_t b, std::size_t e) {
-    for (std::size_t t = b; t < e; ++t) {
-      const int32_t* v = &w.T[4 * t];
-      for (int ax = 0; ax < 3 && keep[t]; ++ax) {
-        bool lo_in = false, lo_out = false, hi_in = false, hi_out = false;
-        for (int j = 0; j < 4; ++j) {
-          const double x = w.P[3 * std::size_t(v[j]) + ax];
-          const bool on_lo = w.flag[v[j]] & (1u << (2 * ax)), on_hi = w.flag[v[j]] & (2u << (2 * ax));
-          if (!on_lo) { if (x > box.lo[ax]) lo_in = true; else if (x < box.lo[ax]) lo_out = true; }
-          if (!on_hi) { if (x < box.hi[ax]) hi_in = true; else if (x > box.hi[ax]) hi_out = true; }
-        }
-        if ((lo_out && !lo_in) || (hi_out && !hi_in)) keep[t] = 0;
-      }
-    }
-  });
-  std::size_t wpos = 0;
-  for (std::size_t t = 0; t < m; ++t) {
-    if (!keep[t]) continue;
-    if (wpos != t) std::copy(&w.T[4 * t], &w.T[4 * t] + 4, &w.T[4 * wpos]);
-    w.R[wpos++] = w.R[t];
-  }
-  w.T.resize(4 * wpos);
-  w.R.resize(wpos);
-}
 
 // Region boundary edges in more than two boundary triangles: the surface pinches along a tet edge
 // whose two ends are on it (a saddle of the indicator between lattice nodes), so the tets around
@@ -981,21 +1038,6 @@ std::size_t split_edges_at_midpoints(Work& w, const std::vector<uint64_t>& edges
   return done;
 }
 
-// Removes the tets marked TET_GONE, keeping the order of the others.
-void compact_gone(Work& w) {
-  std::size_t wpos = 0;
-  for (std::size_t t = 0; t < w.nt(); ++t) {
-    if (w.R[t] == TET_GONE) continue;
-    if (wpos != t) {
-      std::copy(&w.T[4 * t], &w.T[4 * t] + 4, &w.T[4 * wpos]);
-      w.R[wpos] = w.R[t];
-    }
-    ++wpos;
-  }
-  w.T.resize(4 * wpos);
-  w.R.resize(wpos);
-}
-
 // The six box-plane clips, each restricted to the tets near the box faces. A node is "safe" for a
 // plane when it is not on it and lies strictly inside it farther than the snap distance: it is IN
 // for that clip and does not move. The zone Z holds every node of every tet with a node not safe
@@ -1018,19 +1060,45 @@ void clip_box_planes(Work& w, Counters& cnt, const Box& box, const MeshOptions& 
     }
     return true;
   };
+  // One pass over the tets drops those wholly outside one box plane (no vertex strictly inside
+  // it, one strictly outside: the lattice's margin), marked TET_GONE and removed with the clips'
+  // own removals at the end, and finds the tets with a node unsafe for some plane. Per node, bits
+  // 0-5: strictly inside face f and not on it, 6-11: strictly outside and not on it, 12: unsafe;
+  // so the pass reads two bytes per node instead of its coordinates.
   std::vector<uint8_t> zone(w.nn(), 0);
+  bool any_gone = false;
   {
-    std::vector<uint8_t> unsafe(w.nn(), 0);
+    std::vector<uint16_t> code(w.nn(), 0);
     parallel_for(w.nn(), threads, [&](std::size_t b, std::size_t e) {
-      for (std::size_t i = b; i < e; ++i) unsafe[i] = !safe_from(int32_t(i), 0);
+      for (std::size_t i = b; i < e; ++i) {
+        uint16_t c = safe_from(int32_t(i), 0) ? 0 : uint16_t(1u << 12);
+        for (int f = 0; f < 6; ++f) {
+          if (w.flag[i] & (1u << f)) continue;
+          const double x = w.P[3 * i + f / 2];
+          const bool in = f % 2 == 0 ? x > planes[f] : x < planes[f];
+          const bool out = f % 2 == 0 ? x < planes[f] : x > planes[f];
+          c |= uint16_t((in ? 1u : 0u) << f) | uint16_t((out ? 1u : 0u) << (6 + f));
+        }
+        code[i] = c;
+      }
     }, 1 << 14);
+    std::atomic<bool> gone(false);
     const std::vector<int32_t> near = gather<int32_t>(w.nt(), threads, [&](std::size_t b, std::size_t e,
                                                                            std::vector<int32_t>& local) {
+      bool g = false;
       for (std::size_t t = b; t < e; ++t) {
         const int32_t* v = &w.T[4 * t];
-        if (unsafe[v[0]] | unsafe[v[1]] | unsafe[v[2]] | unsafe[v[3]]) local.push_back(int32_t(t));
+        const unsigned c = unsigned(code[v[0]]) | code[v[1]] | code[v[2]] | code[v[3]];
+        if ((c >> 6) & ~c & 0x3Fu) {
+          w.R[t] = TET_GONE;
+          g = true;
+        } else if (c & (1u << 12)) {
+          local.push_back(int32_t(t));
+        }
       }
+      if (g) gone = true;
     });
+    any_gone = gone;
     for (int32_t t : near)
       for (int j = 0; j < 4; ++j) zone[w.T[4 * std::size_t(t) + j]] = 1;
   }
@@ -1045,7 +1113,6 @@ void clip_box_planes(Work& w, Counters& cnt, const Box& box, const MeshOptions& 
     });
   };
   gather_scope();
-  bool any_gone = false;
   for (int f = 0; f < 6; ++f) {
     Surface s;
     s.is_plane = true;
@@ -1080,7 +1147,7 @@ void clip_box_planes(Work& w, Counters& cnt, const Box& box, const MeshOptions& 
     else for (std::size_t t = p0; t < w.nt(); ++t) scope.push_back(int32_t(t));
     progress("conform", 0.1 * (f + 1));
   }
-  if (any_gone) compact_gone(w);
+  if (any_gone) compact_gone(w, threads);
 }
 
 }  // namespace
@@ -1128,7 +1195,6 @@ TetMesh conform(TemplateMesh&& tmpl, const Indicator& obj, const Box& box, const
   progress("conform", 0.0);
 
   Counters cnt;
-  drop_outside_box(w, box, threads);
   clip_box_planes(w, cnt, box, opt, threads, progress);
   refresh_values(w, obj, threads);
   progress("conform", 0.65);
@@ -1147,7 +1213,13 @@ TetMesh conform(TemplateMesh&& tmpl, const Indicator& obj, const Box& box, const
     // after a round, only edges with an end in `touched` can have become or stayed pinched: the
     // ends of the round's pinched edges and the nodes of every tet the round split, added or
     // relabelled (a boundary face changes only with one of its two tets)
-    std::vector<uint8_t> touched;
+    // Before the first round, a pinched edge has both ends on the surface: every tet with an IN
+    // (OUT) node is inside (outside) after the clip, so around an edge with such an end there is no
+    // interface and only the box boundary, which the plane clips left closed.
+    std::vector<uint8_t> touched(w.nn());
+    parallel_for(w.nn(), threads, [&](std::size_t b, std::size_t e) {
+      for (std::size_t i = b; i < e; ++i) touched[i] = (w.flag[i] & NODE_SURFACE) != 0;
+    }, 1 << 16);
     // Each round splits the pinched edges whose rings no other edge of the round claims; the
     // search after the last split always runs, so a mesh that leaves the loop with pinches says so
     // (pinches_left). A round's splits can pinch a neighbouring edge; the rounds converge quickly
@@ -1155,7 +1227,7 @@ TetMesh conform(TemplateMesh&& tmpl, const Indicator& obj, const Box& box, const
     // repair that would not.
     constexpr int MAX_PINCH_ROUNDS = 16;
     for (int round = 0; !std::getenv("BCC_NOPINCH"); ++round) {
-      const std::vector<uint64_t> bad = pinched_edges(w, threads, round ? &touched : nullptr);
+      const std::vector<uint64_t> bad = pinched_edges(w, threads, &touched);
       if (bad.empty()) break;
       if (round == MAX_PINCH_ROUNDS) {
         cnt.pinches_left = double(bad.size());
@@ -1191,7 +1263,7 @@ TetMesh conform(TemplateMesh&& tmpl, const Indicator& obj, const Box& box, const
       for (std::size_t t = again.pieces_begin(); t < w.nt(); ++t)
         for (int j = 0; j < 4; ++j) zone[w.T[4 * t + j]] = 1;
       touched = std::move(zone);
-      compact_gone(w);
+      compact_gone(w, threads);
     }
     const int8_t keep = opt.material == Material::Inside ? 0 : (opt.material == Material::Outside ? 1 : -1);
     if (keep >= 0) {
