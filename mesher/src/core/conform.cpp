@@ -388,11 +388,14 @@ class Clipper {
     }
     const std::size_t nc = cand_nodes_.size();
     // the tets touching a candidate, found by one parallel scan, then the CSR over those only
+    // the scan reads one byte per node (a candidate or not), not the 4-byte index
+    std::vector<uint8_t> is_cand(n, 0);
+    for (int32_t x : cand_nodes_) is_cand[x] = 1;
     const std::vector<int32_t> near = gather_tets<int32_t>([&](std::size_t t, std::vector<int32_t>& local) {
       const int32_t* v = &w_.T[4 * t];
-      if ((cand_of_[v[0]] & cand_of_[v[1]] & cand_of_[v[2]] & cand_of_[v[3]]) < 0) return;  // no candidate among them
-      local.push_back(int32_t(t));
+      if (is_cand[v[0]] | is_cand[v[1]] | is_cand[v[2]] | is_cand[v[3]]) local.push_back(int32_t(t));
     });
+    std::vector<uint8_t>().swap(is_cand);
     // CSR by chunks of `near` in order: per chunk and candidate a count, then each chunk fills
     // its slots, so every list stays in ascending tet order for any thread count
     const std::size_t grain = std::size_t(1) << 16;
@@ -821,17 +824,20 @@ void extract_faces(const Work& w, TetMesh& out, int threads, const std::vector<i
     for (std::size_t i = 0; i < w.nn(); ++i) off[i + 1] += off[i];
     for (const Face& fc : found) faces[off[fc.k[0]]++] = fc;
     std::vector<Face>().swap(found);
-    std::size_t b = 0;
-    for (std::size_t i = 0; i < w.nn(); ++i) {
-      const std::size_t e = std::size_t(off[i]);
-      if (e - b > 1)
-        std::sort(faces.begin() + b, faces.begin() + e, [](const Face& x, const Face& y) {
-          if (x.k[1] != y.k[1]) return x.k[1] < y.k[1];
-          if (x.k[2] != y.k[2]) return x.k[2] < y.k[2];
-          return x.tet < y.tet;
-        });
-      b = e;
-    }
+    // off[i] is now the end of bucket i; the buckets are sorted independently, by node ranges
+    parallel_for(w.nn(), threads, [&](std::size_t i0, std::size_t i1) {
+      std::size_t b = i0 ? std::size_t(off[i0 - 1]) : 0;
+      for (std::size_t i = i0; i < i1; ++i) {
+        const std::size_t e = std::size_t(off[i]);
+        if (e - b > 1)
+          std::sort(faces.begin() + b, faces.begin() + e, [](const Face& x, const Face& y) {
+            if (x.k[1] != y.k[1]) return x.k[1] < y.k[1];
+            if (x.k[2] != y.k[2]) return x.k[2] < y.k[2];
+            return x.tet < y.tet;
+          });
+        b = e;
+      }
+    }, 1 << 16);
   }
   auto push = [&](const Face& fc, int8_t patch, int8_t region) {
     const int32_t* v = &w.T[4 * fc.tet];
@@ -911,20 +917,25 @@ std::vector<uint64_t> pinched_edges(const Work& w, int threads, const std::vecto
     hi.resize(list.size());
     for (uint64_t k : list) hi[off[k >> 32]++] = uint32_t(k & 0xffffffffu);
     std::vector<uint64_t>().swap(list);
-    std::size_t b = 0;
-    for (std::size_t lo = 0; lo < w.nn(); ++lo) {
-      const std::size_t end = std::size_t(off[lo]);
-      if (end - b > 2) {
-        std::sort(hi.begin() + b, hi.begin() + end);
-        for (std::size_t i = b; i < end;) {
-          std::size_t j = i;
-          while (j < end && hi[j] == hi[i]) ++j;
-          if (j - i > 2 && (!zone || (*zone)[lo] || (*zone)[hi[i]])) bad.push_back((uint64_t(lo) << 32) | hi[i]);
-          i = j;
+    // off[lo] is now the end of bucket lo; the buckets are independent: counted by node ranges
+    const std::vector<uint64_t> found = gather<uint64_t>(w.nn(), threads, [&](std::size_t l0, std::size_t l1,
+                                                                          std::vector<uint64_t>& local) {
+      std::size_t b = l0 ? std::size_t(off[l0 - 1]) : 0;
+      for (std::size_t lo = l0; lo < l1; ++lo) {
+        const std::size_t end = std::size_t(off[lo]);
+        if (end - b > 2) {
+          std::sort(hi.begin() + b, hi.begin() + end);
+          for (std::size_t i = b; i < end;) {
+            std::size_t j = i;
+            while (j < end && hi[j] == hi[i]) ++j;
+            if (j - i > 2 && (!zone || (*zone)[lo] || (*zone)[hi[i]])) local.push_back((uint64_t(lo) << 32) | hi[i]);
+            i = j;
+          }
         }
+        b = end;
       }
-      b = end;
-    }
+    }, 1 << 16);
+    bad.insert(bad.end(), found.begin(), found.end());
   }
   std::sort(bad.begin(), bad.end());
   bad.erase(std::unique(bad.begin(), bad.end()), bad.end());
