@@ -362,6 +362,13 @@ class Clipper {
   // min q of the tets incident to candidate ci with node x at position p; 0 if any inverts. Stops
   // at the first tet below `limit` (its q is returned: the decision q >= limit is unchanged).
   double min_q_with(int32_t x, int32_t ci, const Vec3& p, double limit = 0) const {
+    // memory bound (random reads of the tets' vertices): issue the reads of all the candidate's
+    // tets, then of their vertices, before the first quality
+    for (int64_t k = inc_off_[ci]; k < inc_off_[ci + 1]; ++k) __builtin_prefetch(&w_.T[4 * std::size_t(inc_[k])]);
+    for (int64_t k = inc_off_[ci]; k < inc_off_[ci + 1]; ++k) {
+      const int32_t* v = &w_.T[4 * std::size_t(inc_[k])];
+      for (int j = 0; j < 4; ++j) __builtin_prefetch(&w_.P[3 * std::size_t(v[j])]);
+    }
     double qmin = 1e300;
     for (int64_t k = inc_off_[ci]; k < inc_off_[ci + 1]; ++k) {
       const int32_t* v = &w_.T[4 * inc_[k]];
