@@ -39,6 +39,9 @@ struct Work {
   std::vector<int8_t> R;      // #tets region (0 inside, 1 outside; -1 not yet assigned)
   std::vector<uint8_t> flag;  // #nodes constraint bits (conform.hpp)
   std::vector<double> val;    // #nodes object indicator; NaN when stale (node moved or new)
+  // node -> candidate index of the running clip, -1 elsewhere (kept between clips, so that a clip
+  // touching a few nodes does not fill an array over all of them)
+  std::vector<int32_t> cand_of;
   Vec3 p(int32_t i) const { return {P[3 * i], P[3 * i + 1], P[3 * i + 2]}; }
   void set(int32_t i, const Vec3& v) { P[3 * i] = v.x; P[3 * i + 1] = v.y; P[3 * i + 2] = v.z; }
   int32_t add(const Vec3& v, uint8_t f, double value) {
@@ -167,6 +170,11 @@ class Clipper {
   Clipper(Work& w, Counters& cnt, const Surface& s, const MeshOptions& opt, int threads, bool keep_in,
           bool keep_out)
       : w_(w), cnt_(cnt), s_(s), opt_(opt), threads_(threads), keep_in_(keep_in), keep_out_(keep_out) {}
+  ~Clipper() {
+    for (int32_t x : cand_nodes_) cand_of_[x] = -1;
+  }
+  Clipper(const Clipper&) = delete;
+  Clipper& operator=(const Clipper&) = delete;
 
   // Restricts the clip to the tets of `scope` (ascending, none removed): every tet that can cross
   // the surface, every tet touching one of their nodes, and nothing outside it changes. Removed
@@ -181,7 +189,7 @@ class Clipper {
   // tets incident to node x when x was a shift candidate (else empty)
   template <class Fn>
   void for_incident(int32_t x, Fn&& fn) const {
-    if (cand_of_.empty() || std::size_t(x) >= cand_of_.size() || cand_of_[x] < 0) return;
+    if (std::size_t(x) >= cand_of_.size() || cand_of_[x] < 0) return;
     const int32_t ci = cand_of_[x];
     for (int64_t k = inc_off_[ci]; k < inc_off_[ci + 1]; ++k) fn(inc_[k]);
   }
@@ -213,7 +221,7 @@ class Clipper {
   std::vector<Vec3> ep_;              // crossing point
   std::vector<int32_t> enode_;        // node created for the edge in pass 2 (-1)
   // incident tets of candidate nodes (CSR)
-  std::vector<int32_t> cand_of_;      // node -> candidate index or -1
+  std::vector<int32_t>& cand_of_ = w_.cand_of;  // node -> candidate index or -1
   std::vector<int32_t> cand_nodes_;
   std::vector<int64_t> inc_off_;
   std::vector<int32_t> inc_;
@@ -278,7 +286,17 @@ class Clipper {
     // (counting sort, a few per bucket), then sort and deduplicate each bucket; the same sorted
     // unique list as one sort of all keys, without sorting millions of them.
     edges_.clear();
-    {
+    if (6 * cross_tets_.size() < w_.nn() / 4) {  // few (a plane, a re-clip): one sort of the keys
+      for (int32_t t : cross_tets_) {
+        const int32_t* v = &w_.T[4 * std::size_t(t)];
+        for (auto& ed : TET_EDGES) {
+          const int32_t a = v[ed[0]], b = v[ed[1]];
+          if (side_[a] * side_[b] < 0) edges_.push_back(edge_key(a, b));
+        }
+      }
+      std::sort(edges_.begin(), edges_.end());
+      edges_.erase(std::unique(edges_.begin(), edges_.end()), edges_.end());
+    } else {
       const std::size_t n = w_.nn();
       std::vector<int32_t> off(n + 1, 0);
       auto each_edge = [&](auto&& fn) {
@@ -383,7 +401,8 @@ class Clipper {
 
   void build_candidate_incidence() {
     const std::size_t n = w_.nn();
-    cand_of_.assign(n, -1);
+    for (int32_t x : cand_nodes_) cand_of_[x] = -1;
+    cand_of_.resize(n, -1);
     cand_nodes_.clear();
     for (uint64_t k : edges_) {
       for (int32_t x : {int32_t(k >> 32), int32_t(k & 0xffffffffu)}) {
@@ -395,12 +414,18 @@ class Clipper {
     }
     const std::size_t nc = cand_nodes_.size();
     // the tets touching a candidate, found by one parallel scan, then the CSR over those only
-    // the scan reads one byte per node (a candidate or not), not the 4-byte index
-    std::vector<uint8_t> is_cand(n, 0);
-    for (int32_t x : cand_nodes_) is_cand[x] = 1;
+    // a whole-mesh scan reads one byte per node (a candidate or not), not the 4-byte index
+    std::vector<uint8_t> is_cand;
+    if (!scope_) {
+      is_cand.assign(n, 0);
+      for (int32_t x : cand_nodes_) is_cand[x] = 1;
+    }
     const std::vector<int32_t> near = gather_tets<int32_t>([&](std::size_t t, std::vector<int32_t>& local) {
       const int32_t* v = &w_.T[4 * t];
-      if (is_cand[v[0]] | is_cand[v[1]] | is_cand[v[2]] | is_cand[v[3]]) local.push_back(int32_t(t));
+      // (indices: the AND of four is negative only when none is a candidate)
+      const bool hit = scope_ ? (cand_of_[v[0]] & cand_of_[v[1]] & cand_of_[v[2]] & cand_of_[v[3]]) >= 0
+                              : (is_cand[v[0]] | is_cand[v[1]] | is_cand[v[2]] | is_cand[v[3]]) != 0;
+      if (hit) local.push_back(int32_t(t));
     });
     std::vector<uint8_t>().swap(is_cand);
     // CSR by chunks of `near` in order: per chunk and candidate a count, then each chunk fills
