@@ -136,6 +136,48 @@ def test_bad_options_and_box_are_refused():
         _core.generate(dom.indicator(), [0, 0, 0], [1, 0, 1], {"h_max": 0.25})
 
 
+def _digest(m):
+    return [np.asarray(m[k]).tobytes() for k in ("points", "tets", "region", "faces")]
+
+
+def test_two_meshes_at_once_from_two_python_threads():
+    """The core's thread pool serves one call at a time; a second call made while it is busy
+    runs on threads of its own, and both give the mesh a call alone gives."""
+    import threading
+
+    dom = csg({"sphere": {"center": [0.5, 0.5, 0.5], "radius": 0.3}})
+    alone = _digest(generate(dom, h_max=0.2, h_min=0.02, threads=2))
+    results = [None] * 4
+
+    def run(i):
+        results[i] = _digest(generate(dom, h_max=0.2, h_min=0.02, threads=2))
+
+    workers = [threading.Thread(target=run, args=(i,)) for i in range(4)]
+    for w in workers:
+        w.start()
+    for w in workers:
+        w.join(timeout=120)
+    assert not any(w.is_alive() for w in workers)
+    assert all(r == alone for r in results)
+
+
+def test_meshing_in_a_forked_child():
+    """A child forked from a process whose pool is started (the worker forks its job processes)
+    has none of the pool's threads: it meshes all the same, the same mesh."""
+    import multiprocessing as mp
+
+    dom = csg({"sphere": {"center": [0.5, 0.5, 0.5], "radius": 0.3}})
+    parent = _digest(generate(dom, h_max=0.2, h_min=0.03, threads=2))
+    ctx = mp.get_context("fork")
+    q = ctx.Queue()
+    child = ctx.Process(target=lambda: q.put(_digest(generate(dom, h_max=0.2, h_min=0.03, threads=2))))
+    child.start()
+    got = q.get(timeout=120)
+    child.join(timeout=30)
+    assert child.exitcode == 0
+    assert got == parent
+
+
 def test_same_mesh_on_one_or_two_threads(ct_dir):
     """Refinement, conformity and smoothing give the same mesh, bit for bit, on 1 and 2 threads."""
     vol = tifffile.imread(ct_dir / "berea_128.tif")[:40, :40, :40]

@@ -1,13 +1,137 @@
 #include "common.hpp"
 
+#include <pthread.h>
+
 #include <algorithm>
+#include <atomic>
+#include <condition_variable>
+#include <exception>
+#include <mutex>
 #include <thread>
+#include <vector>
 
 namespace bcc {
 
 int thread_count(int requested) {
   if (requested > 0) return requested;
   return std::max(1u, std::thread::hardware_concurrency());
+}
+
+namespace {
+
+// The tasks of one run_tasks call, claimed through an atomic counter by the caller and by the
+// pool threads that wake up for it; the first exception is kept.
+struct Batch {
+  const std::function<void(int)>* task = nullptr;
+  int n = 0;
+  std::atomic<int> next{0};
+  std::mutex error_mutex;
+  std::exception_ptr error;
+
+  void work() {
+    for (int k; (k = next.fetch_add(1)) < n;) {
+      try {
+        (*task)(k);
+      } catch (...) {
+        std::lock_guard<std::mutex> lock(error_mutex);
+        if (!error) error = std::current_exception();
+      }
+    }
+  }
+};
+
+class Pool {
+ public:
+  std::mutex busy;  // held by the call that uses the pool
+
+  // Runs the batch on the caller and up to b.n - 1 pool threads; the caller holds `busy`.
+  void run(Batch& b) {
+    {
+      std::unique_lock<std::mutex> lock(m_);
+      while (int(threads_.size()) < b.n - 1) threads_.emplace_back([this] { loop(); });
+      batch_ = &b;
+      wanted_ = b.n - 1;
+      ++generation_;
+    }
+    wake_.notify_all();
+    b.work();
+    std::unique_lock<std::mutex> lock(m_);
+    // every thread that joined the batch has left it before the batch goes out of scope
+    done_.wait(lock, [&] { return in_flight_ == 0; });
+    batch_ = nullptr;
+    wanted_ = 0;
+  }
+
+ private:
+  std::mutex m_;
+  std::condition_variable wake_, done_;
+  std::vector<std::thread> threads_;  // never joined: the pool lives as long as the process
+  Batch* batch_ = nullptr;
+  int wanted_ = 0;      // pool threads the batch can still use
+  int in_flight_ = 0;   // pool threads working on the batch
+  unsigned long long generation_ = 0;
+
+  void loop() {
+    unsigned long long seen = 0;
+    std::unique_lock<std::mutex> lock(m_);
+    for (;;) {
+      wake_.wait(lock, [&] { return generation_ != seen && batch_ && wanted_ > 0; });
+      seen = generation_;
+      --wanted_;
+      ++in_flight_;
+      Batch* b = batch_;
+      lock.unlock();
+      b->work();
+      lock.lock();
+      if (--in_flight_ == 0) done_.notify_all();
+    }
+  }
+};
+
+std::atomic<Pool*> g_pool{nullptr};
+std::mutex g_pool_mutex;
+
+// After fork only the forking thread exists in the child: the parent's pool (its threads and
+// perhaps a held lock) is left behind, and the child starts a pool of its own when it needs one.
+void forget_pool_in_child() { g_pool.store(nullptr); }
+
+Pool& pool() {
+  Pool* p = g_pool.load(std::memory_order_acquire);
+  if (p) return *p;
+  std::lock_guard<std::mutex> lock(g_pool_mutex);
+  p = g_pool.load(std::memory_order_relaxed);
+  if (!p) {
+    static std::once_flag at_fork;
+    std::call_once(at_fork, [] { pthread_atfork(nullptr, nullptr, forget_pool_in_child); });
+    p = new Pool();  // intentionally never deleted (its threads wait for work until exit)
+    g_pool.store(p, std::memory_order_release);
+  }
+  return *p;
+}
+
+}  // namespace
+
+void run_tasks(int n, const std::function<void(int)>& task) {
+  if (n <= 0) return;
+  if (n == 1) {
+    task(0);
+    return;
+  }
+  Batch b;
+  b.task = &task;
+  b.n = n;
+  Pool& p = pool();
+  std::unique_lock<std::mutex> own(p.busy, std::try_to_lock);
+  if (own.owns_lock()) {
+    p.run(b);
+  } else {
+    std::vector<std::thread> extra;
+    extra.reserve(std::size_t(n - 1));
+    for (int k = 1; k < n; ++k) extra.emplace_back([&b] { b.work(); });
+    b.work();
+    for (auto& t : extra) t.join();
+  }
+  if (b.error) std::rethrow_exception(b.error);
 }
 
 }  // namespace bcc

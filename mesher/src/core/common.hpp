@@ -67,7 +67,24 @@ class Progress {
   ProgressFn fn_;
 };
 
+// Before a function whose loops the vectoriser handles: compiled for AVX2 and for the baseline,
+// the one the CPU runs chosen when the module loads (GCC function multiversioning). Neither
+// contracts to FMA, so both give the same values.
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__linux__)
+#define BCC_SIMD_CLONES __attribute__((target_clones("avx2", "default")))
+#else
+#define BCC_SIMD_CLONES
+#endif
+
 // Number of worker threads to use: 0 means all hardware threads.
 int thread_count(int requested);
+
+// Runs task(k) for k = 0 .. n-1 at the same time, task 0 on the calling thread and the others on
+// the threads of a pool kept for the life of the process (started on first use, started again
+// in a child after fork), and returns when all have returned; the first exception a task throws
+// is rethrown here. The core's parallel loops are built on it, so that a mesh costs no thread
+// start-ups. A call made while the pool is busy (from inside a task, or from a second thread
+// meshing at the same time) runs its tasks on threads of its own.
+void run_tasks(int n, const std::function<void(int)>& task);
 
 }  // namespace bcc

@@ -90,11 +90,7 @@ std::vector<T> gather(std::size_t n, int threads, Fn&& fn, std::size_t grain = 1
     return out;
   }
   std::vector<std::vector<T>> part(nt);
-  std::vector<std::thread> pool;
-  pool.reserve(nt);
-  for (std::size_t k = 0; k < nt; ++k)
-    pool.emplace_back([&, k] { fn(n * k / nt, n * (k + 1) / nt, part[k]); });
-  for (auto& t : pool) t.join();
+  run_tasks(int(nt), [&](int k) { fn(n * std::size_t(k) / nt, n * std::size_t(k + 1) / nt, part[k]); });
   std::size_t total = 0;
   for (auto& p : part) total += p.size();
   out.reserve(total);
@@ -114,9 +110,10 @@ void sort_total(std::vector<T>& v, Less less, int threads) {
     return;
   }
   const auto mid = v.begin() + std::ptrdiff_t(v.size() / 2);
-  std::thread other([&] { std::sort(v.begin(), mid, less); });
-  std::sort(mid, v.end(), less);
-  other.join();
+  run_tasks(2, [&](int k) {
+    if (k == 0) std::sort(mid, v.end(), less);
+    else std::sort(v.begin(), mid, less);
+  });
   std::inplace_merge(v.begin(), mid, v.end(), less);
 }
 
@@ -1238,8 +1235,16 @@ TetMesh conform(TemplateMesh&& tmpl, const Indicator& obj, const Box& box, const
   progress("conform", 0.0);
 
   Counters cnt;
+  auto lap = [t = Clock::now()]() mutable {
+    const auto now = Clock::now();
+    const double s = std::chrono::duration<double>(now - t).count();
+    t = now;
+    return s;
+  };
+  double t_box, t_clip, t_pinch = 0, t_out;
   clip_box_planes(w, cnt, box, opt, threads, progress);
   refresh_values(w, obj, threads);
+  t_box = lap();
   progress("conform", 0.65);
   {
     Surface s;
@@ -1252,6 +1257,7 @@ TetMesh conform(TemplateMesh&& tmpl, const Indicator& obj, const Box& box, const
       first.run();
       pieces = w.nt() - first.pieces_begin();
     }  // its buffers (the pieces among them) are freed here
+    t_clip = lap();
     std::vector<int32_t> changed, scope;
     // after a round, only edges with an end in `touched` can have become or stayed pinched: the
     // ends of the round's pinched edges and the nodes of every tet the round split, added or
@@ -1308,6 +1314,7 @@ TetMesh conform(TemplateMesh&& tmpl, const Indicator& obj, const Box& box, const
       touched = std::move(zone);
       compact_gone(w, threads);
     }
+    t_pinch = lap();
     const int8_t keep = opt.material == Material::Inside ? 0 : (opt.material == Material::Outside ? 1 : -1);
     if (keep >= 0) {
       std::size_t wpos = 0;
@@ -1362,6 +1369,11 @@ TetMesh conform(TemplateMesh&& tmpl, const Indicator& obj, const Box& box, const
   out.info["degenerate_pieces"] = cnt.degenerate;
   out.info["pinches_split"] = cnt.pinches;
   out.info["pinches_left"] = cnt.pinches_left;
+  t_out = lap();
+  out.timings_s["conform_box"] = t_box;      // the six box-plane clips and the indicator at their new nodes
+  out.timings_s["conform_clip"] = t_clip;    // the object clip: shifting and splitting
+  out.timings_s["conform_pinch"] = t_pinch;  // the pinch search and repair rounds
+  out.timings_s["conform_output"] = t_out;   // material selection, node compaction, boundary faces
   out.timings_s["conform"] = std::chrono::duration<double>(Clock::now() - t0).count();
   progress("conform", 1.0);
   return out;

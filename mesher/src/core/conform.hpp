@@ -7,7 +7,6 @@
 #pragma once
 #include <algorithm>
 #include <cstdint>
-#include <thread>
 #include <vector>
 
 #include "common.hpp"
@@ -35,7 +34,7 @@ constexpr int BISECTION_STEPS = 20;
 TetMesh conform(TemplateMesh&& tmpl, const Indicator& obj, const Box& box, const MeshOptions& opt,
                 const Progress& progress);
 
-// Runs fn(begin, end) over [0, n) split into contiguous chunks on `threads` std::threads
+// Runs fn(begin, end) over [0, n) split into contiguous chunks on `threads` threads (run_tasks)
 // (inline below a grain size). Used by conform and smooth for independent per-item work.
 template <class Fn>
 void parallel_for(std::size_t n, int threads, Fn&& fn, std::size_t grain = 2048) {
@@ -44,11 +43,7 @@ void parallel_for(std::size_t n, int threads, Fn&& fn, std::size_t grain = 2048)
     if (n) fn(std::size_t(0), n);
     return;
   }
-  std::vector<std::thread> pool;
-  pool.reserve(nt);
-  for (std::size_t k = 0; k < nt; ++k)
-    pool.emplace_back([&, k] { fn(n * k / nt, n * (k + 1) / nt); });
-  for (auto& t : pool) t.join();
+  run_tasks(int(nt), [&](int k) { fn(n * std::size_t(k) / nt, n * std::size_t(k + 1) / nt); });
 }
 
 }  // namespace bcc

@@ -4,10 +4,8 @@
 #include <cmath>
 #include <functional>
 #include <limits>
-#include <mutex>
 #include <exception>
 #include <string>
-#include <thread>
 
 namespace bcc {
 
@@ -120,26 +118,11 @@ void parallel_for_chunks(std::size_t n, int threads, std::size_t min_chunk,
     if (n) f(0, n);
     return;
   }
-  std::vector<std::thread> pool;
-  pool.reserve(nt - 1);
-  std::size_t per = (n + nt - 1) / nt;
-  std::exception_ptr error;
-  std::mutex error_mutex;
-  auto run = [&](std::size_t b, std::size_t e) {
-    try {
-      f(b, e);
-    } catch (...) {
-      std::lock_guard<std::mutex> lock(error_mutex);
-      if (!error) error = std::current_exception();
-    }
-  };
-  for (std::size_t t = 1; t < nt; ++t) {
-    std::size_t b = t * per, e = std::min(n, b + per);
-    if (b < e) pool.emplace_back(run, b, e);
-  }
-  run(0, std::min(n, per));
-  for (auto& th : pool) th.join();
-  if (error) std::rethrow_exception(error);
+  const std::size_t per = (n + nt - 1) / nt;
+  run_tasks(int(nt), [&](int t) {
+    const std::size_t b = std::size_t(t) * per, e = std::min(n, b + per);
+    if (b < e) f(b, e);
+  });
 }
 
 // ---------------------------------------------------------------------------------------------

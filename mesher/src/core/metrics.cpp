@@ -6,7 +6,6 @@
 #include <utility>
 #include <cmath>
 #include <string>
-#include <thread>
 
 #include "common.hpp"
 #include "quality.hpp"
@@ -84,10 +83,7 @@ TetMetrics tet_metrics(const double* points, std::size_t n_points, const int32_t
     }
   };
 
-  std::vector<std::thread> pool;
-  for (int w = 1; w < nt; ++w) pool.emplace_back(work, w);
-  work(0);
-  for (auto& th : pool) th.join();
+  run_tasks(nt, work);
   if (bad_id) throw InputError("tets: a node id is outside 0.." + std::to_string(n_points));
   for (auto& c : counts)
     for (int i = 0; i < dihedral_bins; ++i) m.dihedral_counts[i] += c[i];
@@ -125,15 +121,9 @@ struct Batch {
   double cos_dihedral[6][kBatch];  // clamp(-u_i . u_j) of the unit outward face normals, i < j
 };
 
-#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__linux__)
-#define BCC_BATCH_CLONES __attribute__((target_clones("avx2", "default")))
-#else
-#define BCC_BATCH_CLONES
-#endif
-
 // tets[idx[k]] for k < count; the rest of the batch repeats the first tet.
 template <bool kDihedral>
-BCC_BATCH_CLONES void measure_batch(const double* points, const int32_t* tets, const std::size_t* idx,
+BCC_SIMD_CLONES void measure_batch(const double* points, const int32_t* tets, const std::size_t* idx,
                                     int count, Batch& out) {
   double X[4][3][kBatch];
   for (int k = 0; k < kBatch; ++k) {
@@ -293,10 +283,7 @@ inline uint16_t fine_bin(double q) {
 // Runs work(w) on nt threads (w = 0 on the caller's thread).
 template <class F>
 void run_threads(int nt, F&& work) {
-  std::vector<std::thread> pool;
-  for (int w = 1; w < nt; ++w) pool.emplace_back(work, w);
-  work(0);
-  for (auto& th : pool) th.join();
+  run_tasks(nt, work);
 }
 
 // Per block: the sums of each slot (uint8 of the group id) present in it, in slot order.
@@ -576,10 +563,7 @@ std::vector<double> tet_qualities(const double* points, std::size_t n_points, co
       q[t] = tet_quality(p[0], p[1], p[2], p[3]);
     }
   };
-  std::vector<std::thread> pool;
-  for (int w = 1; w < nt; ++w) pool.emplace_back(work, w);
-  work(0);
-  for (auto& th : pool) th.join();
+  run_tasks(nt, work);
   if (bad_id) throw InputError("tets: a node id is outside 0.." + std::to_string(n_points));
   return q;
 }

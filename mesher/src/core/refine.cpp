@@ -6,10 +6,8 @@
 #include <cmath>
 #include <exception>
 #include <limits>
-#include <mutex>
 #include <stdexcept>
 #include <string>
-#include <thread>
 #include <vector>
 
 #include "hashset.hpp"
@@ -78,25 +76,18 @@ void parallel_for(std::size_t n, int threads, std::size_t grain, F&& f) {
     return;
   }
   std::atomic<std::size_t> next{0};
-  std::exception_ptr err;
-  std::mutex mu;
-  std::vector<std::thread> pool;
-  for (int t = 0; t < nt; ++t)
-    pool.emplace_back([&, t] {
-      try {
-        for (;;) {
-          const std::size_t b = next.fetch_add(grain);
-          if (b >= n) break;
-          f(b, std::min(n, b + grain), t);
-        }
-      } catch (...) {
-        std::lock_guard<std::mutex> lock(mu);
-        if (!err) err = std::current_exception();
-        next.store(n);
+  run_tasks(nt, [&](int t) {
+    try {
+      for (;;) {
+        const std::size_t b = next.fetch_add(grain);
+        if (b >= n) break;
+        f(b, std::min(n, b + grain), t);
       }
-    });
-  for (auto& th : pool) th.join();
-  if (err) std::rethrow_exception(err);
+    } catch (...) {
+      next.store(n);  // the others stop at their next chunk
+      throw;
+    }
+  });
 }
 
 // Change stamps on a coarse grid, one grid per tet level: the 2:1 / closability check of a tet
