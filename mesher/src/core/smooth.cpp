@@ -6,7 +6,8 @@
 // Cost structure: per node, the incident tets are gathered once into a structure of arrays with
 // the parts that do not depend on the node's position (opposite face normal and area, opposite
 // edge lengths), so that a trial position costs three face areas and three edge lengths per tet,
-// computed for all tets of the star in one branch-free loop that vectorises. After a rejected
+// computed for all tets of the star in one branch-free loop that vectorises (for AVX2 too,
+// BCC_SIMD_CLONES). After a rejected
 // trial the next one is placed at the minimum of a quadratic model of the objective, not simply
 // at half the step. Surface nodes are re-projected by regula falsi on the indicator. A node that
 // moves far enough stamps the nodes of its tets as woken; a node that failed to move sleeps until
@@ -19,7 +20,6 @@
 #include <atomic>
 #include <chrono>
 #include <cmath>
-#include <thread>
 #include <vector>
 
 #include "conform.hpp"
@@ -92,7 +92,7 @@ struct Star {
 // q of every tet of the star at x into f[Q]: q = 9 (r/R)^2 = 144 (6V)^4 / ((2A)^2 s), A the total
 // face area, s the product formula of the circumradius (24 V R = sqrt(s)); 0 when degenerate or
 // inverted.
-void star_q(Star& S, const Vec3& x) {
+BCC_SIMD_CLONES void star_q(Star& S, const Vec3& x) {
   const std::size_t n = S.n;
   const double* __restrict ux = S.f[Star::UX]; const double* __restrict uy = S.f[Star::UY]; const double* __restrict uz = S.f[Star::UZ];
   const double* __restrict vx = S.f[Star::VX]; const double* __restrict vy = S.f[Star::VY]; const double* __restrict vz = S.f[Star::VZ];
@@ -125,7 +125,7 @@ void star_q(Star& S, const Vec3& x) {
 
 // q and grad(ln q) with respect to x of every tet of the star into f[Q], f[GX..GZ]; q = 0 (and
 // the gradient meaningless) when degenerate or inverted.
-void star_q_grad(Star& S, const Vec3& x) {
+BCC_SIMD_CLONES void star_q_grad(Star& S, const Vec3& x) {
   const std::size_t n = S.n;
   const double* __restrict ux = S.f[Star::UX]; const double* __restrict uy = S.f[Star::UY]; const double* __restrict uz = S.f[Star::UZ];
   const double* __restrict vx = S.f[Star::VX]; const double* __restrict vy = S.f[Star::VY]; const double* __restrict vz = S.f[Star::VZ];
@@ -187,7 +187,7 @@ void star_q_grad(Star& S, const Vec3& x) {
 
 // The parts of the star that do not depend on the node's position x (see Star); returns the
 // squared length of the shortest edge at x.
-double star_prepare(Star& S, const Vec3& x) {
+BCC_SIMD_CLONES double star_prepare(Star& S, const Vec3& x) {
   const std::size_t n = S.n;
   const double* __restrict ux = S.f[Star::UX]; const double* __restrict uy = S.f[Star::UY]; const double* __restrict uz = S.f[Star::UZ];
   const double* __restrict vx = S.f[Star::VX]; const double* __restrict vy = S.f[Star::VY]; const double* __restrict vz = S.f[Star::VZ];
@@ -240,7 +240,7 @@ void dynamic_for(std::size_t n, int threads, std::size_t chunk, Fn&& fn) {
     return;
   }
   std::atomic<std::size_t> next(0);
-  auto work = [&] {
+  run_tasks(nt, [&](int) {
     Scratch sc;
     for (;;) {
       const std::size_t b = next.fetch_add(chunk);
@@ -248,12 +248,7 @@ void dynamic_for(std::size_t n, int threads, std::size_t chunk, Fn&& fn) {
       const std::size_t e = std::min(n, b + chunk);
       for (std::size_t i = b; i < e; ++i) fn(i, sc);
     }
-  };
-  std::vector<std::thread> pool;
-  pool.reserve(nt - 1);
-  for (int k = 1; k < nt; ++k) pool.emplace_back(work);
-  work();
-  for (auto& t : pool) t.join();
+  });
 }
 
 struct Smoother {
@@ -424,6 +419,13 @@ struct Smoother {
       double *vx = S.f[Star::VX], *vy = S.f[Star::VY], *vz = S.f[Star::VZ];
       double *wx = S.f[Star::WX], *wy = S.f[Star::WY], *wz = S.f[Star::WZ];
       const double* P = m.points.data();
+      // memory bound (random reads): issue the reads of all the star's tets, then of their
+      // vertices, before the first use
+      for (int64_t k = toff[a]; k < toff[a + 1]; ++k) __builtin_prefetch(&m.tets[4 * std::size_t(tinc[k])]);
+      for (int64_t k = toff[a]; k < toff[a + 1]; ++k) {
+        const int32_t* v = &m.tets[4 * std::size_t(tinc[k])];
+        for (int j = 0; j < 4; ++j) __builtin_prefetch(P + 3 * std::size_t(v[j]));
+      }
       for (int64_t k = toff[a]; k < toff[a + 1]; ++k) {
         const int32_t* v = &m.tets[4 * std::size_t(tinc[k])];
         int j = 0;
@@ -631,6 +633,10 @@ void smooth(TetMesh& mesh, const Indicator& obj, const Box& box, const MeshOptio
     parallel_for(nt, threads, [&](std::size_t b, std::size_t e) {
       for (std::size_t t = b; t < e; ++t) {
         const int32_t* v = &mesh.tets[4 * t];
+        // (a tet whose nodes are all flagged already cannot change anything: the flags are only set)
+        if (flag[v[0]].load(std::memory_order_relaxed) & flag[v[1]].load(std::memory_order_relaxed) &
+            flag[v[2]].load(std::memory_order_relaxed) & flag[v[3]].load(std::memory_order_relaxed))
+          continue;
         if (tet_quality(s.p(v[0]), s.p(v[1]), s.p(v[2]), s.p(v[3])) < BCC_Q)
           for (int j = 0; j < 4; ++j) flag[v[j]].store(1, std::memory_order_relaxed);
       }
