@@ -221,6 +221,44 @@ BCC_SIMD_CLONES double star_prepare(Star& S, const Vec3& x) {
   return L2;
 }
 
+// q of the tets T[idx[k]] for k < count into q[k] (the rest of the batch repeats the first), by
+// tet_quality_select over a structure of arrays: one loop that vectorises.
+constexpr int QBATCH = 16;
+BCC_SIMD_CLONES void batch_quality(const double* P, const int32_t* T, const std::size_t* idx, int count,
+                                   double* q) {
+  double X[4][3][QBATCH];
+  for (int k = 0; k < QBATCH; ++k) {
+    const int32_t* v = T + 4 * idx[k < count ? k : 0];
+    for (int i = 0; i < 4; ++i)
+      for (int d = 0; d < 3; ++d) X[i][d][k] = P[3 * std::size_t(v[i]) + d];
+  }
+  for (int k = 0; k < QBATCH; ++k) {
+    const Vec3 a(X[0][0][k], X[0][1][k], X[0][2][k]), b(X[1][0][k], X[1][1][k], X[1][2][k]),
+        c(X[2][0][k], X[2][1][k], X[2][2][k]), d(X[3][0][k], X[3][1][k], X[3][2][k]);
+    q[k] = tet_quality_select(a, b, c, d);
+  }
+}
+
+// Runs fn(t, q) for the tets t of [b, e) that keep(t) selects, with q = tet_quality of t,
+// computed in batches.
+template <class Keep, class Fn>
+void for_quality(const TetMesh& m, std::size_t b, std::size_t e, Keep&& keep, Fn&& fn) {
+  std::size_t idx[QBATCH];
+  double q[QBATCH];
+  int count = 0;
+  auto flush = [&] {
+    batch_quality(m.points.data(), m.tets.data(), idx, count, q);
+    for (int k = 0; k < count; ++k) fn(idx[k], q[k]);
+    count = 0;
+  };
+  for (std::size_t t = b; t < e; ++t) {
+    if (!keep(t)) continue;
+    idx[count++] = t;
+    if (count == QBATCH) flush();
+  }
+  if (count) flush();
+}
+
 // even permutations bringing local vertex j to the front
 constexpr int EVEN[4][4] = {{0, 1, 2, 3}, {1, 0, 3, 2}, {2, 3, 0, 1}, {3, 2, 1, 0}};
 
@@ -631,15 +669,16 @@ void smooth(TetMesh& mesh, const Indicator& obj, const Box& box, const MeshOptio
     std::vector<std::atomic<uint8_t>> flag(n);
     for (auto& f : flag) f.store(0, std::memory_order_relaxed);
     parallel_for(nt, threads, [&](std::size_t b, std::size_t e) {
-      for (std::size_t t = b; t < e; ++t) {
+      // (a tet whose nodes are all flagged already cannot change anything: the flags are only set)
+      auto open = [&](std::size_t t) {
         const int32_t* v = &mesh.tets[4 * t];
-        // (a tet whose nodes are all flagged already cannot change anything: the flags are only set)
-        if (flag[v[0]].load(std::memory_order_relaxed) & flag[v[1]].load(std::memory_order_relaxed) &
-            flag[v[2]].load(std::memory_order_relaxed) & flag[v[3]].load(std::memory_order_relaxed))
-          continue;
-        if (tet_quality(s.p(v[0]), s.p(v[1]), s.p(v[2]), s.p(v[3])) < BCC_Q)
-          for (int j = 0; j < 4; ++j) flag[v[j]].store(1, std::memory_order_relaxed);
-      }
+        return !(flag[v[0]].load(std::memory_order_relaxed) & flag[v[1]].load(std::memory_order_relaxed) &
+                 flag[v[2]].load(std::memory_order_relaxed) & flag[v[3]].load(std::memory_order_relaxed));
+      };
+      for_quality(mesh, b, e, open, [&](std::size_t t, double q) {
+        if (q < BCC_Q)
+          for (int j = 0; j < 4; ++j) flag[mesh.tets[4 * t + j]].store(1, std::memory_order_relaxed);
+      });
     });
     for (std::size_t i = 0; i < n; ++i) active[i] = flag[i].load(std::memory_order_relaxed);
   }
@@ -652,22 +691,34 @@ void smooth(TetMesh& mesh, const Indicator& obj, const Box& box, const MeshOptio
     s.act.push_back(int32_t(i));
   }
   const std::size_t na = s.act.size();
-  // incidence CSR of active nodes
-  s.toff.assign(na + 1, 0);
-  for (std::size_t t = 0; t < nt; ++t)
-    for (int j = 0; j < 4; ++j) {
-      const int32_t a = aid[mesh.tets[4 * t + j]];
-      if (a >= 0) ++s.toff[a + 1];
-    }
-  for (std::size_t a = 0; a < na; ++a) s.toff[a + 1] += s.toff[a];
-  s.tinc.resize(s.toff[na]);
+  // incidence CSR of active nodes, each list in ascending tet order: per chunk of tets and node a
+  // count, the counts turned into each chunk's first slot in the node's list, then every chunk
+  // fills its own slots (the same arrays for any thread count)
   {
-    std::vector<int64_t> pos(s.toff.begin(), s.toff.end() - 1);
-    for (std::size_t t = 0; t < nt; ++t)
-      for (int j = 0; j < 4; ++j) {
-        const int32_t a = aid[mesh.tets[4 * t + j]];
-        if (a >= 0) s.tinc[pos[a]++] = int32_t(t);
+    const std::size_t nk = std::max<std::size_t>(1, std::min<std::size_t>(std::size_t(threads), nt >> 16));
+    std::vector<std::vector<int32_t>> pos(nk, std::vector<int32_t>(na, 0));
+    auto chunk = [&](std::size_t k, auto&& fn) {
+      for (std::size_t t = nt * k / nk, e = nt * (k + 1) / nk; t < e; ++t)
+        for (int j = 0; j < 4; ++j) {
+          const int32_t a = aid[mesh.tets[4 * t + j]];
+          if (a >= 0) fn(a, t);
+        }
+    };
+    run_tasks(int(nk), [&](int k) { chunk(std::size_t(k), [&](int32_t a, std::size_t) { ++pos[k][a]; }); });
+    s.toff.assign(na + 1, 0);
+    for (std::size_t a = 0; a < na; ++a) {
+      int32_t o = 0;
+      for (std::size_t k = 0; k < nk; ++k) {
+        const int32_t c = pos[k][a];
+        pos[k][a] = o;
+        o += c;
       }
+      s.toff[a + 1] = s.toff[a] + o;
+    }
+    s.tinc.resize(std::size_t(s.toff[na]));
+    run_tasks(int(nk), [&](int k) {
+      chunk(std::size_t(k), [&](int32_t a, std::size_t t) { s.tinc[std::size_t(s.toff[a] + pos[k][a]++)] = int32_t(t); });
+    });
   }
   s.foff.assign(na + 1, 0);
   for (std::size_t f = 0; f < nf; ++f)
@@ -695,6 +746,15 @@ void smooth(TetMesh& mesh, const Indicator& obj, const Box& box, const MeshOptio
     // colours of the neighbours: a bit mask for the first 64, a list beyond (rare)
     std::vector<uint8_t> used;
     for (std::size_t a = 0; a < na; ++a) {
+      // (memory bound: the tets of the node after next, and the vertices of the next one's, are
+      // read ahead)
+      if (a + 2 < na)
+        for (int64_t k = s.toff[a + 2]; k < s.toff[a + 3]; ++k) __builtin_prefetch(&mesh.tets[4 * std::size_t(s.tinc[k])]);
+      if (a + 1 < na)
+        for (int64_t k = s.toff[a + 1]; k < s.toff[a + 2]; ++k) {
+          const int32_t* v = &mesh.tets[4 * std::size_t(s.tinc[k])];
+          for (int j = 0; j < 4; ++j) __builtin_prefetch(&node_colour[v[j]]);
+        }
       uint64_t mask = 0;
       bool many = false;
       for (int64_t k = s.toff[a]; k < s.toff[a + 1]; ++k) {
@@ -753,12 +813,12 @@ void smooth(TetMesh& mesh, const Indicator& obj, const Box& box, const MeshOptio
     std::vector<std::atomic<uint8_t>> bad(na);
     for (auto& f : bad) f.store(0, std::memory_order_relaxed);
     parallel_for(nt, threads, [&](std::size_t b, std::size_t e) {
-      for (std::size_t t = b; t < e; ++t) {
+      for_quality(mesh, b, e, [](std::size_t) { return true; }, [&](std::size_t t, double q) {
+        if (q >= RESCUE_Q) return;
         const int32_t* v = &mesh.tets[4 * t];
-        if (tet_quality(s.p(v[0]), s.p(v[1]), s.p(v[2]), s.p(v[3])) >= RESCUE_Q) continue;
         for (int j = 0; j < 4; ++j)
           if (aid[v[j]] >= 0) bad[aid[v[j]]].store(1, std::memory_order_relaxed);
-      }
+      });
     });
     for (std::size_t a = 0; a < na; ++a)
       if (bad[a].load(std::memory_order_relaxed)) rescue[colour[a]].push_back(int32_t(a));
