@@ -26,6 +26,7 @@ target_compile_options(bcccore PRIVATE -O3 -Wall -Wextra -Wno-unused-parameter)
 # is enabled, so nothing is contracted, and no rounding changes).
 if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
   set_source_files_properties(${CMAKE_CURRENT_SOURCE_DIR}/mesher/src/core/metrics.cpp
+    ${CMAKE_CURRENT_SOURCE_DIR}/mesher/src/core/quality.cpp
     ${CMAKE_CURRENT_SOURCE_DIR}/mesher/src/core/smooth.cpp
     PROPERTIES COMPILE_OPTIONS "-fno-math-errno;-fno-trapping-math")
 endif()

@@ -384,14 +384,26 @@ class Clipper {
       const int32_t* v = &w_.T[4 * std::size_t(inc_[k])];
       for (int j = 0; j < 4; ++j) __builtin_prefetch(&w_.P[3 * std::size_t(v[j])]);
     }
+    // in batches of tets (the qualities vectorise), taken in order as one at a time
     double qmin = 1e300;
-    for (int64_t k = inc_off_[ci]; k < inc_off_[ci + 1]; ++k) {
-      const int32_t* v = &w_.T[4 * inc_[k]];
-      Vec3 q[4];
-      for (int j = 0; j < 4; ++j) q[j] = v[j] == x ? p : w_.p(v[j]);
-      qmin = std::min(qmin, tet_quality(q[0], q[1], q[2], q[3]));
-      if (qmin <= 0) return 0;
-      if (qmin < limit) return qmin;
+    double X[4][3][kQualityBatch], q[kQualityBatch];
+    for (int64_t k0 = inc_off_[ci]; k0 < inc_off_[ci + 1]; k0 += kQualityBatch) {
+      const int n = int(std::min<int64_t>(kQualityBatch, inc_off_[ci + 1] - k0));
+      for (int i = 0; i < kQualityBatch; ++i) {
+        const int32_t* v = &w_.T[4 * std::size_t(inc_[k0 + (i < n ? i : 0)])];
+        for (int j = 0; j < 4; ++j) {
+          const Vec3 c = v[j] == x ? p : w_.p(v[j]);
+          X[j][0][i] = c.x;
+          X[j][1][i] = c.y;
+          X[j][2][i] = c.z;
+        }
+      }
+      tet_quality_batch(X, q);
+      for (int i = 0; i < n; ++i) {
+        qmin = std::min(qmin, q[i]);
+        if (qmin <= 0) return 0;
+        if (qmin < limit) return qmin;
+      }
     }
     return qmin;
   }
@@ -519,6 +531,15 @@ class Clipper {
       spec.clear();
       qspec.assign(b1 - b0, std::numeric_limits<double>::quiet_NaN());
       for (std::size_t i = b0; i < b1; ++i) {
+        if (i + 16 < b1) {  // memory bound: the per-node and per-candidate bytes read ahead
+          const Move& f = mv[i + 16];
+          __builtin_prefetch(&tried[f.ci]);
+          __builtin_prefetch(&seen[f.ci]);
+          __builtin_prefetch(&side_[f.x]);
+          __builtin_prefetch(&side_[f.y]);
+          __builtin_prefetch(&w_.flag[f.x]);
+          __builtin_prefetch(&w_.flag[f.y]);
+        }
         const Move& e = mv[i];
         if (tried[e.ci] || seen[e.ci] == stamp || side_[e.x] == 0 || side_[e.y] == 0 || !may_move(e.x, e.y)) continue;
         seen[e.ci] = stamp;
@@ -531,6 +552,13 @@ class Clipper {
         }
       }, 256);
       for (std::size_t i = b0; i < b1; ++i) {
+        if (i + 16 < b1) {
+          const Move& f = mv[i + 16];
+          __builtin_prefetch(&tried[f.ci]);
+          __builtin_prefetch(&dirty[f.ci]);
+          __builtin_prefetch(&side_[f.x]);
+          __builtin_prefetch(&side_[f.y]);
+        }
         const Move& e = mv[i];
         const int32_t x = e.x, ci = e.ci, y = e.y;
         if (tried[ci] || side_[x] == 0) continue;

@@ -41,4 +41,10 @@ inline double tet_quality_select(const Vec3& a, const Vec3& b, const Vec3& c, co
   return ((vol > 0) & (s > 0)) ? 9.0 * ratio * ratio : 0.0;
 }
 
+// q of kQualityBatch tets given as a structure of arrays, X[vertex][axis][k], by
+// tet_quality_select (the same values as tet_quality) in one loop that vectorises (for AVX2 too).
+// Every slot must hold a tet (repeat one to fill a batch).
+constexpr int kQualityBatch = 8;
+void tet_quality_batch(const double (&X)[4][3][kQualityBatch], double (&q)[kQualityBatch]);
+
 }  // namespace bcc

@@ -221,22 +221,18 @@ BCC_SIMD_CLONES double star_prepare(Star& S, const Vec3& x) {
   return L2;
 }
 
-// q of the tets T[idx[k]] for k < count into q[k] (the rest of the batch repeats the first), by
-// tet_quality_select over a structure of arrays: one loop that vectorises.
-constexpr int QBATCH = 16;
-BCC_SIMD_CLONES void batch_quality(const double* P, const int32_t* T, const std::size_t* idx, int count,
-                                   double* q) {
+// q of the tets T[idx[k]] for k < count into q[k] (the rest of the batch repeats the first).
+constexpr int QBATCH = kQualityBatch;
+void batch_quality(const double* P, const int32_t* T, const std::size_t* idx, int count, double* q) {
   double X[4][3][QBATCH];
   for (int k = 0; k < QBATCH; ++k) {
     const int32_t* v = T + 4 * idx[k < count ? k : 0];
     for (int i = 0; i < 4; ++i)
       for (int d = 0; d < 3; ++d) X[i][d][k] = P[3 * std::size_t(v[i]) + d];
   }
-  for (int k = 0; k < QBATCH; ++k) {
-    const Vec3 a(X[0][0][k], X[0][1][k], X[0][2][k]), b(X[1][0][k], X[1][1][k], X[1][2][k]),
-        c(X[2][0][k], X[2][1][k], X[2][2][k]), d(X[3][0][k], X[3][1][k], X[3][2][k]);
-    q[k] = tet_quality_select(a, b, c, d);
-  }
+  double out[QBATCH];
+  tet_quality_batch(X, out);
+  for (int k = 0; k < count; ++k) q[k] = out[k];
 }
 
 // Runs fn(t, q) for the tets t of [b, e) that keep(t) selects, with q = tet_quality of t,
