@@ -512,8 +512,11 @@ CsgIndicator::CsgIndicator(std::vector<int64_t> ops, std::vector<double> params,
 double CsgIndicator::value(const Vec3& p) const { return run(0, ops_.size() / 2, p); }
 
 double CsgIndicator::run(std::size_t begin, std::size_t end, const Vec3& p0) const {
+  // (left uninitialised: Vec3's members are zero-initialised, and zeroing the whole transform
+  // stack cost more than a sphere pack's evaluation itself)
+  struct Point { double x, y, z; };
   double st[kMaxStack];
-  Vec3 pts[kMaxStack];
+  Point pts[kMaxStack];
   int sp = 0, xp = 0;
   Vec3 p = p0;
   const double* P = params_.data();
@@ -535,7 +538,7 @@ double CsgIndicator::run(std::size_t begin, std::size_t end, const Vec3& p0) con
       case CSG_NEG: st[sp - 1] = -st[sp - 1]; break;
       case CSG_XFORM_PUSH: {
         const double* m = P + arg;
-        pts[xp++] = p;
+        pts[xp++] = {p.x, p.y, p.z};
         Vec3 d(p.x - m[9], p.y - m[10], p.z - m[11]);
         p = Vec3(m[0] * d.x + m[1] * d.y + m[2] * d.z, m[3] * d.x + m[4] * d.y + m[5] * d.z,
                  m[6] * d.x + m[7] * d.y + m[8] * d.z);
@@ -543,7 +546,8 @@ double CsgIndicator::run(std::size_t begin, std::size_t end, const Vec3& p0) con
       }
       case CSG_XFORM_POP:
         st[sp - 1] *= P[arg];
-        p = pts[--xp];
+        --xp;
+        p = Vec3(pts[xp].x, pts[xp].y, pts[xp].z);
         break;
       case CSG_UNION_GROUP: {
         const CsgGroup& g = groups_[static_cast<std::size_t>(arg)];
