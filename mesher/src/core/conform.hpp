@@ -22,9 +22,45 @@ namespace bcc {
 constexpr uint8_t NODE_BOX_BITS = 0x3F;
 constexpr uint8_t NODE_SURFACE = 0x40;
 
-// Bisection of the indicator along a segment: fixed number of halvings (relative tolerance
-// 2^-BISECTION_STEPS of the segment).
+// Tolerance of the root finding on the indicator along a segment: 2^-BISECTION_STEPS of the
+// segment, the precision of that many halvings.
 constexpr int BISECTION_STEPS = 20;
+
+// The zero of f on [0, 1] given f(0) = f0 < 0 < f(1) = f1, by regula falsi with the Illinois
+// modification until the bracket is narrower than 2^-BISECTION_STEPS: the parameter of the last
+// point evaluated (within the bracket, so within the tolerance of the zero), or of a point where f
+// is 0. After two steps in a row that do not halve the bracket a halving follows, so the bracket
+// shrinks at least as fast as every third halving. Along a segment the indicators are smooth or
+// piecewise polynomial (a voxel indicator is piecewise cubic), where this needs far fewer
+// evaluations than the halvings (Berea 64³ smoothing: less than half; a sphere pack's crossing
+// edges: about a quarter).
+template <class F>
+double falsi_root(F&& f, double f0, double f1) {
+  constexpr double TOL = 1.0 / double(1 << BISECTION_STEPS);
+  double lo = 0, hi = 1, flo = f0, fhi = f1, t = 0.5;
+  int side = 0, slow = 0;
+  for (int k = 0; k < 4 * BISECTION_STEPS && hi - lo > TOL; ++k) {
+    const double w = hi - lo;
+    t = lo - flo * w / (fhi - flo);
+    if (slow >= 2 || !(t > lo && t < hi)) t = 0.5 * (lo + hi);
+    const double v = f(t);
+    if (v < 0) {
+      lo = t;
+      flo = v;
+      if (side < 0) fhi *= 0.5;
+      side = -1;
+    } else if (v > 0) {
+      hi = t;
+      fhi = v;
+      if (side > 0) flo *= 0.5;
+      side = 1;
+    } else {
+      break;
+    }
+    slow = hi - lo > 0.5 * w ? slow + 1 : 0;
+  }
+  return t;
+}
 
 // The final, boundary-conforming mesh of (object ∩ box) for opt.material: points (compacted,
 // only used nodes), positively oriented tets, region per tet (0 inside, 1 outside), boundary

@@ -378,12 +378,9 @@ struct Smoother {
     return n;
   }
 
-  // The indicator's zero on the segment x - s n, x + s n (false without a sign change), to the
-  // precision of the conformity stage's bisection (2^-BISECTION_STEPS of the bracket) but by
-  // regula falsi with the Illinois modification: along a segment the voxel indicator is a
-  // piecewise cubic, on which this needs less than half the evaluations of plain halving (end
-  // points included; Berea 64³: 2.9 M instead of 6.3 M). After two steps in a row that do not
-  // halve the bracket a halving follows, so it shrinks at least as fast as every third halving.
+  // The indicator's zero on the segment x - s n, x + s n (false without a sign change), by
+  // falsi_root (conform.hpp; Berea 64³: 2.9 M evaluations, end points included, instead of the
+  // 6.3 M of plain halving).
   bool project(const Vec3& x, const Vec3& n, double s, Vec3& out) const {
     const double v0 = obj.value(x);
     if (v0 == 0) { out = x; return true; }
@@ -402,29 +399,7 @@ struct Smoother {
       else return false;
     }
     const Vec3 d = b - a;
-    constexpr double TOL = 1.0 / double(1 << BISECTION_STEPS);
-    double lo = 0, hi = 1, flo = fa, fhi = fb, t = 0.5;
-    int side = 0, slow = 0;
-    for (int k = 0; k < 4 * BISECTION_STEPS && hi - lo > TOL; ++k) {
-      const double w = hi - lo;
-      t = lo - flo * w / (fhi - flo);
-      if (slow >= 2 || !(t > lo && t < hi)) t = 0.5 * (lo + hi);
-      const double v = obj.value(a + t * d);
-      if (v < 0) {
-        lo = t;
-        flo = v;
-        if (side < 0) fhi *= 0.5;
-        side = -1;
-      } else if (v > 0) {
-        hi = t;
-        fhi = v;
-        if (side > 0) flo *= 0.5;
-        side = 1;
-      } else {
-        break;
-      }
-      slow = hi - lo > 0.5 * w ? slow + 1 : 0;
-    }
+    const double t = falsi_root([&](double u) { return obj.value(a + u * d); }, fa, fb);
     out = a + t * d;
     return true;
   }
