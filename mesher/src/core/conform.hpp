@@ -31,9 +31,11 @@ constexpr int BISECTION_STEPS = 20;
 // point evaluated (within the bracket, so within the tolerance of the zero), or of a point where f
 // is 0. After two steps in a row that do not halve the bracket a halving follows, so the bracket
 // shrinks at least as fast as every third halving. Along a segment the indicators are smooth or
-// piecewise polynomial (a voxel indicator is piecewise cubic), where this needs far fewer
-// evaluations than the halvings (Berea 64³ smoothing: less than half; a sphere pack's crossing
-// edges: about a quarter).
+// piecewise polynomial (a voxel indicator is piecewise cubic), where this needs fewer
+// evaluations than the halvings (the smoothing's re-projections on Berea 64³: less than half).
+// The crossing points of the clips keep their fixed halvings (Clipper::crossing); falsi_root
+// would take 12.5 evaluations per crossing edge instead of 20 on the 10 000-sphere pack, for
+// other meshes.
 template <class F>
 double falsi_root(F&& f, double f0, double f1) {
   constexpr double TOL = 1.0 / double(1 << BISECTION_STEPS);
