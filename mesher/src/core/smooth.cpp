@@ -7,11 +7,11 @@
 // the parts that do not depend on the node's position (opposite face normal and area, opposite
 // edge lengths), so that a trial position costs three face areas and three edge lengths per tet,
 // computed for all tets of the star in one branch-free loop that vectorises (for AVX2 too,
-// BCC_SIMD_CLONES). After a rejected
-// trial the next one is placed at the minimum of a quadratic model of the objective, not simply
-// at half the step. Surface nodes are re-projected by regula falsi on the indicator. A node that
-// moves far enough stamps the nodes of its tets as woken; a node that failed to move sleeps until
-// woken, and nodes whose star was already good (QUIET_Q) are not revisited. Each colour of nodes
+// BCC_SIMD_CLONES). After a rejected trial the next one is placed at the minimum of a quadratic
+// model of the objective, not simply at half the step. Surface nodes are re-projected by regula
+// falsi on the indicator. A node that moves far enough stamps the nodes of its tets as woken; a
+// node that failed to move sleeps until woken, and nodes whose star was already good (QUIET_Q)
+// are not revisited. Each colour of nodes
 // (no two of one colour share a tet) is handed out to the threads in chunks as they become free;
 // the result does not depend on the number of threads.
 #include "smooth.hpp"
@@ -222,25 +222,23 @@ BCC_SIMD_CLONES double star_prepare(Star& S, const Vec3& x) {
 }
 
 // q of the tets T[idx[k]] for k < count into q[k] (the rest of the batch repeats the first).
-constexpr int QBATCH = kQualityBatch;
-void batch_quality(const double* P, const int32_t* T, const std::size_t* idx, int count, double* q) {
-  double X[4][3][QBATCH];
-  for (int k = 0; k < QBATCH; ++k) {
+void batch_quality(const double* P, const int32_t* T, const std::size_t* idx, int count,
+                   double (&q)[kQualityBatch]) {
+  double X[4][3][kQualityBatch];
+  for (int k = 0; k < kQualityBatch; ++k) {
     const int32_t* v = T + 4 * idx[k < count ? k : 0];
     for (int i = 0; i < 4; ++i)
       for (int d = 0; d < 3; ++d) X[i][d][k] = P[3 * std::size_t(v[i]) + d];
   }
-  double out[QBATCH];
-  tet_quality_batch(X, out);
-  for (int k = 0; k < count; ++k) q[k] = out[k];
+  tet_quality_batch(X, q);
 }
 
 // Runs fn(t, q) for the tets t of [b, e) that keep(t) selects, with q = tet_quality of t,
 // computed in batches.
 template <class Keep, class Fn>
 void for_quality(const TetMesh& m, std::size_t b, std::size_t e, Keep&& keep, Fn&& fn) {
-  std::size_t idx[QBATCH];
-  double q[QBATCH];
+  std::size_t idx[kQualityBatch];
+  double q[kQualityBatch];
   int count = 0;
   auto flush = [&] {
     batch_quality(m.points.data(), m.tets.data(), idx, count, q);
@@ -250,7 +248,7 @@ void for_quality(const TetMesh& m, std::size_t b, std::size_t e, Keep&& keep, Fn
   for (std::size_t t = b; t < e; ++t) {
     if (!keep(t)) continue;
     idx[count++] = t;
-    if (count == QBATCH) flush();
+    if (count == kQualityBatch) flush();
   }
   if (count) flush();
 }
