@@ -178,6 +178,40 @@ def test_meshing_in_a_forked_child():
     assert got == parent
 
 
+MEMORY_SCRIPT = """
+import resource, sys
+lim = int(float(sys.argv[1]) * 2**30)
+resource.setrlimit(resource.RLIMIT_AS, (lim, lim))
+from mesher import api
+from mesher.domain import CsgDomain
+from mesher.errors import LimitError
+dom = CsgDomain({"box": {"min": [0, 0, 0], "max": [1, 1, 1]},
+                 "shape": {"sphere": {"center": [0.5, 0.5, 0.5], "radius": 0.3}}})
+try:
+    api.generate(dom, dict(h_max=0.1, h_min=0.0015, threads=2))
+    print("meshed")
+except LimitError as e:
+    print("limit", e.limit)
+print("then", len(api.generate(dom, dict(h_max=0.2, h_min=0.03, threads=2)).tets))
+"""
+
+
+@pytest.mark.parametrize("gib", [1.0, 1.5, 2.0])
+def test_running_out_of_memory_fails_the_call_not_the_process(gib):
+    """Under an address-space limit a mesh too large for it (tens of millions of template tets)
+    fails with LimitError('memory') wherever the allocation fails, on the calling thread or in a
+    task of the thread pool, and the same process then meshes a small sphere: no crash, no hang."""
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-c", MEMORY_SCRIPT, str(gib)], capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    words = r.stdout.split()
+    assert words[:3] == ["limit", "memory", "then"], r.stdout
+    assert int(words[3]) > 10_000
+
+
 def test_same_mesh_on_one_or_two_threads(ct_dir):
     """Refinement, conformity and smoothing give the same mesh, bit for bit, on 1 and 2 threads."""
     vol = tifffile.imread(ct_dir / "berea_128.tif")[:40, :40, :40]
