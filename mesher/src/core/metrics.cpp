@@ -280,12 +280,6 @@ inline uint16_t fine_bin(double q) {
   return f < kFineBins - 1 ? static_cast<uint16_t>(f) : static_cast<uint16_t>(kFineBins - 1);
 }
 
-// Runs work(w) on nt threads (w = 0 on the caller's thread).
-template <class F>
-void run_threads(int nt, F&& work) {
-  run_tasks(nt, work);
-}
-
 // Per block: the sums of each slot (uint8 of the group id) present in it, in slot order.
 using BlockSums = std::vector<std::pair<uint8_t, GroupSums>>;
 
@@ -362,7 +356,7 @@ MeshStats mesh_stats(const StatsInput& in) {
   std::atomic<bool> bad_id{false};
   const uint32_t n_points32 = static_cast<uint32_t>(std::min<std::size_t>(in.n_points, UINT32_MAX));
 
-  run_threads(nt, [&](int w) {
+  run_tasks(nt, [&](int w) {
     Local& L = local[w];
     L.fine.assign(kFineBins, 0);
     L.q_counts.assign(q_bins.bins(), 0);
@@ -463,7 +457,7 @@ MeshStats mesh_stats(const StatsInput& in) {
   const EdgeBins d_bins(st.diameter_edges);
   std::vector<std::vector<int64_t>> d_counts(nt, std::vector<int64_t>(in.diameter_bins, 0));
   std::vector<std::vector<std::vector<double>>> collected(nt, std::vector<std::vector<double>>(targets.size()));
-  run_threads(nt, [&](int w) {
+  run_tasks(nt, [&](int w) {
     const std::size_t begin = n * w / nt, end = n * (w + 1) / nt;
     auto& dc = d_counts[w];
     auto& col = collected[w];
@@ -511,7 +505,7 @@ MeshStats mesh_stats(const StatsInput& in) {
   std::vector<BlockSums> face_sums(n_face_blocks);
   next_block = 0;
   const int nf_threads = std::max<int>(1, std::min<std::size_t>(nt, n_face_blocks));
-  run_threads(nf_threads, [&](int) {
+  run_tasks(nf_threads, [&](int) {
     std::vector<SlotSums> slot(256);
     std::vector<uint8_t> touched;
     for (std::size_t blk; (blk = next_block.fetch_add(1)) < n_face_blocks && !bad_id;) {
