@@ -1,10 +1,11 @@
 // Boundary conformity, paper §3.3 (pass 1 shifting §3.3.1, pass 2 splitting §3.3.2, Fig. 7).
 //
 // One clip routine runs once per boundary piece: the six box planes (exact crossing points; a
-// plane no tet straddles costs one scan) and then the object (bisection of the indicator). Each
-// clip labels the nodes IN / OUT / NIO, shifts candidates onto their nearest crossing point in
-// order of ascending distance when no incident tet falls below shift_quality, forces a shift
-// when a crossing point falls numerically on a vertex, and splits what still crosses.
+// plane no tet straddles costs one scan) and then the object (zeros of the indicator along the
+// edges, segment_root). Each clip labels the nodes IN / OUT / NIO, shifts candidates onto their
+// nearest crossing point in order of ascending distance when no incident tet falls below
+// shift_quality, forces a shift when a crossing point falls numerically on a vertex, and splits
+// what still crosses.
 #include "conform.hpp"
 
 #include <algorithm>
@@ -341,15 +342,10 @@ class Clipper {
       out[s_.axis] = s_.c;  // exactly on the plane
       return t;
     }
-    double lo = 0, hi = 1;
-    for (int k = 0; k < BISECTION_STEPS; ++k) {
-      const double mid = 0.5 * (lo + hi);
-      const double v = s_.obj->value(pa + mid * d);
-      if (v < 0) lo = mid;
-      else if (v > 0) hi = mid;
-      else { lo = hi = mid; break; }
-    }
-    const double t = 0.5 * (lo + hi);
+    // the ends' indicator values (their signs are the sides), else only the signs
+    double fa = w_.val[a], fb = w_.val[b];
+    if (!(fa < 0 && fb > 0)) fa = -1, fb = 1;
+    const double t = segment_root([&](double u) { return s_.obj->value(pa + u * d); }, fa, fb);
     out = pa + t * d;
     return t;
   }
@@ -682,7 +678,7 @@ class Clipper {
     for (int k = 0; k < 3; ++k) emit_pyramid(s, bt[k], bt[(k + 1) % 3], tp[(k + 1) % 3], tp[k], sd);
   }
 
-  // centre M of the four crossing points (case 2,2,0), on the surface when bisection finds it
+  // centre M of the four crossing points (case 2,2,0), on the surface when segment_root finds it
   int32_t centre(const int32_t c[4], int32_t i1, int32_t i2, int32_t o1, int32_t o2) {
     Vec3 m(0, 0, 0);
     for (int k = 0; k < 4; ++k) m = m + w_.p(c[k]);
@@ -704,16 +700,10 @@ class Clipper {
           const double vf = s_.obj->value(far);
           if (in ? !(vf > 0) : !(vf < 0)) continue;
           const Vec3 lo_p = in ? m : far, hi_p = in ? far : m;
-          double lo = 0, hi = 1;
           const Vec3 d = hi_p - lo_p;
-          for (int it = 0; it < BISECTION_STEPS; ++it) {
-            const double mid = 0.5 * (lo + hi);
-            const double v = s_.obj->value(lo_p + mid * d);
-            if (v < 0) lo = mid;
-            else if (v > 0) hi = mid;
-            else { lo = hi = mid; break; }
-          }
-          m = lo_p + (0.5 * (lo + hi)) * d;
+          const double t = segment_root([&](double u) { return s_.obj->value(lo_p + u * d); },
+                                        in ? vm : vf, in ? vf : vm);
+          m = lo_p + t * d;
           break;
         }
       }

@@ -8,8 +8,8 @@
 // edge lengths), so that a trial position costs three face areas and three edge lengths per tet,
 // computed for all tets of the star in one branch-free loop that vectorises (for AVX2 too,
 // BCC_SIMD_CLONES). After a rejected trial the next one is placed at the minimum of a quadratic
-// model of the objective, not simply at half the step. Surface nodes are re-projected by regula
-// falsi on the indicator. A node that moves far enough stamps the nodes of its tets as woken; a
+// model of the objective, not simply at half the step. Surface nodes are re-projected onto the
+// indicator's zero (segment_root). A node that moves far enough stamps the nodes of its tets as woken; a
 // node that failed to move sleeps until woken, and nodes whose star was already good (QUIET_Q)
 // are not revisited. Each colour of nodes
 // (no two of one colour share a tet) is handed out to the threads in chunks as they become free;
@@ -377,8 +377,7 @@ struct Smoother {
   }
 
   // The indicator's zero on the segment x - s n, x + s n (false without a sign change), by
-  // falsi_root (conform.hpp; Berea 64³: 2.9 M evaluations, end points included, instead of the
-  // 6.3 M of plain halving).
+  // segment_root (conform.hpp).
   bool project(const Vec3& x, const Vec3& n, double s, Vec3& out) const {
     const double v0 = obj.value(x);
     if (v0 == 0) { out = x; return true; }
@@ -397,7 +396,7 @@ struct Smoother {
       else return false;
     }
     const Vec3 d = b - a;
-    const double t = falsi_root([&](double u) { return obj.value(a + u * d); }, fa, fb);
+    const double t = segment_root([&](double u) { return obj.value(a + u * d); }, fa, fb);
     out = a + t * d;
     return true;
   }
