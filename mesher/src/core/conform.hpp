@@ -87,16 +87,4 @@ double segment_root(F&& f, double f0, double f1) {
 TetMesh conform(TemplateMesh&& tmpl, const Indicator& obj, const Box& box, const MeshOptions& opt,
                 const Progress& progress);
 
-// Runs fn(begin, end) over [0, n) split into contiguous chunks on `threads` threads (run_tasks)
-// (inline below a grain size). Used by conform and smooth for independent per-item work.
-template <class Fn>
-void parallel_for(std::size_t n, int threads, Fn&& fn, std::size_t grain = 2048) {
-  const std::size_t nt = std::min<std::size_t>(std::max(1, threads), (n + grain - 1) / std::max<std::size_t>(grain, 1));
-  if (nt <= 1) {
-    if (n) fn(std::size_t(0), n);
-    return;
-  }
-  run_tasks(int(nt), [&](int k) { fn(n * std::size_t(k) / nt, n * std::size_t(k + 1) / nt); });
-}
-
 }  // namespace bcc

@@ -109,22 +109,6 @@ double sd_halfspace(const Vec3& p, const double* q) { return dot(p - load3(q), l
 
 }  // namespace
 
-void parallel_for_chunks(std::size_t n, int threads, std::size_t min_chunk,
-                         const std::function<void(std::size_t, std::size_t)>& f) {
-  std::size_t nt = static_cast<std::size_t>(thread_count(threads));
-  if (min_chunk == 0) min_chunk = 1;
-  nt = std::min(nt, (n + min_chunk - 1) / min_chunk);
-  if (nt <= 1) {
-    if (n) f(0, n);
-    return;
-  }
-  const std::size_t per = (n + nt - 1) / nt;
-  run_tasks(int(nt), [&](int t) {
-    const std::size_t b = std::size_t(t) * per, e = std::min(n, b + per);
-    if (b < e) f(b, e);
-  });
-}
-
 // ---------------------------------------------------------------------------------------------
 // Sphere packs
 
@@ -207,7 +191,7 @@ void SpherePack::build_candidates() {
   const std::size_t nchunks = std::max<std::size_t>(1, std::min<std::size_t>(total, 256));
   std::vector<uint32_t> count(total, 0);
   std::vector<std::vector<std::pair<float, uint32_t>>> chunk_items(nchunks);
-  parallel_for_chunks(nchunks, 0, 1, [&](std::size_t cb, std::size_t ce) {
+  parallel_for(nchunks, 0, [&](std::size_t cb, std::size_t ce) {
     std::vector<uint32_t> found;
     std::vector<std::pair<float, uint32_t>> out;
     for (std::size_t ci = cb; ci < ce; ++ci) {
@@ -259,7 +243,7 @@ void SpherePack::build_candidates() {
       items.insert(items.end(), out.begin(), out.end());
     }
     }
-  });
+  }, 1);
   near_start_.assign(total + 1, 0);
   for (std::size_t c = 0; c < total; ++c) near_start_[c + 1] = near_start_[c] + count[c];
   near_items_.resize(near_start_[total]);
@@ -609,9 +593,9 @@ double CsgIndicator::run_group(const CsgGroup& g, const Vec3& p) const {
 }
 
 void CsgIndicator::values(const double* pts, std::size_t n, double* out) const {
-  parallel_for_chunks(n, threads_, 4096, [&](std::size_t b, std::size_t e) {
+  parallel_for(n, threads_, [&](std::size_t b, std::size_t e) {
     for (std::size_t i = b; i < e; ++i) out[i] = value(Vec3(pts[3 * i], pts[3 * i + 1], pts[3 * i + 2]));
-  });
+  }, 4096);
 }
 
 BoxClass CsgIndicator::classify_box(const Vec3& lo, const Vec3& hi) const {

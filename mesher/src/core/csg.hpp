@@ -109,8 +109,4 @@ class CsgIndicator : public Indicator {
   double run_group(const CsgGroup& g, const Vec3& p) const;
 };
 
-// Runs f(begin, end) over [0, n) on up to `threads` threads (0: all cores; run_tasks), in chunks.
-void parallel_for_chunks(std::size_t n, int threads, std::size_t min_chunk,
-                         const std::function<void(std::size_t, std::size_t)>& f);
-
 }  // namespace bcc

@@ -66,30 +66,6 @@ struct ClosabilityTable {
 };
 const ClosabilityTable kClose;
 
-template <class F>
-void parallel_for(std::size_t n, int threads, std::size_t grain, F&& f) {
-  if (n == 0) return;
-  const std::size_t chunks = (n + grain - 1) / grain;
-  const int nt = int(std::min<std::size_t>(std::size_t(std::max(1, threads)), chunks));
-  if (nt <= 1) {
-    f(std::size_t(0), n, 0);
-    return;
-  }
-  std::atomic<std::size_t> next{0};
-  run_tasks(nt, [&](int t) {
-    try {
-      for (;;) {
-        const std::size_t b = next.fetch_add(grain);
-        if (b >= n) break;
-        f(b, std::min(n, b + grain), t);
-      }
-    } catch (...) {
-      next.store(n);  // the others stop at their next chunk
-      throw;
-    }
-  });
-}
-
 // Change stamps on a coarse grid, one grid per tet level: the 2:1 / closability check of a tet
 // depends only on which of its half and quarter points are in V, all inside its bounding box,
 // so a tet needs a new check only when a node was added to a cell its box touches after the
@@ -231,7 +207,7 @@ void Refiner::evaluate_new_nodes() {
   const auto t0 = Clock::now();
   npos_.resize(3 * N);
   nval_.resize(N);
-  parallel_for(N - b0, threads_, 16384, [&](std::size_t b, std::size_t e, int) {
+  dynamic_for(N - b0, threads_, 16384, [&](std::size_t b, std::size_t e, int) {
     for (std::size_t i = b0 + b; i < b0 + e; ++i) {
       const Vec3 p = frame_.point(nkey_[i]);
       npos_[3 * i] = p.x;
@@ -343,7 +319,7 @@ bool Refiner::size_round(int l, int round) {
   std::vector<uint8_t> flag(F.size(), 0);  // 1 meets box, 2 sign crossing, 4 classify Mixed, 8 refine
   if (big || reach >= 0 || rough) {
     const Box& box = frame_.box();
-    parallel_for(F.size(), threads_, 4096, [&](std::size_t b, std::size_t e, int) {
+    dynamic_for(F.size(), threads_, 4096, [&](std::size_t b, std::size_t e, int) {
       for (std::size_t k = b; k < e; ++k) {
         const Tet& t = T_[F[k]];
         Vec3 p[4], lo, hi;
@@ -416,7 +392,7 @@ bool Refiner::size_round(int l, int round) {
       n_sigma_ += double(S.size());
       const Vec3 g0 = frame_.box().lo + 0.5 * Vec3(sz_.roughness_voxel, sz_.roughness_voxel, sz_.roughness_voxel);
       std::vector<std::vector<double>> scratch(std::size_t(std::max(1, threads_)));
-      parallel_for(S.size(), threads_, 16, [&](std::size_t b, std::size_t e, int tid) {
+      dynamic_for(S.size(), threads_, 16, [&](std::size_t b, std::size_t e, int tid) {
         for (std::size_t s = b; s < e; ++s) {
           const std::size_t k = S[s];
           const Tet& t = T_[F[k]];
@@ -582,7 +558,7 @@ TemplateMesh Refiner::output() {
   M.levels = frame_.levels();
   const std::size_t N = nkey_.size();
   M.node_box.resize(N);
-  parallel_for(N, threads_, 16384, [&](std::size_t b, std::size_t e, int) {
+  dynamic_for(N, threads_, 16384, [&](std::size_t b, std::size_t e, int) {
     for (std::size_t i = b; i < e; ++i) {
       const auto c = frame_.coords(nkey_[i]);
       M.node_box[i] = frame_.box_bits(c, frame_.point_of(c));
@@ -604,7 +580,7 @@ TemplateMesh Refiner::output() {
   std::vector<std::size_t> out_at(nblk + 1, 0), mid_at(nblk + 1, 0);
   std::vector<double> blk_a(nblk, 0), blk_d(nblk, 0);
   auto pattern = [&](std::size_t ti) -> uint8_t { return L_[ti] < n ? hmask_[ti] : 0; };
-  parallel_for(nblk, threads_, 1, [&](std::size_t b0, std::size_t b1, int) {
+  dynamic_for(nblk, threads_, 1, [&](std::size_t b0, std::size_t b1, int) {
     for (std::size_t b = b0; b < b1; ++b) {
       std::size_t no = 0, nm = 0;
       for (std::size_t ti = b * kOutBlock; ti < std::min(nT, (b + 1) * kOutBlock); ++ti) {
@@ -636,7 +612,7 @@ TemplateMesh Refiner::output() {
   }
   const std::size_t n_out = out_at[nblk];
   std::vector<uint32_t> green_mid(mid_at[nblk]);
-  parallel_for(nblk, threads_, 1, [&](std::size_t b0, std::size_t b1, int) {
+  dynamic_for(nblk, threads_, 1, [&](std::size_t b0, std::size_t b1, int) {
     uint64_t mk[6];
     for (std::size_t b = b0; b < b1; ++b) {
       std::size_t gm = mid_at[b];
@@ -667,7 +643,7 @@ TemplateMesh Refiner::output() {
   M.tet_level.resize(n_out);
   // All red tets are positive (initial ones made so, children by construction); green children
   // of a positive tet in these vertex orders are positive too.
-  parallel_for(nblk, threads_, 1, [&](std::size_t b0, std::size_t b1, int) {
+  dynamic_for(nblk, threads_, 1, [&](std::size_t b0, std::size_t b1, int) {
     for (std::size_t b = b0; b < b1; ++b) {
       std::size_t o = out_at[b], gm = mid_at[b];
       auto emit = [&](uint32_t a, uint32_t b, uint32_t c, uint32_t d, int8_t lev) {

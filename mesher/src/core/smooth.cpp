@@ -261,25 +261,12 @@ struct Scratch {
   Star star;
 };
 
-// Runs fn(item, scratch) for every item of [0, n), items handed out in chunks to `threads`
-// threads as they become free.
+// Runs fn(item, scratch) for every item of [0, n): dynamic_for's chunks of 256, a Scratch per task.
 template <class Fn>
-void dynamic_for(std::size_t n, int threads, std::size_t chunk, Fn&& fn) {
-  const int nt = int(std::min<std::size_t>(std::max(1, threads), (n + chunk - 1) / chunk));
-  if (nt <= 1) {
-    Scratch sc;
-    for (std::size_t i = 0; i < n; ++i) fn(i, sc);
-    return;
-  }
-  std::atomic<std::size_t> next(0);
-  run_tasks(nt, [&](int) {
-    Scratch sc;
-    for (;;) {
-      const std::size_t b = next.fetch_add(chunk);
-      if (b >= n) break;
-      const std::size_t e = std::min(n, b + chunk);
-      for (std::size_t i = b; i < e; ++i) fn(i, sc);
-    }
+void for_each_node(std::size_t n, int threads, Fn&& fn) {
+  std::vector<Scratch> scratch(std::size_t(thread_count(threads)));
+  dynamic_for(n, threads, 256, [&](std::size_t b, std::size_t e, int t) {
+    for (std::size_t i = b; i < e; ++i) fn(i, scratch[std::size_t(t)]);
   });
 }
 
@@ -769,7 +756,7 @@ void smooth(TetMesh& mesh, const Indicator& obj, const Box& box, const MeshOptio
     for (int c = 0; c < ncol; ++c) {
       const auto& nodes = by_colour[c];
       const int32_t now = int32_t(it * ncol + c + 1);
-      dynamic_for(nodes.size(), threads, 256, [&](std::size_t k, Scratch& sc) {
+      for_each_node(nodes.size(), threads, [&](std::size_t k, Scratch& sc) {
         if (s.relax(nodes[k], 1, now, false, sc)) moves.fetch_add(1, std::memory_order_relaxed);
       });
     }
@@ -795,7 +782,7 @@ void smooth(TetMesh& mesh, const Indicator& obj, const Box& box, const MeshOptio
     for (int c = 0; c < ncol; ++c) {
       const auto& nodes = rescue[c];
       const int32_t now = int32_t((sweeps + it) * ncol + c + 1);
-      dynamic_for(nodes.size(), threads, 256, [&](std::size_t k, Scratch& sc) {
+      for_each_node(nodes.size(), threads, [&](std::size_t k, Scratch& sc) {
         const int mv = s.relax(nodes[k], 4, now, true, sc);
         if (mv) moves.fetch_add(mv, std::memory_order_relaxed);
       });

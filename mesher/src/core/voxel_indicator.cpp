@@ -5,7 +5,7 @@
 #include <cmath>
 #include <limits>
 
-#include "csg.hpp"  // parallel_for_chunks
+#include "csg.hpp"
 
 namespace bcc {
 
@@ -170,7 +170,7 @@ class VoxelFieldT final : public VoxelField {
     l0.mn.resize(nblocks);
     l0.mx.resize(nblocks);
     std::atomic<bool> nan{false};
-    parallel_for_chunks(std::size_t(l0.nb[2]), threads, 1, [&](std::size_t b, std::size_t e) {
+    parallel_for(std::size_t(l0.nb[2]), threads, [&](std::size_t b, std::size_t e) {
       for (int64_t bz = int64_t(b); bz < int64_t(e); ++bz)
         for (int64_t by = 0; by < l0.nb[1]; ++by)
           for (int64_t bx = 0; bx < l0.nb[0]; ++bx) {
@@ -189,7 +189,7 @@ class VoxelFieldT final : public VoxelField {
             l0.mn[i] = down(mn);
             l0.mx[i] = up(mx);
           }
-    });
+    }, 1);
     if (nan) throw InputError("voxel array: contains NaN");
     levels_.push_back(std::move(l0));
     while (levels_.back().nb[0] > 1 || levels_.back().nb[1] > 1 || levels_.back().nb[2] > 1) {
@@ -280,9 +280,9 @@ double VoxelIndicator::voxel_size() const { return f_->voxel_size; }
 BoxClass VoxelIndicator::classify_box(const Vec3& lo, const Vec3& hi) const { return f_->classify(lo, hi); }
 
 void VoxelIndicator::values(const double* pts, std::size_t n, double* out) const {
-  parallel_for_chunks(n, threads_, 8192, [&](std::size_t b, std::size_t e) {
+  parallel_for(n, threads_, [&](std::size_t b, std::size_t e) {
     for (std::size_t i = b; i < e; ++i) out[i] = f_->value(Vec3(pts[3 * i], pts[3 * i + 1], pts[3 * i + 2]));
-  });
+  }, 8192);
 }
 
 }  // namespace bcc
