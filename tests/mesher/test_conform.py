@@ -77,6 +77,32 @@ def test_torus_volume():
     assert mesh_volume(m) == pytest.approx(2 * np.pi ** 2 * R * r * r, rel=1e-2)
 
 
+@pytest.mark.parametrize("smooth", [0, 4])
+@pytest.mark.parametrize("shape", ["sphere", "torus"])
+def test_interface_nodes_lie_on_the_surface_to_the_root_tolerance(shape, smooth):
+    # Crossing points, case-2,2,0 centres and the smoothing's re-projections are zeros of the
+    # indicator along a segment, found to a bracket of 2^-20 of its length (segment_root): every
+    # node of the interface is that close to the exact surface. The segments are template edges
+    # (at most the long edge a) or the smoothing's normal chords (shorter).
+    a = 0.025
+    c = np.array([0.5, 0.5, 0.5])
+    if shape == "sphere":
+        R, r = 0.0, 0.3
+        spec = {"sphere": {"center": c.tolist(), "radius": r}}
+    else:
+        R, r = 0.3, 0.1
+        spec = {"torus": {"center": c.tolist(), "axis": [0, 0, 1], "major": R, "minor": r}}
+    m, ind = conform(csg(spec), UNIT, a, smooth_iterations=smooth)
+    nodes = np.unique(m["faces"][m["face_patch"] == 0])
+    q = m["points"][nodes] - c
+    ring = np.hypot(q[:, 0], q[:, 1]) - R  # in the plane of the torus's core circle (R = 0: the centre)
+    dist = np.sqrt(ring ** 2 + q[:, 2] ** 2) - r
+    assert len(nodes) > 1000
+    assert np.abs(dist).max() <= a * 2.0 ** -20 + 1e-12
+    if smooth:
+        assert m["info"]["smooth_moves"] > 0
+
+
 HOLES = {"difference": [
     {"box": {"min": [-1, -1, -1], "max": [2, 2, 2]}},
     {"spheres": {"centers": [[0, 0.5, 0.5], [0.5, 0.5, 0.5], [1, 1, 1]], "radii": [0.25, 0.2, 0.3]}}]}
