@@ -48,6 +48,7 @@ COLUMNS = [
     ("mesher", "mesher", "{}"),
     ("n_tets", "tets", "{:,}"),
     ("seconds", "s", "{:.2f}"),
+    ("runs_s", "runs s", "runs"),
     ("tets_per_s", "tets/s", "{:,.0f}"),
     ("cpu_s", "CPU s", "{:.2f}"),
     ("peak_mib", "peak MiB", "{:,.0f}"),
@@ -166,6 +167,21 @@ def run_one(mesher: str, case: _cases.Case, work: Path, args) -> dict:
     return row
 
 
+def best_run(mesher: str, case: _cases.Case, work: Path, args) -> dict:
+    """run_one up to --repeat times while a run takes less than --repeat-below seconds, the same
+    rule for every mesher: the row of the fastest successful run, with the seconds of all runs.
+    One run on a shared machine can be slowed by a third; the fastest of a few is the closest to
+    what the mesher costs."""
+    runs = [run_one(mesher, case, work, args)]
+    while (len(runs) < args.repeat and runs[0].get("status") == "ok"
+           and runs[0].get("seconds") is not None and runs[0]["seconds"] < args.repeat_below):
+        runs.append(run_one(mesher, case, work, args))
+    ok = [r for r in runs if r.get("status") == "ok" and r.get("seconds") is not None]
+    best = min(ok, key=lambda r: r["seconds"]) if ok else runs[0]
+    best["runs_s"] = [r.get("seconds") for r in runs]
+    return best
+
+
 def meshcheck(mesh_path: str, args) -> dict:
     t = time.perf_counter()
     try:
@@ -187,6 +203,8 @@ def meshcheck(mesh_path: str, args) -> dict:
 def fmt(v, f):
     if v is None or v == "":
         return "–"
+    if f == "runs":  # the seconds of each run of a row: "0.25, 0.27, 0.31"
+        return ", ".join(fmt(x, "{:.2f}") for x in v) if isinstance(v, list) and len(v) > 1 else "–"
     try:
         return f.format(v)
     except (ValueError, TypeError):
@@ -371,7 +389,8 @@ def write_results(args, rows, sweep_rows, case_names, cmd, started, load0, final
            "complete": final, "command": cmd, "machine": mach, "versions": versions(),
            "settings": {"timeout_s": args.timeout, "mem_limit_gib": args.mem_limit_gib,
                         "threads": args.threads, "max_tets": args.max_tets,
-                        "max_case_tets": args.max_case_tets},
+                        "max_case_tets": args.max_case_tets, "repeat": args.repeat,
+                        "repeat_below_s": args.repeat_below},
            "columns": [k for k, _, _ in COLUMNS], "rows": rows, "ratios": rat, "sweep": sweep_rows,
            "cases": {c: _cases.make_case(c, args.cache).note for c in case_names}}
     stem = args.out / "bench"
@@ -395,7 +414,10 @@ def render(doc: dict, has_plot: bool = False) -> str:
     md = [f"Measured {started:%Y-%m-%d %H:%M} – {finished:%H:%M} UTC{'' if doc['complete'] else ' (incomplete)'} "
           f"with `{cmd}` on {mach['cpu']}, {mach['cores']} cores, {mach['memory_gib']} GiB; "
           f"load average at start {la} (1, 5, 15 min; the machine is shared, see the load column); "
-          f"timeout {doc['settings']['timeout_s']:.0f} s per run.", ""]
+          f"timeout {doc['settings']['timeout_s']:.0f} s per run"
+          + (f"; a run under {doc['settings']['repeat_below_s']:.0f} s is repeated, up to "
+             f"{doc['settings']['repeat']} runs, and the fastest reported (runs s: all of them)"
+             if doc["settings"].get("repeat", 1) > 1 else "") + ".", ""]
     if doc["rows"]:
         md += [markdown_table(doc["rows"], COLUMNS), ""]
     if doc["ratios"]:
@@ -431,6 +453,10 @@ def parse(argv):
     ap.add_argument("--timeout", type=float, default=300,
                     help="seconds per run before it is killed (the row then says timeout)")
     ap.add_argument("--mem-limit-gib", type=float, default=22.0, help="address-space limit per run")
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="runs of a mesher on a case, each in a fresh process, while one takes less than "
+                         "--repeat-below seconds; the fastest is reported (1: one run each)")
+    ap.add_argument("--repeat-below", type=float, default=20.0, help="see --repeat")
     ap.add_argument("--check-max-tets", type=float, default=8e6,
                     help="meshcheck meshes up to this size (larger ones: bccmesh's own q only)")
     ap.add_argument("--keep-meshes", action="store_true")
@@ -516,7 +542,7 @@ def main(argv=None) -> int:
                 log(f"case {cname}: {m}: {why}")
                 continue
             log(f"case {cname}: {m} ...")
-            r = run_one(m, case, work, args)
+            r = best_run(m, case, work, args)
             rows.append(r)
             if m == "bccmesh":
                 done[case_key(case)] = r

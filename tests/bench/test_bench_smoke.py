@@ -26,7 +26,7 @@ def bench_run(tmp_path_factory):
 def test_table_has_every_column(bench_run):
     results, doc = bench_run
     md = (results / "bench.md").read_text()
-    for header in ("tets", "s", "tets/s", "peak MiB", "B/tet", "q mean", "q min", "dih min °",
+    for header in ("tets", "s", "runs s", "tets/s", "peak MiB", "B/tet", "q mean", "q min", "dih min °",
                    "dih max °", "vol err %", "invalid", "tets/s bcc/peer", "q mean bcc/peer", "load"):
         assert f"| {header} |" in md
     # the load of the shared machine when the run started, and the command, in both files
@@ -43,6 +43,9 @@ def test_numbers_are_consistent(bench_run):
     _, doc = bench_run
     (row,) = [r for r in doc["rows"] if r["case"] == "tiny"]
     assert row["n_tets"] > 0 and row["seconds"] > 0
+    # a run this short is repeated (--repeat 3 by default), each in a fresh process, and the
+    # fastest reported
+    assert len(row["runs_s"]) == 3 and row["seconds"] == min(row["runs_s"])
     assert row["tets_per_s"] == pytest.approx(row["n_tets"] / row["seconds"], rel=1e-12)
     assert row["bytes_per_tet"] == pytest.approx((row["peak_rss"] - row["rss_start"]) / row["n_tets"])
     assert row["peak_mib"] == pytest.approx(row["peak_rss"] / 2 ** 20)
