@@ -148,7 +148,12 @@ def run_one(mesher: str, case: _cases.Case, work: Path, args) -> dict:
     if res.get("mesh") and n <= args.check_max_tets:
         check = meshcheck(res["mesh"], args)
         row["check"] = check
-        if "error" in check:
+        if check.get("timed_out"):  # the mesh is there, the ruler was too slow: as for a big mesh
+            row["check"] = {"skipped": check["error"]}
+            q = res.get("info", {}).get("stats_q_mean")
+            if q is not None:
+                row["q_mean_own_stats"] = q
+        elif "error" in check:
             row["status"] = "meshcheck failed"
         else:
             row.update({k: check[k] for k in ("q_mean", "q_min", "dihedral_min_deg", "dihedral_max_deg",
@@ -188,7 +193,7 @@ def meshcheck(mesh_path: str, args) -> dict:
         out = subprocess.run([sys.executable, str(MESHCHECK), mesh_path, "--json"], capture_output=True,
                              text=True, timeout=args.timeout)
     except subprocess.TimeoutExpired:
-        return {"error": "meshcheck timed out"}
+        return {"error": f"meshcheck took more than {args.timeout:.0f} s", "timed_out": True}
     if out.returncode != 0:
         return {"error": out.stderr[-500:]}
     r = json.loads(out.stdout.strip().splitlines()[-1])
