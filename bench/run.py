@@ -422,13 +422,14 @@ def render(doc: dict, has_plot: bool = False) -> str:
           f"timeout {doc['settings']['timeout_s']:.0f} s per run"
           + (f"; a run under {doc['settings']['repeat_below_s']:.0f} s is repeated, up to "
              f"{doc['settings']['repeat']} runs, and the fastest reported (runs s: all of them)"
-             if doc["settings"].get("repeat", 1) > 1 else "") + ".", ""]
+             if doc["settings"].get("repeat", 1) > 1 and doc["rows"] else "") + ".", ""]
     if doc["rows"]:
         md += [markdown_table(doc["rows"], COLUMNS), ""]
     if doc["ratios"]:
         md += ["bccmesh / peer, same run:", "", markdown_table(doc["ratios"], RATIO_COLUMNS), ""]
     if doc["sweep"]:
-        md += ["Size sweep, bccmesh alone (periodic blob n³, porosity 0.7, edge 2 voxels):", "",
+        md += ["Size sweep, bccmesh alone (periodic blob n³, porosity 0.7, edge 2 voxels; one run per "
+               "size, the main table's row where it has the same case):", "",
                markdown_table(doc["sweep"], COLUMNS), ""]
         if has_plot:
             md += ["![time and memory against mesh size](scaling.png)", ""]
