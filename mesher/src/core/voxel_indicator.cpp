@@ -5,7 +5,7 @@
 #include <cmath>
 #include <limits>
 
-#include "csg.hpp"
+#include "common.hpp"  // parallel_for
 
 namespace bcc {
 
