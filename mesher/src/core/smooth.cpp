@@ -9,11 +9,11 @@
 // computed for all tets of the star in one branch-free loop that vectorises (for AVX2 too,
 // BCC_SIMD_CLONES). After a rejected trial the next one is placed at the minimum of a quadratic
 // model of the objective, not simply at half the step. Surface nodes are re-projected onto the
-// indicator's zero (segment_root). A node that moves far enough stamps the nodes of its tets as woken; a
-// node that failed to move sleeps until woken, and nodes whose star was already good (QUIET_Q)
-// are not revisited. Each colour of nodes
-// (no two of one colour share a tet) is handed out to the threads in chunks as they become free;
-// the result does not depend on the number of threads.
+// indicator's zero (segment_root). A node that moves far enough stamps the nodes of its tets as
+// woken; a node that failed to move sleeps until woken, and nodes whose star was already good
+// (QUIET_Q) are not revisited. Each colour of nodes (no two of one colour share a tet) is handed
+// out to the threads in chunks as they become free; the result does not depend on the number of
+// threads.
 #include "smooth.hpp"
 
 #include <algorithm>
