@@ -147,12 +147,11 @@ def run_one(mesher: str, case: _cases.Case, work: Path, args) -> dict:
     row["bytes_per_tet"] = (res["peak_rss"] - res["rss_start"]) / n if n else None
     if res.get("mesh") and n <= args.check_max_tets:
         check = meshcheck(res["mesh"], args)
-        row["check"] = check
         if check.get("timed_out"):  # the mesh is there, the ruler was too slow: as for a big mesh
-            row["check"] = {"skipped": check["error"]}
-            q = res.get("info", {}).get("stats_q_mean")
-            if q is not None:
-                row["q_mean_own_stats"] = q
+            check = {"skipped": check["error"]}
+        row["check"] = check
+        if "skipped" in check:
+            pass
         elif "error" in check:
             row["status"] = "meshcheck failed"
         else:
@@ -164,6 +163,7 @@ def run_one(mesher: str, case: _cases.Case, work: Path, args) -> dict:
                               + check["open_boundary_edges"])
     elif n > args.check_max_tets:
         row["check"] = {"skipped": f"more than {args.check_max_tets:,} tets"}
+    if "skipped" in row.get("check", {}):  # unmeasured by meshcheck: bccmesh's own mean q
         q = res.get("info", {}).get("stats_q_mean")
         if q is not None:
             row["q_mean_own_stats"] = q
