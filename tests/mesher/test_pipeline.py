@@ -220,3 +220,18 @@ def test_same_mesh_on_one_or_two_threads(ct_dir):
     assert len(m1["tets"]) > 100_000
     for key in ("points", "tets", "region", "faces", "face_patch", "face_region"):
         np.testing.assert_array_equal(m1[key], m2[key], err_msg=key)
+
+
+def test_same_conforming_mesh_when_the_node_ranges_split(ct_dir):
+    """Conformity sorts crossing edges, boundary faces and pinch candidates by node on all threads,
+    one range of node ids per thread once a mesh has 2^16 nodes per range: with 1, 2 and 3 ranges
+    the mesh is the same, bit for bit (material both keeps the interface and both regions)."""
+    vol = tifffile.imread(ct_dir / "berea_128.tif")[:64, :64, :64]
+    dom = VoxelDomain(vol, rule=InsideRule("threshold", threshold=127.5, phase="below"))
+    runs = [generate(dom, h_max=8, h_min=1, material="both", smooth_iterations=0, threads=t)
+            for t in (1, 2, 3)]
+    assert len(runs[0]["points"]) > 3 * 2**16
+    assert len(runs[0]["faces"]) > 100_000
+    for m in runs[1:]:
+        for key in ("points", "tets", "region", "faces", "face_patch", "face_region"):
+            np.testing.assert_array_equal(runs[0][key], m[key], err_msg=key)

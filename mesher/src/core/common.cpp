@@ -1,6 +1,10 @@
 #include "common.hpp"
 
 #include <pthread.h>
+#if defined(__unix__)
+#include <sys/mman.h>
+#include <unistd.h>
+#endif
 
 #include <algorithm>
 #include <atomic>
@@ -11,6 +15,18 @@
 #include <vector>
 
 namespace bcc {
+
+void release_pages(void* begin, void* end) {
+#if defined(__unix__)
+  static const uintptr_t page = uintptr_t(sysconf(_SC_PAGESIZE));
+  const uintptr_t b = (uintptr_t(begin) + page - 1) & ~(page - 1), e = uintptr_t(end) & ~(page - 1);
+  // MADV_DONTNEED on private anonymous memory: the pages are dropped, and read as zeros after
+  if (e > b) madvise(reinterpret_cast<void*>(b), e - b, MADV_DONTNEED);
+#else
+  (void)begin;
+  (void)end;
+#endif
+}
 
 int thread_count(int requested) {
   if (requested > 0) return requested;

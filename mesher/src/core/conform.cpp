@@ -83,23 +83,78 @@ constexpr int TET_EDGES[6][2] = {{0, 1}, {0, 2}, {0, 3}, {1, 2}, {1, 3}, {2, 3}}
 // appending to its own list; the lists are concatenated in chunk order, so the result is the same
 // for any thread count.
 template <class T, class Fn>
-std::vector<T> gather(std::size_t n, int threads, Fn&& fn, std::size_t grain = 1 << 14) {
-  const std::size_t nt = std::min<std::size_t>(std::max(1, threads), (n + grain - 1) / grain);
-  std::vector<T> out;
-  if (nt <= 1) {
-    if (n) fn(std::size_t(0), n, out);
-    return out;
-  }
+std::vector<std::vector<T>> gather_lists(std::size_t n, int threads, Fn&& fn, std::size_t grain = 1 << 14) {
+  const std::size_t nt = std::max<std::size_t>(1, std::min<std::size_t>(std::max(1, threads), (n + grain - 1) / grain));
   std::vector<std::vector<T>> part(nt);
+  if (nt == 1) {
+    if (n) fn(std::size_t(0), n, part[0]);
+    return part;
+  }
   run_tasks(int(nt), [&](int k) { fn(n * std::size_t(k) / nt, n * std::size_t(k + 1) / nt, part[k]); });
+  return part;
+}
+template <class T>
+std::vector<T> concat(std::vector<std::vector<T>>&& part) {
+  if (part.size() == 1) return std::move(part[0]);
   std::size_t total = 0;
   for (auto& p : part) total += p.size();
+  std::vector<T> out;
   out.reserve(total);
   for (auto& p : part) {
     out.insert(out.end(), p.begin(), p.end());
     std::vector<T>().swap(p);
   }
   return out;
+}
+template <class T, class Fn>
+std::vector<T> gather(std::size_t n, int threads, Fn&& fn, std::size_t grain = 1 << 14) {
+  return concat(gather_lists<T>(n, threads, std::forward<Fn>(fn), grain));
+}
+
+// A counting sort by node id on all threads, for items that come a few per node: the items of
+// `lists` (in list order, then in order within a list) with node(item) in [0, n), stably sorted by
+// that node. The node ids are split into contiguous ranges, one task each: the task moves the
+// items of its range into its own span of one array, counting-sorted, and calls
+// fn(range, lo, hi, items, end), where items[end[i - lo - 1] (0 for i = lo) .. end[i - lo]) are the
+// items of node i. Concatenating what fn makes of each range in range order gives the same result
+// for any number of threads whenever fn's result for a node depends only on that node's items.
+// Returns the number of ranges.
+template <class T, class Node, class Fn>
+std::size_t by_node(std::vector<std::vector<T>>&& lists, std::size_t n, int threads, Node&& node, Fn&& fn) {
+  const std::size_t nr = std::max<std::size_t>(1, std::min<std::size_t>(thread_count(threads), n >> 15));
+  auto lo_of = [&](std::size_t r) { return std::size_t(uint64_t(n) * r / nr); };
+  std::vector<std::size_t> at(nr + 1, 0);
+  run_tasks(int(nr), [&](int r) {
+    const std::size_t lo = lo_of(std::size_t(r)), hi = lo_of(std::size_t(r) + 1);
+    std::size_t c = 0;
+    for (const auto& l : lists)
+      for (const T& it : l) {
+        const std::size_t k = std::size_t(node(it));
+        c += k >= lo && k < hi;
+      }
+    at[std::size_t(r) + 1] = c;
+  });
+  for (std::size_t r = 0; r < nr; ++r) at[r + 1] += at[r];
+  std::vector<T> items(at[nr]);
+  run_tasks(int(nr), [&](int r) {
+    const std::size_t lo = lo_of(std::size_t(r)), hi = lo_of(std::size_t(r) + 1);
+    std::vector<int64_t> end(hi - lo + 1, 0);
+    for (const auto& l : lists)
+      for (const T& it : l) {
+        const std::size_t k = std::size_t(node(it));
+        if (k >= lo && k < hi) ++end[k - lo + 1];
+      }
+    for (std::size_t i = 0; i < hi - lo; ++i) end[i + 1] += end[i];
+    T* span = items.data() + at[std::size_t(r)];
+    for (const auto& l : lists)
+      for (const T& it : l) {
+        const std::size_t k = std::size_t(node(it));
+        if (k >= lo && k < hi) span[end[k - lo]++] = it;
+      }
+    end.pop_back();  // end[i] is now the end of node lo + i's items
+    fn(std::size_t(r), lo, hi, span, end);
+  });
+  return nr;
 }
 
 // std::sort of v by a strict total order (no two elements equal), halves sorted on two threads
@@ -222,23 +277,28 @@ class Clipper {
   std::vector<int32_t>& cand_of_ = w_.cand_of;  // node -> candidate index or -1
   std::vector<int32_t> cand_nodes_;
   std::vector<int64_t> inc_off_;
-  std::vector<int32_t> inc_;
+  FillVector<int32_t> inc_;       // (every slot written by the parallel fill)
   const std::vector<int32_t>* scope_ = nullptr;
   std::vector<int32_t> relabelled_;
   std::size_t pieces_begin_ = 0;
   std::vector<int32_t> moved_;
 
-  // gather over the tets of the scope (all tets without one), in ascending tet order
+  // gather over the tets of the scope (all tets without one), in ascending tet order: one list
+  // per chunk of tets, or (gather_tets) those lists concatenated
   template <class T, class Fn>
-  std::vector<T> gather_tets(Fn&& fn) const {
+  std::vector<std::vector<T>> gather_tets_lists(Fn&& fn) const {
     if (!scope_)
-      return gather<T>(w_.nt(), threads_, [&](std::size_t b, std::size_t e, std::vector<T>& local) {
+      return gather_lists<T>(w_.nt(), threads_, [&](std::size_t b, std::size_t e, std::vector<T>& local) {
         for (std::size_t t = b; t < e; ++t) fn(t, local);
       });
     const std::vector<int32_t>& sc = *scope_;
-    return gather<T>(sc.size(), threads_, [&](std::size_t b, std::size_t e, std::vector<T>& local) {
+    return gather_lists<T>(sc.size(), threads_, [&](std::size_t b, std::size_t e, std::vector<T>& local) {
       for (std::size_t i = b; i < e; ++i) fn(std::size_t(sc[i]), local);
     });
+  }
+  template <class T, class Fn>
+  std::vector<T> gather_tets(Fn&& fn) const {
+    return concat(gather_tets_lists<T>(std::forward<Fn>(fn)));
   }
 
   int8_t side_of_value(double v) const { return v < 0 ? -1 : (v > 0 ? 1 : 0); }
@@ -295,34 +355,30 @@ class Clipper {
       std::sort(edges_.begin(), edges_.end());
       edges_.erase(std::unique(edges_.begin(), edges_.end()), edges_.end());
     } else {
-      const std::size_t n = w_.nn();
-      std::vector<int32_t> off(n + 1, 0);
-      auto each_edge = [&](auto&& fn) {
-        for (int32_t t : cross_tets_) {
-          const int32_t* v = &w_.T[4 * std::size_t(t)];
+      auto keys = gather_lists<uint64_t>(cross_tets_.size(), threads_, [&](std::size_t b, std::size_t e,
+                                                                          std::vector<uint64_t>& local) {
+        for (std::size_t i = b; i < e; ++i) {
+          const int32_t* v = &w_.T[4 * std::size_t(cross_tets_[i])];
           for (auto& ed : TET_EDGES) {
-            int32_t a = v[ed[0]], b = v[ed[1]];
-            if (side_[a] * side_[b] < 0) {
-              if (a > b) std::swap(a, b);
-              fn(a, b);
-            }
+            const int32_t a = v[ed[0]], b = v[ed[1]];
+            if (side_[a] * side_[b] < 0) local.push_back(edge_key(a, b));
           }
         }
-      };
-      each_edge([&](int32_t a, int32_t) { ++off[std::size_t(a) + 1]; });
-      for (std::size_t i = 0; i < n; ++i) off[i + 1] += off[i];
-      std::vector<int32_t> hi(static_cast<std::size_t>(off[n]));
-      {
-        std::vector<int32_t> pos(off.begin(), off.end() - 1);
-        each_edge([&](int32_t a, int32_t b) { hi[std::size_t(pos[a]++)] = b; });
-      }
-      for (std::size_t a = 0; a < n; ++a) {
-        const auto b0 = hi.begin() + off[a], b1 = hi.begin() + off[a + 1];
-        if (b0 == b1) continue;
-        std::sort(b0, b1);
-        for (auto it = b0; it != b1; ++it)
-          if (it == b0 || *it != *(it - 1)) edges_.push_back(edge_key(int32_t(a), *it));
-      }
+      });
+      std::vector<std::vector<uint64_t>> part(std::size_t(thread_count(threads_)));
+      const std::size_t nr = by_node(std::move(keys), w_.nn(), threads_, [](uint64_t k) { return k >> 32; },
+                                     [&](std::size_t r, std::size_t lo, std::size_t hi, uint64_t* k, const std::vector<int64_t>& end) {
+        auto& out = part[r];
+        for (std::size_t a = lo, b = 0; a < hi; ++a) {
+          const std::size_t e = std::size_t(end[a - lo]);
+          std::sort(k + b, k + e);
+          for (std::size_t i = b; i < e; ++i)
+            if (i == b || k[i] != k[i - 1]) out.push_back(k[i]);
+          b = e;
+        }
+      });
+      part.resize(nr);
+      edges_ = concat(std::move(part));
     }
     cnt_.crossing += double(edges_.size());
   }
@@ -425,7 +481,7 @@ class Clipper {
       is_cand.assign(n, 0);
       for (int32_t x : cand_nodes_) is_cand[x] = 1;
     }
-    const std::vector<int32_t> near = gather_tets<int32_t>([&](std::size_t t, std::vector<int32_t>& local) {
+    const std::vector<std::vector<int32_t>> near = gather_tets_lists<int32_t>([&](std::size_t t, std::vector<int32_t>& local) {
       const int32_t* v = &w_.T[4 * t];
       // (indices: the AND of four is negative only when none is a candidate)
       const bool hit = scope_ ? (cand_of_[v[0]] & cand_of_[v[1]] & cand_of_[v[2]] & cand_of_[v[3]]) >= 0
@@ -433,17 +489,16 @@ class Clipper {
       if (hit) local.push_back(int32_t(t));
     });
     std::vector<uint8_t>().swap(is_cand);
-    // CSR by chunks of `near` in order: per chunk and candidate a count, then each chunk fills
-    // its slots, so every list stays in ascending tet order for any thread count
-    const std::size_t grain = std::size_t(1) << 16;
-    const std::size_t nk = std::max<std::size_t>(1, std::min<std::size_t>(std::max(1, threads_), (near.size() + grain - 1) / grain));
+    // CSR by the lists of `near` (in tet order): per list and candidate a count, then each list
+    // fills its slots, so every candidate's tets stay in ascending order for any thread count
+    const std::size_t nk = near.size();
     std::vector<std::vector<int64_t>> pos(nk, std::vector<int64_t>(nc, 0));
     auto chunk = [&](std::size_t k, auto&& fn) {
-      for (std::size_t i = near.size() * k / nk, e = near.size() * (k + 1) / nk; i < e; ++i) {
-        const int32_t* v = &w_.T[4 * std::size_t(near[i])];
+      for (int32_t t : near[k]) {
+        const int32_t* v = &w_.T[4 * std::size_t(t)];
         for (int j = 0; j < 4; ++j) {
           const int32_t c = cand_of_[v[j]];
-          if (c >= 0) fn(c, near[i]);
+          if (c >= 0) fn(c, t);
         }
       }
     };
@@ -460,7 +515,7 @@ class Clipper {
       }
       inc_off_[c + 1] = o;
     }
-    inc_.assign(std::size_t(inc_off_[nc]), 0);
+    inc_.resize(std::size_t(inc_off_[nc]));
     parallel_for(nk, int(nk), [&](std::size_t k0, std::size_t k1) {
       for (std::size_t k = k0; k < k1; ++k) chunk(k, [&](int32_t c, int32_t t) { inc_[std::size_t(pos[k][c]++)] = t; });
     }, 1);
@@ -847,7 +902,7 @@ void extract_faces(const Work& w, TetMesh& out, int threads, const std::vector<i
   struct Face { int32_t k[3]; int32_t tet; int8_t local; };
   const std::size_t m = scope ? scope->size() : w.nt();
   // candidate faces (all three nodes constrained), gathered in tet order
-  std::vector<Face> found = gather<Face>(m, threads, [&](std::size_t b, std::size_t e, std::vector<Face>& local) {
+  auto found = gather_lists<Face>(m, threads, [&](std::size_t b, std::size_t e, std::vector<Face>& local) {
     for (std::size_t i = b; i < e; ++i) {
       const std::size_t t = scope ? std::size_t((*scope)[i]) : i;
       const int32_t* v = &w.T[4 * t];
@@ -862,57 +917,68 @@ void extract_faces(const Work& w, TetMesh& out, int threads, const std::vector<i
       }
     }
   });
-  // counting sort by the smallest node id (stable: tet order kept), then each bucket by
-  // (k1, k2, tet): the same order as one comparison sort on (k0, k1, k2, tet)
-  std::vector<Face> faces(found.size());
-  {
-    std::vector<int64_t> off(w.nn() + 1, 0);
-    for (const Face& fc : found) ++off[std::size_t(fc.k[0]) + 1];
-    for (std::size_t i = 0; i < w.nn(); ++i) off[i + 1] += off[i];
-    for (const Face& fc : found) faces[off[fc.k[0]]++] = fc;
-    std::vector<Face>().swap(found);
-    // off[i] is now the end of bucket i; the buckets are sorted independently, by node ranges
-    parallel_for(w.nn(), threads, [&](std::size_t i0, std::size_t i1) {
-      std::size_t b = i0 ? std::size_t(off[i0 - 1]) : 0;
-      for (std::size_t i = i0; i < i1; ++i) {
-        const std::size_t e = std::size_t(off[i]);
-        if (e - b > 1)
-          std::sort(faces.begin() + b, faces.begin() + e, [](const Face& x, const Face& y) {
-            if (x.k[1] != y.k[1]) return x.k[1] < y.k[1];
-            if (x.k[2] != y.k[2]) return x.k[2] < y.k[2];
-            return x.tet < y.tet;
-          });
-        b = e;
-      }
-    }, 1 << 16);
-  }
-  auto push = [&](const Face& fc, int8_t patch, int8_t region) {
-    const int32_t* v = &w.T[4 * fc.tet];
-    for (int j = 0; j < 3; ++j) out.faces.push_back(v[F[fc.local][j]]);
-    out.face_patch.push_back(patch);
-    out.face_region.push_back(region);
+  // by the smallest node id (stable: tet order kept), then each node's faces by (k1, k2, tet): the
+  // order of one comparison sort on (k0, k1, k2, tet); a face's copies are then adjacent
+  struct Part {
+    std::vector<int32_t> faces;
+    std::vector<int8_t> patch, region;
+    double nonmanifold = 0;
   };
-  double nonmanifold = 0;
-  for (std::size_t i = 0; i < faces.size();) {
-    std::size_t j = i + 1;
-    while (j < faces.size() && std::equal(faces[j].k, faces[j].k + 3, faces[i].k)) ++j;
-    if (j - i == 1) {
-      const Face& fc = faces[i];
-      const uint8_t common = w.flag[fc.k[0]] & w.flag[fc.k[1]] & w.flag[fc.k[2]] & NODE_BOX_BITS;
-      int8_t patch = PATCH_INTERFACE;
-      if (common) {
-        int b = 0;
-        while (!(common & (1u << b))) ++b;
-        patch = int8_t(PATCH_XMIN + b);
+  std::vector<Part> parts(std::size_t(thread_count(threads)));
+  const std::size_t nr = by_node(std::move(found), w.nn(), threads, [](const Face& fc) { return fc.k[0]; },
+                                 [&](std::size_t r, std::size_t lo, std::size_t hi, Face* faces, const std::vector<int64_t>& end) {
+    Part& out = parts[r];
+    auto push = [&](const Face& fc, int8_t patch, int8_t region) {
+      const int32_t* v = &w.T[4 * fc.tet];
+      for (int j = 0; j < 3; ++j) out.faces.push_back(v[F[fc.local][j]]);
+      out.patch.push_back(patch);
+      out.region.push_back(region);
+    };
+    for (std::size_t node = lo, b = 0; node < hi; ++node) {
+      const std::size_t e = std::size_t(end[node - lo]);
+      if (e - b > 1)
+        std::sort(faces + b, faces + e, [](const Face& x, const Face& y) {
+          if (x.k[1] != y.k[1]) return x.k[1] < y.k[1];
+          if (x.k[2] != y.k[2]) return x.k[2] < y.k[2];
+          return x.tet < y.tet;
+        });
+      for (std::size_t i = b; i < e;) {
+        std::size_t j = i + 1;
+        while (j < e && std::equal(faces[j].k, faces[j].k + 3, faces[i].k)) ++j;
+        if (j - i == 1) {
+          const Face& fc = faces[i];
+          const uint8_t common = w.flag[fc.k[0]] & w.flag[fc.k[1]] & w.flag[fc.k[2]] & NODE_BOX_BITS;
+          int8_t patch = PATCH_INTERFACE;
+          if (common) {
+            int bit = 0;
+            while (!(common & (1u << bit))) ++bit;
+            patch = int8_t(PATCH_XMIN + bit);
+          }
+          push(fc, patch, w.R[fc.tet]);
+        } else if (j - i == 2) {
+          const int8_t r0 = w.R[faces[i].tet], r1 = w.R[faces[i + 1].tet];
+          if (r0 != r1) push(r0 == 0 ? faces[i] : faces[i + 1], PATCH_INTERFACE, 0);
+        } else {
+          out.nonmanifold += 1;
+        }
+        i = j;
       }
-      push(fc, patch, w.R[fc.tet]);
-    } else if (j - i == 2) {
-      const int8_t r0 = w.R[faces[i].tet], r1 = w.R[faces[i + 1].tet];
-      if (r0 != r1) push(r0 == 0 ? faces[i] : faces[i + 1], PATCH_INTERFACE, 0);
-    } else {
-      nonmanifold += 1;
+      b = e;
     }
-    i = j;
+  });
+  double nonmanifold = 0;
+  std::size_t total = 0;
+  for (std::size_t r = 0; r < nr; ++r) total += parts[r].patch.size();
+  out.faces.reserve(out.faces.size() + 3 * total);
+  out.face_patch.reserve(out.face_patch.size() + total);
+  out.face_region.reserve(out.face_region.size() + total);
+  for (std::size_t r = 0; r < nr; ++r) {
+    Part& p = parts[r];
+    out.faces.insert(out.faces.end(), p.faces.begin(), p.faces.end());
+    out.face_patch.insert(out.face_patch.end(), p.patch.begin(), p.patch.end());
+    out.face_region.insert(out.face_region.end(), p.region.begin(), p.region.end());
+    nonmanifold += p.nonmanifold;
+    p = Part();
   }
   out.info["nonmanifold_faces"] = nonmanifold;
 }
@@ -940,49 +1006,38 @@ std::vector<uint64_t> pinched_edges(const Work& w, int threads, const std::vecto
   } else {
     extract_faces(w, tmp, threads);
   }
-  std::vector<uint64_t> e[2];
+  // the boundary edges of each region (the interface between the two is the boundary of both),
+  // each edge counted by bucketing on its smaller node id rather than by sorting the whole list
   const std::size_t nf = tmp.face_patch.size();
-  for (std::size_t f = 0; f < nf; ++f) {
-    const int32_t* v = &tmp.faces[3 * f];
-    const int r = tmp.face_region[f];
-    const bool shared = tmp.face_patch[f] == PATCH_INTERFACE && r == 0;
-    for (int j = 0; j < 3; ++j) {
-      const uint64_t k = edge_key(v[j], v[(j + 1) % 3]);
-      e[r].push_back(k);
-      if (shared) e[1].push_back(k);
-    }
-  }
-  // count each edge by bucketing on its smaller node id (a few entries per bucket) rather than
-  // sorting the whole list
   std::vector<uint64_t> bad;
-  std::vector<int64_t> off;
-  std::vector<uint32_t> hi;
-  for (auto& list : e) {
-    off.assign(w.nn() + 1, 0);
-    for (uint64_t k : list) ++off[(k >> 32) + 1];
-    for (std::size_t i = 0; i < w.nn(); ++i) off[i + 1] += off[i];
-    hi.resize(list.size());
-    for (uint64_t k : list) hi[off[k >> 32]++] = uint32_t(k & 0xffffffffu);
-    std::vector<uint64_t>().swap(list);
-    // off[lo] is now the end of bucket lo; the buckets are independent: counted by node ranges
-    const std::vector<uint64_t> found = gather<uint64_t>(w.nn(), threads, [&](std::size_t l0, std::size_t l1,
-                                                                          std::vector<uint64_t>& local) {
-      std::size_t b = l0 ? std::size_t(off[l0 - 1]) : 0;
-      for (std::size_t lo = l0; lo < l1; ++lo) {
-        const std::size_t end = std::size_t(off[lo]);
-        if (end - b > 2) {
-          std::sort(hi.begin() + b, hi.begin() + end);
-          for (std::size_t i = b; i < end;) {
+  for (int r = 0; r < 2; ++r) {
+    auto keys = gather_lists<uint64_t>(nf, threads, [&](std::size_t b, std::size_t e, std::vector<uint64_t>& local) {
+      for (std::size_t f = b; f < e; ++f) {
+        const int fr = tmp.face_region[f];
+        if (fr != r && !(r == 1 && fr == 0 && tmp.face_patch[f] == PATCH_INTERFACE)) continue;
+        const int32_t* v = &tmp.faces[3 * f];
+        for (int j = 0; j < 3; ++j) local.push_back(edge_key(v[j], v[(j + 1) % 3]));
+      }
+    });
+    std::vector<std::vector<uint64_t>> part(std::size_t(thread_count(threads)));
+    const std::size_t nr = by_node(std::move(keys), w.nn(), threads, [](uint64_t k) { return k >> 32; },
+                                   [&](std::size_t p, std::size_t lo, std::size_t hi, uint64_t* k, const std::vector<int64_t>& end) {
+      auto& out = part[p];
+      for (std::size_t a = lo, b = 0; a < hi; ++a) {
+        const std::size_t e = std::size_t(end[a - lo]);
+        if (e - b > 2) {
+          std::sort(k + b, k + e);
+          for (std::size_t i = b; i < e;) {
             std::size_t j = i;
-            while (j < end && hi[j] == hi[i]) ++j;
-            if (j - i > 2 && (!zone || (*zone)[lo] || (*zone)[hi[i]])) local.push_back((uint64_t(lo) << 32) | hi[i]);
+            while (j < e && k[j] == k[i]) ++j;
+            if (j - i > 2 && (!zone || (*zone)[a] || (*zone)[k[i] & 0xffffffffu])) out.push_back(k[i]);
             i = j;
           }
         }
-        b = end;
+        b = e;
       }
-    }, 1 << 16);
-    bad.insert(bad.end(), found.begin(), found.end());
+    });
+    for (std::size_t p = 0; p < nr; ++p) bad.insert(bad.end(), part[p].begin(), part[p].end());
   }
   std::sort(bad.begin(), bad.end());
   bad.erase(std::unique(bad.begin(), bad.end()), bad.end());
@@ -1374,8 +1429,8 @@ TetMesh conform(TemplateMesh&& tmpl, const Indicator& obj, const Box& box, const
     out.tets = std::move(c.T);
     out.region = std::move(c.R);
     // the tets of the other material and beyond the box were written once: give their pages back
-    out.tets.shrink_to_fit();
-    out.region.shrink_to_fit();
+    release_tail(out.tets);
+    release_tail(out.region);
   }
   out.info["nodes_shifted"] = cnt.shifted;
   out.info["nodes_forced"] = cnt.forced;

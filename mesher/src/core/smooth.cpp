@@ -277,7 +277,7 @@ struct Smoother {
   std::vector<uint8_t> cons;          // constraint bits per node (conform.hpp)
   std::vector<int32_t> act;           // active nodes
   std::vector<int64_t> toff;          // CSR over act: incident tets
-  std::vector<int32_t> tinc;
+  FillVector<int32_t> tinc;  // (every slot written by the parallel fill)
   std::vector<int64_t> foff;          // CSR over act: incident interface faces
   std::vector<int32_t> finc;
   // per node: time stamp of the last move of a node of one of its tets (0 never), written by the
