@@ -113,8 +113,8 @@ std::vector<T> gather(std::size_t n, int threads, Fn&& fn, std::size_t grain = 1
 
 // A counting sort by node id on all threads, for items that come a few per node: the items of
 // `lists` (in list order, then in order within a list) with node(item) in [0, n), stably sorted by
-// that node. The node ids are split into contiguous ranges, one task each: the task moves the
-// items of its range into its own span of one array, counting-sorted, and calls
+// that node. The node ids are split into contiguous ranges, one task each: the task counts the
+// items of its range per node, moves them into an array of its own in that order, and calls
 // fn(range, lo, hi, items, end), where items[end[i - lo - 1] (0 for i = lo) .. end[i - lo]) are the
 // items of node i. Concatenating what fn makes of each range in range order gives the same result
 // for any number of threads whenever fn's result for a node depends only on that node's items.
@@ -123,19 +123,6 @@ template <class T, class Node, class Fn>
 std::size_t by_node(std::vector<std::vector<T>>&& lists, std::size_t n, int threads, Node&& node, Fn&& fn) {
   const std::size_t nr = std::max<std::size_t>(1, std::min<std::size_t>(thread_count(threads), n >> 15));
   auto lo_of = [&](std::size_t r) { return std::size_t(uint64_t(n) * r / nr); };
-  std::vector<std::size_t> at(nr + 1, 0);
-  run_tasks(int(nr), [&](int r) {
-    const std::size_t lo = lo_of(std::size_t(r)), hi = lo_of(std::size_t(r) + 1);
-    std::size_t c = 0;
-    for (const auto& l : lists)
-      for (const T& it : l) {
-        const std::size_t k = std::size_t(node(it));
-        c += k >= lo && k < hi;
-      }
-    at[std::size_t(r) + 1] = c;
-  });
-  for (std::size_t r = 0; r < nr; ++r) at[r + 1] += at[r];
-  std::vector<T> items(at[nr]);
   run_tasks(int(nr), [&](int r) {
     const std::size_t lo = lo_of(std::size_t(r)), hi = lo_of(std::size_t(r) + 1);
     std::vector<int64_t> end(hi - lo + 1, 0);
@@ -145,14 +132,14 @@ std::size_t by_node(std::vector<std::vector<T>>&& lists, std::size_t n, int thre
         if (k >= lo && k < hi) ++end[k - lo + 1];
       }
     for (std::size_t i = 0; i < hi - lo; ++i) end[i + 1] += end[i];
-    T* span = items.data() + at[std::size_t(r)];
+    FillVector<T> items(static_cast<std::size_t>(end[hi - lo]));
     for (const auto& l : lists)
       for (const T& it : l) {
         const std::size_t k = std::size_t(node(it));
-        if (k >= lo && k < hi) span[end[k - lo]++] = it;
+        if (k >= lo && k < hi) items[std::size_t(end[k - lo]++)] = it;
       }
     end.pop_back();  // end[i] is now the end of node lo + i's items
-    fn(std::size_t(r), lo, hi, span, end);
+    fn(std::size_t(r), lo, hi, items.data(), end);
   });
   return nr;
 }
