@@ -113,8 +113,9 @@ std::vector<T> gather(std::size_t n, int threads, Fn&& fn, std::size_t grain = 1
 
 // A counting sort by node id on all threads, for items that come a few per node: the items of
 // `lists` (in list order, then in order within a list) with node(item) in [0, n), stably sorted by
-// that node. The node ids are split into contiguous ranges, one task each: the task counts the
-// items of its range per node, moves them into an array of its own in that order, and calls
+// that node. The node ids are split into contiguous ranges of about equal numbers of items (by a
+// coarse histogram), one task each: the task counts the items of its range per node, moves them
+// into an array of its own in that order, and calls
 // fn(range, lo, hi, items, end), where items[end[i - lo - 1] (0 for i = lo) .. end[i - lo]) are the
 // items of node i. Concatenating what fn makes of each range in range order gives the same result
 // for any number of threads whenever fn's result for a node depends only on that node's items.
@@ -122,9 +123,27 @@ std::vector<T> gather(std::size_t n, int threads, Fn&& fn, std::size_t grain = 1
 template <class T, class Node, class Fn>
 std::size_t by_node(std::vector<std::vector<T>>&& lists, std::size_t n, int threads, Node&& node, Fn&& fn) {
   const std::size_t nr = std::max<std::size_t>(1, std::min<std::size_t>(thread_count(threads), n >> 15));
-  auto lo_of = [&](std::size_t r) { return std::size_t(uint64_t(n) * r / nr); };
+  std::vector<std::size_t> bound(nr + 1, n);
+  bound[0] = 0;
+  if (nr > 1) {
+    constexpr int kShift = 12;  // nodes per histogram cell
+    const std::size_t nb = (n >> kShift) + 1;
+    std::vector<std::vector<std::size_t>> hist(lists.size());
+    run_tasks(int(lists.size()), [&](int l) {
+      hist[l].assign(nb, 0);
+      for (const T& it : lists[l]) ++hist[l][std::size_t(node(it)) >> kShift];
+    });
+    std::size_t total = 0;
+    for (const auto& h : hist)
+      for (std::size_t c : h) total += c;
+    std::size_t acc = 0, r = 1;
+    for (std::size_t b = 0; b < nb && r < nr; ++b) {
+      for (const auto& h : hist) acc += h[b];
+      while (r < nr && acc * nr >= total * r) bound[r++] = std::min(n, (b + 1) << kShift);
+    }
+  }
   run_tasks(int(nr), [&](int r) {
-    const std::size_t lo = lo_of(std::size_t(r)), hi = lo_of(std::size_t(r) + 1);
+    const std::size_t lo = bound[std::size_t(r)], hi = bound[std::size_t(r) + 1];
     std::vector<int64_t> end(hi - lo + 1, 0);
     for (const auto& l : lists)
       for (const T& it : l) {
