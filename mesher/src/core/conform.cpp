@@ -616,6 +616,19 @@ class Clipper {
           __builtin_prefetch(&side_[f.x]);
           __builtin_prefetch(&side_[f.y]);
         }
+        // an entry whose speculative test passed will most likely move its node, and a move marks
+        // the candidates of its tets: their vertex rows are read ahead, then their candidate ids
+        if (i + 8 < b1 && qspec[i + 8 - b0] >= limit) {
+          const int32_t c = mv[i + 8].ci;
+          for (int64_t k = inc_off_[c]; k < inc_off_[c + 1]; ++k) __builtin_prefetch(&w_.T[4 * std::size_t(inc_[k])]);
+        }
+        if (i + 3 < b1 && qspec[i + 3 - b0] >= limit) {
+          const int32_t c = mv[i + 3].ci;
+          for (int64_t k = inc_off_[c]; k < inc_off_[c + 1]; ++k) {
+            const int32_t* v = &w_.T[4 * std::size_t(inc_[k])];
+            for (int j = 0; j < 4; ++j) __builtin_prefetch(&cand_of_[v[j]]);
+          }
+        }
         const Move& e = mv[i];
         const int32_t x = e.x, ci = e.ci, y = e.y;
         if (tried[ci] || side_[x] == 0) continue;
