@@ -145,20 +145,39 @@ class Refiner {
   TemplateMesh run();
 
  private:
-  uint32_t node(uint64_t key) {
+  // The node of a key, added to V when new (without touching the stamp grids: touch_new does).
+  uint32_t insert_node(uint64_t key) {
     const auto r = V_.insert(key, uint32_t(nkey_.size()));
     if (r.second) {
       if (nkey_.size() >= std::size_t(std::numeric_limits<int32_t>::max()))
         throw LimitError("the template mesh exceeds 2^31 nodes");
       nkey_.push_back(key);
+    }
+    return r.first;
+  }
+  uint32_t node(uint64_t key) {
+    const std::size_t n = nkey_.size();
+    const uint32_t i = insert_node(key);
+    if (nkey_.size() > n) {
       const auto raw = morton::decode(key);
       for (auto& g : grids_) g.touch(raw, stamp_ + 1);
     }
-    return r.first;
+    return i;
+  }
+  // Stamps the cells of the nodes from index `first` on as changed now (stamp_ + 1), one task per
+  // grid.
+  void touch_new(std::size_t first) {
+    const std::size_t n = nkey_.size();
+    if (n == first) return;
+    dynamic_for(grids_.size(), threads_, 1, [&](std::size_t g0, std::size_t g1, int) {
+      for (std::size_t g = g0; g < g1; ++g)
+        for (std::size_t i = first; i < n; ++i) grids_[g].touch(morton::decode(nkey_[i]), stamp_ + 1);
+    });
   }
   double diameter(int level) const { return frame_.a() / double(int64_t(1) << level); }
   void evaluate_new_nodes();
   void red(uint32_t ti, const uint64_t m[6]);
+  void write_red(uint32_t ti, const uint32_t m[6], std::size_t at);
   uint8_t half_mask(const Tet& t, uint64_t m[6]) const;
   bool has_quarter_point(const Tet& t, const uint64_t m[6]) const;
   int check(uint32_t ti, int l);
@@ -188,11 +207,12 @@ class Refiner {
   std::vector<double> npos_;     // 3 per evaluated node, physical
   std::vector<double> nval_;     // indicator per evaluated node
   std::size_t n_evaluated_ = 0;
-  std::vector<Tet> T_;           // red tets (node indices), long edges (0,1) and (2,3)
-  std::vector<int8_t> L_;        // their levels
-  std::vector<uint8_t> sized_;   // 1 once TooBig has judged the tet (at its level)
-  std::vector<uint8_t> hmask_;   // half points in V at the tet's last 2:1 / closability check
-  std::vector<uint32_t> checked_;  // stamp of that check (kNever: not yet)
+  // (FillVector: the red refinements write every new entry, on all threads)
+  FillVector<Tet> T_;            // red tets (node indices), long edges (0,1) and (2,3)
+  FillVector<int8_t> L_;         // their levels
+  FillVector<uint8_t> sized_;    // 1 once TooBig has judged the tet (at its level)
+  FillVector<uint8_t> hmask_;    // half points in V at the tet's last 2:1 / closability check
+  FillVector<uint32_t> checked_;  // stamp of that check (kNever: not yet)
   std::vector<StampGrid> grids_;   // per tet level below n
   uint32_t stamp_ = 1;             // nodes added now get stamp_ + 1; checks now get stamp_
   static constexpr uint32_t kNever = 0;
@@ -223,6 +243,18 @@ void Refiner::evaluate_new_nodes() {
 void Refiner::red(uint32_t ti, const uint64_t mk[6]) {
   uint32_t m[6];
   for (int e = 0; e < 6; ++e) m[e] = node(mk[e]);
+  const std::size_t at = T_.size();
+  T_.resize(at + 7);
+  L_.resize(at + 7);
+  sized_.resize(at + 7);
+  hmask_.resize(at + 7);
+  checked_.resize(at + 7);
+  write_red(ti, m, at);
+}
+
+// The red refinement of tet ti with edge midpoints m (by edge id): ti becomes its first child,
+// the other seven are written at [at, at + 7).
+void Refiner::write_red(uint32_t ti, const uint32_t m[6], std::size_t at) {
   const Tet t = T_[ti];
   const int8_t lev = int8_t(L_[ti] + 1);
   // Corner tets and the inner octahedron split along m01-m23 (the long-edge midpoints), so every
@@ -237,12 +269,12 @@ void Refiner::red(uint32_t ti, const uint64_t mk[6]) {
   const Tet kids[7] = {{t[1], m[0], m[4], m[3]}, {t[2], m[5], m[1], m[3]}, {t[3], m[5], m[4], m[2]},
                        {m[0], m[5], m[3], m[1]}, {m[0], m[5], m[4], m[3]}, {m[0], m[5], m[2], m[4]},
                        {m[0], m[5], m[1], m[2]}};
-  for (const Tet& k : kids) {
-    T_.push_back(k);
-    L_.push_back(lev);
-    sized_.push_back(0);
-    hmask_.push_back(0);
-    checked_.push_back(kNever);
+  for (int k = 0; k < 7; ++k) {
+    T_[at + k] = kids[k];
+    L_[at + k] = lev;
+    sized_[at + k] = 0;
+    hmask_[at + k] = 0;
+    checked_[at + k] = kNever;
   }
 }
 
@@ -376,7 +408,7 @@ bool Refiner::size_round(int l, int round) {
           }
         }
       }
-      edge_path_distance(T_, F, D, D * kSqrt3Half, reach, dist_);
+      edge_path_distance(T_.data(), F, D, D * kSqrt3Half, reach, dist_);
       for (std::size_t k = 0; k < F.size(); ++k) {
         if (!(flag[k] & 1)) continue;
         const Tet& t = T_[F[k]];
@@ -412,7 +444,6 @@ bool Refiner::size_round(int l, int round) {
   report(l, round == 0 ? 0.4 : 0.95);
   const auto t1 = Clock::now();
   ++stamp_;
-  uint64_t m[6];
   std::vector<uint32_t> R;  // the tets to red-refine, in order
   for (std::size_t k = 0; k < F.size(); ++k) {
     if (sized_[F[k]]) continue;
@@ -436,7 +467,14 @@ bool Refiner::size_round(int l, int round) {
     hmask_.reserve(cap);
     checked_.reserve(cap);
   }
-  V_.reserve(nkey_.size() + 3 * R.size());
+  // Every red refinement adds six midpoints, most of them shared with a neighbour: about 1.3 new
+  // nodes per tet on the blob and Berea volumes; the table grows by itself beyond the estimate.
+  V_.reserve(nkey_.size() + 2 * R.size());
+  // The midpoints in the order of R (the node numbering of one refinement at a time), looked up
+  // and inserted on this thread; then the children written on all threads, tet R[k]'s seven at
+  // T_.size() + 7 k as one refinement at a time would append them.
+  const std::size_t first_node = nkey_.size(), at = T_.size();
+  std::vector<std::array<uint32_t, 6>> mid(R.size());
   constexpr std::size_t kB = 8, kC = 4;
   for (std::size_t k = 0; k < R.size(); ++k) {
     if (k + kB < R.size())
@@ -446,10 +484,18 @@ bool Refiner::size_round(int l, int round) {
       for (int e = 0; e < 6; ++e) V_.prefetch(morton::mid(nkey_[t[kEdge[e][0]]], nkey_[t[kEdge[e][1]]]));
     }
     const Tet& t = T_[R[k]];
-    for (int e = 0; e < 6; ++e) m[e] = morton::mid(nkey_[t[kEdge[e][0]]], nkey_[t[kEdge[e][1]]]);
-    red(R[k], m);
-    ++n_toobig_;
+    for (int e = 0; e < 6; ++e) mid[k][e] = insert_node(morton::mid(nkey_[t[kEdge[e][0]]], nkey_[t[kEdge[e][1]]]));
   }
+  touch_new(first_node);
+  T_.resize(at + 7 * R.size());
+  L_.resize(at + 7 * R.size());
+  sized_.resize(at + 7 * R.size());
+  hmask_.resize(at + 7 * R.size());
+  checked_.resize(at + 7 * R.size());
+  parallel_for(R.size(), threads_, [&](std::size_t b, std::size_t e) {
+    for (std::size_t k = b; k < e; ++k) write_red(R[k], mid[k].data(), at + 7 * k);
+  });
+  n_toobig_ += double(R.size());
   check_limit();
   report(l, round == 0 ? 0.5 : 0.95);
   closure_loop(l, round == 0 ? 0.5 : 0.95);
@@ -566,8 +612,8 @@ TemplateMesh Refiner::output() {
   });
   const int n = frame_.levels();
   // the bookkeeping of the rules is done with: free it before the output arrays grow
-  std::vector<uint8_t>().swap(sized_);
-  std::vector<uint32_t>().swap(checked_);
+  FillVector<uint8_t>().swap(sized_);
+  FillVector<uint32_t>().swap(checked_);
   std::vector<StampGrid>().swap(grids_);
   std::vector<float>().swap(dist_);
   // Output size, and the node ids of the green midpoints in tet order (one for (a), the face's

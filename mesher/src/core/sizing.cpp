@@ -38,7 +38,7 @@ Sizing resolve_sizing(const MeshOptions& opt, const Indicator& obj, const Box& b
   return s;
 }
 
-void edge_path_distance(const std::vector<std::array<uint32_t, 4>>& tets, const std::vector<uint32_t>& ids,
+void edge_path_distance(const std::array<uint32_t, 4>* tets, const std::vector<uint32_t>& ids,
                         double long_len, double short_len, double reach, std::vector<float>& dist) {
   const float lo = float(long_len), sh = float(short_len);
   const float cut = std::isfinite(reach) ? float(reach) : std::numeric_limits<float>::infinity();

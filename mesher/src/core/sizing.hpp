@@ -44,7 +44,7 @@ Sizing resolve_sizing(const MeshOptions& opt, const Indicator& obj, const Box& b
 // Shortest paths along tet edges: dist holds 0 at the sources and +inf elsewhere on entry;
 // relaxed over the edges of tets[ids] (all of one level: long edges (0,1), (2,3) of length
 // long_len, the others short_len) until stable. Distances beyond reach are not propagated.
-void edge_path_distance(const std::vector<std::array<uint32_t, 4>>& tets, const std::vector<uint32_t>& ids,
+void edge_path_distance(const std::array<uint32_t, 4>* tets, const std::vector<uint32_t>& ids,
                         double long_len, double short_len, double reach, std::vector<float>& dist);
 
 }  // namespace bcc
