@@ -498,7 +498,9 @@ bool Refiner::size_round(int l, int round) {
   n_toobig_ += double(R.size());
   check_limit();
   report(l, round == 0 ? 0.5 : 0.95);
-  closure_loop(l, round == 0 ? 0.5 : 0.95);
+  // After the first round, a round that refined nothing leaves V and the coarser tets as the last
+  // closure loop left them, which had converged: a sweep would find nothing to do.
+  if (round == 0 || !R.empty()) closure_loop(l, round == 0 ? 0.5 : 0.95);
   t_rules_ += seconds_since(t1);
   check_limit();
   return true;
