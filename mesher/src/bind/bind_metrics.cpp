@@ -10,19 +10,14 @@
 
 #include "common.hpp"
 #include "metrics.hpp"
+#include "arrays.hpp"
 #include "registry.hpp"
 
 namespace nb = nanobind;
 
 namespace {
 
-// Hands a std::vector to numpy without a copy; the capsule frees it with the array.
-template <class T>
-nb::ndarray<nb::numpy, T, nb::ndim<1>> to_numpy(std::vector<T>&& v) {
-  auto* heap = new std::vector<T>(std::move(v));
-  nb::capsule owner(heap, [](void* p) noexcept { delete static_cast<std::vector<T>*>(p); });
-  return nb::ndarray<nb::numpy, T, nb::ndim<1>>(heap->data(), {heap->size()}, owner);
-}
+using bccbind::to_numpy;
 
 nb::dict group_dict(const std::vector<std::pair<int, bcc::GroupSums>>& groups, bool tets) {
   nb::dict out;

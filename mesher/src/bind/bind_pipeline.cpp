@@ -12,6 +12,7 @@
 
 #include "conform.hpp"
 #include "pipeline.hpp"
+#include "arrays.hpp"
 #include "registry.hpp"
 #include "options_dict.hpp"
 
@@ -45,17 +46,7 @@ struct PyProgress {
   }
 };
 
-template <class T>
-nb::ndarray<nb::numpy, T> to_numpy(std::vector<T>&& v, std::size_t rows, std::size_t cols) {
-  auto* heap = new std::vector<T>(std::move(v));
-  nb::capsule owner(heap, [](void* p) noexcept { delete static_cast<std::vector<T>*>(p); });
-  if (cols == 0) {
-    std::size_t shape[1] = {rows};
-    return nb::ndarray<nb::numpy, T>(heap->data(), 1, shape, owner);
-  }
-  std::size_t shape[2] = {rows, cols};
-  return nb::ndarray<nb::numpy, T>(heap->data(), 2, shape, owner);
-}
+using bccbind::to_numpy;
 
 nb::dict to_dict(bcc::TetMesh&& m) {
   nb::dict out;

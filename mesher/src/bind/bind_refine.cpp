@@ -14,6 +14,7 @@
 #include "indicator.hpp"
 #include "options_dict.hpp"
 #include "refine.hpp"
+#include "arrays.hpp"
 #include "registry.hpp"
 #include "roughness.hpp"
 
@@ -21,17 +22,7 @@ namespace nb = nanobind;
 
 namespace {
 
-template <class T>
-nb::ndarray<nb::numpy, T> to_numpy(std::vector<T>&& v, std::size_t rows, std::size_t cols) {
-  auto* heap = new std::vector<T>(std::move(v));
-  nb::capsule owner(heap, [](void* p) noexcept { delete static_cast<std::vector<T>*>(p); });
-  if (cols == 0) {
-    const std::size_t shape[1] = {rows};
-    return nb::ndarray<nb::numpy, T>(heap->data(), 1, shape, owner);
-  }
-  const std::size_t shape[2] = {rows, cols};
-  return nb::ndarray<nb::numpy, T>(heap->data(), 2, shape, owner);
-}
+using bccbind::to_numpy;
 
 nb::dict to_dict(const std::map<std::string, double>& m) {
   nb::dict d;

@@ -165,8 +165,8 @@ using FillVector = std::vector<T, UninitAllocator<T>>;
 // Gives the whole pages of v's capacity beyond its size back to the system, without the copy (and
 // the second resident array) of shrink_to_fit: they read as zeros if the vector grows into them.
 void release_pages(void* begin, void* end);
-template <class T>
-void release_tail(std::vector<T>& v) {
+template <class T, class A>
+void release_tail(std::vector<T, A>& v) {
   static_assert(std::is_trivially_copyable<T>::value, "release_tail: plain data only");
   release_pages(v.data() + v.size(), v.data() + v.capacity());
 }

@@ -36,7 +36,7 @@ constexpr int8_t TET_GONE = -2;
 
 struct Work {
   std::vector<double> P;      // #nodes by 3
-  std::vector<int32_t> T;     // #tets by 4
+  FillVector<int32_t> T;      // #tets by 4 (the template's tets array)
   std::vector<int8_t> R;      // #tets region (0 inside, 1 outside; -1 not yet assigned)
   std::vector<uint8_t> flag;  // #nodes constraint bits (conform.hpp)
   std::vector<double> val;    // #nodes object indicator; NaN when stale (node moved or new)

@@ -5,11 +5,13 @@
 #include <string>
 #include <vector>
 
+#include "common.hpp"
+
 namespace bcc {
 
 struct TetMesh {
   std::vector<double> points;   // #nodes by 3, physical units
-  std::vector<int32_t> tets;    // #tets by 4 node ids, positively oriented (signed volume > 0)
+  FillVector<int32_t> tets;     // #tets by 4 node ids, positively oriented (signed volume > 0)
   std::vector<int8_t> region;   // #tets: 0 = inside the object, 1 = outside (material both/outside)
   std::vector<int32_t> faces;   // #boundary triangles by 3 node ids, outward for their region
   std::vector<int8_t> face_patch;   // #boundary triangles: a Patch tag (common.hpp)
@@ -29,7 +31,7 @@ namespace bcc {
 // conforming. Produced by build_template (refine.hpp), consumed by conform (conform.hpp).
 struct TemplateMesh {
   std::vector<double> points;      // #nodes by 3, physical units
-  std::vector<int32_t> tets;       // #tets by 4 node ids, positively oriented
+  FillVector<int32_t> tets;        // #tets by 4 node ids, positively oriented (written in parallel)
   std::vector<double> node_value;  // #nodes: the object's indicator at the node (evaluated once)
   std::vector<uint8_t> node_box;   // #nodes: bit f set when the node lies exactly on box face f
                                    // (bit 0 xmin, 1 xmax, 2 ymin, 3 ymax, 4 zmin, 5 zmax)
