@@ -163,6 +163,33 @@ std::size_t by_node(std::vector<std::vector<T>>&& lists, std::size_t n, int thre
   return nr;
 }
 
+// The distinct edge keys (edge_key) of `lists` in ascending order, those of at least min_copies
+// copies for which keep(key) holds, counted on all threads (by_node on the smaller end).
+template <class Keep>
+std::vector<uint64_t> distinct_edges(std::vector<std::vector<uint64_t>>&& lists, std::size_t n, int threads,
+                                     std::size_t min_copies, Keep&& keep) {
+  std::vector<std::vector<uint64_t>> part(std::size_t(thread_count(threads)));
+  const std::size_t nr = by_node(std::move(lists), n, threads, [](uint64_t k) { return k >> 32; },
+                                 [&](std::size_t r, std::size_t lo, std::size_t hi, uint64_t* k, const std::vector<int64_t>& end) {
+    auto& out = part[r];
+    for (std::size_t a = lo, b = 0; a < hi; ++a) {
+      const std::size_t e = std::size_t(end[a - lo]);
+      if (e - b >= min_copies) {
+        std::sort(k + b, k + e);
+        for (std::size_t i = b; i < e;) {
+          std::size_t j = i + 1;
+          while (j < e && k[j] == k[i]) ++j;
+          if (j - i >= min_copies && keep(k[i])) out.push_back(k[i]);
+          i = j;
+        }
+      }
+      b = e;
+    }
+  });
+  part.resize(nr);
+  return concat(std::move(part));
+}
+
 // std::sort of v by a strict total order (no two elements equal), halves sorted on two threads
 // and merged: the result does not depend on the thread count.
 template <class T, class Less>
@@ -371,20 +398,7 @@ class Clipper {
           }
         }
       });
-      std::vector<std::vector<uint64_t>> part(std::size_t(thread_count(threads_)));
-      const std::size_t nr = by_node(std::move(keys), w_.nn(), threads_, [](uint64_t k) { return k >> 32; },
-                                     [&](std::size_t r, std::size_t lo, std::size_t hi, uint64_t* k, const std::vector<int64_t>& end) {
-        auto& out = part[r];
-        for (std::size_t a = lo, b = 0; a < hi; ++a) {
-          const std::size_t e = std::size_t(end[a - lo]);
-          std::sort(k + b, k + e);
-          for (std::size_t i = b; i < e; ++i)
-            if (i == b || k[i] != k[i - 1]) out.push_back(k[i]);
-          b = e;
-        }
-      });
-      part.resize(nr);
-      edges_ = concat(std::move(part));
+      edges_ = distinct_edges(std::move(keys), w_.nn(), threads_, 1, [](uint64_t) { return true; });
     }
     cnt_.crossing += double(edges_.size());
   }
@@ -1038,25 +1052,10 @@ std::vector<uint64_t> pinched_edges(const Work& w, int threads, const std::vecto
         for (int j = 0; j < 3; ++j) local.push_back(edge_key(v[j], v[(j + 1) % 3]));
       }
     });
-    std::vector<std::vector<uint64_t>> part(std::size_t(thread_count(threads)));
-    const std::size_t nr = by_node(std::move(keys), w.nn(), threads, [](uint64_t k) { return k >> 32; },
-                                   [&](std::size_t p, std::size_t lo, std::size_t hi, uint64_t* k, const std::vector<int64_t>& end) {
-      auto& out = part[p];
-      for (std::size_t a = lo, b = 0; a < hi; ++a) {
-        const std::size_t e = std::size_t(end[a - lo]);
-        if (e - b > 2) {
-          std::sort(k + b, k + e);
-          for (std::size_t i = b; i < e;) {
-            std::size_t j = i;
-            while (j < e && k[j] == k[i]) ++j;
-            if (j - i > 2 && (!zone || (*zone)[a] || (*zone)[k[i] & 0xffffffffu])) out.push_back(k[i]);
-            i = j;
-          }
-        }
-        b = e;
-      }
+    const std::vector<uint64_t> found = distinct_edges(std::move(keys), w.nn(), threads, 3, [&](uint64_t k) {
+      return !zone || (*zone)[k >> 32] || (*zone)[k & 0xffffffffu];
     });
-    for (std::size_t p = 0; p < nr; ++p) bad.insert(bad.end(), part[p].begin(), part[p].end());
+    bad.insert(bad.end(), found.begin(), found.end());
   }
   std::sort(bad.begin(), bad.end());
   bad.erase(std::unique(bad.begin(), bad.end()), bad.end());
