@@ -178,6 +178,14 @@ class Refiner {
   void evaluate_new_nodes();
   void red(uint32_t ti, const uint64_t m[6]);
   void write_red(uint32_t ti, const uint32_t m[6], std::size_t at);
+  // The tet arrays at n entries (new ones uninitialised: write_red fills them).
+  void resize_tets(std::size_t n) {
+    T_.resize(n);
+    L_.resize(n);
+    sized_.resize(n);
+    hmask_.resize(n);
+    checked_.resize(n);
+  }
   uint8_t half_mask(const Tet& t, uint64_t m[6]) const;
   bool has_quarter_point(const Tet& t, const uint64_t m[6]) const;
   int check(uint32_t ti, int l);
@@ -244,11 +252,7 @@ void Refiner::red(uint32_t ti, const uint64_t mk[6]) {
   uint32_t m[6];
   for (int e = 0; e < 6; ++e) m[e] = node(mk[e]);
   const std::size_t at = T_.size();
-  T_.resize(at + 7);
-  L_.resize(at + 7);
-  sized_.resize(at + 7);
-  hmask_.resize(at + 7);
-  checked_.resize(at + 7);
+  resize_tets(at + 7);
   write_red(ti, m, at);
 }
 
@@ -487,11 +491,7 @@ bool Refiner::size_round(int l, int round) {
     for (int e = 0; e < 6; ++e) mid[k][e] = insert_node(morton::mid(nkey_[t[kEdge[e][0]]], nkey_[t[kEdge[e][1]]]));
   }
   touch_new(first_node);
-  T_.resize(at + 7 * R.size());
-  L_.resize(at + 7 * R.size());
-  sized_.resize(at + 7 * R.size());
-  hmask_.resize(at + 7 * R.size());
-  checked_.resize(at + 7 * R.size());
+  resize_tets(at + 7 * R.size());
   parallel_for(R.size(), threads_, [&](std::size_t b, std::size_t e) {
     for (std::size_t k = b; k < e; ++k) write_red(R[k], mid[k].data(), at + 7 * k);
   });
