@@ -90,6 +90,13 @@ def _limit_memory(gib: float):
     return f
 
 
+# The workers' environment. No mesher here uses BLAS, but numpy's and scipy's OpenBLAS each start a
+# thread pool when imported, and its threads spin for about 0.1 s before they sleep: the imports
+# come just before the clock starts, so without this a pool thread held one of the cores through
+# the first 0.1 s of every timed run (a whole run on the small cases).
+WORKER_ENV = {"OPENBLAS_NUM_THREADS": "1"}
+
+
 def run_one(mesher: str, case: _cases.Case, work: Path, args) -> dict:
     """Run ``mesher`` on ``case`` in a fresh process, then meshcheck its mesh. One table row."""
     d = work / f"{case.name}.{mesher}"
@@ -105,7 +112,9 @@ def run_one(mesher: str, case: _cases.Case, work: Path, args) -> dict:
     row["load_1min"] = row["load_at_start"][0]
     t0 = time.perf_counter()
     p = subprocess.Popen(cmd, stdout=open(d / "stdout.txt", "wb"), stderr=open(d / "stderr.txt", "wb"),
-                         preexec_fn=_limit_memory(args.mem_limit_gib), cwd=str(d))  # scratch files of a peer stay in its run folder
+                         preexec_fn=_limit_memory(args.mem_limit_gib),
+                         cwd=str(d),  # scratch files of a peer stay in its run folder
+                         env={**os.environ, **WORKER_ENV})
     status, ru, timed_out = None, None, False
     while True:
         pid, st, r = os.wait4(p.pid, os.WNOHANG)
@@ -141,7 +150,7 @@ def run_one(mesher: str, case: _cases.Case, work: Path, args) -> dict:
     row.update(n_tets=n, n_points=res["n_points"], seconds=res["seconds"], stages=res["stages"],
                cpu_s=res.get("cpu_seconds"),
                info=res.get("info", {}), rss_start=res["rss_start"], peak_rss=res["peak_rss"],
-               write_s=res.get("write_seconds"))
+               threads_at_start=res.get("threads_at_start"), write_s=res.get("write_seconds"))
     row["tets_per_s"] = n / res["seconds"] if res["seconds"] > 0 else None
     row["peak_mib"] = res["peak_rss"] / 2 ** 20
     row["bytes_per_tet"] = (res["peak_rss"] - res["rss_start"]) / n if n else None
@@ -395,7 +404,7 @@ def write_results(args, rows, sweep_rows, case_names, cmd, started, load0, final
            "settings": {"timeout_s": args.timeout, "mem_limit_gib": args.mem_limit_gib,
                         "threads": args.threads, "max_tets": args.max_tets,
                         "max_case_tets": args.max_case_tets, "repeat": args.repeat,
-                        "repeat_below_s": args.repeat_below},
+                        "repeat_below_s": args.repeat_below, "worker_env": WORKER_ENV},
            "columns": [k for k, _, _ in COLUMNS], "rows": rows, "ratios": rat, "sweep": sweep_rows,
            "cases": {c: _cases.make_case(c, args.cache).note for c in case_names}}
     stem = args.out / "bench"
@@ -422,7 +431,9 @@ def render(doc: dict, has_plot: bool = False) -> str:
           f"timeout {doc['settings']['timeout_s']:.0f} s per run"
           + (f"; a run under {doc['settings']['repeat_below_s']:.0f} s is repeated, up to "
              f"{doc['settings']['repeat']} runs, and the fastest reported (runs s: all of them)"
-             if doc["settings"].get("repeat", 1) > 1 and doc["rows"] else "") + ".", ""]
+             if doc["settings"].get("repeat", 1) > 1 and doc["rows"] else "")
+          + "".join(f"; workers run with `{k}={v}`" for k, v in doc["settings"].get("worker_env", {}).items())
+          + ".", ""]
     if doc["rows"]:
         md += [markdown_table(doc["rows"], COLUMNS), ""]
     if doc["ratios"]:

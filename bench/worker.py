@@ -3,8 +3,9 @@
 usage: worker.py MESHER CASE_JSON OUT_DIR [--threads N] [--no-write] [--write-max-tets N]
 
 Writes OUT_DIR/result.json: seconds per stage and in total (input file to tetrahedra in memory,
-writing excluded), resident memory at start (after the mesher's modules are imported), peak
-resident memory before the mesh is written, counts; and OUT_DIR/mesh.vtu for meshcheck.py.
+writing excluded), resident memory and OS threads at start (after the mesher's modules are
+imported), peak resident memory before the mesh is written, counts; and OUT_DIR/mesh.vtu for
+meshcheck.py.
 """
 from __future__ import annotations
 
@@ -26,6 +27,12 @@ def rss_now() -> int:
     import os
 
     return pages * os.sysconf("SC_PAGE_SIZE")
+
+
+def thread_count() -> int:
+    """OS threads of this process now (Linux /proc)."""
+    with open("/proc/self/status") as fh:
+        return int(next(line for line in fh if line.startswith("Threads:")).split()[1])
 
 
 def peak_rss() -> int:
@@ -59,6 +66,7 @@ def main(argv: list[str]) -> int:
             res.update(status=f"unavailable: {why}"[:160], error=why)
             return 0
         warm_up(a.mesher)
+        threads0 = thread_count()  # helper threads the imports left (none with run.py's environment)
         rss0 = rss_now()
         cpu0 = time.process_time()
         t0 = time.perf_counter()
@@ -69,7 +77,7 @@ def main(argv: list[str]) -> int:
         tets = np.asarray(r.tets)
         res.update(status="ok", case=case.name, seconds=seconds, cpu_seconds=cpu, stages=r.stages, info=r.info,
                    n_tets=int(len(tets)), n_points=int(len(r.points)),
-                   rss_start=rss0, peak_rss=peak)
+                   rss_start=rss0, peak_rss=peak, threads_at_start=threads0)
         if not a.no_write and 0 < len(tets) <= a.write_max_tets:
             import meshio
 

@@ -39,6 +39,15 @@ def test_table_has_every_column(bench_run):
         assert row[key] is not None, key
 
 
+def test_the_clock_starts_with_no_helper_threads(bench_run):
+    # the workers run with OPENBLAS_NUM_THREADS=1: numpy's and scipy's BLAS start no thread pool
+    # at import, whose idle threads would spin on the cores through the first 0.1 s of the run
+    _, doc = bench_run
+    assert doc["settings"]["worker_env"] == {"OPENBLAS_NUM_THREADS": "1"}
+    (row,) = [r for r in doc["rows"] if r["case"] == "tiny"]
+    assert row["threads_at_start"] == 1
+
+
 def test_numbers_are_consistent(bench_run):
     _, doc = bench_run
     (row,) = [r for r in doc["rows"] if r["case"] == "tiny"]
