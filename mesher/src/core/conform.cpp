@@ -631,7 +631,15 @@ class Clipper {
           __builtin_prefetch(&side_[f.y]);
         }
         // an entry whose speculative test passed will most likely move its node, and a move marks
-        // the candidates of its tets: their vertex rows are read ahead, then their candidate ids
+        // the candidates of its tets: the candidate's list bounds, then the list, then the tets'
+        // vertex rows, then their candidate ids are read ahead, each stage a few entries later
+        if (i + 16 < b1 && qspec[i + 16 - b0] >= limit) __builtin_prefetch(&inc_off_[mv[i + 16].ci]);
+        if (i + 12 < b1 && qspec[i + 12 - b0] >= limit) {
+          const int32_t c = mv[i + 12].ci;
+          const int32_t* l = inc_.data() + inc_off_[c];
+          __builtin_prefetch(l);
+          if (inc_off_[c + 1] - inc_off_[c] > 16) __builtin_prefetch(l + 16);
+        }
         if (i + 8 < b1 && qspec[i + 8 - b0] >= limit) {
           const int32_t c = mv[i + 8].ci;
           for (int64_t k = inc_off_[c]; k < inc_off_[c + 1]; ++k) __builtin_prefetch(&w_.T[4 * std::size_t(inc_[k])]);
