@@ -190,20 +190,73 @@ std::vector<uint64_t> distinct_edges(std::vector<std::vector<uint64_t>>&& lists,
   return concat(std::move(part));
 }
 
-// std::sort of v by a strict total order (no two elements equal), halves sorted on two threads
-// and merged: the result does not depend on the thread count.
-template <class T, class Less>
-void sort_total(std::vector<T>& v, Less less, int threads) {
-  if (threads < 2 || v.size() < (1u << 15)) {
+// Sorts v by a strict total order `less` (no two elements equal) that orders first by a key
+// key(x) >= 0, so the result is the one sorted order whatever the thread count. The elements are
+// distributed into about v.size() / 64 buckets of equal key width (bucket of key k:
+// floor(k * scale), monotonic in k), then each bucket is sorted on its own: a few passes over
+// memory and sorts of cache-sized pieces instead of one sort of the whole array.
+template <class T, class Key, class Less>
+void sort_by_key(FillVector<T>& v, Key&& key, Less&& less, int threads) {
+  const std::size_t n = v.size();
+  const std::size_t nt = std::size_t(std::max(1, thread_count(threads)));
+  if (n < (1u << 14)) {
     std::sort(v.begin(), v.end(), less);
     return;
   }
-  const auto mid = v.begin() + std::ptrdiff_t(v.size() / 2);
-  run_tasks(2, [&](int k) {
-    if (k == 0) std::sort(mid, v.end(), less);
-    else std::sort(v.begin(), mid, less);
+  std::vector<double> kmax(nt, 0.0);
+  std::atomic<bool> finite(true);
+  parallel_for(nt, int(nt), [&](std::size_t c0, std::size_t c1) {
+    for (std::size_t c = c0; c < c1; ++c) {
+      double m = 0;
+      bool ok = true;
+      for (std::size_t i = n * c / nt; i < n * (c + 1) / nt; ++i) {
+        const double k = key(v[i]);
+        ok &= k >= 0 && k <= std::numeric_limits<double>::max();
+        m = std::max(m, k);
+      }
+      kmax[c] = m;
+      if (!ok) finite = false;
+    }
+  }, 1);
+  const double top = *std::max_element(kmax.begin(), kmax.end());
+  if (!finite || !(top > 0)) {
+    std::sort(v.begin(), v.end(), less);
+    return;
+  }
+  std::size_t nb = 1;
+  while (nb < n / 64) nb <<= 1;
+  const double scale = double(nb) / top;
+  auto bucket = [&](const T& x) { return std::min(nb - 1, std::size_t(key(x) * scale)); };
+  // per task (a contiguous range of v) and bucket: the count, then where the task writes
+  std::vector<std::size_t> at(nt * nb, 0);
+  parallel_for(nt, int(nt), [&](std::size_t c0, std::size_t c1) {
+    for (std::size_t c = c0; c < c1; ++c) {
+      std::size_t* cnt = &at[c * nb];
+      for (std::size_t i = n * c / nt; i < n * (c + 1) / nt; ++i) ++cnt[bucket(v[i])];
+    }
+  }, 1);
+  std::vector<std::size_t> start(nb + 1, 0);
+  for (std::size_t b = 0, sum = 0; b < nb; ++b) {
+    start[b] = sum;
+    for (std::size_t c = 0; c < nt; ++c) {
+      const std::size_t k = at[c * nb + b];
+      at[c * nb + b] = sum;
+      sum += k;
+    }
+  }
+  start[nb] = n;
+  FillVector<T> out(n);
+  parallel_for(nt, int(nt), [&](std::size_t c0, std::size_t c1) {
+    for (std::size_t c = c0; c < c1; ++c) {
+      std::size_t* pos = &at[c * nb];
+      for (std::size_t i = n * c / nt; i < n * (c + 1) / nt; ++i) out[pos[bucket(v[i])]++] = v[i];
+    }
+  }, 1);
+  dynamic_for(nb, threads, 256, [&](std::size_t b0, std::size_t b1, int) {
+    for (std::size_t b = b0; b < b1; ++b)
+      std::sort(out.begin() + std::ptrdiff_t(start[b]), out.begin() + std::ptrdiff_t(start[b + 1]), less);
   });
-  std::inplace_merge(v.begin(), mid, v.end(), less);
+  v.swap(out);
 }
 
 // Removes the tets marked TET_GONE, keeping the order of the others: each chunk is compacted in
@@ -561,7 +614,7 @@ class Clipper {
     build_candidate_incidence();
     struct Entry { double d; int32_t node; int32_t edge; };
     const std::size_t ne = edges_.size();
-    std::vector<Entry> entries(2 * ne);
+    FillVector<Entry> entries(2 * ne);
     parallel_for(ne, threads_, [&](std::size_t b, std::size_t e) {
       for (std::size_t i = b; i < e; ++i) {
         const int32_t u = int32_t(edges_[i] >> 32), v = int32_t(edges_[i] & 0xffffffffu);
@@ -569,13 +622,13 @@ class Clipper {
         entries[2 * i + 1] = {norm(ep_[i] - w_.p(v)), v, int32_t(i)};
       }
     }, 1 << 14);
-    sort_total(entries, [](const Entry& a, const Entry& b) {
+    sort_by_key(entries, [](const Entry& a) { return a.d; }, [](const Entry& a, const Entry& b) {
       return a.d < b.d || (a.d == b.d && (a.node < b.node || (a.node == b.node && a.edge < b.edge)));
     }, threads_);
     // the commit loops below run serially over the entries in order: their node, candidate and
     // other end are gathered first (in parallel) so that those loops read them in sequence
     struct Move { int32_t x, ci, y, edge; };
-    std::vector<Move> mv(entries.size());
+    FillVector<Move> mv(entries.size());  // (every slot written by the parallel fill)
     parallel_for(entries.size(), threads_, [&](std::size_t b, std::size_t e) {
       for (std::size_t i = b; i < e; ++i) {
         const Entry& en = entries[i];
@@ -584,7 +637,7 @@ class Clipper {
         mv[i] = {en.node, cand_of_[en.node], en.node == u ? v : u, en.edge};
       }
     }, 1 << 14);
-    std::vector<Entry>().swap(entries);
+    FillVector<Entry>().swap(entries);
     // The entries are committed strictly in order (the result is the sequential one). Per block
     // of entries, the quality test of each candidate's first eligible entry is evaluated first in
     // parallel on the positions at the block's start; at commit it is reused unless a vertex of
