@@ -340,9 +340,10 @@ MeshStats mesh_stats(const StatsInput& in) {
   const std::size_t n_blocks = (n + kBlock - 1) / kBlock;
   const int nt = std::max<int>(1, std::min<std::size_t>(thread_count(in.threads), n_blocks));
 
-  // Scratch: the fine q bin and D of every tet, for the second pass.
-  std::vector<uint16_t> qbin(n);
-  std::vector<double> diam(n);
+  // Scratch: the fine q bin and D of every tet, for the second pass (every slot written by the
+  // first pass, or the stats throw).
+  FillVector<uint16_t> qbin(n);
+  FillVector<double> diam(n);
 
   struct Local {
     std::vector<uint32_t> fine;
@@ -482,8 +483,8 @@ MeshStats mesh_stats(const StatsInput& in) {
     }
     if (count) flush();
   });
-  std::vector<uint16_t>().swap(qbin);
-  std::vector<double>().swap(diam);
+  FillVector<uint16_t>().swap(qbin);
+  FillVector<double>().swap(diam);
   st.diameter_counts.assign(in.diameter_bins, 0);
   for (const auto& dc : d_counts)
     for (int i = 0; i < in.diameter_bins; ++i) st.diameter_counts[i] += dc[i];
