@@ -1209,10 +1209,9 @@ std::size_t split_edges_at_midpoints(Work& w, const std::vector<uint64_t>& edges
       for (std::size_t k = i; k < j; ++k) {
         const int32_t t = ring[k].second;
         claimed[t] = 1;
-        int32_t v[4];
-        std::copy(&w.T[4 * t], &w.T[4 * t] + 4, v);
-        int32_t u[4];
-        std::copy(v, v + 4, u);
+        const int32_t* row = &w.T[4 * std::size_t(t)];
+        int32_t v[4] = {row[0], row[1], row[2], row[3]};
+        int32_t u[4] = {row[0], row[1], row[2], row[3]};
         for (int q = 0; q < 4; ++q) {
           if (v[q] == b) v[q] = mid;  // (a, mid, ...) keeps the orientation
           if (u[q] == a) u[q] = mid;  // (mid, b, ...)
