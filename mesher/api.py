@@ -13,6 +13,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
+from .channel import ChannelSetup
 from .errors import Canceled, InputError, LimitError
 from .options import MeshOptions
 
@@ -130,7 +131,6 @@ def generate(domain, options: MeshOptions | dict | None = None,
     fraction)`` may return False to cancel (raises ``mesher.Canceled``). Raises
     ``mesher.InputError`` / ``mesher.LimitError`` for input that cannot be meshed."""
     from . import _core
-    from .channel import ChannelSetup
 
     t0 = time.perf_counter()
     options = resolve_options(domain, options)
