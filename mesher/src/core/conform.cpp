@@ -219,13 +219,13 @@ void sort_by_key(FillVector<T>& v, Key&& key, Less&& less, int threads) {
     }
   }, 1);
   const double top = *std::max_element(kmax.begin(), kmax.end());
-  if (!finite || !(top > 0)) {
-    std::sort(v.begin(), v.end(), less);
-    return;
-  }
   std::size_t nb = 1;
   while (nb < n / 64) nb <<= 1;
   const double scale = double(nb) / top;
+  if (!finite || !(top > 0) || !(scale <= std::numeric_limits<double>::max())) {
+    std::sort(v.begin(), v.end(), less);
+    return;
+  }
   auto bucket = [&](const T& x) { return std::min(nb - 1, std::size_t(key(x) * scale)); };
   // per task (a contiguous range of v) and bucket: the count, then where the task writes
   std::vector<std::size_t> at(nt * nb, 0);
