@@ -203,21 +203,21 @@ void sort_by_key(FillVector<T>& v, Key&& key, Less&& less, int threads) {
     std::sort(v.begin(), v.end(), less);
     return;
   }
+  // one task per contiguous range of v: [n c / nt, n (c + 1) / nt)
+  auto first = [&](std::size_t c) { return n * c / nt; };
   std::vector<double> kmax(nt, 0.0);
   std::atomic<bool> finite(true);
-  parallel_for(nt, int(nt), [&](std::size_t c0, std::size_t c1) {
-    for (std::size_t c = c0; c < c1; ++c) {
-      double m = 0;
-      bool ok = true;
-      for (std::size_t i = n * c / nt; i < n * (c + 1) / nt; ++i) {
-        const double k = key(v[i]);
-        ok &= k >= 0 && k <= std::numeric_limits<double>::max();
-        m = std::max(m, k);
-      }
-      kmax[c] = m;
-      if (!ok) finite = false;
+  run_tasks(int(nt), [&](int c) {
+    double m = 0;
+    bool ok = true;
+    for (std::size_t i = first(c); i < first(c + 1); ++i) {
+      const double k = key(v[i]);
+      ok &= k >= 0 && k <= std::numeric_limits<double>::max();
+      m = std::max(m, k);
     }
-  }, 1);
+    kmax[c] = m;
+    if (!ok) finite = false;
+  });
   const double top = *std::max_element(kmax.begin(), kmax.end());
   std::size_t nb = 1;
   while (nb < n / 64) nb <<= 1;
@@ -227,14 +227,12 @@ void sort_by_key(FillVector<T>& v, Key&& key, Less&& less, int threads) {
     return;
   }
   auto bucket = [&](const T& x) { return std::min(nb - 1, std::size_t(key(x) * scale)); };
-  // per task (a contiguous range of v) and bucket: the count, then where the task writes
+  // per task and bucket: the count, then where the task writes
   std::vector<std::size_t> at(nt * nb, 0);
-  parallel_for(nt, int(nt), [&](std::size_t c0, std::size_t c1) {
-    for (std::size_t c = c0; c < c1; ++c) {
-      std::size_t* cnt = &at[c * nb];
-      for (std::size_t i = n * c / nt; i < n * (c + 1) / nt; ++i) ++cnt[bucket(v[i])];
-    }
-  }, 1);
+  run_tasks(int(nt), [&](int c) {
+    std::size_t* cnt = &at[std::size_t(c) * nb];
+    for (std::size_t i = first(c); i < first(c + 1); ++i) ++cnt[bucket(v[i])];
+  });
   std::vector<std::size_t> start(nb + 1, 0);
   for (std::size_t b = 0, sum = 0; b < nb; ++b) {
     start[b] = sum;
@@ -246,12 +244,10 @@ void sort_by_key(FillVector<T>& v, Key&& key, Less&& less, int threads) {
   }
   start[nb] = n;
   FillVector<T> out(n);
-  parallel_for(nt, int(nt), [&](std::size_t c0, std::size_t c1) {
-    for (std::size_t c = c0; c < c1; ++c) {
-      std::size_t* pos = &at[c * nb];
-      for (std::size_t i = n * c / nt; i < n * (c + 1) / nt; ++i) out[pos[bucket(v[i])]++] = v[i];
-    }
-  }, 1);
+  run_tasks(int(nt), [&](int c) {
+    std::size_t* pos = &at[std::size_t(c) * nb];
+    for (std::size_t i = first(c); i < first(c + 1); ++i) out[pos[bucket(v[i])]++] = v[i];
+  });
   dynamic_for(nb, threads, 256, [&](std::size_t b0, std::size_t b1, int) {
     for (std::size_t b = b0; b < b1; ++b)
       std::sort(out.begin() + std::ptrdiff_t(start[b]), out.begin() + std::ptrdiff_t(start[b + 1]), less);
