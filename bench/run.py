@@ -159,11 +159,9 @@ def run_one(mesher: str, case: _cases.Case, work: Path, args) -> dict:
         if check.get("timed_out"):  # the mesh is there, the ruler was too slow: as for a big mesh
             check = {"skipped": check["error"]}
         row["check"] = check
-        if "skipped" in check:
-            pass
-        elif "error" in check:
+        if "error" in check:
             row["status"] = "meshcheck failed"
-        else:
+        elif "skipped" not in check:
             row.update({k: check[k] for k in ("q_mean", "q_min", "dihedral_min_deg", "dihedral_max_deg",
                                               "volume", "inverted", "zero_volume", "nonmanifold_faces",
                                               "open_boundary_edges")})
