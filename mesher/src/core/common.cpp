@@ -8,6 +8,7 @@
 
 #include <algorithm>
 #include <atomic>
+#include <chrono>
 #include <condition_variable>
 #include <exception>
 #include <mutex>
@@ -67,39 +68,60 @@ class Pool {
       while (int(threads_.size()) < b.n - 1) threads_.emplace_back([this] { loop(); });
       batch_ = &b;
       wanted_ = b.n - 1;
-      ++generation_;
+      generation_.fetch_add(1, std::memory_order_release);
     }
     wake_.notify_all();
     b.work();
-    std::unique_lock<std::mutex> lock(m_);
     // every thread that joined the batch has left it before the batch goes out of scope
-    done_.wait(lock, [&] { return in_flight_ == 0; });
+    spin_until([&] { return in_flight_.load(std::memory_order_acquire) == 0; });
+    std::unique_lock<std::mutex> lock(m_);
+    done_.wait(lock, [&] { return in_flight_.load(std::memory_order_relaxed) == 0; });
     batch_ = nullptr;
     wanted_ = 0;
   }
 
  private:
+  // Waiting spins for up to kSpin before it sleeps on a condition variable, as OpenMP runtimes
+  // do: a mesh of 30 k tets runs about a hundred parallel loops with serial work between them,
+  // and waking a sleeping thread takes tens of microseconds each time (about 45 µs measured
+  // here), often longer than the helper's share of the loop.
+  static constexpr std::chrono::microseconds kSpin{1000};
+  template <class Pred>
+  static void spin_until(Pred&& done) {
+    const auto until = std::chrono::steady_clock::now() + kSpin;
+    for (unsigned k = 1; !done(); ++k) {
+#if defined(__x86_64__) || defined(__i386__)
+      __builtin_ia32_pause();
+#elif defined(__aarch64__)
+      __asm__ __volatile__("yield");
+#endif
+      if (k % 64 == 0 && std::chrono::steady_clock::now() > until) return;
+    }
+  }
+
   std::mutex m_;
   std::condition_variable wake_, done_;
   std::vector<std::thread> threads_;  // never joined: the pool lives as long as the process
   Batch* batch_ = nullptr;
   int wanted_ = 0;      // pool threads the batch can still use
-  int in_flight_ = 0;   // pool threads working on the batch
-  unsigned long long generation_ = 0;
+  std::atomic<int> in_flight_{0};  // pool threads working on the batch
+  std::atomic<unsigned long long> generation_{0};  // batches started; written under m_
 
   void loop() {
     unsigned long long seen = 0;
-    std::unique_lock<std::mutex> lock(m_);
     for (;;) {
-      wake_.wait(lock, [&] { return generation_ != seen && batch_ && wanted_ > 0; });
-      seen = generation_;
+      spin_until([&] { return generation_.load(std::memory_order_acquire) != seen; });
+      std::unique_lock<std::mutex> lock(m_);
+      wake_.wait(lock, [&] { return generation_.load(std::memory_order_relaxed) != seen; });
+      seen = generation_.load(std::memory_order_relaxed);
+      if (!batch_ || wanted_ == 0) continue;  // that batch is over, or has all the threads it can use
       --wanted_;
-      ++in_flight_;
+      in_flight_.fetch_add(1, std::memory_order_relaxed);
       Batch* b = batch_;
       lock.unlock();
       b->work();
       lock.lock();
-      if (--in_flight_ == 0) done_.notify_all();
+      if (in_flight_.fetch_sub(1, std::memory_order_acq_rel) == 1) done_.notify_all();
     }
   }
 };
