@@ -192,14 +192,14 @@ std::vector<uint64_t> distinct_edges(std::vector<std::vector<uint64_t>>&& lists,
 
 // Sorts v by a strict total order `less` (no two elements equal) that orders first by a key
 // key(x) >= 0, so the result is the one sorted order whatever the thread count. The elements are
-// distributed into about v.size() / 64 buckets of equal key width (bucket of key k:
+// distributed into about v.size() / 16 buckets of equal key width (bucket of key k:
 // floor(k * scale), monotonic in k), then each bucket is sorted on its own: a few passes over
-// memory and sorts of cache-sized pieces instead of one sort of the whole array.
+// memory and sorts of a few elements instead of one sort of the whole array.
 template <class T, class Key, class Less>
 void sort_by_key(FillVector<T>& v, Key&& key, Less&& less, int threads) {
   const std::size_t n = v.size();
   const std::size_t nt = std::size_t(std::max(1, thread_count(threads)));
-  if (n < (1u << 14)) {
+  if (n < 1024) {  // as fast as the buckets' set-up
     std::sort(v.begin(), v.end(), less);
     return;
   }
@@ -220,7 +220,7 @@ void sort_by_key(FillVector<T>& v, Key&& key, Less&& less, int threads) {
   });
   const double top = *std::max_element(kmax.begin(), kmax.end());
   std::size_t nb = 1;
-  while (nb < n / 64) nb <<= 1;
+  while (nb < n / 16) nb <<= 1;
   const double scale = double(nb) / top;
   if (!finite || !(top > 0) || !(scale <= std::numeric_limits<double>::max())) {
     std::sort(v.begin(), v.end(), less);
@@ -618,8 +618,15 @@ class Clipper {
         entries[2 * i + 1] = {norm(ep_[i] - w_.p(v)), v, int32_t(i)};
       }
     }, 1 << 14);
-    sort_by_key(entries, [](const Entry& a) { return a.d; }, [](const Entry& a, const Entry& b) {
-      return a.d < b.d || (a.d == b.d && (a.node < b.node || (a.node == b.node && a.edge < b.edge)));
+    // ascending (d, node, edge), compared as one 128-bit integer: d >= 0, so the bits of d are
+    // in the order of d, and one comparison costs no branch per field
+    auto rank = [](const Entry& a) {
+      uint64_t bits;
+      std::memcpy(&bits, &a.d, sizeof bits);
+      return static_cast<unsigned __int128>(bits) << 64 | (uint64_t(uint32_t(a.node)) << 32 | uint32_t(a.edge));
+    };
+    sort_by_key(entries, [](const Entry& a) { return a.d; }, [&](const Entry& a, const Entry& b) {
+      return rank(a) < rank(b);
     }, threads_);
     // the commit loops below run serially over the entries in order: their node, candidate and
     // other end are gathered first (in parallel) so that those loops read them in sequence
