@@ -84,8 +84,9 @@ class Pool {
   // Waiting spins for up to kSpin before it sleeps on a condition variable, as OpenMP runtimes
   // do: a mesh of 30 k tets runs about a hundred parallel loops with serial work between them,
   // and waking a sleeping thread takes tens of microseconds each time (about 45 µs measured
-  // here), often longer than the helper's share of the loop.
-  static constexpr std::chrono::microseconds kSpin{1000};
+  // here), often longer than the helper's share of the loop. 0.3 ms gains as much as 1 ms on
+  // that mesh and wastes less of a core shared with other work during long serial stretches.
+  static constexpr std::chrono::microseconds kSpin{300};
   template <class Pred>
   static void spin_until(Pred&& done) {
     const auto until = std::chrono::steady_clock::now() + kSpin;

@@ -90,9 +90,9 @@ int thread_count(int requested);
 // the threads of a pool kept for the life of the process (started on first use, started again
 // in a child after fork), and returns when all have returned; the first exception a task throws
 // is rethrown here. The core's parallel loops are built on it, so that a mesh costs no thread
-// start-ups; a pool thread waits for the next call spinning for up to a millisecond before it
-// sleeps, and so does the caller for the pool threads to finish. A call made while the pool is
-// busy (from inside a task, or from a second thread meshing at the same time) runs its tasks on
+// start-ups; a pool thread waits for the next call spinning for up to 0.3 ms before it sleeps,
+// and so does the caller for the pool threads to finish. A call made while the pool is busy
+// (from inside a task, or from a second thread meshing at the same time) runs its tasks on
 // threads of its own.
 void run_tasks(int n, const std::function<void(int)>& task);
 
