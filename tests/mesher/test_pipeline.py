@@ -178,6 +178,23 @@ def test_meshing_in_a_forked_child():
     assert got == parent
 
 
+def test_an_idle_pool_uses_no_cpu():
+    """The pool's threads spin only briefly (up to 0.3 ms) for the next parallel loop, then sleep:
+    after a mesh, a process that waits (a worker between jobs) takes no CPU time."""
+    import resource
+    import time
+
+    def cpu_seconds():
+        ru = resource.getrusage(resource.RUSAGE_SELF)  # every thread of the process
+        return ru.ru_utime + ru.ru_stime
+
+    dom = csg({"sphere": {"center": [0.5, 0.5, 0.5], "radius": 0.3}})
+    generate(dom, h_max=0.2, h_min=0.03, threads=3)  # two pool threads
+    before = cpu_seconds()
+    time.sleep(1.0)
+    assert cpu_seconds() - before < 0.2  # a thread left spinning would take about 1 s per thread
+
+
 MEMORY_SCRIPT = """
 import resource, sys
 lim = int(float(sys.argv[1]) * 2**30)
