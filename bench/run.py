@@ -179,19 +179,40 @@ def run_one(mesher: str, case: _cases.Case, work: Path, args) -> dict:
     return row
 
 
-def best_run(mesher: str, case: _cases.Case, work: Path, args) -> dict:
-    """run_one up to --repeat times while a run takes less than --repeat-below seconds, the same
-    rule for every mesher: the row of the fastest successful run, with the seconds of all runs.
-    One run on a shared machine can be slowed by a third; the fastest of a few is the closest to
-    what the mesher costs."""
-    runs = [run_one(mesher, case, work, args)]
-    while (len(runs) < args.repeat and runs[0].get("status") == "ok"
-           and runs[0].get("seconds") is not None and runs[0]["seconds"] < args.repeat_below):
-        runs.append(run_one(mesher, case, work, args))
+def wants_another_run(runs: list[dict], args) -> bool:
+    """Whether a mesher's runs on a case go on: up to --repeat runs while its first run succeeded
+    in less than --repeat-below seconds (the same rule for every mesher)."""
+    first = runs[0] if runs else None
+    return (not runs) or (len(runs) < args.repeat and first.get("status") == "ok"
+                          and first.get("seconds") is not None and first["seconds"] < args.repeat_below)
+
+
+def best_of(runs: list[dict]) -> dict:
+    """The row of the fastest successful run, with the seconds of all runs. One run on a shared
+    machine can be slowed by a third; the fastest of a few is the closest to what the mesher
+    costs."""
     ok = [r for r in runs if r.get("status") == "ok" and r.get("seconds") is not None]
-    best = min(ok, key=lambda r: r["seconds"]) if ok else runs[0]
+    best = dict(min(ok, key=lambda r: r["seconds"]) if ok else runs[0])
     best["runs_s"] = [r.get("seconds") for r in runs]
     return best
+
+
+def run_case(meshers: list[str], case: _cases.Case, work: Path, args, run=None, on_run=None) -> dict:
+    """The meshers' runs on one case in rounds: each mesher once, then again in the same order
+    for those that want another run (wants_another_run). So the repeats of bccmesh and of each
+    peer are spread over the same minutes, and a slow stretch of a shared machine falls on all
+    of them alike, not on one mesher's three runs. Returns mesher -> best_of its runs; on_run
+    is called with that dict after every run."""
+    run = run or run_one
+    runs: dict[str, list[dict]] = {m: [] for m in meshers}
+    while True:
+        due = [m for m in meshers if wants_another_run(runs[m], args)]
+        if not due:
+            return {m: best_of(rs) for m, rs in runs.items()}
+        for m in due:
+            runs[m].append(run(m, case, work, args))
+            if on_run:
+                on_run(m, {k: best_of(rs) for k, rs in runs.items() if rs})
 
 
 def meshcheck(mesh_path: str, args) -> dict:
@@ -545,6 +566,7 @@ def main(argv=None) -> int:
             if est > args.max_case_tets:
                 too_big = (f"skipped: about {est / 1e6:,.0f} M tets ({case.estimate_from} × "
                            f"{case.estimate_factor:.1f}) > --max-case-tets {args.max_case_tets:.3g}")
+        status = {}  # why a mesher does not run on this case
         for m in meshers:
             ok, why = installed(m)
             if too_big:
@@ -553,19 +575,33 @@ def main(argv=None) -> int:
                 ok, why = applies(m, case)
                 why = "" if ok else f"skipped: {why}"
             if not ok:
-                rows.append({"case": cname, "mesher": m, "status": why})
+                status[m] = why
                 log(f"case {cname}: {m}: {why}")
-                continue
-            log(f"case {cname}: {m} ...")
-            r = best_run(m, case, work, args)
-            rows.append(r)
-            if m == "bccmesh":
-                done[case_key(case)] = r
+        runners = [m for m in meshers if m not in status]
+        before = len(rows)
+
+        def case_rows(best: dict) -> None:  # this case's rows, in mesher order, as they stand
+            del rows[before:]
+            rows.extend(best[m] if m in best else {"case": cname, "mesher": m, "status": status[m]}
+                        for m in meshers if m in best or m in status)
+
+        def on_run(m: str, best: dict) -> None:
+            r = best[m]
+            case_rows(best)
             save()
-            log(f"case {cname}: {m}: {r['status']}, {r.get('n_tets', 0):,} tets, "
+            log(f"case {cname}: {m} (run {len(r['runs_s'])}): {r['status']}, {r.get('n_tets', 0):,} tets, "
                 f"{fmt(r.get('seconds'), '{:.2f}')} s, {fmt(r.get('tets_per_s'), '{:,.0f}')} tets/s, "
                 f"q mean {fmt(r.get('q_mean'), '{:.3f}')}, dih min {fmt(r.get('dihedral_min_deg'), '{:.2f}')}"
                 + (f" [{r.get('error', '')[:160]}]" if r.get("error") else ""))
+
+        case_rows({})
+        if runners:
+            log(f"case {cname}: {', '.join(runners)} in rounds ...")
+            best = run_case(runners, case, work, args, on_run=on_run)
+            case_rows(best)
+            if "bccmesh" in best:
+                done[case_key(case)] = best["bccmesh"]
+            save()
     do_sweep = (not args.no_sweep) and (not only_meshers or "bccmesh" in only_meshers) and \
         (not only_cases or args.sweep_only)
     if do_sweep:
