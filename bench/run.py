@@ -11,7 +11,8 @@ same run, plus a size sweep of bccmesh alone (time and memory against mesh size)
 
 Each run is its own subprocess (bench/worker.py); its wall time and peak resident memory come
 from the child's own rusage (os.wait4), its pipeline time from the worker's clock (input file
-to tetrahedra in memory: writing excluded). Every output mesh is measured by
+to tetrahedra in memory: writing excluded). The runs on a case go in rounds (every mesher once,
+then the repeats in the same order: run_case). Every output mesh is measured by
 ../shared/tools/meshcheck.py, the same ruler for all. Results: bench/results/bench.{json,md},
 bench/results/scaling.{json,png}. See bench/README.md for the meaning of each column.
 """
@@ -589,7 +590,7 @@ def main(argv=None) -> int:
             r = best[m]
             case_rows(best)
             save()
-            log(f"case {cname}: {m} (run {len(r['runs_s'])}): {r['status']}, {r.get('n_tets', 0):,} tets, "
+            log(f"case {cname}: {m} (best of {len(r['runs_s'])}): {r['status']}, {r.get('n_tets', 0):,} tets, "
                 f"{fmt(r.get('seconds'), '{:.2f}')} s, {fmt(r.get('tets_per_s'), '{:,.0f}')} tets/s, "
                 f"q mean {fmt(r.get('q_mean'), '{:.3f}')}, dih min {fmt(r.get('dihedral_min_deg'), '{:.2f}')}"
                 + (f" [{r.get('error', '')[:160]}]" if r.get("error") else ""))
