@@ -99,7 +99,7 @@ def test_volume_upload_succeeds(stack, ct_dir, tmp_path):
 def test_progress_cancel_and_next_job(stack):
     """A larger job is seen running with 0 < fraction < 1; DELETE cancels it within 5 s, its
     files go, and the worker takes the next job."""
-    big = {"h_max": 0.1, "h_min": 0.02}
+    big = {"h_max": 0.1, "h_min": 0.01}  # about 0.8 M tets, a second of meshing: seen mid-way
     with stack.client("alice") as c:
         job = c.post("/v1/jobs", json={"csg": SPHERE, "options": big}).json()
         seen = None
