@@ -183,9 +183,11 @@ def run_one(mesher: str, case: _cases.Case, work: Path, args) -> dict:
 def wants_another_run(runs: list[dict], args) -> bool:
     """Whether a mesher's runs on a case go on: up to --repeat runs while its first run succeeded
     in less than --repeat-below seconds (the same rule for every mesher)."""
-    first = runs[0] if runs else None
-    return (not runs) or (len(runs) < args.repeat and first.get("status") == "ok"
-                          and first.get("seconds") is not None and first["seconds"] < args.repeat_below)
+    if not runs:
+        return True
+    first = runs[0]
+    return (len(runs) < args.repeat and first.get("status") == "ok" and first.get("seconds") is not None
+            and first["seconds"] < args.repeat_below)
 
 
 def best_of(runs: list[dict]) -> dict:
