@@ -600,11 +600,9 @@ def main(argv=None) -> int:
         case_rows({})
         if runners:
             log(f"case {cname}: {', '.join(runners)} in rounds ...")
-            best = run_case(runners, case, work, args, on_run=on_run)
-            case_rows(best)
+            best = run_case(runners, case, work, args, on_run=on_run)  # rows saved after each run
             if "bccmesh" in best:
                 done[case_key(case)] = best["bccmesh"]
-            save()
     do_sweep = (not args.no_sweep) and (not only_meshers or "bccmesh" in only_meshers) and \
         (not only_cases or args.sweep_only)
     if do_sweep:
