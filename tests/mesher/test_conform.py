@@ -53,6 +53,32 @@ def test_box_faces_that_are_lattice_planes_need_no_split():
     assert mesh_volume(m) == pytest.approx(0.8 ** 3, abs=1e-12)
 
 
+@pytest.mark.parametrize("material", ["inside", "outside"])
+@pytest.mark.parametrize("r,clear", [(0.3, True), (0.47, False)])
+def test_a_material_clear_of_the_box_is_not_clipped_by_its_planes(r, clear, material):
+    # A sphere well inside the box: every tet reaching the box is wholly outside it, so the
+    # plane clips are skipped (box_clear) and the mesh has no box faces. At r = 0.47 the tets
+    # across the faces' centres meet the sphere: the planes clip as usual. "outside" meshes the
+    # sphere as the complement of a box larger than the domain minus the sphere.
+    sphere = {"sphere": {"center": [0.5, 0.5, 0.5], "radius": r}}
+    shape = sphere if material == "inside" else {"difference": [{"box": {"min": [-1] * 3, "max": [2] * 3}}, sphere]}
+    m, ind = conform(csg(shape), UNIT, 0.05, material=material, smooth_iterations=2)
+    check_mesh(m, ind, UNIT)
+    assert m["info"]["box_clear"] == (1.0 if clear else 0.0)
+    assert mesh_volume(m) == pytest.approx(4 / 3 * np.pi * r ** 3, rel=1e-2)
+    assert patch_area(m, 0) == pytest.approx(4 * np.pi * r ** 2, rel=2e-2)
+    assert not np.any(m["face_patch"] > 0)
+    assert set(np.unique(m["region"])) == {0 if material == "inside" else 1}
+
+
+def test_material_both_is_always_clipped_by_the_planes():
+    dom = csg({"sphere": {"center": [0.5, 0.5, 0.5], "radius": 0.3}})
+    m, ind = conform(dom, UNIT, 0.05, material="both")
+    check_mesh(m, ind, UNIT)
+    assert m["info"]["box_clear"] == 0.0
+    assert mesh_volume(m) == pytest.approx(1.0, abs=1e-9)
+
+
 # --- the object --------------------------------------------------------------------------
 
 def test_sphere_volume_area_and_quality():

@@ -1241,6 +1241,67 @@ std::size_t split_edges_at_midpoints(Work& w, const std::vector<uint64_t>& edges
 // Z grew). The result is the one of six whole-mesh clips: tets outside the scope are all-IN for
 // every plane, kept with their region, and relative tet order is unchanged (removed tets are
 // marked and dropped once at the end).
+// A mesh of one material (keep 0 inside, 1 outside) whose material stays clear of the box
+// boundary: every tet with a node on, near or beyond a box plane lies wholly in the other material
+// (the indicator's classify_box over its bounding box), so the plane clips would only cut pieces
+// that the material selection drops, and no node of the kept tets lies on the box. Then those
+// tets are dropped now (true); else nothing changes (false) and the planes clip as usual. (The
+// object clip then no longer weighs the quality of those pieces when it shifts a node they share
+// with a crossing tet; on the spheres, tori and their complements measured, the meshes were the
+// same bit for bit.)
+bool drop_box_margin(Work& w, const Indicator& obj, const Box& box, int8_t keep, int threads) {
+  if (keep < 0) return false;
+  const BoxClass other = keep == 0 ? BoxClass::Outside : BoxClass::Inside;
+  const double planes[6] = {box.lo.x, box.hi.x, box.lo.y, box.hi.y, box.lo.z, box.hi.z};
+  const double snap = 1e-12 * std::max(std::max(box.hi.x - box.lo.x, box.hi.y - box.lo.y), box.hi.z - box.lo.z);
+  // nodes strictly inside every plane by more than the plane clips' snap, on no box face
+  std::vector<uint8_t> clear(w.nn());
+  parallel_for(w.nn(), threads, [&](std::size_t b, std::size_t e) {
+    for (std::size_t i = b; i < e; ++i) {
+      bool c = (w.flag[i] & NODE_BOX_BITS) == 0;
+      for (int f = 0; f < 6 && c; ++f) {
+        const double x = w.P[3 * i + f / 2];
+        c = (f % 2 == 0 ? x > planes[f] : x < planes[f]) && std::fabs(x - planes[f]) > snap;
+      }
+      clear[i] = c;
+    }
+  }, 1 << 14);
+  std::atomic<bool> ok(true);
+  std::atomic<bool> any(false);
+  parallel_for(w.nt(), threads, [&](std::size_t b, std::size_t e) {
+    bool found = false;
+    for (std::size_t t = b; t < e && ok.load(std::memory_order_relaxed); ++t) {
+      const int32_t* v = &w.T[4 * t];
+      if (clear[v[0]] & clear[v[1]] & clear[v[2]] & clear[v[3]]) continue;
+      Vec3 lo = w.p(v[0]), hi = lo;
+      for (int j = 1; j < 4; ++j) {
+        const Vec3 q = w.p(v[j]);
+        for (int d = 0; d < 3; ++d) {
+          lo[d] = std::min(lo[d], q[d]);
+          hi[d] = std::max(hi[d], q[d]);
+        }
+      }
+      if (obj.classify_box(lo, hi) != other) {
+        ok.store(false, std::memory_order_relaxed);
+        return;
+      }
+      found = true;
+    }
+    if (found) any.store(true, std::memory_order_relaxed);
+  }, 1 << 14);
+  if (!ok.load()) return false;
+  if (any.load()) {
+    parallel_for(w.nt(), threads, [&](std::size_t b, std::size_t e) {
+      for (std::size_t t = b; t < e; ++t) {
+        const int32_t* v = &w.T[4 * t];
+        if (!(clear[v[0]] & clear[v[1]] & clear[v[2]] & clear[v[3]])) w.R[t] = TET_GONE;
+      }
+    }, 1 << 14);
+    compact_gone(w, threads);
+  }
+  return true;
+}
+
 void clip_box_planes(Work& w, Counters& cnt, const Box& box, const MeshOptions& opt, int threads,
                      const Progress& progress) {
   const double planes[6] = {box.lo.x, box.hi.x, box.lo.y, box.hi.y, box.lo.z, box.hi.z};
@@ -1396,7 +1457,9 @@ TetMesh conform(TemplateMesh&& tmpl, const Indicator& obj, const Box& box, const
     return s;
   };
   double t_box, t_clip, t_pinch = 0, t_out;
-  clip_box_planes(w, cnt, box, opt, threads, progress);
+  const int8_t keep = opt.material == Material::Inside ? 0 : (opt.material == Material::Outside ? 1 : -1);
+  const bool box_clear = drop_box_margin(w, obj, box, keep, threads);
+  if (!box_clear) clip_box_planes(w, cnt, box, opt, threads, progress);
   refresh_values(w, obj, threads);
   t_box = lap();
   progress("conform", 0.65);
@@ -1469,7 +1532,6 @@ TetMesh conform(TemplateMesh&& tmpl, const Indicator& obj, const Box& box, const
       compact_gone(w, threads);
     }
     t_pinch = lap();
-    const int8_t keep = opt.material == Material::Inside ? 0 : (opt.material == Material::Outside ? 1 : -1);
     if (keep >= 0) {
       std::size_t wpos = 0;
       for (std::size_t t = 0; t < w.nt(); ++t) {
@@ -1523,8 +1585,9 @@ TetMesh conform(TemplateMesh&& tmpl, const Indicator& obj, const Box& box, const
   out.info["degenerate_pieces"] = cnt.degenerate;
   out.info["pinches_split"] = cnt.pinches;
   out.info["pinches_left"] = cnt.pinches_left;
+  out.info["box_clear"] = box_clear ? 1.0 : 0.0;
   t_out = lap();
-  out.timings_s["conform_box"] = t_box;      // the six box-plane clips and the indicator at their new nodes
+  out.timings_s["conform_box"] = t_box;      // the six box-plane clips (or the box-clear test) and the indicator at their new nodes
   out.timings_s["conform_clip"] = t_clip;    // the object clip: shifting and splitting
   out.timings_s["conform_pinch"] = t_pinch;  // the pinch search and repair rounds
   out.timings_s["conform_output"] = t_out;   // material selection, node compaction, boundary faces
