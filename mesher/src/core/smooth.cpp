@@ -261,11 +261,14 @@ struct Scratch {
   Star star;
 };
 
-// Runs fn(item, scratch) for every item of [0, n): dynamic_for's chunks of 256, a Scratch per task.
+// Runs fn(item, scratch) for every item of [0, n): dynamic_for's chunks of 64, a Scratch per task.
+// (Small chunks: on a small mesh a colour has a few hundred nodes, and 256 left one thread with
+// twice the other's share; on Berea 128³, 76 000 nodes per colour, 64 or 256 makes no
+// difference.)
 template <class Fn>
 void for_each_node(std::size_t n, int threads, Fn&& fn) {
   std::vector<Scratch> scratch(std::size_t(thread_count(threads)));
-  dynamic_for(n, threads, 256, [&](std::size_t b, std::size_t e, int t) {
+  dynamic_for(n, threads, 64, [&](std::size_t b, std::size_t e, int t) {
     for (std::size_t i = b; i < e; ++i) fn(i, scratch[std::size_t(t)]);
   });
 }
