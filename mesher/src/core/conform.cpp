@@ -1087,16 +1087,20 @@ void extract_faces(const Work& w, TetMesh& out, int threads, const std::vector<i
 // the edge alternate between the regions. The edge is split at its midpoint, a pinned IN or OUT
 // node by the indicator there, and the clip by the object runs again on what now crosses.
 // With `zone`, only the edges with an end in it, from the faces of the tets touching it: all faces
-// through such an edge are found there, with both their tets.
-std::vector<uint64_t> pinched_edges(const Work& w, int threads, const std::vector<uint8_t>* zone = nullptr) {
+// through such an edge are found there, with both their tets. With both_ends, only the edges with
+// both ends in it, from the tets with two nodes in it (which hold every face through such an
+// edge), a smaller set.
+std::vector<uint64_t> pinched_edges(const Work& w, int threads, const std::vector<uint8_t>* zone = nullptr,
+                                    bool both_ends = false) {
   TetMesh tmp;
   if (zone) {
     const std::vector<uint8_t>& z = *zone;
+    const int need = both_ends ? 2 : 1;
     const std::vector<int32_t> near = gather<int32_t>(w.nt(), threads, [&](std::size_t b, std::size_t e,
                                                                            std::vector<int32_t>& local) {
       for (std::size_t t = b; t < e; ++t) {
         const int32_t* v = &w.T[4 * t];
-        if (z[v[0]] | z[v[1]] | z[v[2]] | z[v[3]]) local.push_back(int32_t(t));
+        if (int(z[v[0]]) + z[v[1]] + z[v[2]] + z[v[3]] >= need) local.push_back(int32_t(t));
       }
     });
     extract_faces(w, tmp, threads, &near);
@@ -1117,7 +1121,9 @@ std::vector<uint64_t> pinched_edges(const Work& w, int threads, const std::vecto
       }
     });
     const std::vector<uint64_t> found = distinct_edges(std::move(keys), w.nn(), threads, 3, [&](uint64_t k) {
-      return !zone || (*zone)[k >> 32] || (*zone)[k & 0xffffffffu];
+      if (!zone) return true;
+      const bool a = (*zone)[k >> 32], b = (*zone)[k & 0xffffffffu];
+      return both_ends ? a && b : a || b;
     });
     bad.insert(bad.end(), found.begin(), found.end());
   }
@@ -1493,7 +1499,9 @@ TetMesh conform(TemplateMesh&& tmpl, const Indicator& obj, const Box& box, const
     // repair that would not.
     constexpr int MAX_PINCH_ROUNDS = 16;
     for (int round = 0; !std::getenv("BCC_NOPINCH"); ++round) {
-      const std::vector<uint64_t> bad = pinched_edges(w, threads, &touched);
+      // (before the first round, touched = the surface nodes and every pinched edge has both ends
+      // there)
+      const std::vector<uint64_t> bad = pinched_edges(w, threads, &touched, round == 0);
       if (bad.empty()) break;
       if (round == MAX_PINCH_ROUNDS) {
         cnt.pinches_left = double(bad.size());
