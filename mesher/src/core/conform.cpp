@@ -1238,15 +1238,6 @@ std::size_t split_edges_at_midpoints(Work& w, const std::vector<uint64_t>& edges
   return done;
 }
 
-// The six box-plane clips, each restricted to the tets near the box faces. A node is "safe" for a
-// plane when it is not on it and lies strictly inside it farther than the snap distance: it is IN
-// for that clip and does not move. The zone Z holds every node of every tet with a node not safe
-// for a plane still to come; the scope is every tet touching Z, so that the crossing tets, their
-// shift candidates and all the candidates' tets lie in it. Nodes moved by a clip onto its plane
-// may be unsafe for a later plane: their tets' nodes join Z (and the scope is gathered again if
-// Z grew). The result is the one of six whole-mesh clips: tets outside the scope are all-IN for
-// every plane, kept with their region, and relative tet order is unchanged (removed tets are
-// marked and dropped once at the end).
 // A mesh of one material (keep 0 inside, 1 outside) whose material stays clear of the box
 // boundary: every tet with a node on, near or beyond a box plane lies wholly in the other material
 // (the indicator's classify_box over its bounding box), so the plane clips would only cut pieces
@@ -1308,6 +1299,15 @@ bool drop_box_margin(Work& w, const Indicator& obj, const Box& box, int8_t keep,
   return true;
 }
 
+// The six box-plane clips, each restricted to the tets near the box faces. A node is "safe" for a
+// plane when it is not on it and lies strictly inside it farther than the snap distance: it is IN
+// for that clip and does not move. The zone Z holds every node of every tet with a node not safe
+// for a plane still to come; the scope is every tet touching Z, so that the crossing tets, their
+// shift candidates and all the candidates' tets lie in it. Nodes moved by a clip onto its plane
+// may be unsafe for a later plane: their tets' nodes join Z (and the scope is gathered again if
+// Z grew). The result is the one of six whole-mesh clips: tets outside the scope are all-IN for
+// every plane, kept with their region, and relative tet order is unchanged (removed tets are
+// marked and dropped once at the end).
 void clip_box_planes(Work& w, Counters& cnt, const Box& box, const MeshOptions& opt, int threads,
                      const Progress& progress) {
   const double planes[6] = {box.lo.x, box.hi.x, box.lo.y, box.hi.y, box.lo.z, box.hi.z};
