@@ -87,6 +87,25 @@ def test_berea_crop_volume_fraction(ct_dir):
     assert abs(frac - dom.voxel_fraction()) < 0.02
 
 
+@pytest.mark.parametrize("touch", [False, True])
+def test_a_voxel_pore_clear_of_the_box_is_not_clipped_by_its_planes(touch):
+    # A spherical pore (radius 9 voxels) in a 32³ solid: the tets that reach the box are all in
+    # the solid (the voxel field's classify_box), so no plane clips (box_clear) and no box faces.
+    # With touch, a pore slab along the face x = 0 too: the kept pore reaches the box, the planes
+    # clip as usual and the slab has box faces.
+    n = 32
+    z, y, x = np.mgrid[:n, :n, :n] + 0.5
+    vol = np.where((x - 16) ** 2 + (y - 16) ** 2 + (z - 16) ** 2 < 81, 0, 255).astype(np.uint8)
+    if touch:
+        vol[:, :, :3] = 0
+    dom = VoxelDomain(vol, rule=InsideRule("threshold", threshold=127.5, phase="below"))
+    m = generate(dom, h_max=8.0, h_min=1.0, smooth_iterations=2)
+    check_mesh(m, dom.indicator(), dom.box, surface_tol=1e-4)
+    assert m["info"]["box_clear"] == (0.0 if touch else 1.0)
+    assert bool(np.any(m["face_patch"] > 0)) == touch
+    assert mesh_volume(m) / n ** 3 == pytest.approx(dom.voxel_fraction(), rel=0.03)
+
+
 def test_progress_reports_every_stage():
     calls = []
     dom = csg({"sphere": {"center": [0.5, 0.5, 0.5], "radius": 0.3}})
