@@ -1238,6 +1238,26 @@ std::size_t split_edges_at_midpoints(Work& w, const std::vector<uint64_t>& edges
   return done;
 }
 
+// The six box planes (faces 0..5: xmin, xmax, ymin, ymax, zmin, zmax) and the distance within
+// which the plane clips snap a node onto a plane.
+struct BoxPlanes {
+  double c[6];
+  double snap;
+  explicit BoxPlanes(const Box& box)
+      : c{box.lo.x, box.hi.x, box.lo.y, box.hi.y, box.lo.z, box.hi.z},
+        snap(1e-12 * std::max(std::max(box.hi.x - box.lo.x, box.hi.y - box.lo.y), box.hi.z - box.lo.z)) {}
+  // Node i is safe for planes f0..5: flagged on none of them, and strictly inside each farther
+  // than snap (unsafe: on a face, or within snap of / beyond a plane).
+  bool safe_from(const Work& w, int32_t i, int f0) const {
+    if (w.flag[i] & NODE_BOX_BITS & ~((1u << f0) - 1)) return false;
+    for (int f = f0; f < 6; ++f) {
+      const double x = w.P[3 * std::size_t(i) + f / 2];
+      if (!((f % 2 == 0 ? x > c[f] : x < c[f]) && std::fabs(x - c[f]) > snap)) return false;
+    }
+    return true;
+  }
+};
+
 // A mesh of one material (keep 0 inside, 1 outside) whose material stays clear of the box
 // boundary: every tet with a node on, near or beyond a box plane lies wholly in the other material
 // (the indicator's classify_box over its bounding box), so the plane clips would only cut pieces
@@ -1249,19 +1269,11 @@ std::size_t split_edges_at_midpoints(Work& w, const std::vector<uint64_t>& edges
 bool drop_box_margin(Work& w, const Indicator& obj, const Box& box, int8_t keep, int threads) {
   if (keep < 0) return false;
   const BoxClass other = keep == 0 ? BoxClass::Outside : BoxClass::Inside;
-  const double planes[6] = {box.lo.x, box.hi.x, box.lo.y, box.hi.y, box.lo.z, box.hi.z};
-  const double snap = 1e-12 * std::max(std::max(box.hi.x - box.lo.x, box.hi.y - box.lo.y), box.hi.z - box.lo.z);
-  // nodes strictly inside every plane by more than the plane clips' snap, on no box face
+  const BoxPlanes bp(box);
+  // the nodes no plane clip would touch
   std::vector<uint8_t> clear(w.nn());
   parallel_for(w.nn(), threads, [&](std::size_t b, std::size_t e) {
-    for (std::size_t i = b; i < e; ++i) {
-      bool c = (w.flag[i] & NODE_BOX_BITS) == 0;
-      for (int f = 0; f < 6 && c; ++f) {
-        const double x = w.P[3 * i + f / 2];
-        c = (f % 2 == 0 ? x > planes[f] : x < planes[f]) && std::fabs(x - planes[f]) > snap;
-      }
-      clear[i] = c;
-    }
+    for (std::size_t i = b; i < e; ++i) clear[i] = bp.safe_from(w, int32_t(i), 0);
   }, 1 << 14);
   std::atomic<bool> ok(true);
   std::atomic<bool> any(false);
@@ -1310,17 +1322,7 @@ bool drop_box_margin(Work& w, const Indicator& obj, const Box& box, int8_t keep,
 // marked and dropped once at the end).
 void clip_box_planes(Work& w, Counters& cnt, const Box& box, const MeshOptions& opt, int threads,
                      const Progress& progress) {
-  const double planes[6] = {box.lo.x, box.hi.x, box.lo.y, box.hi.y, box.lo.z, box.hi.z};
-  const double snap = 1e-12 * std::max(std::max(box.hi.x - box.lo.x, box.hi.y - box.lo.y), box.hi.z - box.lo.z);
-  // safe for planes f0..5 (unsafe: flagged on a face, or within snap of / beyond a plane)
-  auto safe_from = [&](int32_t i, int f0) {
-    if (w.flag[i] & NODE_BOX_BITS & ~((1u << f0) - 1)) return false;
-    for (int f = f0; f < 6; ++f) {
-      const double x = w.P[3 * std::size_t(i) + f / 2], c = planes[f];
-      if (!((f % 2 == 0 ? x > c : x < c) && std::fabs(x - c) > snap)) return false;
-    }
-    return true;
-  };
+  const BoxPlanes bp(box);
   // One pass over the tets drops those wholly outside one box plane (no vertex strictly inside
   // it, one strictly outside: the lattice's margin), marked TET_GONE and removed with the clips'
   // own removals at the end, and finds the tets with a node unsafe for some plane. Per node, bits
@@ -1332,12 +1334,12 @@ void clip_box_planes(Work& w, Counters& cnt, const Box& box, const MeshOptions& 
     std::vector<uint16_t> code(w.nn(), 0);
     parallel_for(w.nn(), threads, [&](std::size_t b, std::size_t e) {
       for (std::size_t i = b; i < e; ++i) {
-        uint16_t c = safe_from(int32_t(i), 0) ? 0 : uint16_t(1u << 12);
+        uint16_t c = bp.safe_from(w, int32_t(i), 0) ? 0 : uint16_t(1u << 12);
         for (int f = 0; f < 6; ++f) {
           if (w.flag[i] & (1u << f)) continue;
           const double x = w.P[3 * i + f / 2];
-          const bool in = f % 2 == 0 ? x > planes[f] : x < planes[f];
-          const bool out = f % 2 == 0 ? x < planes[f] : x > planes[f];
+          const bool in = f % 2 == 0 ? x > bp.c[f] : x < bp.c[f];
+          const bool out = f % 2 == 0 ? x < bp.c[f] : x > bp.c[f];
           c |= uint16_t((in ? 1u : 0u) << f) | uint16_t((out ? 1u : 0u) << (6 + f));
         }
         code[i] = c;
@@ -1379,9 +1381,9 @@ void clip_box_planes(Work& w, Counters& cnt, const Box& box, const MeshOptions& 
     s.is_plane = true;
     s.face = f;
     s.axis = f / 2;
-    s.c = planes[f];
+    s.c = bp.c[f];
     s.lo = (f % 2) == 0;
-    s.snap = snap;
+    s.snap = bp.snap;
     Clipper clip(w, cnt, s, opt, threads, true, false);
     clip.set_scope(&scope);
     clip.run();
@@ -1390,7 +1392,7 @@ void clip_box_planes(Work& w, Counters& cnt, const Box& box, const MeshOptions& 
     bool grew = false;
     if (f < 5)
       for (int32_t x : clip.moved())
-        if (!safe_from(x, f + 1))
+        if (!bp.safe_from(w, x, f + 1))
           clip.for_incident(x, [&](int32_t t) {
             for (int j = 0; j < 4; ++j) {
               uint8_t& z = zone[w.T[4 * std::size_t(t) + j]];
