@@ -187,7 +187,7 @@ class Refiner {
     checked_.resize(n);
   }
   uint8_t half_mask(const Tet& t, uint64_t m[6]) const;
-  bool has_quarter_point(const Tet& t, const uint64_t m[6]) const;
+  bool has_quarter_point(const Tet& t, uint8_t h, const uint64_t m[6]) const;
   int check(uint32_t ti, int l);
   void refine_level(int l);
   bool size_round(int l, int round);
@@ -292,15 +292,22 @@ uint8_t Refiner::half_mask(const Tet& t, uint64_t m[6]) const {
   return h;
 }
 
-bool Refiner::has_quarter_point(const Tet& t, const uint64_t m[6]) const {
+// Whether a quarter point of the tet is in V, given its half points h (in V) and their keys m.
+// A quarter point is the midpoint of an edge of the next level's lattice from a vertex to a half
+// point, or between two half points of a face, and every lattice point is the midpoint of only
+// one lattice edge of its level: it can be in V only as the midpoint of that edge, of a red tet,
+// whose ends are then in V. So only the segments of half points in h are looked at.
+bool Refiner::has_quarter_point(const Tet& t, uint8_t h, const uint64_t m[6]) const {
   for (int e = 0; e < 6; ++e) {
+    if (!(h & (1u << e))) continue;
     if (V_.contains(morton::mid(nkey_[t[kEdge[e][0]]], m[e]))) return true;
     if (V_.contains(morton::mid(nkey_[t[kEdge[e][1]]], m[e]))) return true;
   }
   for (const auto& fe : kFaceEdges) {
-    if (V_.contains(morton::mid(m[fe[0]], m[fe[1]]))) return true;
-    if (V_.contains(morton::mid(m[fe[0]], m[fe[2]]))) return true;
-    if (V_.contains(morton::mid(m[fe[1]], m[fe[2]]))) return true;
+    const bool b0 = h & (1u << fe[0]), b1 = h & (1u << fe[1]), b2 = h & (1u << fe[2]);
+    if (b0 && b1 && V_.contains(morton::mid(m[fe[0]], m[fe[1]]))) return true;
+    if (b0 && b2 && V_.contains(morton::mid(m[fe[0]], m[fe[2]]))) return true;
+    if (b1 && b2 && V_.contains(morton::mid(m[fe[1]], m[fe[2]]))) return true;
   }
   return false;
 }
@@ -315,7 +322,7 @@ int Refiner::check(uint32_t ti, int l) {
   if (h == 0) return 0;
   uint8_t act = kClose.action[h];
   // Quarter points exist only at granularity of level l+1 or coarser: tets of level <= l-2.
-  if (act != kRed && L_[ti] <= l - 2 && has_quarter_point(T_[ti], m)) act = kRed;
+  if (act != kRed && L_[ti] <= l - 2 && has_quarter_point(T_[ti], h, m)) act = kRed;
   if (act == kKeep) return 0;
   if (act == kExtend) {
     for (int e = 0; e < 6; ++e)
