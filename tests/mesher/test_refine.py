@@ -56,6 +56,25 @@ def test_two_to_one_rule(graded):
     assert edge_diameter_ratio(P, T) <= 2.0 / 0.829
 
 
+def test_steep_grading_is_graded_by_the_rules_the_same_on_any_threads():
+    """A small sphere with a steep size function: the sizing alone would put level-6 tets beside
+    much coarser ones, so the 2:1 and closability sweeps do a large share of the refinement (each
+    sweep judged on all threads, then applied in order). The result obeys the 2:1 rule, conforms,
+    and is the same template on 1, 2 and 3 threads."""
+    ms = [sphere_mesh("aligned", r=0.05, h_max=0.5, h_min=1 / 128, grading=8.0, threads=t) for t in (1, 2, 3)]
+    m = ms[0]
+    P, T, L = m["points"], m["tets"], m["tet_level"]
+    assert L.max() - L.min() == 6
+    assert m["info"]["n_refined_rules"] > 0.1 * m["info"]["n_refined_toobig"]
+    assert m["info"]["n_rule_sweeps"] > 6
+    assert edge_level_spread(T, L, len(P)) <= 1
+    assert volumes(P, T).min() > 0
+    check_conforming(P, T)
+    for other in ms[1:]:
+        np.testing.assert_array_equal(other["points"], P)
+        np.testing.assert_array_equal(other["tets"], T)
+
+
 def test_node_values_are_the_indicator():
     ind = _core._SphereIndicator(C, 0.3)
     m = _core.build_template(ind, [0, 0, 0], [1, 1, 1], dict(h_max=0.25, h_min=1 / 32))
