@@ -337,3 +337,46 @@ def test_pinch_on_a_saddle_line_is_undone(threads):
     assert m["info"]["pinches_split"] >= 2 and m["info"]["pinches_left"] == 0
     # valid tets, every face in at most two tets, every boundary edge in exactly two triangles
     check_mesh(m, dom.indicator(), (lo, hi))
+
+
+# A 16^3 crop ([108:124, 156:172, 52:68] in z, y, x) of bench.cases.blob_volume(200, seed=0)
+# (pore = 1), bits packed in C order. Meshed at 2 voxels at the surface it has three pinched
+# edges. The midpoint of one lies just off the surface, not on it: the split node there is pinned,
+# so the clip cannot shift it onto the crossing points that fall 0.002 voxels from it on its new
+# edges, and it used to split the tets around it into slivers that thin (q below 0.002 after
+# smoothing). Such a node is now placed off the edge, clear of the surface.
+PINCH_NEAR_SURFACE_16 = (
+    "03ff01ff80ffc0ffe07fffc0ff80ff80ff00ff00fe00fc00f800f0000000000007ff01ff80ff807fc0fffffffff8fff0"
+    "ffc0ff00fe00f800f000c00000000000ffff80ff807fc07fc0fffffffffffffcfff0ff80fc00f800e000000000000000"
+    "fffff03fc03fc03fe07ffffffffffffffff8ffc0fc00f0000000000000000000ff07fc0ff80ff00ff81fffffffffffff"
+    "ffffffe0fc0000000000000000000000ff01fe03fc07fc07fc07ff0fffffffffffffffcffe0100000000000000000000"
+    "ff00fe01fe03fc03fe03ff03ff83ffc7ffefffcfff0f00070003000300030007ff00ff01fe01fe01fe01ff03ff03ff87"
+    "ffcfffdfff9f201f000f000f001f003fff80ff00fe01fe01fe01ff01ff03ff87ff9fffffffff7e3f003f003f007f00ff"
+    "ffc0ff80ff01ff01ff01ff03ff07ff8fffffffffffff7fff007f007f00ff00ffffe1ffc1ff81ff01ff03ff07ff9fffff"
+    "ffffffffffff7fff007f007f00ff01ffffffffe1ffc1ff81ff03ff1ffffffffffffffffffe7f7c7f007f007f00ff01ff"
+    "ffffffe3ff81ff01fe07ff3fff7fff7ffe7ffe7f7c3f383f003f003f007f01fffffffe01fc01fc01fc07fe1ffe3ffe3f"
+    "fc3ffc3f783f781f381f101f083f1e7ffe07fc01fc00fc01fc03fc07fc1ffc1ffc1ff81f781f781f781f781ffc1ffe3f"
+    "fc03fc00f800f800f801fc03fc0ffc0ff81ff81ff80ff80ff80ff80ffc1ffc1f"
+)
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_a_pinch_split_node_near_the_surface_leaves_no_slivers(threads):
+    from mesher.domain import InsideRule, VoxelDomain
+
+    bits = np.unpackbits(np.frombuffer(bytes.fromhex(PINCH_NEAR_SURFACE_16), np.uint8))
+    a = np.ascontiguousarray(bits.reshape(16, 16, 16))
+    dom = VoxelDomain(a, (1.0, 1.0, 1.0), (0.0, 0.0, 0.0), InsideRule("threshold", threshold=0.5, phase="above"))
+    lo, hi = dom.box
+    opts = {"h_min": 2.0, "h_surface": 2.0, "h_max": 8.0, "threads": threads}
+    m = _core.generate(dom.indicator(), list(lo), list(hi), dict(opts, smooth_iterations=0), None)
+    assert m["info"]["pinches_split"] >= 1 and m["info"]["pinches_left"] == 0
+    check_mesh(m, dom.indicator(), (lo, hi))
+    # before smoothing: no edge shorter than 1/40 of the surface edge (0.0017 voxels before)
+    t = m["tets"]
+    edges = np.concatenate([t[:, [i, j]] for i in range(4) for j in range(i + 1, 4)])
+    assert np.linalg.norm(m["points"][edges[:, 0]] - m["points"][edges[:, 1]], axis=1).min() >= 0.05
+    # after the default smoothing: no sliver (min q 0.0015 before, 0.116 now)
+    m = _core.generate(dom.indicator(), list(lo), list(hi), opts, None)
+    check_mesh(m, dom.indicator(), (lo, hi))
+    assert quality_summary(m)["min_q"] >= 0.05

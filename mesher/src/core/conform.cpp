@@ -1141,9 +1141,26 @@ std::vector<uint64_t> pinched_edges(const Work& w, int threads, const std::vecto
 // one of the ring tets (kept on the box faces both ends lie on; along the edge when that leaves no
 // freedom), to the candidate with a nonzero indicator whose new tets have the best minimum quality.
 // pm and val are left as they are when no candidate qualifies.
+// The midpoint can also lie just off the surface (near_surface below): the node is pinned, so the
+// clip cannot shift it onto the crossing points that then fall close to it on its new edges, and
+// splits its tets into slivers as thin as that distance. Then (clear) only the candidates clear of
+// the surface qualify, with no fallback along the edge.
+// A value v at a point joined to ring node c by a new edge is near the surface when the linear
+// estimate of the crossing on that edge, v / (v - val[c]), is within NEAR_SURFACE of the point.
+constexpr double NEAR_SURFACE = 0.1;
+bool near_surface(const Work& w, const std::pair<uint64_t, int32_t>* rb, const std::pair<uint64_t, int32_t>* re,
+                  double v) {
+  if (v == 0) return true;
+  for (const auto* r = rb; r != re; ++r)
+    for (int j = 0; j < 4; ++j) {
+      const double c = w.val[w.T[4 * std::size_t(r->second) + j]];
+      if (v * c < 0 && std::fabs(v) < NEAR_SURFACE * (std::fabs(v) + std::fabs(c))) return true;
+    }
+  return false;
+}
 void off_surface_point(const Work& w, const Indicator& obj, int32_t a, int32_t b,
                        const std::pair<uint64_t, int32_t>* rb, const std::pair<uint64_t, int32_t>* re,
-                       Vec3& pm, double& val) {
+                       Vec3& pm, double& val, bool clear = false) {
   const Vec3 pa = w.p(a), pb = w.p(b), mid = pm;
   const uint8_t common = w.flag[a] & w.flag[b] & NODE_BOX_BITS;
   auto star_quality = [&](const Vec3& p) {
@@ -1163,7 +1180,7 @@ void off_surface_point(const Work& w, const Indicator& obj, int32_t a, int32_t b
   double best_q = 0;
   auto consider = [&](const Vec3& p) {
     const double v = obj.value(p);
-    if (v == 0) return;
+    if (v == 0 || (clear && near_surface(w, rb, re, v))) return;
     const double q = star_quality(p);
     if (q > best_q) { best_q = q; pm = p; val = v; }
   };
@@ -1174,7 +1191,7 @@ void off_surface_point(const Work& w, const Indicator& obj, int32_t a, int32_t b
       if (common & (1u << f)) p[f / 2] = mid[f / 2];
     consider(p);
   }
-  if (best_q > 0) return;
+  if (best_q > 0 || clear) return;
   for (double t : {0.25, 0.75}) consider(pa + t * (pb - pa));
 }
 
@@ -1213,6 +1230,7 @@ std::size_t split_edges_at_midpoints(Work& w, const std::vector<uint64_t>& edges
       Vec3 pm = w.p(a) + 0.5 * (w.p(b) - w.p(a));
       double val = obj.value(pm);
       if (val == 0) off_surface_point(w, obj, a, b, &ring[i], &ring[j], pm, val);
+      else if (near_surface(w, &ring[i], &ring[j], val)) off_surface_point(w, obj, a, b, &ring[i], &ring[j], pm, val, true);
       if (val == 0) val = -1e-300;
       const int32_t mid = w.add(pm, uint8_t((w.flag[a] & w.flag[b] & NODE_BOX_BITS) | NODE_PINNED), val);
       for (std::size_t k = i; k < j; ++k) {
