@@ -303,6 +303,17 @@ def test_bad_template_is_refused():
 
 # --- pinches of the surface --------------------------------------------------------------
 
+def packed_blob_16(hexbits):
+    """A 16^3 blob crop packed as bits in C order (pore = 1), as a voxel domain with its box."""
+    from mesher.domain import InsideRule, VoxelDomain
+
+    bits = np.unpackbits(np.frombuffer(bytes.fromhex(hexbits), np.uint8))
+    a = np.ascontiguousarray(bits.reshape(16, 16, 16))
+    dom = VoxelDomain(a, (1.0, 1.0, 1.0), (0.0, 0.0, 0.0), InsideRule("threshold", threshold=0.5, phase="above"))
+    lo, hi = dom.box
+    return dom, lo, hi
+
+
 # A 16^3 crop ([112:128, 32:48, 48:64] in z, y, x) of the bench's periodic blob volume
 # (bench.cases.blob_volume(136, seed=0), pore = 1), bits packed in C order. Meshed at 2 voxels
 # at the surface it has three pinched edges; the midpoint of one lies on a saddle line of the
@@ -325,12 +336,7 @@ PINCH_BLOB_16 = (
 
 @pytest.mark.parametrize("threads", [1, 2])
 def test_pinch_on_a_saddle_line_is_undone(threads):
-    from mesher.domain import InsideRule, VoxelDomain
-
-    bits = np.unpackbits(np.frombuffer(bytes.fromhex(PINCH_BLOB_16), np.uint8))
-    a = np.ascontiguousarray(bits.reshape(16, 16, 16))
-    dom = VoxelDomain(a, (1.0, 1.0, 1.0), (0.0, 0.0, 0.0), InsideRule("threshold", threshold=0.5, phase="above"))
-    lo, hi = dom.box
+    dom, lo, hi = packed_blob_16(PINCH_BLOB_16)
     m = _core.generate(dom.indicator(), list(lo), list(hi),
                        {"h_min": 2.0, "h_surface": 2.0, "h_max": 8.0, "smooth_iterations": 0,
                          "threads": threads}, None)
@@ -362,12 +368,7 @@ PINCH_NEAR_SURFACE_16 = (
 
 @pytest.mark.parametrize("threads", [1, 2])
 def test_a_pinch_split_node_near_the_surface_leaves_no_slivers(threads):
-    from mesher.domain import InsideRule, VoxelDomain
-
-    bits = np.unpackbits(np.frombuffer(bytes.fromhex(PINCH_NEAR_SURFACE_16), np.uint8))
-    a = np.ascontiguousarray(bits.reshape(16, 16, 16))
-    dom = VoxelDomain(a, (1.0, 1.0, 1.0), (0.0, 0.0, 0.0), InsideRule("threshold", threshold=0.5, phase="above"))
-    lo, hi = dom.box
+    dom, lo, hi = packed_blob_16(PINCH_NEAR_SURFACE_16)
     opts = {"h_min": 2.0, "h_surface": 2.0, "h_max": 8.0, "threads": threads}
     m = _core.generate(dom.indicator(), list(lo), list(hi), dict(opts, smooth_iterations=0), None)
     assert m["info"]["pinches_split"] >= 1 and m["info"]["pinches_left"] == 0

@@ -1229,8 +1229,8 @@ std::size_t split_edges_at_midpoints(Work& w, const std::vector<uint64_t>& edges
       const int32_t a = int32_t(ring[i].first >> 32), b = int32_t(ring[i].first & 0xffffffffu);
       Vec3 pm = w.p(a) + 0.5 * (w.p(b) - w.p(a));
       double val = obj.value(pm);
-      if (val == 0) off_surface_point(w, obj, a, b, &ring[i], &ring[j], pm, val);
-      else if (near_surface(w, &ring[i], &ring[j], val)) off_surface_point(w, obj, a, b, &ring[i], &ring[j], pm, val, true);
+      // on the surface (a saddle line) or just off it: moved off the edge
+      if (near_surface(w, &ring[i], &ring[j], val)) off_surface_point(w, obj, a, b, &ring[i], &ring[j], pm, val, val != 0);
       if (val == 0) val = -1e-300;
       const int32_t mid = w.add(pm, uint8_t((w.flag[a] & w.flag[b] & NODE_BOX_BITS) | NODE_PINNED), val);
       for (std::size_t k = i; k < j; ++k) {
