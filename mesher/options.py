@@ -46,7 +46,8 @@ class MeshOptions(BaseModel):
         "regions sharing the interface.")
     shift_quality: float = Field(
         0.2, gt=0, lt=0.9, description="Pass 1 shifts a node onto the surface only if no "
-        "incident tet falls below this q (above 0: q = 0 is a flat or inverted tet).")
+        "incident tet falls below this q, or below half of it where splitting would leave the "
+        "node's tets more than twice as bad (above 0: q = 0 is a flat or inverted tet).")
     smooth_iterations: int = Field(4, ge=0, le=100, description="Smoothing sweeps (0 = none).")
     smooth_exponent: float = Field(3.0, ge=1, le=10, description="m in P = sum 1/q^m.")
     threads: int = Field(0, ge=0, le=256, description="Threads of the core; 0 = all cores.")

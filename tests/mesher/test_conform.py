@@ -227,7 +227,9 @@ def test_splitting_cases_on_single_tets(heights, case):
             z = np.array([0.5 + h * rng.uniform(0.05, 0.35) if h else 0.5 for h in heights])
             p = np.column_stack([xy, z])
             vol = np.dot(np.cross(p[1] - p[0], p[2] - p[0]), p[3] - p[0]) / 6
-            if abs(vol) > 2e-3 and _best_shift_q(p, vol) < 0.85:  # pass 1 shifts nothing
+            # pass 1 shifts nothing: no shift reaches half of the limit below (0.445), down to
+            # which a shift is still taken when the split would be worse
+            if abs(vol) > 2e-3 and _best_shift_q(p, vol) < 0.44:
                 break
         order = [0, 1, 2, 3] if vol > 0 else [0, 1, 3, 2]
         tets.append([4 * k + i for i in order])
@@ -381,3 +383,39 @@ def test_a_pinch_split_node_near_the_surface_leaves_no_slivers(threads):
     m = _core.generate(dom.indicator(), list(lo), list(hi), opts, None)
     check_mesh(m, dom.indicator(), (lo, hi))
     assert quality_summary(m)["min_q"] >= 0.05
+
+
+# A 16^3 crop ([144:160, 84:100, 28:44] in z, y, x) of bench.cases.blob_volume(160, seed=0)
+# (pore = 1) at the box face z = 160, bits packed in C order. Meshed at 2 voxels at the surface,
+# the surface crosses two face edges a fifth of an edge from the face node (6, 8, 16). Shifting
+# the node there leaves its tets at q 0.17, below shift_quality (0.2); splitting instead made a
+# face triangle with a 156 degree angle and a tet of q 0.0004 (0.0063 after smoothing). Such a
+# shift is now taken when the split would be more than twice as bad.
+SHIFT_OVER_SPLIT_16 = (
+    "ffffffffffffffffffffc3ff03ff01ff01ff01ff00ff00ff00ff00ff80fff3ffffffffffffffffffffffe3ff03ff01ff"
+    "01ff01ff01ff00ff00ff00ff80fff3ffffffffffffffffffffffe3ff03ff03ff01ff01ff01ff01ff00ff00ff00fff3ff"
+    "f3ffffffffffffffffffe3ff83ff03ff03ff03ff03ff01ff01ff01ff01ffffffe1fff1fffbffffffffffe7ff87ff07ff"
+    "07ff07ff03ff03ff03ff03ff07ffffff01ffe1fff3ffffffffffffff07ff07ff07ff07ff07ff07ff07ff07ff0fffffff"
+    "01ff03ff77ff7fff7fff1fff0fff07ff07ff07ff07ff0fff0fff0fff1fffffff03ff07ff1fff1fff1fff0fff07ff07ff"
+    "07ff07ff07ff0fff0fff0fff1fffffcf1fff1fff1fff1fff0fff07ff07ff07ff07ff07ff07ff0fff0fff1fff3fcfff87"
+    "7fff1fff1fff0fff0fff07ff03ff03ff03ff03ff07ff07ff0fff1fffff87ff03ffff3fff1fff0fff07ff07ff03ff01ff"
+    "01ff01ff03ff07ff0fff1fcfff87ff03ffff3fff1fff0fff07ff03ff01ff00ff00ff00ff01ff07ff0fff1f8fff03ff03"
+    "ffff7fff1fff0fff07ff03ff01ff00ff007f007f00ff07ff1fdfbf87ff03fe03ffffffff3fff1fff07ff03ff00ff007f"
+    "007f003f03ff0fff1fdfff87ff07fe03ffffffff7fff3fff1fff03ff00ff007f007f063f0fff1fff3fcfff87ff07fe03"
+    "ffffffffffffffff7fff7fff3dff1cff1fff1fff1fff1fcf3f87ff87ff03fe03"
+)
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_a_shift_below_the_limit_is_taken_where_the_split_would_make_a_sliver(threads):
+    dom, lo, hi = packed_blob_16(SHIFT_OVER_SPLIT_16)
+    opts = {"h_min": 2.0, "h_surface": 2.0, "h_max": 8.0, "threads": threads}
+    m = _core.generate(dom.indicator(), list(lo), list(hi), dict(opts, smooth_iterations=0), None)
+    assert m["info"]["nodes_shifted_over_split"] >= 1
+    check_mesh(m, dom.indicator(), (lo, hi))
+    # before smoothing: min q 0.0004 before, 0.045 now
+    assert quality_summary(m)["min_q"] >= 0.02
+    # after the default smoothing: min q 0.0063 before, 0.18 now
+    m = _core.generate(dom.indicator(), list(lo), list(hi), opts, None)
+    check_mesh(m, dom.indicator(), (lo, hi))
+    assert quality_summary(m)["min_q"] >= 0.1

@@ -1,9 +1,11 @@
 """Pass 1 shifting (paper §3.3.1): a node is shifted onto the surface only when no incident tet
-falls below ``shift_quality``. Shown on the output alone: with ``material both`` every template
-node inside the box survives, at its lattice position or shifted along one of its edges; a node
-off the lattice lying on a template edge one end of which is gone from the lattice is that end,
-shifted (a crossing point of pass 2 lies on an edge whose ends both stayed). Tets whose nodes map
-back to a template tet were not split; those that touch a shifted node keep q >= shift_quality."""
+falls below ``shift_quality``, or below half of it when splitting would leave the node's tets more
+than twice as bad (counted as ``nodes_shifted_over_split``). Shown on the output alone: with
+``material both`` every template node inside the box survives, at its lattice position or shifted
+along one of its edges; a node off the lattice lying on a template edge one end of which is gone
+from the lattice is that end, shifted (a crossing point of pass 2 lies on an edge whose ends both
+stayed). Tets whose nodes map back to a template tet were not split; those that touch a shifted
+node keep q >= shift_quality, or >= shift_quality / 2 around the nodes shifted over a split."""
 from __future__ import annotations
 
 import itertools
@@ -73,7 +75,10 @@ def test_no_shift_leaves_a_tet_below_shift_quality(template, limit, next_limit):
     sel = unsplit_tets_at_shifted_nodes(m, template)
     assert sel.sum() > 500  # shifted nodes in unsplit tets: the check has something to check
     q = tet_quality(m["points"], m["tets"][sel])
-    assert q.min() >= limit
+    over = m["info"]["nodes_shifted_over_split"]
+    assert q.min() >= limit / 2
+    # below the limit only around nodes shifted over a split (24 tets at a BCC node)
+    assert (q < limit).sum() <= 24 * over
     # and the limit binds: some shifts made tets that the next, stricter limit would refuse
     assert q.min() < next_limit
 

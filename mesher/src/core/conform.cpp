@@ -4,8 +4,9 @@
 // plane no tet straddles costs one scan) and then the object (zeros of the indicator along the
 // edges, segment_root). Each clip labels the nodes IN / OUT / NIO, shifts candidates onto their
 // nearest crossing point in order of ascending distance when no incident tet falls below
-// shift_quality, forces a shift when a crossing point falls numerically on a vertex, and splits
-// what still crosses.
+// shift_quality (or, for the object, down to half of it when splitting would leave the node's
+// tets much worse), forces a shift when a crossing point falls numerically on a vertex, and
+// splits what still crosses.
 #include "conform.hpp"
 
 #include <algorithm>
@@ -27,6 +28,15 @@ using Clock = std::chrono::steady_clock;
 // A crossing point closer than this fraction of its edge to a vertex makes that vertex NIO
 // (forced shift): splitting there would leave slivers of numerically zero volume.
 constexpr double FORCE_EPS = 1e-3;
+
+// Pass 1 against the object: a shift whose tets fall below shift_quality, but not below this
+// fraction of it, is still taken when the pieces pass 2 would otherwise make at the node are
+// worse than the shifted node's pieces by more than SHIFT_OVER_SPLIT. Near a box face the
+// surface often crosses the face edges a fifth of an edge from a face node: the shift onto the
+// surface there leaves q of about 0.17, the split a face triangle with an angle near 160 degrees
+// and a tet of q 0.0004.
+constexpr double SHIFT_FLOOR = 0.5;
+constexpr double SHIFT_OVER_SPLIT = 2.0;
 
 // A node inserted to undo a pinch of the surface (below): never shifted onto the surface.
 constexpr uint8_t NODE_PINNED = 0x80;
@@ -56,8 +66,8 @@ struct Work {
 };
 
 struct Counters {
-  double shifted = 0, forced = 0, split = 0, steiner = 0, centre = 0, crossing = 0, pieces = 0;
-  double degenerate = 0, pinches = 0, pinches_left = 0;
+  double shifted = 0, shifted_over_split = 0, forced = 0, split = 0, steiner = 0, centre = 0;
+  double crossing = 0, pieces = 0, degenerate = 0, pinches = 0, pinches_left = 0;
 };
 
 // What the clip is clipped by: a box plane (axis, value, side) or the object's indicator.
@@ -355,6 +365,8 @@ class Clipper {
   std::vector<double> et_;            // crossing parameter from the lower id end
   std::vector<Vec3> ep_;              // crossing point
   std::vector<int32_t> enode_;        // node created for the edge in pass 2 (-1)
+  bool dry_run_ = false;              // pass 2 on trial (pieces_min_q): the edges it cut
+  std::vector<std::size_t> dry_cuts_;
   // incident tets of candidate nodes (CSR)
   std::vector<int32_t>& cand_of_ = w_.cand_of;  // node -> candidate index or -1
   std::vector<int32_t> cand_nodes_;
@@ -646,7 +658,7 @@ class Clipper {
     // parallel on the positions at the block's start; at commit it is reused unless a vertex of
     // one of the candidate's tets moved earlier in the block, and recomputed then. A move marks
     // the candidates of its tets (`dirty`): exactly those whose tets have a vertex that moved.
-    const double limit = opt_.shift_quality;
+    const double limit = opt_.shift_quality, floor = SHIFT_FLOOR * limit;
     std::vector<uint8_t> tried(cand_nodes_.size(), 0);
     std::vector<uint32_t> seen(cand_nodes_.size(), 0), dirty(cand_nodes_.size(), 0);
     constexpr std::size_t kBlock = 8192;
@@ -716,7 +728,10 @@ class Clipper {
         double q = qspec[i - b0];
         const bool fresh = !std::isnan(q) && dirty[ci] != stamp;
         if (!fresh) q = min_q_with(x, ci, ep_[e.edge], limit);
-        if (q >= limit) {
+        const bool over_split = !s_.is_plane && q < limit && q >= floor &&
+                                min_q_with(x, ci, ep_[e.edge], floor) >= floor && shift_beats_split(x, ci, ep_[e.edge]);
+        if (over_split) cnt_.shifted_over_split += 1;
+        if (q >= limit || over_split) {
           move_to_surface(x, ep_[e.edge]);
           moved_.push_back(x);
           for (int64_t k = inc_off_[ci]; k < inc_off_[ci + 1]; ++k) {
@@ -730,6 +745,65 @@ class Clipper {
         }
       }
     }
+  }
+
+  // Would node x at p (on the surface) leave better pieces than the split of its tets as the
+  // mesh stands? Both sides are the pieces at x after pass 2: its tets that cross are split (a
+  // dry run of split_tet, taken back), the others count as they are.
+  bool shift_beats_split(int32_t x, int32_t ci, const Vec3& p) {
+    const double split_q = pieces_min_q(x, ci);
+    const Vec3 px = w_.p(x);
+    const int8_t sx = side_[x];
+    w_.set(x, p);
+    side_[x] = 0;
+    const double shift_q = pieces_min_q(x, ci, SHIFT_OVER_SPLIT * split_q);
+    w_.set(x, px);
+    side_[x] = sx;
+    return shift_q > SHIFT_OVER_SPLIT * split_q;
+  }
+
+  // min q of the tets at node x that pass 2 would leave, with the sides as they stand: the pieces
+  // that contain x of candidate ci's tets that cross, and its other tets as they are; it stops
+  // early at `stop` or below. The nodes, pieces and counts split_tet adds are taken back.
+  double pieces_min_q(int32_t x, int32_t ci, double stop = 0) {
+    double qmin = 1e300;
+    auto q_of = [&](const int32_t* v) { return tet_quality(w_.p(v[0]), w_.p(v[1]), w_.p(v[2]), w_.p(v[3])); };
+    auto crosses = [&](const int32_t* v) {
+      int ni = 0, no = 0;
+      for (int j = 0; j < 4; ++j) {
+        ni += side_[v[j]] < 0;
+        no += side_[v[j]] > 0;
+      }
+      return ni && no;
+    };
+    // the tets that stay as they are first: no split is tried when one of them decides
+    for (int64_t k = inc_off_[ci]; k < inc_off_[ci + 1] && qmin > stop; ++k) {
+      const int32_t* v = &w_.T[4 * std::size_t(inc_[k])];
+      if (!crosses(v)) qmin = std::min(qmin, q_of(v));
+    }
+    const std::size_t nn = w_.nn(), nt = out_T_.size(), nr = out_R_.size();
+    const Counters saved = cnt_;
+    dry_run_ = true;
+    for (int64_t k = inc_off_[ci]; k < inc_off_[ci + 1] && qmin > stop; ++k) {
+      const int32_t t = inc_[k];
+      if (!crosses(&w_.T[4 * std::size_t(t)])) continue;
+      const std::size_t first = out_T_.size();
+      split_tet(t);
+      for (std::size_t i = first; i < out_T_.size(); i += 4) {
+        const int32_t* v = &out_T_[i];
+        if (v[0] == x || v[1] == x || v[2] == x || v[3] == x) qmin = std::min(qmin, q_of(v));
+      }
+    }
+    dry_run_ = false;
+    out_T_.resize(nt);
+    out_R_.resize(nr);
+    w_.P.resize(3 * nn);
+    w_.flag.resize(nn);
+    w_.val.resize(nn);
+    for (std::size_t i : dry_cuts_) enode_[i] = -1;
+    dry_cuts_.clear();
+    cnt_ = saved;
+    return qmin;
   }
 
   // A crossing point that falls (numerically) on a vertex: that vertex becomes NIO.
@@ -768,6 +842,7 @@ class Clipper {
     if (enode_[i] < 0) {
       const uint8_t f = uint8_t((w_.flag[a] & w_.flag[b] & NODE_BOX_BITS) | s_.bit());
       enode_[i] = w_.add(ep_[i], f, s_.is_plane ? std::numeric_limits<double>::quiet_NaN() : 0.0);
+      if (dry_run_) dry_cuts_.push_back(i);
     }
     return enode_[i];
   }
@@ -1604,6 +1679,7 @@ TetMesh conform(TemplateMesh&& tmpl, const Indicator& obj, const Box& box, const
     release_tail(out.region);
   }
   out.info["nodes_shifted"] = cnt.shifted;
+  out.info["nodes_shifted_over_split"] = cnt.shifted_over_split;  // of them, below shift_quality
   out.info["nodes_forced"] = cnt.forced;
   out.info["tets_split"] = cnt.split;
   out.info["split_pieces"] = cnt.pieces;

@@ -17,6 +17,7 @@ struct MeshOptions {
   int smooth_iterations = 4;   // sweeps of optimization-based smoothing, 0 = none (paper §3.4)
   double smooth_exponent = 3;  // m in P = sum 1/q^m
   double shift_quality = 0.2;  // pass 1: a shift is refused when an incident tet's q falls below this
+                               // (or below half of it when the split would be twice as bad)
   double roughness = 0;        // 0 = off; refine a surface tet when sigma > roughness * diameter (§4)
   double roughness_voxel = 0;  // voxel size v of the roughness sample (0: input's voxel or h_min/4)
   Material material = Material::Inside;
