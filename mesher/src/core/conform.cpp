@@ -1593,7 +1593,7 @@ TetMesh conform(TemplateMesh&& tmpl, const Indicator& obj, const Box& box, const
     // once no split node lands on the surface (off_surface_point), the cap only guards against a
     // repair that would not.
     constexpr int MAX_PINCH_ROUNDS = 16;
-    for (int round = 0; !std::getenv("BCC_NOPINCH"); ++round) {
+    for (int round = 0;; ++round) {
       // (before the first round, touched = the surface nodes and every pinched edge has both ends
       // there)
       const std::vector<uint64_t> bad = pinched_edges(w, threads, &touched, round == 0);
