@@ -316,6 +316,19 @@ def packed_blob_16(hexbits):
     return dom, lo, hi
 
 
+def packed_blob_16_meshes(hexbits, threads):
+    """That crop meshed at 2 voxels at the surface, before smoothing and with the default
+    smoothing, each checked as a valid mesh."""
+    dom, lo, hi = packed_blob_16(hexbits)
+    opts = {"h_min": 2.0, "h_surface": 2.0, "h_max": 8.0, "threads": threads}
+    meshes = []
+    for o in (dict(opts, smooth_iterations=0), opts):
+        m = _core.generate(dom.indicator(), list(lo), list(hi), o, None)
+        check_mesh(m, dom.indicator(), (lo, hi))
+        meshes.append(m)
+    return meshes
+
+
 # A 16^3 crop ([112:128, 32:48, 48:64] in z, y, x) of the bench's periodic blob volume
 # (bench.cases.blob_volume(136, seed=0), pore = 1), bits packed in C order. Meshed at 2 voxels
 # at the surface it has three pinched edges; the midpoint of one lies on a saddle line of the
@@ -370,19 +383,14 @@ PINCH_NEAR_SURFACE_16 = (
 
 @pytest.mark.parametrize("threads", [1, 2])
 def test_a_pinch_split_node_near_the_surface_leaves_no_slivers(threads):
-    dom, lo, hi = packed_blob_16(PINCH_NEAR_SURFACE_16)
-    opts = {"h_min": 2.0, "h_surface": 2.0, "h_max": 8.0, "threads": threads}
-    m = _core.generate(dom.indicator(), list(lo), list(hi), dict(opts, smooth_iterations=0), None)
-    assert m["info"]["pinches_split"] >= 1 and m["info"]["pinches_left"] == 0
-    check_mesh(m, dom.indicator(), (lo, hi))
+    raw, smoothed = packed_blob_16_meshes(PINCH_NEAR_SURFACE_16, threads)
+    assert raw["info"]["pinches_split"] >= 1 and raw["info"]["pinches_left"] == 0
     # before smoothing: no edge shorter than 1/40 of the surface edge (0.0017 voxels before)
-    t = m["tets"]
+    t = raw["tets"]
     edges = np.concatenate([t[:, [i, j]] for i in range(4) for j in range(i + 1, 4)])
-    assert np.linalg.norm(m["points"][edges[:, 0]] - m["points"][edges[:, 1]], axis=1).min() >= 0.05
+    assert np.linalg.norm(raw["points"][edges[:, 0]] - raw["points"][edges[:, 1]], axis=1).min() >= 0.05
     # after the default smoothing: no sliver (min q 0.0015 before, 0.116 now)
-    m = _core.generate(dom.indicator(), list(lo), list(hi), opts, None)
-    check_mesh(m, dom.indicator(), (lo, hi))
-    assert quality_summary(m)["min_q"] >= 0.05
+    assert quality_summary(smoothed)["min_q"] >= 0.05
 
 
 # A 16^3 crop ([144:160, 84:100, 28:44] in z, y, x) of bench.cases.blob_volume(160, seed=0)
@@ -408,14 +416,9 @@ SHIFT_OVER_SPLIT_16 = (
 
 @pytest.mark.parametrize("threads", [1, 2])
 def test_a_shift_below_the_limit_is_taken_where_the_split_would_make_a_sliver(threads):
-    dom, lo, hi = packed_blob_16(SHIFT_OVER_SPLIT_16)
-    opts = {"h_min": 2.0, "h_surface": 2.0, "h_max": 8.0, "threads": threads}
-    m = _core.generate(dom.indicator(), list(lo), list(hi), dict(opts, smooth_iterations=0), None)
-    assert m["info"]["nodes_shifted_over_split"] >= 1
-    check_mesh(m, dom.indicator(), (lo, hi))
+    raw, smoothed = packed_blob_16_meshes(SHIFT_OVER_SPLIT_16, threads)
+    assert raw["info"]["nodes_shifted_over_split"] >= 1
     # before smoothing: min q 0.0004 before, 0.045 now
-    assert quality_summary(m)["min_q"] >= 0.02
+    assert quality_summary(raw)["min_q"] >= 0.02
     # after the default smoothing: min q 0.0063 before, 0.18 now
-    m = _core.generate(dom.indicator(), list(lo), list(hi), opts, None)
-    check_mesh(m, dom.indicator(), (lo, hi))
-    assert quality_summary(m)["min_q"] >= 0.1
+    assert quality_summary(smoothed)["min_q"] >= 0.1
