@@ -768,14 +768,6 @@ class Clipper {
   double pieces_min_q(int32_t x, int32_t ci, double stop = 0) {
     double qmin = 1e300;
     auto q_of = [&](const int32_t* v) { return tet_quality(w_.p(v[0]), w_.p(v[1]), w_.p(v[2]), w_.p(v[3])); };
-    auto crosses = [&](const int32_t* v) {
-      int ni = 0, no = 0;
-      for (int j = 0; j < 4; ++j) {
-        ni += side_[v[j]] < 0;
-        no += side_[v[j]] > 0;
-      }
-      return ni && no;
-    };
     // the tets that stay as they are first: no split is tried when one of them decides
     for (int64_t k = inc_off_[ci]; k < inc_off_[ci + 1] && qmin > stop; ++k) {
       const int32_t* v = &w_.T[4 * std::size_t(inc_[k])];
@@ -804,6 +796,16 @@ class Clipper {
     dry_cuts_.clear();
     cnt_ = saved;
     return qmin;
+  }
+
+  // Does the tet with vertices v have vertices on both sides (pass 2 splits it)?
+  bool crosses(const int32_t* v) const {
+    int ni = 0, no = 0;
+    for (int j = 0; j < 4; ++j) {
+      ni += side_[v[j]] < 0;
+      no += side_[v[j]] > 0;
+    }
+    return ni && no;
   }
 
   // A crossing point that falls (numerically) on a vertex: that vertex becomes NIO.
@@ -1013,12 +1015,7 @@ class Clipper {
     out_R_.clear();
     for (std::size_t k = 0; k < cross_tets_.size(); ++k) {
       const int32_t t = cross_tets_[k];
-      int ni = 0, no = 0;
-      for (int j = 0; j < 4; ++j) {
-        ni += side_[w_.T[4 * t + j]] < 0;
-        no += side_[w_.T[4 * t + j]] > 0;
-      }
-      if (ni && no) split_tet(t);
+      if (crosses(&w_.T[4 * std::size_t(t)])) split_tet(t);
     }
     if (scope_) {
       // only tets of the scope can change: label them in place, mark the removed ones
