@@ -205,7 +205,7 @@ def _format_for(out: Path, fmt: Optional[str]) -> str:
 
 
 def submit(args: argparse.Namespace) -> int:
-    import httpx
+    import httpx2
     options: dict = {}
     if args.options_json:
         text = Path(args.options_json).read_text() if os.path.isfile(args.options_json) else args.options_json
@@ -231,7 +231,7 @@ def submit(args: argparse.Namespace) -> int:
     wait = args.wait or args.output is not None
     quiet = args.quiet
     try:
-        with httpx.Client(base_url=args.server, headers=headers, timeout=httpx.Timeout(60.0)) as c:
+        with httpx2.Client(base_url=args.server, headers=headers, timeout=httpx2.Timeout(60.0)) as c:
             if src.suffix.lower() == ".json":
                 try:
                     spec = json.loads(src.read_text())
@@ -270,7 +270,7 @@ def submit(args: argparse.Namespace) -> int:
     except ClientError as e:
         print(f"bccmesh submit: {e}", file=sys.stderr)
         return 1
-    except httpx.HTTPError as e:
+    except httpx2.HTTPError as e:
         print(f"bccmesh submit: cannot reach {args.server}: {type(e).__name__}", file=sys.stderr)
         return 2
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import time
 
-import httpx
+import httpx2
 
 from tests.ops.conftest import KEYS, SPHERE, TINY
 from tests.ops.procs import record, wait_for
@@ -15,12 +15,12 @@ AUTH = {"Authorization": f"Bearer {KEYS['ops']}"}
 FINAL = ("succeeded", "failed", "canceled")
 
 
-def _client(api, timeout=20.0) -> httpx.Client:
+def _client(api, timeout=20.0) -> httpx2.Client:
     # the timeout is the "never a hang" bound: a request that hangs fails the test
-    return httpx.Client(base_url=api.url, headers=AUTH, timeout=timeout)
+    return httpx2.Client(base_url=api.url, headers=AUTH, timeout=timeout)
 
 
-def _assert_503_problem(resp: httpx.Response) -> None:
+def _assert_503_problem(resp: httpx2.Response) -> None:
     assert resp.status_code == 503, (resp.status_code, resp.text)
     assert resp.headers["content-type"].startswith("application/problem+json")
     body = resp.json()

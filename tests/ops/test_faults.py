@@ -7,7 +7,7 @@ import os
 import signal
 import time
 
-import httpx
+import httpx2
 import psutil
 import pytest
 import redis
@@ -30,7 +30,7 @@ def test_abort_in_work_horse_fails_crash_and_worker_goes_on(conn, workers, api):
     w = workers("w-abort")
     submit_fixture(conn, "j-abort", J + "abort_job")
     # then a normal job, submitted by a client and meshed by the core
-    with httpx.Client(base_url=api().url, timeout=20,
+    with httpx2.Client(base_url=api().url, timeout=20,
                       headers={"Authorization": f"Bearer {KEYS['ops']}"}) as client:
         r = client.post("/v1/jobs", json={"csg": SPHERE, "options": TINY})
         assert r.status_code == 202, r.text

@@ -8,7 +8,7 @@ import shutil
 import tempfile
 from pathlib import Path
 
-import httpx
+import httpx2
 import pytest
 
 from tests.support.procs import ApiProc, RedisServer, WorkerProc, clean_env, write_keys_file
@@ -20,10 +20,10 @@ class Stack:
     def __init__(self, api: ApiProc, storage: Path, redis_proc: RedisServer):
         self.api, self.url, self.storage, self.redis = api, api.url, storage, redis_proc
 
-    def client(self, owner: str | None = "alice", **kw) -> httpx.Client:
+    def client(self, owner: str | None = "alice", **kw) -> httpx2.Client:
         headers = {"Authorization": f"Bearer {KEYS[owner]}"} if owner else {}
         headers.update(kw.pop("headers", {}))
-        return httpx.Client(base_url=self.url, headers=headers, timeout=30, **kw)
+        return httpx2.Client(base_url=self.url, headers=headers, timeout=30, **kw)
 
 
 @pytest.fixture(scope="session")

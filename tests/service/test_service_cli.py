@@ -12,7 +12,7 @@ import sys
 import time
 from pathlib import Path
 
-import httpx
+import httpx2
 import meshio
 import numpy as np
 import pytest
@@ -36,9 +36,9 @@ def served(tmp_path_factory):
     deadline = time.monotonic() + 40
     while True:
         try:
-            if httpx.get(url + "/readyz", timeout=1).status_code == 200:
+            if httpx2.get(url + "/readyz", timeout=1).status_code == 200:
                 break
-        except httpx.HTTPError:
+        except httpx2.HTTPError:
             pass
         assert proc.poll() is None, (base / "serve.log").read_text()[-3000:]
         assert time.monotonic() < deadline, "bccmesh serve did not get ready"
@@ -64,7 +64,7 @@ def test_serve_starts_a_private_redis_with_aof(served):
     assert oct((rdir / "redis.conf").stat().st_mode & 0o777) == "0o600"
     # append-only file on, under the storage folder
     assert any(p.name.startswith("appendonly") for p in rdir.iterdir())
-    assert httpx.get(url + "/readyz").json()["checks"] == {"redis": True, "storage": True}
+    assert httpx2.get(url + "/readyz").json()["checks"] == {"redis": True, "storage": True}
 
 
 def test_serve_without_host_binds_loopback_only(served):
@@ -78,7 +78,7 @@ def test_serve_without_host_binds_loopback_only(served):
                  if c.status == psutil.CONN_LISTEN and c.laddr.port == port]
     assert listening == ["127.0.0.1"]
     # and it is open: a request without a key is answered
-    assert httpx.get(url + "/v1/jobs").status_code == 200
+    assert httpx2.get(url + "/v1/jobs").status_code == 200
 
 
 def test_submit_wait_writes_a_valid_mesh(served, tmp_path):
@@ -96,7 +96,7 @@ def test_submit_wait_writes_a_valid_mesh(served, tmp_path):
     # the mesh fills the sphere: volume 4/3 pi 0.3^3 within the discretisation error
     assert stats["volume"] == pytest.approx(4 / 3 * np.pi * 0.3 ** 3, rel=0.1)
     job_id = r.stdout.strip().splitlines()[-1]
-    assert httpx.get(f"{url}/v1/jobs/{job_id}").json()["options"]["h_max"] == 0.25
+    assert httpx2.get(f"{url}/v1/jobs/{job_id}").json()["options"]["h_max"] == 0.25
 
 
 def test_submit_of_a_failing_job_exits_nonzero_with_the_detail(served, tmp_path):

@@ -9,7 +9,7 @@ import subprocess
 import sys
 import time
 
-import httpx
+import httpx2
 import pytest
 
 from service import auth, limits
@@ -22,7 +22,7 @@ from worker import records, retention
 
 def test_checked_in_openapi_equals_what_the_app_serves(idle):
     checked_in = json.loads((ROOT / "openapi" / "openapi.json").read_text())
-    served = httpx.get(f"{idle.url}/openapi.json").json()
+    served = httpx2.get(f"{idle.url}/openapi.json").json()
     assert checked_in == served, "openapi/openapi.json drifted: run `make openapi`"
     assert json.loads(render()) == checked_in
 

@@ -141,8 +141,8 @@ def test_two_owners_do_not_see_each_other(stack):
         assert wait_final(a, job["id"])["status"] == "succeeded"
     with stack.client(None) as anon:
         assert anon.get(f"/v1/jobs/{job['id']}").status_code == 401
-    import httpx
-    r = httpx.get(f"{stack.url}/v1/jobs/{job['id']}", headers={"Authorization": "Bearer nope"})
+    import httpx2
+    r = httpx2.get(f"{stack.url}/v1/jobs/{job['id']}", headers={"Authorization": "Bearer nope"})
     assert r.status_code == 401 and r.headers["content-type"].startswith("application/problem+json")
 
 
@@ -177,8 +177,8 @@ def test_failed_jobs_carry_an_input_problem(stack):
 
 
 def test_readyz_checks_redis_and_storage(stack):
-    import httpx
-    r = httpx.get(f"{stack.url}/readyz")
+    import httpx2
+    r = httpx2.get(f"{stack.url}/readyz")
     assert r.status_code == 200 and r.json() == {"status": "ok",
                                                  "checks": {"redis": True, "storage": True}}
 
