@@ -206,6 +206,41 @@ def test_classify_box_never_says_inside_or_outside_for_a_crossed_box(rule):
     assert counts[1] > 30 and counts[2] > 30 and counts[3] > 30, counts
 
 
+@pytest.mark.parametrize("dtype", ["uint8", "int16", "float32"])
+@pytest.mark.parametrize("layout", ["contiguous", "transposed"])
+@pytest.mark.parametrize("phase", ["above", "below"])
+def test_classify_box_of_a_small_box_is_the_class_of_its_voxels(dtype, layout, phase):
+    # A box whose trilinear cells span at most 512 voxel centres is classified by those voxels
+    # alone: Inside or Outside exactly when all of them are on one side of the threshold (the
+    # scan in the array's own type, row by row, and its stop once both sides are seen). The
+    # transposed view has no unit stride along x.
+    base = smooth_noise((30, 28, 26), seed=12, sigma=2.5).astype(dtype)
+    a = base if layout == "contiguous" else base.transpose(2, 1, 0)
+    thr = float(np.median(base)) + 0.5
+    d = VoxelDomain(a, SPACING, ORIGIN, InsideRule("threshold", threshold=thr, phase=phase))
+    if layout == "transposed":
+        assert np.shares_memory(d.array, base)  # the view itself, not a copy
+    ind = d.indicator()
+    sp, org, n = np.array(SPACING), np.array(ORIGIN), np.array(a.shape[::-1])
+    rng = np.random.default_rng(13)
+    seen = {1: 0, 2: 0, 3: 0}
+    for _ in range(1500):
+        size = sp * rng.uniform(0.1, 4.5, 3)
+        lo = org + rng.uniform(0, 1, 3) * (n * sp - size)
+        hi = lo + size
+        i0 = np.clip(np.floor((lo - org) / sp - 0.5), 0, n - 1).astype(int)
+        i1 = np.clip(np.ceil((hi - org) / sp - 0.5), 0, n - 1).astype(int)
+        if np.prod(i1 - i0 + 1) > 512:
+            continue
+        v = a[i0[2]:i1[2] + 1, i0[1]:i1[1] + 1, i0[0]:i1[0] + 1].astype(float)
+        inside = v > thr if phase == "above" else v < thr
+        want = _core.BOX_INSIDE if inside.all() else _core.BOX_OUTSIDE if (v != thr).all() and not inside.any() else _core.BOX_MIXED
+        got = ind.classify_box(tuple(lo), tuple(hi))
+        assert got == want, (lo, hi, v.min(), v.max())
+        seen[got] += 1
+    assert min(seen.values()) > 100, seen
+
+
 # --- with_box: the channel set-up pads with a fill that is not solid ---------------------------
 
 def test_with_box_pads_with_not_solid_fill():

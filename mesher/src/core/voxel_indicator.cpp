@@ -124,7 +124,9 @@ class VoxelFieldT final : public VoxelField {
       a1[a] = static_cast<int64_t>(std::clamp(u1, 0.0, double(n_[a] - 1)));
     }
     double mn, mx;
-    range(a0, a1, mn, mx);
+    // (a range that reaches the threshold from both sides is Mixed: the scan may stop there)
+    const bool one_level = rule_.kind == VoxelRuleKind::Above || rule_.kind == VoxelRuleKind::Below;
+    range(a0, a1, mn, mx, one_level ? rule_.threshold : std::numeric_limits<double>::quiet_NaN());
     switch (rule_.kind) {
       case VoxelRuleKind::Above:
         if (mn > rule_.threshold) return BoxClass::Inside;
@@ -211,11 +213,60 @@ class VoxelFieldT final : public VoxelField {
     }
   }
 
-  // min and max of the field over the voxels a0..a1 (inclusive, x y z), or over a superset.
-  void range(const int64_t* a0, const int64_t* a1, double& mn, double& mx) const {
+  // min and max of the field over the voxels a0..a1 (inclusive, x y z), or over a superset; or,
+  // once they reach `stop` from both sides (mn <= stop <= mx), the min and max of the voxels
+  // scanned so far (NaN: never). With a stop, the superset's bounds are returned only when both
+  // lie on one side of it.
+  void range(const int64_t* a0, const int64_t* a1, double& mn, double& mx, double stop) const {
     mn = std::numeric_limits<double>::infinity();
     mx = -mn;
     const int64_t count = (a1[0] - a0[0] + 1) * (a1[1] - a0[1] + 1) * (a1[2] - a0[2] + 1);
+    if (count <= 512 && !labels_) {
+      // The level-0 blocks that hold the range first: when their bounds lie on one side of
+      // `stop`, so does the range, and those bounds (a superset's) classify it the same.
+      if (stop == stop) {
+        const Level& L = levels_[0];
+        double bmn = std::numeric_limits<double>::infinity(), bmx = -bmn;
+        for (int64_t z = a0[2] >> L.shift; z <= (a1[2] >> L.shift); ++z)
+          for (int64_t y = a0[1] >> L.shift; y <= (a1[1] >> L.shift); ++y)
+            for (int64_t x = a0[0] >> L.shift; x <= (a1[0] >> L.shift); ++x) {
+              const std::size_t i = std::size_t((z * L.nb[1] + y) * L.nb[0] + x);
+              bmn = std::min(bmn, double(L.mn[i]));
+              bmx = std::max(bmx, double(L.mx[i]));
+            }
+        if (bmx < stop || bmn > stop) {
+          mn = bmn;
+          mx = bmx;
+          return;
+        }
+      }
+      // min and max in T, row by row (the same values: converting to double keeps the order)
+      T vmin = at(a0[0], a0[1], a0[2]), vmax = vmin;
+      const int64_t nx = a1[0] - a0[0] + 1, sx = st_[0];
+      for (int64_t z = a0[2]; z <= a1[2]; ++z)
+        for (int64_t y = a0[1]; y <= a1[1]; ++y) {
+          const T* row = d_ + a0[0] * sx + y * st_[1] + z * st_[2];
+          if (sx == 1) {
+            for (int64_t i = 0; i < nx; ++i) {
+              vmin = std::min(vmin, row[i]);
+              vmax = std::max(vmax, row[i]);
+            }
+          } else {
+            for (int64_t i = 0; i < nx; ++i) {
+              vmin = std::min(vmin, row[i * sx]);
+              vmax = std::max(vmax, row[i * sx]);
+            }
+          }
+          if (double(vmin) <= stop && double(vmax) >= stop) {
+            mn = double(vmin);
+            mx = double(vmax);
+            return;
+          }
+        }
+      mn = double(vmin);
+      mx = double(vmax);
+      return;
+    }
     if (count <= 512) {
       for (int64_t z = a0[2]; z <= a1[2]; ++z)
         for (int64_t y = a0[1]; y <= a1[1]; ++y)
