@@ -493,7 +493,14 @@ CsgIndicator::CsgIndicator(std::vector<int64_t> ops, std::vector<double> params,
   }
 }
 
-double CsgIndicator::value(const Vec3& p) const { return run(0, ops_.size() / 2, p); }
+double CsgIndicator::value(const Vec3& p) const {
+  // a program of one sphere or one sphere pack (a packed bed) is evaluated without the interpreter
+  if (ops_.size() == 2) {
+    if (ops_[0] == CSG_SPHERES) return packs_[std::size_t(ops_[1])].value(p);
+    if (ops_[0] == CSG_SPHERE) return sd_sphere(p, params_.data() + ops_[1]);
+  }
+  return run(0, ops_.size() / 2, p);
+}
 
 double CsgIndicator::run(std::size_t begin, std::size_t end, const Vec3& p0) const {
   // (left uninitialised: Vec3's members are zero-initialised, and zeroing the whole transform
