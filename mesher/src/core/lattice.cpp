@@ -106,6 +106,13 @@ bool LatticeFrame::tet_meets_box(const Vec3* p) const {
   Vec3 q[4];
   for (int i = 0; i < 4; ++i) q[i] = p[i] - c;
   const double eps = 1e-9 * a_;
+  // A vertex farther than eps inside every face is a point in common: no axis separates (the
+  // ball of radius eps around it lies in the box). This answers most tets across the box faces
+  // without the 13 axes.
+  for (int i = 0; i < 4; ++i)
+    if (std::fabs(q[i].x) < half.x - 2 * eps && std::fabs(q[i].y) < half.y - 2 * eps &&
+        std::fabs(q[i].z) < half.z - 2 * eps)
+      return true;
   auto separated = [&](const Vec3& n) {
     const double len = norm(n);
     if (len < 1e-300) return false;
