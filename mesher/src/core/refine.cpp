@@ -567,7 +567,9 @@ void Refiner::closure_loop(int l, double f0) {
   // the blocks' decisions in candidate order on this thread. The rules are monotone (a pattern
   // that needs a midpoint or a red refinement needs it in every larger V), so the sweeps reach
   // the one closure of V whatever the order, and the template does not depend on the threads.
-  constexpr std::size_t kBlock = 4096;
+  // (blocks of 1 024: the sphere's 13 602 candidates at its finest level make 14 blocks, which two
+  // threads share about evenly, where blocks of 4 096 split them 8 192 to 5 410)
+  constexpr std::size_t kBlock = 1024;
   std::vector<std::vector<uint64_t>> acts;  // per block: (candidate position << 8 | action)
   // software pipeline within a block: the memory latency of the tet, its keys and the hash
   // probes of its midpoints is hidden behind the work on the candidates before it
