@@ -375,7 +375,7 @@ bool Refiner::size_round(int l, int round) {
   std::vector<uint8_t> flag(F.size(), 0);  // 1 meets box, 2 sign crossing, 4 classify Mixed, 8 refine
   if (big || reach >= 0 || rough) {
     const Box& box = frame_.box();
-    dynamic_for(F.size(), threads_, 4096, [&](std::size_t b, std::size_t e, int) {
+    dynamic_for(F.size(), threads_, 1024, [&](std::size_t b, std::size_t e, int) {
       for (std::size_t k = b; k < e; ++k) {
         const Tet& t = T_[F[k]];
         Vec3 p[4], lo, hi;
