@@ -48,6 +48,11 @@ class VoxelFieldT final : public VoxelField {
       if (!std::isfinite(o_[a])) throw InputError("origin must be finite");
     }
     voxel_size = std::min(s_[0], std::min(s_[1], s_[2]));
+    for (int a = 0; a < 3; ++a) {  // sample()'s per-axis constants
+      hi_[a] = double(n_[a] - 1);
+      imax_[a] = std::max<int64_t>(0, n_[a] - 2);
+      step_[a] = n_[a] > 1 ? st_[a] : 0;
+    }
     labels_ = rule_.kind == VoxelRuleKind::Labels;
     if (labels_) {
       std::sort(rule_.labels.begin(), rule_.labels.end());
@@ -69,15 +74,14 @@ class VoxelFieldT final : public VoxelField {
     double f[3];
     for (int a = 0; a < 3; ++a) {
       double u = (p[a] - o_[a]) / s_[a] - 0.5;
-      double hi = double(n_[a] - 1);
-      u = u < 0 ? 0 : (u > hi ? hi : u);  // clamped in the outer half voxel; NaN-safe below
+      u = u < 0 ? 0 : (u > hi_[a] ? hi_[a] : u);  // clamped in the outer half voxel; NaN-safe below
       if (!(u >= 0)) u = 0;
       int64_t i = static_cast<int64_t>(u);
-      if (i > n_[a] - 2) i = std::max<int64_t>(0, n_[a] - 2);
+      if (i > imax_[a]) i = imax_[a];
       i0[a] = i;
-      f[a] = n_[a] > 1 ? u - double(i) : 0.0;
+      f[a] = u - double(i);  // (0 on an axis of one voxel: u is clamped to 0 there)
     }
-    const int64_t dx = n_[0] > 1 ? st_[0] : 0, dy = n_[1] > 1 ? st_[1] : 0, dz = n_[2] > 1 ? st_[2] : 0;
+    const int64_t dx = step_[0], dy = step_[1], dz = step_[2];
     const T* b = d_ + i0[0] * st_[0] + i0[1] * st_[1] + i0[2] * st_[2];
     double c00 = double(b[0]) + f[0] * (double(b[dx]) - double(b[0]));
     double c10 = double(b[dy]) + f[0] * (double(b[dy + dx]) - double(b[dy]));
@@ -299,6 +303,8 @@ class VoxelFieldT final : public VoxelField {
   const T* d_ = nullptr;
   int64_t n_[3], st_[3];
   double s_[3], o_[3];
+  double hi_[3];                  // n - 1: the largest cell coordinate
+  int64_t imax_[3], step_[3];     // the last cell's first index (0 on one voxel), the stride to its second corner (0 there)
   VoxelRule rule_;
   bool labels_ = false;
   std::vector<uint8_t> lut_;
