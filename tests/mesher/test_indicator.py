@@ -234,7 +234,12 @@ def test_classify_box_of_a_small_box_is_the_class_of_its_voxels(dtype, layout, p
             continue
         v = a[i0[2]:i1[2] + 1, i0[1]:i1[1] + 1, i0[0]:i1[0] + 1].astype(float)
         inside = v > thr if phase == "above" else v < thr
-        want = _core.BOX_INSIDE if inside.all() else _core.BOX_OUTSIDE if (v != thr).all() and not inside.any() else _core.BOX_MIXED
+        if inside.all():
+            want = _core.BOX_INSIDE
+        elif not inside.any() and (v != thr).all():
+            want = _core.BOX_OUTSIDE
+        else:
+            want = _core.BOX_MIXED
         got = ind.classify_box(tuple(lo), tuple(hi))
         assert got == want, (lo, hi, v.min(), v.max())
         seen[got] += 1

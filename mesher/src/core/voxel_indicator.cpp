@@ -303,8 +303,10 @@ class VoxelFieldT final : public VoxelField {
   const T* d_ = nullptr;
   int64_t n_[3], st_[3];
   double s_[3], o_[3];
-  double hi_[3];                  // n - 1: the largest cell coordinate
-  int64_t imax_[3], step_[3];     // the last cell's first index (0 on one voxel), the stride to its second corner (0 there)
+  // sample()'s per-axis constants: n - 1 (the largest clamped coordinate), the first index of the
+  // last cell (0 on an axis of one voxel), and the stride to a cell's second corner (0 there)
+  double hi_[3];
+  int64_t imax_[3], step_[3];
   VoxelRule rule_;
   bool labels_ = false;
   std::vector<uint8_t> lut_;
