@@ -48,7 +48,7 @@ class VoxelFieldT final : public VoxelField {
       if (!std::isfinite(o_[a])) throw InputError("origin must be finite");
     }
     voxel_size = std::min(s_[0], std::min(s_[1], s_[2]));
-    for (int a = 0; a < 3; ++a) {  // sample()'s per-axis constants
+    for (int a = 0; a < 3; ++a) {  // per-axis constants of sample() and classify()
       hi_[a] = double(n_[a] - 1);
       imax_[a] = std::max<int64_t>(0, n_[a] - 2);
       step_[a] = n_[a] > 1 ? st_[a] : 0;
@@ -124,8 +124,8 @@ class VoxelFieldT final : public VoxelField {
         u1 = std::ceil((hi[a] - o_[a]) / s_[a] - 0.5);
       }
       if (!(u0 <= u1)) return BoxClass::Mixed;  // NaN or inverted box: no claim
-      a0[a] = static_cast<int64_t>(std::clamp(u0, 0.0, double(n_[a] - 1)));
-      a1[a] = static_cast<int64_t>(std::clamp(u1, 0.0, double(n_[a] - 1)));
+      a0[a] = static_cast<int64_t>(std::clamp(u0, 0.0, hi_[a]));
+      a1[a] = static_cast<int64_t>(std::clamp(u1, 0.0, hi_[a]));
     }
     double mn, mx;
     // (a range that reaches the threshold from both sides is Mixed: the scan may stop there)
@@ -217,6 +217,20 @@ class VoxelFieldT final : public VoxelField {
     }
   }
 
+  // min and max of the bounds of the blocks of level L that hold the voxels a0..a1 (a superset's)
+  static void block_bounds(const Level& L, const int64_t* a0, const int64_t* a1, double& mn, double& mx) {
+    mn = std::numeric_limits<double>::infinity();
+    mx = -mn;
+    const int sh = L.shift;
+    for (int64_t z = a0[2] >> sh; z <= (a1[2] >> sh); ++z)
+      for (int64_t y = a0[1] >> sh; y <= (a1[1] >> sh); ++y)
+        for (int64_t x = a0[0] >> sh; x <= (a1[0] >> sh); ++x) {
+          const std::size_t i = std::size_t((z * L.nb[1] + y) * L.nb[0] + x);
+          mn = std::min(mn, double(L.mn[i]));
+          mx = std::max(mx, double(L.mx[i]));
+        }
+  }
+
   // min and max of the field over the voxels a0..a1 (inclusive, x y z), or over a superset; or,
   // once they reach `stop` from both sides (mn <= stop <= mx), the min and max of the voxels
   // scanned so far (NaN: never). With a stop, the superset's bounds are returned only when both
@@ -229,15 +243,8 @@ class VoxelFieldT final : public VoxelField {
       // The level-0 blocks that hold the range first: when their bounds lie on one side of
       // `stop`, so does the range, and those bounds (a superset's) classify it the same.
       if (stop == stop) {
-        const Level& L = levels_[0];
-        double bmn = std::numeric_limits<double>::infinity(), bmx = -bmn;
-        for (int64_t z = a0[2] >> L.shift; z <= (a1[2] >> L.shift); ++z)
-          for (int64_t y = a0[1] >> L.shift; y <= (a1[1] >> L.shift); ++y)
-            for (int64_t x = a0[0] >> L.shift; x <= (a1[0] >> L.shift); ++x) {
-              const std::size_t i = std::size_t((z * L.nb[1] + y) * L.nb[0] + x);
-              bmn = std::min(bmn, double(L.mn[i]));
-              bmx = std::max(bmx, double(L.mx[i]));
-            }
+        double bmn, bmx;
+        block_bounds(levels_[0], a0, a1, bmn, bmx);
         if (bmx < stop || bmn > stop) {
           mn = bmn;
           mx = bmx;
@@ -289,22 +296,15 @@ class VoxelFieldT final : public VoxelField {
       for (int a = 0; a < 3; ++a) ok = ok && ((a1[a] >> sh) - (a0[a] >> sh) < 4);
       if (ok) break;
     }
-    const Level& L = levels_[li];
-    const int sh = L.shift;
-    for (int64_t z = a0[2] >> sh; z <= (a1[2] >> sh); ++z)
-      for (int64_t y = a0[1] >> sh; y <= (a1[1] >> sh); ++y)
-        for (int64_t x = a0[0] >> sh; x <= (a1[0] >> sh); ++x) {
-          std::size_t i = std::size_t((z * L.nb[1] + y) * L.nb[0] + x);
-          mn = std::min(mn, double(L.mn[i]));
-          mx = std::max(mx, double(L.mx[i]));
-        }
+    block_bounds(levels_[li], a0, a1, mn, mx);
   }
 
   const T* d_ = nullptr;
   int64_t n_[3], st_[3];
   double s_[3], o_[3];
-  // sample()'s per-axis constants: n - 1 (the largest clamped coordinate), the first index of the
-  // last cell (0 on an axis of one voxel), and the stride to a cell's second corner (0 there)
+  // per-axis constants of sample() and classify(): n - 1 (the largest clamped coordinate), the
+  // first index of the last cell (0 on an axis of one voxel), and the stride to a cell's second
+  // corner (0 there)
   double hi_[3];
   int64_t imax_[3], step_[3];
   VoxelRule rule_;
