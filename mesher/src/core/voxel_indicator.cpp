@@ -257,16 +257,9 @@ class VoxelFieldT final : public VoxelField {
       for (int64_t z = a0[2]; z <= a1[2]; ++z)
         for (int64_t y = a0[1]; y <= a1[1]; ++y) {
           const T* row = d_ + a0[0] * sx + y * st_[1] + z * st_[2];
-          if (sx == 1) {
-            for (int64_t i = 0; i < nx; ++i) {
-              vmin = std::min(vmin, row[i]);
-              vmax = std::max(vmax, row[i]);
-            }
-          } else {
-            for (int64_t i = 0; i < nx; ++i) {
-              vmin = std::min(vmin, row[i * sx]);
-              vmax = std::max(vmax, row[i * sx]);
-            }
+          for (int64_t i = 0; i < nx; ++i) {
+            vmin = std::min(vmin, row[i * sx]);
+            vmax = std::max(vmax, row[i * sx]);
           }
           if (double(vmin) <= stop && double(vmax) >= stop) {
             mn = double(vmin);
