@@ -36,6 +36,9 @@ int thread_count(int requested) {
 
 namespace {
 
+// Whether this thread is running a task of run_tasks (the caller's share included).
+thread_local bool in_task = false;
+
 // The tasks of one run_tasks call, claimed through an atomic counter by the caller and by the
 // pool threads that wake up for it; the first exception is kept.
 struct Batch {
@@ -46,6 +49,8 @@ struct Batch {
   std::exception_ptr error;
 
   void work() {
+    const bool outer = in_task;
+    in_task = true;
     for (int k; (k = next.fetch_add(1)) < n;) {
       try {
         (*task)(k);
@@ -54,6 +59,7 @@ struct Batch {
         if (!error) error = std::current_exception();
       }
     }
+    in_task = outer;
   }
 };
 
@@ -152,8 +158,10 @@ Pool& pool() {
 
 void run_tasks(int n, const std::function<void(int)>& task) {
   if (n <= 0) return;
-  if (n == 1) {
-    task(0);
+  // A call from inside a task runs its tasks in order on this thread: the threads are busy with
+  // the outer loop already, and threads of its own would only share the same cores.
+  if (n == 1 || in_task) {
+    for (int k = 0; k < n; ++k) task(k);
     return;
   }
   Batch b;

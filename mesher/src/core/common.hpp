@@ -91,9 +91,10 @@ int thread_count(int requested);
 // in a child after fork), and returns when all have returned; the first exception a task throws
 // is rethrown here. The core's parallel loops are built on it, so that a mesh costs no thread
 // start-ups; a pool thread waits for the next call spinning for up to 0.3 ms before it sleeps,
-// and so does the caller for the pool threads to finish. A call made while the pool is busy
-// (from inside a task, or from a second thread meshing at the same time) runs its tasks on
-// threads of its own.
+// and so does the caller for the pool threads to finish. No task may wait for another: a call
+// from inside a task runs its tasks one after the other on the calling thread, and a call made
+// while the pool is busy with another thread's call (a second mesh at the same time) runs its
+// tasks on threads of its own.
 void run_tasks(int n, const std::function<void(int)>& task);
 
 // The core's two parallel loops over [0, n), on up to thread_count(threads) tasks of run_tasks,

@@ -236,14 +236,16 @@ void Refiner::evaluate_new_nodes() {
   const auto t0 = Clock::now();
   npos_.resize(3 * N);
   nval_.resize(N);
+  // one value() per node on this loop's tasks: the indicators' batched values() run parallel
+  // loops of their own, which inside a task of this one would start threads of their own
   dynamic_for(N - b0, threads_, 16384, [&](std::size_t b, std::size_t e, int) {
     for (std::size_t i = b0 + b; i < b0 + e; ++i) {
       const Vec3 p = frame_.point(nkey_[i]);
       npos_[3 * i] = p.x;
       npos_[3 * i + 1] = p.y;
       npos_[3 * i + 2] = p.z;
+      nval_[i] = obj_.value(p);
     }
-    obj_.values(&npos_[3 * (b0 + b)], e - b, &nval_[b0 + b]);
   });
   n_evaluated_ = N;
   t_indicator_ += seconds_since(t0);

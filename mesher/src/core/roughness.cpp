@@ -88,7 +88,9 @@ RoughnessSample surface_roughness(const Indicator& obj, const Vec3 p[4], const d
         pts[3 * m + 1] = grid_origin.y + double(lo[1] + j) * v;
         pts[3 * m + 2] = grid_origin.z + double(lo[2] + k) * v;
       }
-  obj.values(pts, n, val);
+  // one value() per point: this runs inside the refinement's parallel loop, and the batched
+  // values() would start a parallel loop of its own there
+  for (std::size_t i = 0; i < n; ++i) val[i] = obj.value(Vec3(pts[3 * i], pts[3 * i + 1], pts[3 * i + 2]));
   // 3. Moments of the crossing points inside the sphere (relative to Q for accuracy).
   double s[3] = {0, 0, 0}, ss[6] = {0, 0, 0, 0, 0, 0};
   long count = 0;
