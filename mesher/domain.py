@@ -37,8 +37,9 @@ class CsgDomain:
 
     kind = "csg"
 
-    def __init__(self, spec: "dict | CsgSpec | str", *, info: Optional[dict] = None):
+    def __init__(self, spec: "dict | CsgSpec | str", *, info: Optional[dict] = None, threads: int = 0):
         self.spec = parse_spec(spec)
+        self._threads = threads  # for building the indicator (a sphere pack's grid); 0: all
         self._program = compile_spec(self.spec)
         self._indicator = None
         self.info: dict = dict(info or {})
@@ -61,7 +62,8 @@ class CsgDomain:
             from . import _core
             p = self._program
             try:
-                self._indicator = _core.CsgIndicator(p.ops, p.params, p.pack_centers, p.pack_radii)
+                self._indicator = _core.CsgIndicator(p.ops, p.params, p.pack_centers, p.pack_radii,
+                                                     threads=self._threads)
             except ValueError as e:  # the core's own checks; the models should catch all first
                 raise InputError(str(e), field="shape") from None
         return self._indicator
@@ -80,7 +82,7 @@ class CsgDomain:
             spec = CsgSpec.model_validate(data)
         except Exception as e:  # an empty box
             raise InputError(str(e).splitlines()[-1].strip(), field="box") from None
-        return CsgDomain(spec, info=dict(self.info))
+        return CsgDomain(spec, info=dict(self.info), threads=self._threads)
 
     def __repr__(self) -> str:
         return f"CsgDomain(box={self.box}, ops={self.info['csg_ops']})"

@@ -148,7 +148,7 @@ def volume_domain(vol: Volume, options=None, *, source: Optional[str] = None, ow
     from ..domain import InsideRule, VoxelDomain
     try:
         domain = VoxelDomain(np.ascontiguousarray(vol.array), spacing=vol.spacing,
-                             origin=vol.origin, rule=InsideRule(**rule))
+                             origin=vol.origin, rule=InsideRule(**rule), threads=o.threads)
     except InputError as e:
         raise InputError(e.detail, field=e.field, source=source) from None
     for k, v in vol.info.items():  # the domain's own entries (shape after crop, rule) win
@@ -156,7 +156,7 @@ def volume_domain(vol: Volume, options=None, *, source: Optional[str] = None, ow
     return domain
 
 
-def load_csg(path, source: str):
+def load_csg(path, source: str, threads: int = 0):
     from ..domain import CsgDomain
 
     size = os.path.getsize(path)
@@ -172,7 +172,7 @@ def load_csg(path, source: str):
         raise InputError(f"not valid JSON: {e.msg} at line {e.lineno} column {e.colno}",
                          field="spec", source=source) from None
     try:
-        domain = CsgDomain(spec)
+        domain = CsgDomain(spec, threads=threads)
     except InputError as e:
         raise InputError(e.detail, field=e.field, source=source) from None
     domain.info.setdefault("source", source)
@@ -186,7 +186,7 @@ def load_domain(path, options=None, *, max_voxels: Optional[int] = None):
     if p.name.lower().endswith(".json"):
         if not p.is_file():
             raise InputError("no such file", field="path", source=p.name)
-        return load_csg(p, p.name)
+        return load_csg(p, p.name, threads=_options(options).threads)
     o = _options(options)
     vol = read_volume(p, o, max_voxels=max_voxels)
     return volume_domain(vol, o, source=p.name, own=True)

@@ -2,6 +2,8 @@
 timings, counters, progress and cancellation."""
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 import tifffile
@@ -212,6 +214,56 @@ def test_an_idle_pool_uses_no_cpu():
     before = cpu_seconds()
     time.sleep(1.0)
     assert cpu_seconds() - before < 0.2  # a thread left spinning would take about 1 s per thread
+
+
+THREADS_SCRIPT = """
+import json, os, sys
+import numpy as np, tifffile
+from mesher import MeshOptions, api
+from mesher.io import load_domain
+threads, folder = int(sys.argv[1]), sys.argv[2]
+torus = os.path.join(folder, "torus.json")
+with open(torus, "w") as f:
+    json.dump({"box": {"min": [0, 0, 0], "max": [1, 1, 1]},
+               "shape": {"torus": {"center": [0.5, 0.5, 0.5], "axis": [0, 1, 2], "major": 0.3, "minor": 0.1}}}, f)
+pack = os.path.join(folder, "pack.json")
+g = (np.arange(4) + 0.5) / 4
+centres = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+with open(pack, "w") as f:
+    json.dump({"box": {"min": [0, 0, 0], "max": [1, 1, 1]},
+               "shape": {"spheres": {"centers": centres.tolist(), "radii": [0.1] * len(centres)}}}, f)
+z, y, x = np.mgrid[0:24, 0:24, 0:24]
+scan = os.path.join(folder, "scan.tif")
+tifffile.imwrite(scan, (np.sin(x / 3.0) + np.sin(y / 4.0) + np.sin(z / 5.0) > 0.3).astype(np.uint8) * 255)
+n = 0
+# roughness on: its samples and the template's node values are the indicators' work inside the
+# refinement's parallel loops
+for path, opts in [(torus, dict(h_min=0.01, h_surface=0.04, h_max=0.2, roughness=0.05)),
+                   (pack, dict(h_min=0.03, h_max=0.2)),
+                   (scan, dict(threshold=127.5, phase="above", h_min=0.5, h_surface=2.0, h_max=8.0, roughness=0.1))]:
+    o = MeshOptions(**opts, threads=threads)
+    n += len(api.generate(load_domain(path, o), o).tets)
+print(n, len(os.listdir("/proc/self/task")))
+"""
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self/task"), reason="needs /proc")
+@pytest.mark.parametrize("threads", [1, 2])
+def test_a_mesh_runs_on_as_many_threads_as_asked(threads, tmp_path):
+    """From the files to the mesh as the CLI and the worker run it, threads = 1 meshes on the
+    calling thread alone (the indicators' set-up, roughness and node values included), and
+    threads = 2 leaves one pool thread beside it. Counted in a fresh process (no pool yet,
+    OpenBLAS on one thread) after the meshes."""
+    import subprocess
+    import sys
+
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
+    r = subprocess.run([sys.executable, "-c", THREADS_SCRIPT, str(threads), str(tmp_path)],
+                       capture_output=True, text=True, timeout=300, env=env)
+    assert r.returncode == 0, r.stderr[-2000:]
+    tets, live = (int(w) for w in r.stdout.split())
+    assert tets > 10_000
+    assert live == threads
 
 
 MEMORY_SCRIPT = """

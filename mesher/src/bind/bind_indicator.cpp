@@ -102,7 +102,7 @@ static bccbind::Registrar reg([](nb::module_& m) {
               for (std::size_t i = 0; i < pack_centers.size(); ++i) {
                 if (pack_centers[i].shape(0) != pack_radii[i].shape(0))
                   throw bcc::InputError("spheres: centers and radii differ in length");
-                packs.emplace_back(pack_centers[i].data(), pack_radii[i].data(), pack_radii[i].shape(0));
+                packs.emplace_back(pack_centers[i].data(), pack_radii[i].data(), pack_radii[i].shape(0), threads);
               }
             }
             new (self) bcc::CsgIndicator(std::move(o), std::move(p), std::move(packs), threads);

@@ -112,7 +112,7 @@ double sd_halfspace(const Vec3& p, const double* q) { return dot(p - load3(q), l
 // ---------------------------------------------------------------------------------------------
 // Sphere packs
 
-SpherePack::SpherePack(const double* centers, const double* radii, std::size_t n)
+SpherePack::SpherePack(const double* centers, const double* radii, std::size_t n, int threads)
     : c_(centers, centers + 3 * n), r_(radii, radii + n) {
   if (n == 0) throw InputError("spheres: a pack needs at least one sphere");
   if (n > (std::size_t(1) << 31)) throw InputError("spheres: too many spheres in one pack");
@@ -173,7 +173,7 @@ SpherePack::SpherePack(const double* centers, const double* radii, std::size_t n
       std::vector<uint32_t> fill(cell_start_.begin(), cell_start_.end() - 1);
       for (std::size_t i = 0; i < n; ++i)
         for_cells(i, [&](std::size_t c) { cell_items_[fill[c]++] = static_cast<uint32_t>(i); });
-      build_candidates();
+      build_candidates(threads);
       return;
     }
     h *= 1.5;
@@ -183,7 +183,7 @@ SpherePack::SpherePack(const double* centers, const double* radii, std::size_t n
 // For every cell: U = an upper bound of the distance to the union at every point of the cell
 // (distance from c_s to the cell's farthest corner - r_s, for the spheres found near it); the nearest sphere of any
 // point in the cell comes within U of the cell, so the spheres that do are the candidates.
-void SpherePack::build_candidates() {
+void SpherePack::build_candidates(int threads) {
   constexpr std::size_t kMaxCandidates = 48;
   constexpr int kMaxReach = 2;
   const std::size_t total = cells();
@@ -191,7 +191,7 @@ void SpherePack::build_candidates() {
   const std::size_t nchunks = std::max<std::size_t>(1, std::min<std::size_t>(total, 256));
   std::vector<uint32_t> count(total, 0);
   std::vector<std::vector<std::pair<float, uint32_t>>> chunk_items(nchunks);
-  parallel_for(nchunks, 0, [&](std::size_t cb, std::size_t ce) {
+  parallel_for(nchunks, threads, [&](std::size_t cb, std::size_t ce) {
     std::vector<uint32_t> found;
     std::vector<std::pair<float, uint32_t>> out;
     for (std::size_t ci = cb; ci < ce; ++ci) {

@@ -46,8 +46,8 @@ enum CsgOp : int64_t {
 // until no unvisited sphere can be nearer than the best one found.
 class SpherePack {
  public:
-  // centers: n by 3, radii: n (> 0).
-  SpherePack(const double* centers, const double* radii, std::size_t n);
+  // centers: n by 3, radii: n (> 0); the grid is built on up to `threads` threads (0: all).
+  SpherePack(const double* centers, const double* radii, std::size_t n, int threads = 0);
   // Signed distance to the union: exact when the nearest sphere is within a few rings of cells,
   // else (far outside) a positive lower bound of it.
   double value(const Vec3& p) const;
@@ -66,7 +66,7 @@ class SpherePack {
   std::vector<uint32_t> near_items_;
   std::vector<float> near_bound_;     // per candidate: lower bound of its distance in the cell (sorted)
   double ring_search(const Vec3& p, const int* c) const;
-  void build_candidates();
+  void build_candidates(int threads);
 };
 
 // The children of one CSG_UNION_GROUP and a BVH over their bounds. A child is skipped when the
