@@ -31,7 +31,10 @@ void release_pages(void* begin, void* end) {
 
 int thread_count(int requested) {
   if (requested > 0) return requested;
-  return std::max(1u, std::thread::hardware_concurrency());
+  // read once: glibc counts the CPUs by reading /sys on every call (about 6 µs), and a parallel
+  // loop asks for every small batch an indicator evaluates
+  static const int all = int(std::max(1u, std::thread::hardware_concurrency()));
+  return all;
 }
 
 namespace {
