@@ -183,10 +183,10 @@ def load_domain(path, options=None, *, max_voxels: Optional[int] = None):
     """The domain in a file: ``.json`` is a CSG spec (``mesher.csg``), anything else a volume
     read by :func:`read_volume` with its inside rule and preprocessing applied."""
     p = Path(path)
+    o = _options(options)
     if p.name.lower().endswith(".json"):
         if not p.is_file():
             raise InputError("no such file", field="path", source=p.name)
-        return load_csg(p, p.name, threads=_options(options).threads)
-    o = _options(options)
+        return load_csg(p, p.name, threads=o.threads)
     vol = read_volume(p, o, max_voxels=max_voxels)
     return volume_domain(vol, o, source=p.name, own=True)
