@@ -107,9 +107,10 @@ def test_torus_volume():
 @pytest.mark.parametrize("shape", ["sphere", "torus"])
 def test_interface_nodes_lie_on_the_surface_to_the_root_tolerance(shape, smooth):
     # Crossing points, case-2,2,0 centres and the smoothing's re-projections are zeros of the
-    # indicator along a segment, found to a bracket of 2^-20 of its length (segment_root): every
-    # node of the interface is that close to the exact surface. The segments are template edges
-    # (at most the long edge a) or the smoothing's normal chords (shorter).
+    # indicator along a segment, found to a bracket of 2^-20 of its length (segment_root; a
+    # sphere's in closed form, below): every node of the interface is that close to the exact
+    # surface. The segments are template edges (at most the long edge a) or the smoothing's
+    # normal chords (shorter).
     a = 0.025
     c = np.array([0.5, 0.5, 0.5])
     if shape == "sphere":
@@ -125,6 +126,43 @@ def test_interface_nodes_lie_on_the_surface_to_the_root_tolerance(shape, smooth)
     dist = np.sqrt(ring ** 2 + q[:, 2] ** 2) - r
     assert len(nodes) > 1000
     assert np.abs(dist).max() <= a * 2.0 ** -20 + 1e-12
+    if smooth:
+        assert m["info"]["smooth_moves"] > 0
+
+
+# a pack of 27 spheres on a jittered grid: apart, or every neighbouring pair overlapping
+_g = (np.arange(3) + 0.5) / 3
+PACK_CENTRES = (np.stack(np.meshgrid(_g, _g, _g, indexing="ij"), -1).reshape(-1, 3)
+                + np.random.default_rng(3).uniform(-0.02, 0.02, (27, 3)))
+
+
+@pytest.mark.parametrize("smooth", [0, 4])
+@pytest.mark.parametrize("shape", ["sphere", "pack", "overlapping_pack"])
+def test_sphere_zeros_are_in_closed_form(shape, smooth):
+    # A program of one sphere or one sphere pack gives its zeros along a segment in closed form
+    # (where the segment leaves the sphere that holds its inner end): the interface nodes lie on
+    # the spheres to rounding, not to the root tolerance a 2^-20 (about 2.4e-8 here) that the
+    # search leaves. Where spheres overlap, an exit inside another sphere is no zero of the union:
+    # there the search runs, and the nodes lie within its tolerance.
+    a = 0.025
+    if shape == "sphere":
+        c, r = np.array([[0.5, 0.5, 0.5]]), 0.3
+        spec = {"sphere": {"center": c[0].tolist(), "radius": r}}
+    else:
+        c, r = PACK_CENTRES, (0.13 if shape == "pack" else 0.19)
+        spec = {"spheres": {"centers": c.tolist(), "radii": [r] * len(c)}}
+    m, ind = conform(csg(spec), UNIT, a, smooth_iterations=smooth)
+    check_mesh(m, ind, UNIT)
+    nodes = np.unique(m["faces"][m["face_patch"] == 0])
+    p = m["points"][nodes]
+    dist = (np.linalg.norm(p[:, None, :] - c[None], axis=2) - r).min(axis=1)
+    assert len(nodes) > 1000
+    if shape == "overlapping_pack":
+        gaps = np.linalg.norm(c[:, None] - c[None], axis=2)[np.triu_indices(len(c), 1)]
+        assert (gaps < 2 * r).sum() >= 54  # every pair of grid neighbours overlaps
+        assert np.abs(dist).max() <= a * 2.0 ** -20 + 1e-12
+    else:
+        assert np.abs(dist).max() <= 1e-14
     if smooth:
         assert m["info"]["smooth_moves"] > 0
 

@@ -482,7 +482,7 @@ class Clipper {
     // the ends' indicator values (their signs are the sides), else only the signs
     double fa = w_.val[a], fb = w_.val[b];
     if (!(fa < 0 && fb > 0)) fa = -1, fb = 1;
-    const double t = segment_root([&](double u) { return s_.obj->value(pa + u * d); }, fa, fb);
+    const double t = s_.obj->segment_zero(pa, pb, fa, fb);
     out = pa + t * d;
     return t;
   }
@@ -930,8 +930,7 @@ class Clipper {
           if (in ? !(vf > 0) : !(vf < 0)) continue;
           const Vec3 lo_p = in ? m : far, hi_p = in ? far : m;
           const Vec3 d = hi_p - lo_p;
-          const double t = segment_root([&](double u) { return s_.obj->value(lo_p + u * d); },
-                                        in ? vm : vf, in ? vf : vm);
+          const double t = s_.obj->segment_zero(lo_p, hi_p, in ? vm : vf, in ? vf : vm);
           m = lo_p + t * d;
           break;
         }

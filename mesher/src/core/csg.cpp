@@ -1,11 +1,14 @@
 #include "csg.hpp"
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <functional>
 #include <limits>
 #include <exception>
 #include <string>
+
+#include "root.hpp"
 
 namespace bcc {
 
@@ -37,6 +40,19 @@ void meridian(const Vec3& p, const Vec3& p0, const Vec3& axis, double& rho, doub
 }
 
 double sd_sphere(const Vec3& p, const double* q) { return norm(p - load3(q)) - q[3]; }
+
+// Where the segment a + t d, t in [0, 1], leaves the sphere of centre c and radius r, for a inside
+// it: the larger root of |a + t d - c|^2 = r^2, in the form without cancellation. NaN when there
+// is none in [0, 1] (a not inside after all, or the exit beyond b).
+double sphere_exit(const Vec3& a, const Vec3& d, const Vec3& c, double r) {
+  const Vec3 e = a - c;
+  const double A = dot(d, d), B = dot(d, e), C = dot(e, e) - r * r;
+  const double D = B * B - A * C;
+  if (!(A > 0) || !(C < 0) || !(D >= 0)) return std::numeric_limits<double>::quiet_NaN();
+  const double s = std::sqrt(D);
+  const double t = B >= 0 ? -C / (B + s) : (s - B) / A;
+  return t >= 0 && t <= 1 ? t : std::numeric_limits<double>::quiet_NaN();
+}
 
 double sd_box(const Vec3& p, const double* q) {
   double e[3];
@@ -174,6 +190,7 @@ SpherePack::SpherePack(const double* centers, const double* radii, std::size_t n
       for (std::size_t i = 0; i < n; ++i)
         for_cells(i, [&](std::size_t c) { cell_items_[fill[c]++] = static_cast<uint32_t>(i); });
       build_candidates(threads);
+      find_overlap(threads);
       return;
     }
     h *= 1.5;
@@ -259,7 +276,57 @@ void SpherePack::build_candidates(int threads) {
   }
 }
 
+// Whether two spheres overlap: each sphere against the spheres listed in the cells it overlaps
+// (two spheres that overlap share a cell).
+void SpherePack::find_overlap(int threads) {
+  std::atomic<bool> any(false);
+  parallel_for(r_.size(), threads, [&](std::size_t b, std::size_t e) {
+    for (std::size_t i = b; i < e && !any.load(std::memory_order_relaxed); ++i) {
+      int i0[3], i1[3];
+      for (int a = 0; a < 3; ++a) {
+        i0[a] = std::clamp(int(std::floor((c_[3 * i + a] - r_[i] - lo_[a]) / h_)), 0, dim_[a] - 1);
+        i1[a] = std::clamp(int(std::floor((c_[3 * i + a] + r_[i] - lo_[a]) / h_)), 0, dim_[a] - 1);
+      }
+      for (int z = i0[2]; z <= i1[2]; ++z)
+        for (int y = i0[1]; y <= i1[1]; ++y)
+          for (int x = i0[0]; x <= i1[0]; ++x) {
+            const std::size_t q = (std::size_t(z) * dim_[1] + y) * dim_[0] + x;
+            for (uint32_t it = cell_start_[q]; it < cell_start_[q + 1]; ++it) {
+              const std::size_t j = cell_items_[it];
+              if (j <= i) continue;
+              double d2 = 0;
+              for (int a = 0; a < 3; ++a) {
+                const double u = c_[3 * i + a] - c_[3 * j + a];
+                d2 += u * u;
+              }
+              const double rr = r_[i] + r_[j];
+              if (d2 < rr * rr) any = true;
+            }
+          }
+    }
+  }, 1024);
+  overlap_ = any;
+}
+
 double SpherePack::value(const Vec3& p) const {
+  uint32_t s;
+  return nearest(p, s);
+}
+
+double SpherePack::segment_zero(const Vec3& a, const Vec3& b, double fa, double fb) const {
+  const Vec3 d = b - a;
+  uint32_t s;
+  if (nearest(a, s) < 0 && s != ~0u) {
+    const double t = sphere_exit(a, d, Vec3(c_[3 * s], c_[3 * s + 1], c_[3 * s + 2]), r_[s]);
+    // the exit of that sphere is the union's boundary unless another sphere holds it (spheres
+    // that overlap): the pack's distance is at most the sphere's there, about 0
+    if (t == t && (!overlap_ || value(a + t * d) >= -std::ldexp(norm(d), -BISECTION_STEPS - 2))) return t;
+  }
+  return segment_root([&](double u) { return value(a + u * d); }, fa, fb);
+}
+
+double SpherePack::nearest(const Vec3& p, uint32_t& sphere) const {
+  sphere = ~0u;
   int c[3];
   bool in_grid = true;
   for (int a = 0; a < 3; ++a) {
@@ -277,7 +344,11 @@ double SpherePack::value(const Vec3& p) const {
         uint32_t s = near_items_[it];
         const double* q = &c_[3 * s];
         double dx = p.x - q[0], dy = p.y - q[1], dz = p.z - q[2];
-        best = std::min(best, std::sqrt(dx * dx + dy * dy + dz * dz) - r_[s]);
+        const double v = std::sqrt(dx * dx + dy * dy + dz * dz) - r_[s];
+        if (v < best) {
+          best = v;
+          sphere = s;
+        }
       }
       return best;
     }
@@ -500,6 +571,18 @@ double CsgIndicator::value(const Vec3& p) const {
     if (ops_[0] == CSG_SPHERE) return sd_sphere(p, params_.data() + ops_[1]);
   }
   return run(0, ops_.size() / 2, p);
+}
+
+double CsgIndicator::segment_zero(const Vec3& a, const Vec3& b, double fa, double fb) const {
+  if (ops_.size() == 2) {
+    if (ops_[0] == CSG_SPHERES) return packs_[std::size_t(ops_[1])].segment_zero(a, b, fa, fb);
+    if (ops_[0] == CSG_SPHERE) {
+      const double* q = params_.data() + ops_[1];
+      const double t = sphere_exit(a, b - a, load3(q), q[3]);
+      if (t == t) return t;
+    }
+  }
+  return Indicator::segment_zero(a, b, fa, fb);
 }
 
 double CsgIndicator::run(std::size_t begin, std::size_t end, const Vec3& p0) const {

@@ -51,6 +51,10 @@ class SpherePack {
   // Signed distance to the union: exact when the nearest sphere is within a few rings of cells,
   // else (far outside) a positive lower bound of it.
   double value(const Vec3& p) const;
+  // Indicator::segment_zero for the pack alone: where the segment leaves the sphere nearest to a,
+  // when no other sphere holds that point (always, when no two spheres overlap), else
+  // segment_root's search.
+  double segment_zero(const Vec3& a, const Vec3& b, double fa, double fb) const;
   std::size_t size() const { return r_.size(); }
   std::size_t cells() const { return cell_start_.empty() ? 0 : cell_start_.size() - 1; }
 
@@ -65,8 +69,12 @@ class SpherePack {
   std::vector<uint32_t> near_start_;  // CSR: candidates per cell; empty list = ring search
   std::vector<uint32_t> near_items_;
   std::vector<float> near_bound_;     // per candidate: lower bound of its distance in the cell (sorted)
+  bool overlap_ = true;               // some two spheres overlap (their centres nearer than r + r')
+  // value(p), and the sphere it comes from (or none: ~0u) when the cell's candidates decide it
+  double nearest(const Vec3& p, uint32_t& sphere) const;
   double ring_search(const Vec3& p, const int* c) const;
   void build_candidates(int threads);
+  void find_overlap(int threads);
 };
 
 // The children of one CSG_UNION_GROUP and a BVH over their bounds. A child is skipped when the
@@ -94,6 +102,8 @@ class CsgIndicator : public Indicator {
                int threads = 0);
   double value(const Vec3& p) const override;
   void values(const double* pts, std::size_t n, double* out) const override;
+  // in closed form for a program of one sphere or one sphere pack, else the search
+  double segment_zero(const Vec3& a, const Vec3& b, double fa, double fb) const override;
   // Inside/Outside when |value(centre)| exceeds the half diagonal, else Mixed.
   BoxClass classify_box(const Vec3& lo, const Vec3& hi) const override;
   std::size_t size() const { return ops_.size() / 2; }

@@ -24,6 +24,11 @@ class Indicator {
   virtual double value(const Vec3& p) const = 0;
   // Batched evaluation: pts is n by 3 (x, y, z), out is n. Default loops over value().
   virtual void values(const double* pts, std::size_t n, double* out) const;
+  // A zero on the segment a + t (b - a), given value(a) < 0 < value(b) (fa and fb: those values,
+  // or -1 and 1 when only their signs are known): its parameter t in [0, 1], within
+  // 2^-BISECTION_STEPS of the segment of a zero. The default searches with segment_root (root.hpp);
+  // an indicator that knows its zero in closed form returns that.
+  virtual double segment_zero(const Vec3& a, const Vec3& b, double fa, double fb) const;
   // Conservative classification of the box [lo, hi]; the default knows nothing.
   virtual BoxClass classify_box(const Vec3& lo, const Vec3& hi) const { return BoxClass::Unknown; }
   // Natural sampling size of the input (voxel size for scans), 0 when it has none (CSG).

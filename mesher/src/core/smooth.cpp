@@ -386,7 +386,7 @@ struct Smoother {
       else return false;
     }
     const Vec3 d = b - a;
-    const double t = segment_root([&](double u) { return obj.value(a + u * d); }, fa, fb);
+    const double t = obj.segment_zero(a, b, fa, fb);
     out = a + t * d;
     return true;
   }
