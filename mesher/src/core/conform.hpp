@@ -3,11 +3,12 @@
 //
 // The boundary of the meshed region is (object surface) ∪ (box faces): the template is clipped
 // by the six box planes first (exact analytic crossing points), then by the object's indicator
-// (crossing points by bisection, never a derivative). Each clip runs both passes. A mesh of one
-// material that stays clear of the box (every tet with a node on or beyond a box plane lies
-// wholly in the other material, by Indicator::classify_box) has no box faces: those tets are
-// dropped instead of clipped (info box_clear = 1): the same mesh, except that a node shift next
-// to such a tet no longer weighs the quality of its pieces, which the selection drops anyway.
+// (crossing points by Indicator::segment_zero, never a derivative). Each clip runs both passes.
+// A mesh of one material that stays clear of the box (every tet with a node on or beyond a box
+// plane lies wholly in the other material, by Indicator::classify_box) has no box faces: those
+// tets are dropped instead of clipped (info box_clear = 1): the same mesh, except that a node
+// shift next to such a tet no longer weighs the quality of its pieces, which the selection drops
+// anyway.
 #pragma once
 #include <algorithm>
 #include <cmath>

@@ -9,7 +9,7 @@
 // computed for all tets of the star in one branch-free loop that vectorises (for AVX2 too,
 // BCC_SIMD_CLONES). After a rejected trial the next one is placed at the minimum of a quadratic
 // model of the objective, not simply at half the step. Surface nodes are re-projected onto the
-// indicator's zero (segment_root). A node that moves far enough stamps the nodes of its tets as
+// indicator's zero (Indicator::segment_zero). A node that moves far enough stamps the nodes of its tets as
 // woken; a node that failed to move sleeps until woken, and nodes whose star was already good
 // (QUIET_Q) are not revisited. Each colour of nodes (no two of one colour share a tet) is handed
 // out to the threads in chunks as they become free; the result does not depend on the number of
@@ -367,7 +367,7 @@ struct Smoother {
   }
 
   // The indicator's zero on the segment x - s n, x + s n (false without a sign change), by
-  // segment_root (conform.hpp).
+  // Indicator::segment_zero.
   bool project(const Vec3& x, const Vec3& n, double s, Vec3& out) const {
     const double v0 = obj.value(x);
     if (v0 == 0) { out = x; return true; }
