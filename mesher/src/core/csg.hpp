@@ -70,7 +70,8 @@ class SpherePack {
   std::vector<uint32_t> near_items_;
   std::vector<float> near_bound_;     // per candidate: lower bound of its distance in the cell (sorted)
   bool overlap_ = true;               // some two spheres overlap (their centres nearer than r + r')
-  // value(p), and the sphere it comes from (or none: ~0u) when the cell's candidates decide it
+  // value(p), and the sphere it comes from when the cell's candidates give it (~0u when the ring
+  // search does)
   double nearest(const Vec3& p, uint32_t& sphere) const;
   double ring_search(const Vec3& p, const int* c) const;
   void build_candidates(int threads);
