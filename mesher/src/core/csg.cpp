@@ -161,23 +161,16 @@ SpherePack::SpherePack(const double* centers, const double* radii, std::size_t n
     // exhausting memory.
     std::size_t entries = 0;
     for (std::size_t i = 0; i < n; ++i) {
-      std::size_t m = 1;
-      for (int a = 0; a < 3; ++a) {
-        int i0 = std::clamp(int(std::floor((c_[3 * i + a] - r_[i] - lo_[a]) / h)), 0, dim_[a] - 1);
-        int i1 = std::clamp(int(std::floor((c_[3 * i + a] + r_[i] - lo_[a]) / h)), 0, dim_[a] - 1);
-        m *= std::size_t(i1 - i0 + 1);
-      }
-      entries += m;
+      int i0[3], i1[3];
+      span(i, h, i0, i1);
+      entries += std::size_t(i1[0] - i0[0] + 1) * std::size_t(i1[1] - i0[1] + 1) * std::size_t(i1[2] - i0[2] + 1);
     }
     if ((entries <= 32 * n + 1024 && total <= 8 * n + 1024) || attempt > 40) {
       h_ = h;
       cell_start_.assign(total + 1, 0);
       auto for_cells = [&](std::size_t i, auto&& fn) {
         int i0[3], i1[3];
-        for (int a = 0; a < 3; ++a) {
-          i0[a] = std::clamp(int(std::floor((c_[3 * i + a] - r_[i] - lo_[a]) / h)), 0, dim_[a] - 1);
-          i1[a] = std::clamp(int(std::floor((c_[3 * i + a] + r_[i] - lo_[a]) / h)), 0, dim_[a] - 1);
-        }
+        span(i, h, i0, i1);
         for (int z = i0[2]; z <= i1[2]; ++z)
           for (int y = i0[1]; y <= i1[1]; ++y)
             for (int x = i0[0]; x <= i1[0]; ++x)
@@ -194,6 +187,13 @@ SpherePack::SpherePack(const double* centers, const double* radii, std::size_t n
       return;
     }
     h *= 1.5;
+  }
+}
+
+void SpherePack::span(std::size_t i, double h, int i0[3], int i1[3]) const {
+  for (int a = 0; a < 3; ++a) {
+    i0[a] = std::clamp(int(std::floor((c_[3 * i + a] - r_[i] - lo_[a]) / h)), 0, dim_[a] - 1);
+    i1[a] = std::clamp(int(std::floor((c_[3 * i + a] + r_[i] - lo_[a]) / h)), 0, dim_[a] - 1);
   }
 }
 
@@ -283,10 +283,7 @@ void SpherePack::find_overlap(int threads) {
   parallel_for(r_.size(), threads, [&](std::size_t b, std::size_t e) {
     for (std::size_t i = b; i < e && !any.load(std::memory_order_relaxed); ++i) {
       int i0[3], i1[3];
-      for (int a = 0; a < 3; ++a) {
-        i0[a] = std::clamp(int(std::floor((c_[3 * i + a] - r_[i] - lo_[a]) / h_)), 0, dim_[a] - 1);
-        i1[a] = std::clamp(int(std::floor((c_[3 * i + a] + r_[i] - lo_[a]) / h_)), 0, dim_[a] - 1);
-      }
+      span(i, h_, i0, i1);
       for (int z = i0[2]; z <= i1[2]; ++z)
         for (int y = i0[1]; y <= i1[1]; ++y)
           for (int x = i0[0]; x <= i1[0]; ++x) {

@@ -74,6 +74,9 @@ class SpherePack {
   // search does)
   double nearest(const Vec3& p, uint32_t& sphere) const;
   double ring_search(const Vec3& p, const int* c) const;
+  // the cells [i0, i1] (per axis, clamped to the grid) that sphere i's bounding box meets, for
+  // cells of edge h
+  void span(std::size_t i, double h, int i0[3], int i1[3]) const;
   void build_candidates(int threads);
   void find_overlap(int threads);
 };
