@@ -19,7 +19,6 @@
 #include "indicator.hpp"
 #include "mesh.hpp"
 #include "options.hpp"
-#include "root.hpp"
 
 namespace bcc {
 
