@@ -63,7 +63,7 @@ class ChannelSetup:
             sample = {"box": {"min": list(sample_lo), "max": list(sample_hi)}}
             spec = CsgSpec.model_validate({"box": {"min": list(lo), "max": list(hi)},
                                            "shape": {"intersection": [domain.spec.shape, sample]}})
-            return CsgDomain(spec, info=dict(domain.info), threads=domain._threads)
+            return CsgDomain(spec, info=dict(domain.info), threads=domain.threads)
         return domain.with_box(lo, hi)  # voxels: padded with the not-solid fill
 
     def patch_map(self) -> np.ndarray:

@@ -39,7 +39,7 @@ class CsgDomain:
 
     def __init__(self, spec: "dict | CsgSpec | str", *, info: Optional[dict] = None, threads: int = 0):
         self.spec = parse_spec(spec)
-        self._threads = threads  # for building the indicator (a sphere pack's grid); 0: all
+        self.threads = threads  # for building the indicator (a sphere pack's grid); 0: all
         self._program = compile_spec(self.spec)
         self._indicator = None
         self.info: dict = dict(info or {})
@@ -63,7 +63,7 @@ class CsgDomain:
             p = self._program
             try:
                 self._indicator = _core.CsgIndicator(p.ops, p.params, p.pack_centers, p.pack_radii,
-                                                     threads=self._threads)
+                                                     threads=self.threads)
             except ValueError as e:  # the core's own checks; the models should catch all first
                 raise InputError(str(e), field="shape") from None
         return self._indicator
@@ -82,7 +82,7 @@ class CsgDomain:
             spec = CsgSpec.model_validate(data)
         except Exception as e:  # an empty box
             raise InputError(str(e).splitlines()[-1].strip(), field="box") from None
-        return CsgDomain(spec, info=dict(self.info), threads=self._threads)
+        return CsgDomain(spec, info=dict(self.info), threads=self.threads)
 
     def __repr__(self) -> str:
         return f"CsgDomain(box={self.box}, ops={self.info['csg_ops']})"
@@ -205,7 +205,7 @@ class VoxelDomain:
         self.info.update(shape=list(self.array.shape), dtype=str(self.source_dtype),
                          spacing=list(self.spacing), origin=list(self.origin),
                          inside_rule=self.rule.describe())
-        self._threads = threads
+        self.threads = threads  # for building the indicator (the pyramid of blocks); 0: all
         self._indicator = self._build()
 
     # -- rule ---------------------------------------------------------------------------------
@@ -265,7 +265,7 @@ class VoxelDomain:
             name = r.kind
         try:
             ind = _core.VoxelIndicator(self.array, self.spacing, self.origin, name,
-                                       threads=self._threads, **kw)
+                                       threads=self.threads, **kw)
         except ValueError as e:
             msg = str(e)
             field = "array" if "NaN" in msg or "dtype" in msg else "rule"
@@ -373,7 +373,7 @@ class VoxelDomain:
         info["padding_voxels"] = {"lo_xyz": pad_lo, "hi_xyz": pad_hi, "fill": float(fill)}
         src = arr.view(np.bool_) if self.source_dtype == np.bool_ else arr
         return VoxelDomain(src, self.spacing, origin, self.rule, box=(lo_t, hi_t), info=info,
-                           threads=self._threads)
+                           threads=self.threads)
 
     def __repr__(self) -> str:
         return (f"VoxelDomain(shape={self.array.shape}, dtype={self.source_dtype}, "

@@ -2,11 +2,11 @@
 //
 // One clip routine runs once per boundary piece: the six box planes (exact crossing points; a
 // plane no tet straddles costs one scan) and then the object (zeros of the indicator along the
-// edges, Indicator::segment_zero). Each clip labels the nodes IN / OUT / NIO, shifts candidates onto their
-// nearest crossing point in order of ascending distance when no incident tet falls below
-// shift_quality (or, for the object, down to half of it when splitting would leave the node's
-// tets much worse), forces a shift when a crossing point falls numerically on a vertex, and
-// splits what still crosses.
+// edges, Indicator::segment_zero). Each clip labels the nodes IN / OUT / NIO, shifts candidates
+// onto their nearest crossing point in order of ascending distance when no incident tet falls
+// below shift_quality (or, for the object, down to half of it when splitting would leave the
+// node's tets much worse), forces a shift when a crossing point falls numerically on a vertex,
+// and splits what still crosses.
 #include "conform.hpp"
 
 #include <algorithm>
