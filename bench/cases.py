@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import zipfile
 from pathlib import Path
 
@@ -21,7 +22,9 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
-CT_DIR = ROOT.parent / "shared" / "data" / "ct"
+CT_DIR = ROOT / "tests" / "data" / "ct"
+#: a folder holding berea_400.zip, too large to keep in the repository (source: CT_DIR/README.md)
+LARGE_DATA_ENV = "BCCMESH_LARGE_DATA"
 DEFAULT_CACHE = HERE / ".cache"
 
 
@@ -184,7 +187,11 @@ def _build(name: str, cache: Path) -> Case:
 
         path = cache / "berea_400.tif"
         if not path.exists():
-            with zipfile.ZipFile(CT_DIR / "berea_400.zip") as z:
+            folder = os.environ.get(LARGE_DATA_ENV)
+            if not folder or not (Path(folder) / "berea_400.zip").is_file():
+                raise FileNotFoundError(f"berea400 needs {LARGE_DATA_ENV}: a folder holding "
+                                        "berea_400.zip")
+            with zipfile.ZipFile(Path(folder) / "berea_400.zip") as z:
                 member = [m for m in z.namelist() if m.lower().endswith((".tif", ".tiff"))][0]
                 path.write_bytes(z.read(member))
         arr = tifffile.imread(path)

@@ -13,7 +13,7 @@ Each run is its own subprocess (bench/worker.py); its wall time and peak residen
 from the child's own rusage (os.wait4), its pipeline time from the worker's clock (input file
 to tetrahedra in memory: writing excluded). The runs on a case go in rounds (every mesher once,
 then the repeats in the same order: run_case). Every output mesh is measured by
-../shared/tools/meshcheck.py, the same ruler for all. Results: bench/results/bench.{json,md},
+tests/tools/meshcheck.py, the same ruler for all. Results: bench/results/bench.{json,md},
 bench/results/scaling.{json,png}. See bench/README.md for the meaning of each column.
 """
 from __future__ import annotations
@@ -39,7 +39,7 @@ sys.path.insert(0, str(HERE.parent))
 from bench import cases as _cases  # noqa: E402
 from bench.meshers import MESHERS, PEERS, applies, installed  # noqa: E402
 
-MESHCHECK = HERE.parent.parent / "shared" / "tools" / "meshcheck.py"
+MESHCHECK = HERE.parent / "tests" / "tools" / "meshcheck.py"
 SWEEP_SIZES = (12, 16, 24, 32, 48, 64, 96, 128, 160, 200, 256, 320, 400, 500, 600)
 QUICK_CASES = ("sphere", "blob64")
 

@@ -21,7 +21,7 @@ else:
     kw = dict(threshold=127, phase="below", smooth_iterations=0)
     if crop: kw["crop"] = crop
     opts = MeshOptions(**kw)
-    dom = load_domain(Path(__file__).resolve().parents[3] / "shared" / "data" / "ct" / "berea_128.tif", opts)
+    dom = load_domain(Path(__file__).resolve().parents[2] / "tests" / "data" / "ct" / "berea_128.tif", opts)
 opts = resolve_options(dom, opts)
 lo, hi = (tuple(float(x) for x in c) for c in dom.box)
 raw = _core.generate(dom.indicator(), lo, hi, opts.core_dict())

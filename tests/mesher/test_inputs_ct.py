@@ -1,5 +1,5 @@
-"""Real X-ray CT scans (../shared/data/ct, README there): the voxel fractions and components
-the README states, under the rules issue 4 names; physical extents = shape x spacing."""
+"""Real X-ray CT scans (tests/data/ct, README there): the voxel fractions and components
+the README states, under the documented inside rules; physical extents = shape x spacing."""
 from __future__ import annotations
 
 import numpy as np
@@ -58,14 +58,14 @@ def test_soil_npy_otsu(ct_dir):
     assert np.allclose(np.subtract(hi, lo), [128 * 0.5, 128 * 0.25, 100 * 1.0])
 
 
-def test_berea_400_zip_peek_only(ct_dir):
+def test_berea_400_zip_peek_only(berea_400_zip):
     """The whole Berea volume: a zip holding one multi-page TIFF; the header says 400^3 and a
     small max_voxels refuses it before any slice is decoded."""
     from mesher.errors import LimitError
 
     import tracemalloc
 
-    p = ct_dir / "berea_400.zip"
+    p = berea_400_zip
     tracemalloc.start()
     try:
         assert peek_volume(p) == ((400, 400, 400), np.dtype(np.uint8))
@@ -82,8 +82,8 @@ def test_berea_400_zip_peek_only(ct_dir):
     assert e.value.field == "archive"
 
 
-def test_berea_400_zip_reads_whole(ct_dir):
+def test_berea_400_zip_reads_whole(berea_400_zip):
     """The zip holding one 400-page TIFF reads to the README's pore fraction 0.1965."""
-    v = read_volume(ct_dir / "berea_400.zip")
+    v = read_volume(berea_400_zip)
     assert v.array.shape == (400, 400, 400) and v.array.dtype == np.uint8
     assert np.count_nonzero(v.array <= 127) / v.array.size == pytest.approx(0.1965, abs=0.00005)

@@ -1,5 +1,5 @@
 """Reading written mesh files with the outside rulers: Gmsh itself (physical groups by name with
-their element counts) and ../shared/tools/meshcheck.py (the figures our statistics must equal)."""
+their element counts) and tests/tools/meshcheck.py (the figures our statistics must equal)."""
 from __future__ import annotations
 
 import importlib.util
@@ -8,7 +8,7 @@ import pytest
 
 from tests.support.procs import ROOT
 
-MESHCHECK = ROOT.parent / "shared" / "tools" / "meshcheck.py"
+MESHCHECK = ROOT / "tests" / "tools" / "meshcheck.py"
 
 #: statistics JSON key path -> meshcheck.py report key, for the figures both compute
 STATS_VS_MESHCHECK = {

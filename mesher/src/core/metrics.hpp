@@ -1,6 +1,6 @@
 // Per-tetrahedron measures for the statistics (DESIGN §2, paper Table III, Fig. 12-13):
 // q = 9 (r/R)^2 (quality.hpp), signed volume, smallest and largest dihedral angle, and the
-// element diameter D = longest edge. The same definitions as ../shared/tools/meshcheck.py.
+// element diameter D = longest edge. The same definitions as tests/tools/meshcheck.py.
 #pragma once
 #include <cstddef>
 #include <cstdint>
