@@ -16,9 +16,11 @@ ENV CMAKE_BUILD_PARALLEL_LEVEL=${CMAKE_BUILD_PARALLEL_LEVEL}
 # project with its test extras, compiled. tests/ops/test_docker.py keeps the two the same.
 RUN make venv
 # Same build tree (build/{wheel_tag}), so the wheel reuses the objects compiled above.
-RUN .venv/bin/python -m pip wheel --no-build-isolation --no-deps -w /wheels .
+RUN .venv/bin/python -m pip wheel --no-build-isolation --no-deps -w /wheels . \
+ && cp requirements.lock /wheels/
 
-# ---- runtime: the wheel and its run-time dependencies only, as a non-root user ---------------
+# ---- runtime: the wheel and the service's run-time dependencies (versions from the lock), as a
+# non-root user ------------------------------------------------------------------------------
 FROM ${PYTHON_IMAGE} AS runtime
 ENV PYTHONUNBUFFERED=1 \
     PYTHONDONTWRITEBYTECODE=1 \
@@ -27,7 +29,7 @@ ENV PYTHONUNBUFFERED=1 \
     BCCMESH_STORAGE_DIR=/data/storage
 COPY --from=build /wheels /tmp/wheels
 RUN python -m venv /opt/bccmesh \
- && /opt/bccmesh/bin/pip install /tmp/wheels/*.whl \
+ && /opt/bccmesh/bin/pip install -c /tmp/wheels/requirements.lock "$(ls /tmp/wheels/bccmesh-*.whl)[service,plot,hdf5]" \
  && rm -rf /tmp/wheels \
  && useradd --system --uid 10001 --user-group --home-dir /home/bccmesh --create-home bccmesh \
  && mkdir -p /data/storage \

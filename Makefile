@@ -6,7 +6,7 @@ BUILD_REQS := scikit-build-core==0.11.6 nanobind==2.9.2
 CORE_SOURCES := $(shell find mesher/src -name '*.cpp' -o -name '*.hpp') CMakeLists.txt pyproject.toml
 STAMP  := $(VENV)/.bccmesh-installed
 
-.PHONY: venv build test up bench openapi clean
+.PHONY: venv build test up bench openapi lock clean
 
 venv: $(STAMP)
 
@@ -15,11 +15,20 @@ $(PY):
 	$(PIP) install -q --upgrade pip
 
 # The install step that CI and the Dockerfile run: build requirements, then the project with
-# its test extras, compiled in place (incremental: only changed C++ is rebuilt).
-$(STAMP): $(CORE_SOURCES) | $(PY)
-	$(PIP) install -q $(BUILD_REQS)
-	$(PIP) install -q --no-build-isolation -e '.[test]'
+# its test extras, compiled in place (incremental: only changed C++ is rebuilt); every version
+# from requirements.lock.
+LOCK := requirements.lock
+$(STAMP): $(CORE_SOURCES) $(LOCK) | $(PY)
+	$(PIP) install -q -c $(LOCK) $(BUILD_REQS)
+	$(PIP) install -q -c $(LOCK) --no-build-isolation -e '.[test]'
 	@touch $(STAMP)
+
+# requirements.lock anew: the newest versions within pyproject.toml's ranges
+UV := uv==0.13.15
+lock: | $(PY)
+	$(PIP) install -q $(UV)
+	$(VENV)/bin/uv pip compile pyproject.toml --extra test --no-header -q -o $(LOCK).new
+	{ sed -n '1,2p' $(LOCK); cat $(LOCK).new; } > $(LOCK).tmp && rm $(LOCK).new && mv $(LOCK).tmp $(LOCK)
 
 build: venv
 

@@ -283,10 +283,28 @@ def _load_plugins(sub) -> None:
     for ep in entry_points(group="bccmesh.commands"):
         try:
             ep.load()(sub)
+        except ModuleNotFoundError as exc:
+            # installed without the extras this command needs (pip install bccmesh): say so when
+            # the command is run, not on every other command
+            _register_missing_extra(sub, ep.name, exc.name)
         except Exception as exc:  # a broken plug-in must not break meshing
             if os.environ.get("BCCMESH_DEBUG"):
                 raise
             print(f"{PROG}: warning: plug-in {ep.name!r} not loaded: {exc}", file=sys.stderr)
+
+
+def _needs_extra(command: str, module: str | None) -> str:
+    return (f"'{command}' needs the service extras ({module} is not installed): "
+            "pip install 'bccmesh[service]'")
+
+
+def _register_missing_extra(sub, command: str, module: str | None) -> None:
+    def needs_extra(args) -> int:
+        return _fail(_needs_extra(command, module), EXIT_INPUT)
+
+    p = sub.add_parser(command, help="(needs: pip install 'bccmesh[service]')", add_help=False)
+    p.add_argument("rest", nargs=argparse.REMAINDER)
+    p.set_defaults(func=needs_extra)
 
 
 def _fail(message: str, code: int) -> int:
@@ -328,6 +346,12 @@ def main(argv: list[str] | None = None) -> int:
             raise
         where = f"{exc.filename}: " if exc.filename else ""
         return _fail(f"{where}{exc.strerror or exc}", EXIT_FAIL)
+    except ModuleNotFoundError as exc:
+        if debug:
+            raise
+        if given and given[0] not in BUILTIN_COMMANDS:  # a plug-in run without its extras
+            return _fail(_needs_extra(given[0], exc.name), EXIT_INPUT)
+        return _fail(f"internal error: {type(exc).__name__}: {exc}", EXIT_FAIL)
     except Exception as exc:
         if debug:
             raise
