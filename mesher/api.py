@@ -13,7 +13,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from .channel import ChannelSetup
+from .channel import CHANNEL_PATCH_NAMES, ChannelSetup
 from .errors import Canceled, InputError, LimitError
 from .options import MeshOptions
 
@@ -21,8 +21,10 @@ from .options import MeshOptions
 CORE_PATCH_NAMES = {0: "interface", 1: "xmin", 2: "xmax", 3: "ymin", 4: "ymax", 5: "zmin", 6: "zmax"}
 #: region ids of the core: 0 inside the object, 1 outside it (material outside or both)
 INSIDE, OUTSIDE = 0, 1
-DEFAULT_INSIDE_NAME = "solid"
-DEFAULT_OUTSIDE_NAME = "fluid"
+#: the names of regions 0 and 1 unless the ``region_names`` option gives others: they say on
+#: which side of the input's rule (the CSG shape, the threshold, the labels) a region lies, not
+#: what it is physically (the object of a scan may be its pore space or its grains)
+DEFAULT_REGION_NAMES = ("inside", "outside")
 
 ProgressCallback = Callable[[str, float], Optional[bool]]
 
@@ -40,7 +42,7 @@ class Mesh:
     face_patch: np.ndarray
     face_region: np.ndarray
     patch_names: dict[int, str] = field(default_factory=lambda: dict(CORE_PATCH_NAMES))
-    region_names: dict[int, str] = field(default_factory=lambda: {INSIDE: DEFAULT_INSIDE_NAME})
+    region_names: dict[int, str] = field(default_factory=lambda: {INSIDE: DEFAULT_REGION_NAMES[0]})
     timings_s: dict[str, float] = field(default_factory=dict)
     info: dict = field(default_factory=dict)
 
@@ -106,13 +108,19 @@ def _options_error(exc: Exception) -> InputError:
     return InputError(str(exc), source="options")
 
 
-def region_names_for(domain, material: str) -> dict[int, str]:
-    inside = (getattr(domain, "info", None) or {}).get("name") or DEFAULT_INSIDE_NAME
-    if material == "inside":
-        return {INSIDE: inside}
-    if material == "outside":
-        return {OUTSIDE: DEFAULT_OUTSIDE_NAME}
-    return {INSIDE: inside, OUTSIDE: DEFAULT_OUTSIDE_NAME}
+def region_names_for(options: MeshOptions) -> dict[int, str]:
+    """{region id: name} of the regions the ``material`` option keeps: ``region_names`` when
+    given, else ``DEFAULT_REGION_NAMES``."""
+    inside, outside = options.region_names or DEFAULT_REGION_NAMES
+    return {"inside": {INSIDE: inside}, "outside": {OUTSIDE: outside},
+            "both": {INSIDE: inside, OUTSIDE: outside}}[options.material]
+
+
+def _check_names(region_names: dict[int, str], patch_names: dict[int, str]) -> None:
+    clash = sorted(set(region_names.values()) & set(patch_names.values()))
+    if clash:
+        raise InputError(f"{clash[0]!r} is also a boundary patch name: choose another",
+                         field="region_names", source="options")
 
 
 def _wrap_progress(progress: ProgressCallback | None):
@@ -134,9 +142,11 @@ def generate(domain, options: MeshOptions | dict | None = None,
 
     t0 = time.perf_counter()
     options = resolve_options(domain, options)
+    region_names = region_names_for(options)
     channel = ChannelSetup.from_options(options)
     if channel is not None:
         domain = channel.apply(domain)
+    _check_names(region_names, CHANNEL_PATCH_NAMES if channel is not None else CORE_PATCH_NAMES)
     lo, hi = (tuple(float(x) for x in c) for c in domain.box)
     indicator = domain.indicator()
     t_setup = time.perf_counter() - t0
@@ -164,8 +174,7 @@ def generate(domain, options: MeshOptions | dict | None = None,
 
     mesh = Mesh(points=raw["points"], tets=raw["tets"], region=raw["region"],
                 faces=raw["faces"], face_patch=raw["face_patch"], face_region=raw["face_region"],
-                patch_names=dict(CORE_PATCH_NAMES),
-                region_names=region_names_for(domain, options.material),
+                patch_names=dict(CORE_PATCH_NAMES), region_names=region_names,
                 timings_s=timings, info=info)
     if channel is not None:
         channel.rename_patches(mesh)

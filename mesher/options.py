@@ -6,11 +6,15 @@ The model is pure Python (pydantic) so that the service can validate options wit
 """
 from __future__ import annotations
 
-from typing import Literal, Optional, Union
+from typing import Annotated, Literal, Optional, Union
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 PositiveLength = Field(default=None, gt=0)
+
+#: A region name every output format carries unchanged (Gmsh physical names, Abaqus ELSETs,
+#: OpenFOAM and Fluent zones, XDMF attributes): no spaces, quotes or commas.
+RegionName = Annotated[str, Field(pattern=r"^[A-Za-z][A-Za-z0-9_-]{0,63}$")]
 
 
 class MeshOptions(BaseModel):
@@ -44,6 +48,10 @@ class MeshOptions(BaseModel):
     material: Literal["inside", "outside", "both"] = Field(
         "inside", description="Keep the object, its complement in the box, or both as two "
         "regions sharing the interface.")
+    region_names: Optional[tuple[RegionName, RegionName]] = Field(
+        None, description="Names of the two regions in every output file and in the "
+        "statistics: the object (where the inside rule holds), then its complement. "
+        "Default: inside, outside. 1 to 64 letters, digits, _ or -, starting with a letter.")
     shift_quality: float = Field(
         0.2, gt=0, lt=0.9, description="Pass 1 shifts a node onto the surface only if no "
         "incident tet falls below this q, or below half of it where splitting would leave the "
@@ -103,6 +111,8 @@ class MeshOptions(BaseModel):
             raise ValueError("interval: lo must not exceed hi")
         if self.spacing is not None and min(self.spacing) <= 0:
             raise ValueError("spacing must be positive")
+        if self.region_names is not None and self.region_names[0] == self.region_names[1]:
+            raise ValueError("the two region names must differ")
         return self
 
     def core_dict(self) -> dict:

@@ -195,13 +195,17 @@ def read_mesh(path: str | Path):
         elif v.size == 1:
             names[3][int(v[0])] = str(k)
     tets, tet_tags, tris, tri_tags = [], [], [], []
+    ours = False  # the tets' tags are our region ids (cell data "region"), not Gmsh tags
     for i, block in enumerate(m.cells):
         tag = None
         for key in ("region", "gmsh:physical") if block.type == "tetra" else ("patch", "gmsh:physical"):
             if key in m.cell_data:
                 tag = np.asarray(m.cell_data[key][i])
+                ours = ours or (block.type == "tetra" and key == "region")
                 break
         if block.type == "tetra":
+            if tag is None and m.cell_sets:  # Abaqus: an *ELSET per region, by name
+                tag = _tags_from_sets(m.cell_sets, i, len(block.data), names[3])
             tets.append(block.data)
             tet_tags.append(tag if tag is not None else np.zeros(len(block.data), int))
         elif block.type == "triangle":
@@ -222,7 +226,14 @@ def read_mesh(path: str | Path):
     faces = _joined(tris) if tris else np.zeros((0, 3), np.int32)
     face_tags = _joined(tri_tags) if tri_tags else np.zeros(0, np.int64)
 
-    # Compact ids (int8 in Mesh) in tag order, names where the file has them.
+    # Compact ids (int8 in Mesh) in tag order, names where the file has them; our own region
+    # ids without names (a file of an older writer) get the default names of generate().
+    from .api import DEFAULT_REGION_NAMES
+
+    if ours:
+        for rid, name in enumerate(DEFAULT_REGION_NAMES):
+            names[3].setdefault(rid, name)
+
     def compact(tags, dim, default):
         uniq, ids = _compact_ids(tags)
         out = {}
@@ -230,11 +241,23 @@ def read_mesh(path: str | Path):
             out[i] = names[dim].get(int(t)) or (default if len(uniq) == 1 else f"{default}{int(t)}")
         return ids, out
 
-    region, region_names = compact(tet_tags, 3, "solid")
+    region, region_names = compact(tet_tags, 3, "region")
     face_patch, patch_names = compact(face_tags, 2, "patch")
     return Mesh(points=m.points, tets=tets, region=region, faces=faces, face_patch=face_patch,
                 face_region=np.zeros(len(faces), np.int8), patch_names=patch_names,
                 region_names=region_names, timings_s={}, info={"file": path.name})
+
+
+def _tags_from_sets(cell_sets: dict, block: int, n: int, names: dict):
+    """Tags of a block's cells from named cell sets (set k -> tag k, its name in ``names``),
+    or None when the sets do not cover every cell."""
+    tag = np.full(n, -1, np.int64)
+    for k, (name, per_block) in enumerate(cell_sets.items()):
+        idx = np.asarray(per_block[block] if block < len(per_block) else [], dtype=np.int64)
+        if idx.size:
+            tag[idx] = k
+            names[k] = str(name)
+    return tag if n and tag.min() >= 0 else None
 
 
 def _joined(blocks: list) -> np.ndarray:

@@ -38,15 +38,15 @@ def test_two_phase_regions_are_valid_and_fill_the_box(two_phase):
     m = two_phase
     d = box_minus_spheres()
     check_mesh(m.__dict__, indicator=d.indicator(), box=d.box)
-    assert m.region_names == {0: "solid", 1: "fluid"}
+    assert m.region_names == {0: "inside", 1: "outside"}
     s = compute_stats(m)
     assert s["options"]["material"] == "both" and s["options"]["h_min"] == 0.03125
     resolved = compute_stats(m, MeshOptions(material="both"))["options"]  # the defaults filled in
     assert resolved["h_max"] == 0.25 and resolved["h_surface"] == 0.03125
-    assert set(s["regions"]) == {"solid", "fluid"}
-    assert s["regions"]["solid"]["volume"] + s["regions"]["fluid"]["volume"] == pytest.approx(1.0, abs=1e-6)
+    assert set(s["regions"]) == {"inside", "outside"}
+    assert s["regions"]["inside"]["volume"] + s["regions"]["outside"]["volume"] == pytest.approx(1.0, abs=1e-6)
     assert s["volume"] == pytest.approx(1.0, abs=1e-6)
-    assert s["regions"]["fluid"]["volume"] == pytest.approx(SPHERES_VOLUME, rel=0.02)
+    assert s["regions"]["outside"]["volume"] == pytest.approx(SPHERES_VOLUME, rel=0.02)
     # box faces: the whole unit square each (the spheres do not touch them)
     for name in ("xmin", "xmax", "ymin", "ymax", "zmin", "zmax"):
         assert s["patches"][name]["area"] == pytest.approx(1.0, abs=1e-9)
@@ -74,7 +74,7 @@ def test_two_phase_interface_is_shared_once(two_phase):
 def test_inside_only_names_the_object():
     m = generate(box_minus_spheres(), {"h_max": 0.25, "h_min": 0.0625, "smooth_iterations": 0})
     assert set(np.unique(m.region)) == {0}
-    assert m.region_names == {0: "solid"}
+    assert m.region_names == {0: "inside"}
     assert set(np.unique(m.face_patch)) <= set(m.patch_names)
     assert m.patch_names[0] == "interface" and m.patch_names[6] == "zmax"
 
@@ -154,4 +154,4 @@ def test_two_phase_mesh_in_gmsh(tmp_path, two_phase):
     found = {name: (dim, n) for (dim, name), n in groups.items()}
     assert found == {**{name: (3, int(np.sum(m.region == rid))) for rid, name in m.region_names.items()},
                      **{name: (2, int(np.sum(m.face_patch == pid))) for pid, name in m.patch_names.items()}}
-    assert set(found) == {"solid", "fluid", "interface", "xmin", "xmax", "ymin", "ymax", "zmin", "zmax"}
+    assert set(found) == {"inside", "outside", "interface", "xmin", "xmax", "ymin", "ymax", "zmin", "zmax"}

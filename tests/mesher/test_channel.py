@@ -68,7 +68,7 @@ def test_channel_patches_and_volume(orientation, flow_axis, axis):
     padded = ChannelSetup(axis, 0.5, 0.25).apply(spheres_sample())
     check_mesh(m.__dict__, indicator=padded.indicator())
     assert m.patch_names == {0: "interface", 1: "inlet", 2: "outlet", 3: "wall"}
-    assert m.region_names == {1: "fluid"}
+    assert m.region_names == {1: "outside"}
     s = compute_stats(m)
     p = s["patches"]
     length = 1.0 + 0.5 + 0.25

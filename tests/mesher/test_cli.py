@@ -107,7 +107,7 @@ def test_mesh_sphere_writes_a_valid_mesh_and_stats(tmp_path):
     assert {"refine", "conform", "smooth", "write"} <= set(s["timings_s"])
     assert s["preprocessing"]["input_kind"] == "csg"
     assert s["patches"]["interface"]["area"] == pytest.approx(rep["boundary_area"], rel=1e-12)
-    assert m.field_data["solid"][1] == 3 and m.field_data["interface"][1] == 2
+    assert m.field_data["inside"][1] == 3 and m.field_data["interface"][1] == 2
     assert "out.msh" in r.stdout and f"{rep['n_tets']} tets" in r.stdout
     # every figure of the statistics the CLI wrote equals what the shared ruler, run as a
     # script, measures on the written file
