@@ -144,6 +144,7 @@ def generate(domain, options: MeshOptions | dict | None = None,
     options = resolve_options(domain, options)
     region_names = region_names_for(options)
     channel = ChannelSetup.from_options(options)
+    sample = domain
     if channel is not None:
         domain = channel.apply(domain)
     _check_names(region_names, CHANNEL_PATCH_NAMES if channel is not None else CORE_PATCH_NAMES)
@@ -166,9 +167,11 @@ def generate(domain, options: MeshOptions | dict | None = None,
     timings = {"setup": t_setup}
     timings.update({str(k): float(v) for k, v in dict(raw.get("timings_s", {})).items()})
     info = {"core": {str(k): v for k, v in dict(raw.get("info", {})).items()}}
-    dinfo = getattr(domain, "info", None)
+    dinfo = getattr(sample, "info", None)
     if dinfo:
         info["input"] = dict(dinfo)
+    if channel is not None:
+        info["channel"] = channel.describe(domain)
     info["box"] = {"min": list(lo), "max": list(hi)}
     info["resolved_options"] = options.model_dump(mode="json")
 
@@ -178,4 +181,5 @@ def generate(domain, options: MeshOptions | dict | None = None,
                 timings_s=timings, info=info)
     if channel is not None:
         channel.rename_patches(mesh)
+        channel.check_faces(mesh)
     return mesh

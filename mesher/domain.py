@@ -292,61 +292,73 @@ class VoxelDomain:
 
     def inside_voxels(self) -> np.ndarray:
         """Boolean [z, y, x]: the voxels whose centre value is inside under the rule."""
-        a, r = self.array, self.rule
-        if r.kind == "bool":
-            return a >= 0.5
-        if r.kind == "threshold":
-            return a >= r.threshold if r.phase == "above" else a <= r.threshold
-        if r.kind == "interval":
-            return (a >= r.lo) & (a <= r.hi)
-        if r.kind == "labels":
-            return np.isin(a, np.asarray(r.labels))
-        return a <= 0
+        return self.inside_values(self.array)
 
     def voxel_fraction(self) -> float:
         """Fraction of the voxels inside under the rule (the volume a mesh should match)."""
         return float(np.count_nonzero(self.inside_voxels())) / self.array.size
 
-    def not_solid_fill(self) -> float:
-        """A value that is outside the object under the rule, used to pad the array:
-        bool 0; threshold above: the dtype's minimum (floats: below the data and t); below: the
-        maximum; interval: a value beyond it; labels: the smallest non-negative integer not a
-        label; level set: above the data's maximum (and > 0)."""
+    def fill_value(self, phase: Literal["inside", "outside"] = "outside") -> float:
+        """A value of the array's dtype that is ``phase`` under the rule, far from the surface,
+        used to pad the array (the channel set-up's sections).
+
+        outside: bool 0; threshold above: the dtype's minimum (floats: below the data and t);
+        below: the maximum; interval: a value beyond it; labels: the smallest non-negative
+        integer not a label; level set: above the data's maximum (and > 0).
+        inside: bool 1; threshold above: the dtype's maximum (floats: above the data and t);
+        below: the minimum; interval: its middle (integers: the integer nearest it); labels:
+        the smallest label; level set: below the data's minimum (and < 0)."""
         a, r = self.array, self.rule
         dt = a.dtype
         info = np.iinfo(dt) if dt.kind in "iu" else None
+        inside = phase == "inside"
         if r.kind == "bool":
-            return 0.0
+            return 1.0 if inside else 0.0
         if r.kind == "threshold":
-            if r.phase == "above":
-                v = float(info.min) if info else min(float(a.min()), r.threshold) - 1.0
-                ok = v < r.threshold
-            else:
+            high = (r.phase == "above") == inside  # the fill lies above the threshold
+            if high:
                 v = float(info.max) if info else max(float(a.max()), r.threshold) + 1.0
-                ok = v > r.threshold
+            else:
+                v = float(info.min) if info else min(float(a.min()), r.threshold) - 1.0
         elif r.kind == "interval":
-            if info:
+            if inside:
+                v = (r.lo + r.hi) / 2.0
+                if info:
+                    v = float(min(max(round(v), np.ceil(r.lo)), np.floor(r.hi)))
+            elif info:
                 v = float(info.min) if info.min < r.lo else float(info.max)
             else:
                 v = r.lo - max(1.0, r.hi - r.lo)
-            ok = v < r.lo or v > r.hi
         elif r.kind == "labels":
             labels = set(r.labels)
-            v = float(next(i for i in range(len(labels) + 1) if float(i) not in labels))
-            ok = info is None or v <= info.max
+            v = (min(labels) if inside else
+                 float(next(i for i in range(len(labels) + 1) if float(i) not in labels)))
         else:
-            v = max(float(a.max()), 0.0) + 1.0
-            ok = True
-        if not ok:
-            raise InputError(f"no {dt} value is outside the object under rule "
+            v = min(float(a.min()), 0.0) - 1.0 if inside else max(float(a.max()), 0.0) + 1.0
+        representable = info is None or (v == int(v) and info.min <= v <= info.max)
+        if not representable or bool(self.inside_values(np.asarray([v]))[0]) != inside:
+            raise InputError(f"no {dt} value is {phase} the object under rule "
                              f"{r.describe()}: give a fill value", field="fill")
-        return v
+        return float(v)
+
+    def inside_values(self, v: np.ndarray) -> np.ndarray:
+        """The rule applied to values (as at voxel centres)."""
+        r = self.rule
+        if r.kind == "bool":
+            return v >= 0.5
+        if r.kind == "threshold":
+            return v >= r.threshold if r.phase == "above" else v <= r.threshold
+        if r.kind == "interval":
+            return (v >= r.lo) & (v <= r.hi)
+        if r.kind == "labels":
+            return np.isin(v, np.asarray(r.labels))
+        return v <= 0
 
     def with_box(self, lo: Sequence[float], hi: Sequence[float],
                  fill: Optional[float] = None) -> "VoxelDomain":
         """This volume in the box [lo, hi]: where the box leaves the array, the array is padded
-        with ``fill`` (default ``not_solid_fill()``: empty channel) by whole voxels, so that
-        the padded array covers the box."""
+        with ``fill`` (default ``fill_value("outside")``) by whole voxels, so that the padded
+        array covers the box."""
         lo_t, hi_t = _triple(lo, "box.min"), _triple(hi, "box.max")
         if not all(a < b for a, b in zip(lo_t, hi_t)):
             raise InputError(f"empty or inverted box {lo_t} .. {hi_t}", field="box")
@@ -358,7 +370,7 @@ class VoxelDomain:
             pad_lo.append(max(0, int(np.ceil((o - lo_t[a]) / s - 1e-9))))
             pad_hi.append(max(0, int(np.ceil((hi_t[a] - (o + n[a] * s)) / s - 1e-9))))
         if fill is None:
-            fill = self.not_solid_fill()
+            fill = self.fill_value("outside")
         dt = self.array.dtype
         if dt.kind in "iu":
             info = np.iinfo(dt)

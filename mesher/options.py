@@ -89,10 +89,14 @@ class MeshOptions(BaseModel):
 
     # --- outputs (channel set-up, paper Fig. 11) --------------------------------------------
     flow_axis: Optional[Literal["x", "y", "z"]] = Field(
-        None, description="Pad the sample with empty channel sections along this axis. "
+        None, description="Pad the sample with fluid-filled channel sections along this axis. "
         "Default with inlet/outlet lengths: y for rotated orientation, else x.")
-    inlet_length: float = Field(0.0, ge=0, description="Length of the empty inlet section.")
-    outlet_length: float = Field(0.0, ge=0, description="Length of the empty outlet section.")
+    inlet_length: float = Field(0.0, ge=0, description="Length of the inlet section (fluid).")
+    outlet_length: float = Field(0.0, ge=0, description="Length of the outlet section (fluid).")
+    fluid: Optional[Literal["inside", "outside"]] = Field(
+        None, description="Which phase is the fluid that fills the inlet and outlet sections: "
+        "inside (where the inside rule holds, e.g. the pore space of a scan) or outside. "
+        "Default: the meshed phase (material inside or outside); outside with material both.")
 
     # --- limits -----------------------------------------------------------------------------
     max_tets: Optional[int] = Field(None, ge=1, description="Refuse when the estimate exceeds this.")

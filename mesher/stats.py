@@ -111,7 +111,10 @@ def compute_stats(mesh, options=None, domain_info: dict | None = None) -> dict:
         patches[name] = {"id": int(pid), "n_faces": int(g["n_faces"]), "area": float(g["area"])}
 
     a_edges = np.linspace(0.0, 180.0, DIHEDRAL_BINS + 1)
-    preprocessing = domain_info if domain_info is not None else info.get("input")
+    preprocessing = dict((domain_info if domain_info is not None else info.get("input")) or {})
+    for key in ("channel",):  # what generate() did to the input: its padding
+        if info.get(key):
+            preprocessing[key] = info[key]
     q_mean = float(m["q_sum"] / n)
     d_mean = float(m["diameter_sum"] / n)
 

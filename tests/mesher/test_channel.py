@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from mesher import MeshOptions, compute_stats, generate
+from mesher import InputError, MeshOptions, compute_stats, generate
 from mesher.channel import CHANNEL_PATCH_NAMES, ChannelSetup
 from mesher.domain import CsgDomain, InsideRule, VoxelDomain
 from meshcheck_helpers import check_mesh
@@ -103,3 +103,110 @@ def test_voxel_channel_pads_with_fluid():
     solid = enclosed_volume(m.points, m.faces[m.face_patch == 0])
     assert s["volume"] == pytest.approx(side * side * length - solid, abs=1e-9)
     assert solid == pytest.approx(ball.sum() * sp ** 3, rel=0.1)
+
+
+# --- the fluid is the object: the pore space of a scan (docs/outputs.md, "Channel set-up") ----
+
+def grains_scan(n=12, sp=0.5):
+    """A uint8 scan, 255 = a grain (a ball), 0 = pore; ``--threshold 127 --phase below`` makes
+    the pore space the object (inside)."""
+    c = (np.arange(n) + 0.5) * sp
+    z, y, x = np.meshgrid(c, c, c, indexing="ij")
+    grain = (x - 3) ** 2 + (y - 3) ** 2 + (z - 3) ** 2 <= 1.8 ** 2
+    return np.where(grain, 255, 0).astype(np.uint8), grain
+
+
+def test_pore_space_channel_sections_are_pore():
+    # material inside (the default) meshes the pore space: the sections must be pore too, so
+    # that inlet and outlet are whole cross-sections
+    n, sp = 12, 0.5
+    a, grain = grains_scan(n, sp)
+    d = VoxelDomain(a, spacing=(sp, sp, sp), rule=InsideRule("threshold", threshold=127.5, phase="below"))
+    m = generate(d, {"flow_axis": "z", "inlet_length": 2.0, "outlet_length": 1.5,
+                     "smooth_iterations": 1})
+    assert m.region_names == {0: "inside"}
+    check_mesh(m.__dict__)
+    s = compute_stats(m)
+    side, length = n * sp, n * sp + 3.5
+    assert s["patches"]["inlet"]["area"] == pytest.approx(side * side, abs=1e-9)
+    assert s["patches"]["outlet"]["area"] == pytest.approx(side * side, abs=1e-9)
+    assert s["patches"]["wall"]["area"] == pytest.approx(4 * side * length, abs=1e-9)
+    inlet = m.points[np.unique(m.faces[m.face_patch == 1])]
+    assert np.all(inlet[:, 2] == -2.0)
+    grain_meshed = enclosed_volume(m.points, m.faces[m.face_patch == 0])
+    assert grain_meshed == pytest.approx(grain.sum() * sp ** 3, rel=0.1)
+    assert s["volume"] == pytest.approx(side * side * length - grain_meshed, abs=1e-9)
+    # the padding, as the statistics record it: 4 and 3 voxels of pore (uint8 0) along z
+    assert s["preprocessing"]["channel"] == {
+        "flow_axis": "z", "inlet_length": 2.0, "outlet_length": 1.5, "fluid": "inside",
+        "padding_voxels": {"lo_xyz": [0, 0, 4], "hi_xyz": [0, 0, 3], "fill": 0.0}}
+
+
+def test_pore_space_of_a_csg_sample():
+    # the object is the pore space around two spheres (box minus spheres), meshed alone
+    pores = CsgDomain({"box": {"min": [0, 0, 0], "max": [1, 1, 1]},
+                       "shape": {"difference": [{"box": {"min": [-1, -1, -1], "max": [2, 2, 2]}},
+                                                {"spheres": {"centers": CENTERS, "radii": RADII}}]}})
+    fast = {"h_max": 0.25, "h_min": 0.0625, "smooth_iterations": 1, "inlet_length": 0.5,
+            "outlet_length": 0.25}
+    m = generate(pores, fast)
+    check_mesh(m.__dict__)
+    s = compute_stats(m)
+    assert s["preprocessing"]["channel"]["fluid"] == "inside"
+    assert s["patches"]["inlet"]["area"] == pytest.approx(1.0, abs=1e-9)
+    assert s["patches"]["outlet"]["area"] == pytest.approx(1.0, abs=1e-9)
+    spheres = enclosed_volume(m.points, m.faces[m.face_patch == 0])
+    assert spheres == pytest.approx(SPHERES_VOLUME, rel=0.05)
+    assert s["volume"] == pytest.approx(1.0 - spheres + 0.75, abs=1e-9)
+    # both phases, the fluid named: the sections join region 0 (inside), the spheres stay 1
+    m = generate(pores, {**fast, "material": "both", "fluid": "inside"})
+    check_mesh(m.__dict__)
+    s = compute_stats(m)
+    assert np.all(m.face_region[m.face_patch == 1] == 0) and np.all(m.face_region[m.face_patch == 2] == 0)
+    assert s["patches"]["inlet"]["area"] == pytest.approx(1.0, abs=1e-9)
+    spheres = s["regions"]["outside"]["volume"]
+    assert spheres == pytest.approx(SPHERES_VOLUME, rel=0.05)
+    assert s["regions"]["inside"]["volume"] == pytest.approx(1.0 - spheres + 0.75, abs=1e-6)
+
+
+def test_sections_of_a_phase_not_meshed_are_refused():
+    with pytest.raises(InputError) as e:
+        generate(spheres_sample(), {"material": "inside", "fluid": "outside", "inlet_length": 0.5})
+    assert e.value.field == "fluid" and "no faces" in str(e.value)
+    with pytest.raises(InputError) as e:
+        generate(spheres_sample(), {"material": "outside", "fluid": "inside", "outlet_length": 0.5})
+    assert e.value.field == "fluid"
+
+
+def test_an_empty_inlet_is_refused():
+    # the spheres do not touch the box: meshing them with a flow axis and no sections leaves
+    # the inlet and outlet without a face
+    with pytest.raises(InputError) as e:
+        generate(spheres_sample(), {"flow_axis": "x", "h_max": 0.25, "h_min": 0.0625,
+                                    "smooth_iterations": 0})
+    assert e.value.field == "inlet_length" and "inlet has no faces" in str(e.value)
+
+
+def test_cli_meshes_the_pore_space_of_berea_in_a_channel(tmp_path, ct_dir):
+    import json
+    import subprocess
+    import sys
+
+    out, stats = tmp_path / "pore.msh", tmp_path / "pore.json"
+    cmd = [sys.executable, "-m", "mesher.cli", "mesh", str(ct_dir / "berea_128.tif"), "-o", str(out),
+           "--stats", str(stats), "--threshold", "127", "--phase", "below",
+           "--crop", "0", "20", "0", "20", "0", "20", "--h-min", "2", "--smooth-iterations", "0",
+           "--inlet-length", "4", "--outlet-length", "3"]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    s = json.loads(stats.read_text())
+    for name in ("inlet", "outlet"):  # whole 20 x 20 voxel cross-sections
+        assert s["patches"][name]["n_faces"] > 0
+        assert s["patches"][name]["area"] == pytest.approx(400.0, abs=1e-9)
+    assert set(s["regions"]) == {"inside"}
+    assert s["preprocessing"]["channel"]["padding_voxels"] == {"lo_xyz": [4, 0, 0],
+                                                              "hi_xyz": [3, 0, 0], "fill": 0.0}
+    # the sample's fluid with the meshed phase of the other fluid refused: one line, exit 2
+    r = subprocess.run(cmd + ["--fluid", "outside"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "fluid" in r.stderr

@@ -246,9 +246,9 @@ def test_classify_box_of_a_small_box_is_the_class_of_its_voxels(dtype, layout, p
     assert min(seen.values()) > 100, seen
 
 
-# --- with_box: the channel set-up pads with a fill that is not solid ---------------------------
+# --- with_box: the channel set-up pads with a fill of one phase ---------------------------
 
-def test_with_box_pads_with_not_solid_fill():
+def test_with_box_pads_with_an_outside_fill():
     a = smooth_noise((10, 12, 14), seed=8)
     rule = InsideRule("threshold", threshold=100, phase="above")
     d = VoxelDomain(a, (1, 1, 1), (0, 0, 0), rule)
