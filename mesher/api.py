@@ -172,7 +172,7 @@ def generate(domain, options: MeshOptions | dict | None = None,
         info["input"] = dict(dinfo)
     if channel is not None:
         info["channel"] = channel.describe(domain)
-    info["box"] = {"min": list(lo), "max": list(hi)}
+    info["box"] = {"min": list(lo), "max": list(hi)}  # in voxel space when there is a world map
     info["resolved_options"] = options.model_dump(mode="json")
 
     mesh = Mesh(points=raw["points"], tets=raw["tets"], region=raw["region"],
@@ -182,4 +182,7 @@ def generate(domain, options: MeshOptions | dict | None = None,
     if channel is not None:
         channel.rename_patches(mesh)
         channel.check_faces(mesh)
+    world = getattr(domain, "world", None)
+    if world is not None:
+        world.apply(mesh)
     return mesh

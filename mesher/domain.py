@@ -6,6 +6,10 @@ natural voxel size, default sizes and an ``info`` dict for the statistics.
 * ``VoxelDomain(array, spacing, origin, rule)``: a voxel volume indexed [z, y, x] with an inside
   rule (``InsideRule``); voxel (i, j, k) is the cube [origin + (k, j, i) s, origin + (k+1, j+1,
   i+1) s], its value sits at the cube centre, trilinear interpolation between centres.
+
+A volume is always meshed in this voxel space, whose axes are the array's; a ``WorldTransform``
+(the rotations and flips of a NIfTI, NRRD or MetaImage header) then maps the mesh's nodes into
+the file's world space.
 """
 from __future__ import annotations
 
@@ -89,6 +93,55 @@ class CsgDomain:
 
 
 # --- voxel volumes -----------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class WorldTransform:
+    """The map from voxel space to a file's world (scanner) space:
+    ``world = pivot + direction @ (voxel - pivot)``.
+
+    ``direction``'s columns are the world vectors of the array's x, y and z axes per unit length
+    of voxel space (unit vectors, unless the header shears or scales them); ``pivot`` is the
+    first voxel's centre, the same point in both spaces (a header's translation). The map is
+    affine, so a mesh stays a mesh: straight edges, box faces on the mapped planes, volumes
+    times ``|det|``; a map with a negative determinant (a flip) turns every tet inside out, so
+    ``apply`` also swaps two nodes of each tet and face."""
+
+    direction: tuple
+    pivot: Triple
+
+    @classmethod
+    def from_info(cls, world: Optional[dict]) -> "Optional[WorldTransform]":
+        if not world:
+            return None
+        return cls(tuple(tuple(float(v) for v in row) for row in world["direction"]),
+                   tuple(float(v) for v in world["pivot"]))  # type: ignore[arg-type]
+
+    @property
+    def matrix(self) -> np.ndarray:
+        return np.asarray(self.direction, dtype=np.float64).reshape(3, 3)
+
+    @property
+    def det(self) -> float:
+        return float(np.linalg.det(self.matrix))
+
+    def points(self, p: np.ndarray) -> np.ndarray:
+        """Voxel-space points (N, 3) in world space (a new array)."""
+        c = np.asarray(self.pivot, dtype=np.float64)
+        return (np.asarray(p, dtype=np.float64) - c) @ self.matrix.T + c
+
+    def apply(self, mesh) -> None:
+        """Maps a mesh made in voxel space into world space, in place, keeping its tets
+        positively oriented and its faces outward."""
+        mesh.points = np.ascontiguousarray(self.points(mesh.points))
+        if self.det < 0:
+            mesh.tets[:, [1, 2]] = mesh.tets[:, [2, 1]]
+            mesh.faces[:, [1, 2]] = mesh.faces[:, [2, 1]]
+        mesh.info["world"] = self.describe()
+
+    def describe(self) -> dict:
+        return {"direction": [list(r) for r in self.direction], "pivot": list(self.pivot),
+                "det": self.det}
+
 
 RuleKind = Literal["bool", "threshold", "interval", "labels", "level_set"]
 
@@ -176,13 +229,15 @@ class VoxelDomain:
 
     The default box is the array extent [origin, origin + (nx, ny, nz) s]; ``box=`` sets
     another one (the meshed region is object ∩ box). The array is not copied (booleans are
-    viewed as uint8); keep it unchanged while the domain lives."""
+    viewed as uint8); keep it unchanged while the domain lives. ``world``: the map of the
+    finished mesh into the file's world space (None: the mesh stays in voxel space)."""
 
     kind = "volume"
 
     def __init__(self, array: Any, spacing: Sequence[float] = (1.0, 1.0, 1.0),
                  origin: Sequence[float] = (0.0, 0.0, 0.0), rule: Optional[InsideRule] = None,
-                 *, box: Optional[tuple] = None, info: Optional[dict] = None, threads: int = 0):
+                 *, box: Optional[tuple] = None, info: Optional[dict] = None, threads: int = 0,
+                 world: Optional[WorldTransform] = None):
         raw = array if isinstance(array, np.ndarray) else None
         self.array = _core_array(array)
         self.source_dtype = (raw.dtype if raw is not None else self.array.dtype)
@@ -206,6 +261,9 @@ class VoxelDomain:
                          spacing=list(self.spacing), origin=list(self.origin),
                          inside_rule=self.rule.describe())
         self.threads = threads  # for building the indicator (the pyramid of blocks); 0: all
+        self.world = world  # where generate() puts the mesh; None: it stays in voxel space
+        if world is not None:
+            self.info["world"] = world.describe()
         self._indicator = self._build()
 
     # -- rule ---------------------------------------------------------------------------------
@@ -385,7 +443,7 @@ class VoxelDomain:
         info["padding_voxels"] = {"lo_xyz": pad_lo, "hi_xyz": pad_hi, "fill": float(fill)}
         src = arr.view(np.bool_) if self.source_dtype == np.bool_ else arr
         return VoxelDomain(src, self.spacing, origin, self.rule, box=(lo_t, hi_t), info=info,
-                           threads=self.threads)
+                           threads=self.threads, world=self.world)
 
     def __repr__(self) -> str:
         return (f"VoxelDomain(shape={self.array.shape}, dtype={self.source_dtype}, "

@@ -86,6 +86,10 @@ class MeshOptions(BaseModel):
         None, ge=1, description="Drop inside components smaller than this many voxels.")
     gaussian_sigma: Optional[float] = Field(
         None, gt=0, description="Gaussian pre-filter of grey data, sigma in voxels.")
+    space: Literal["scanner", "voxel"] = Field(
+        "scanner", description="NIfTI, NRRD, MetaImage: place the mesh in the file's world "
+        "space (the header's rotations and flips applied to the nodes), or keep the array's "
+        "axes (voxel: spacing and origin only).")
 
     # --- outputs (channel set-up, paper Fig. 11) --------------------------------------------
     flow_axis: Optional[Literal["x", "y", "z"]] = Field(

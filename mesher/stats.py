@@ -25,14 +25,14 @@ P01 = 0.01           # the low quantile of q reported beside the median
 
 
 def _box_volume(mesh) -> float:
-    box = (mesh.info or {}).get("box")
-    if box:
+    info = mesh.info or {}
+    box = info.get("box")
+    if box:  # in voxel space: a map into world space scales it by |det|
         ext = np.asarray(box["max"], float) - np.asarray(box["min"], float)
-    elif len(mesh.points):
-        ext = mesh.points.max(axis=0) - mesh.points.min(axis=0)
-    else:
-        return 0.0
-    return float(np.prod(ext))
+        return float(np.prod(ext)) * abs(float((info.get("world") or {}).get("det", 1.0)))
+    if len(mesh.points):
+        return float(np.prod(mesh.points.max(axis=0) - mesh.points.min(axis=0)))
+    return 0.0
 
 
 def peak_memory_bytes() -> int:
@@ -112,7 +112,7 @@ def compute_stats(mesh, options=None, domain_info: dict | None = None) -> dict:
 
     a_edges = np.linspace(0.0, 180.0, DIHEDRAL_BINS + 1)
     preprocessing = dict((domain_info if domain_info is not None else info.get("input")) or {})
-    for key in ("channel",):  # what generate() did to the input: its padding
+    for key in ("channel", "world"):  # what generate() did to the input: padding, placement
         if info.get(key):
             preprocessing[key] = info[key]
     q_mean = float(m["q_sum"] / n)

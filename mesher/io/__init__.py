@@ -117,7 +117,8 @@ def _first_given(option, header, default: float) -> tuple[tuple[float, float, fl
 def read_volume(path, options=None, *, max_voxels: Optional[int] = None) -> Volume:
     """The volume in a file: array [z, y, x] (native byte order), spacing and origin (x, y, z).
     Spacing/origin: the ``spacing``/``origin`` options when given, else the file header's, else
-    1 and 0."""
+    1 and 0. A header's rotation or flip is ``info["world"]`` (with option ``space scanner``,
+    the default), the map ``mesher.domain.WorldTransform`` applies to the mesh."""
     path, ctx = _context(path, options, max_voxels)
     reader, h = _peek(path, ctx)
     a = _guarded(lambda: reader.read(path, ctx, h), reader, ctx, "data")
@@ -133,7 +134,31 @@ def read_volume(path, options=None, *, max_voxels: Optional[int] = None) -> Volu
         raise InputError(f"spacing {spacing} / origin {origin} must be finite, spacing > 0",
                          field="spacing", source=ctx.source)
     info["spacing"], info["origin"] = list(spacing), list(origin)
+    _world(h, o, spacing, origin, info, ctx.source)
     return Volume(a, spacing, origin, info)  # type: ignore[arg-type]
+
+
+#: a header direction this close to the identity is none (float32 affines are not exact)
+DIRECTION_ATOL = 1e-6
+
+
+def _world(h, o: MeshOptions, spacing, origin, info: dict, source: str) -> None:
+    """Records in ``info["world"]`` the map of the mesh into the file's world space (option
+    ``space scanner``): the header's direction, about the first voxel's centre."""
+    if h.direction is None:
+        return
+    d = np.asarray(h.direction, dtype=np.float64).reshape(3, 3)
+    if np.allclose(d, np.eye(3), rtol=0.0, atol=DIRECTION_ATOL):
+        return
+    if o.space == "voxel":
+        info["world_not_applied"] = d.tolist()
+        return
+    det = float(np.linalg.det(d))
+    if not np.isfinite(det) or abs(det) < DIRECTION_ATOL:
+        raise InputError(f"the header's orientation is singular (determinant {det:.3g}): give "
+                         "space voxel to mesh in the array's axes", field="space", source=source)
+    pivot = np.asarray(origin, dtype=np.float64) + 0.5 * np.asarray(spacing, dtype=np.float64)
+    info["world"] = {"direction": d.tolist(), "pivot": pivot.tolist()}
 
 
 def volume_domain(vol: Volume, options=None, *, source: Optional[str] = None, own: bool = False):
@@ -145,10 +170,11 @@ def volume_domain(vol: Volume, options=None, *, source: Optional[str] = None, ow
     source = source or vol.info.get("source")
     vol, rule, mask = preprocess(vol, o, source, own=own)
     del mask
-    from ..domain import InsideRule, VoxelDomain
+    from ..domain import InsideRule, VoxelDomain, WorldTransform
     try:
         domain = VoxelDomain(np.ascontiguousarray(vol.array), spacing=vol.spacing,
-                             origin=vol.origin, rule=InsideRule(**rule), threads=o.threads)
+                             origin=vol.origin, rule=InsideRule(**rule), threads=o.threads,
+                             world=WorldTransform.from_info(vol.info.get("world")))
     except InputError as e:
         raise InputError(e.detail, field=e.field, source=source) from None
     for k, v in vol.info.items():  # the domain's own entries (shape after crop, rule) win

@@ -27,13 +27,18 @@ CHUNK_BYTES = 1 << 22
 @dataclass
 class Header:
     """What a reader learns before reading data. ``shape`` is (Z, Y, X); ``spacing`` and
-    ``origin`` are (x, y, z) in physical units, or None when the file does not say."""
+    ``origin`` are (x, y, z) in physical units, or None when the file does not say. ``origin``
+    is the first voxel's corner in voxel space, whose axes are the array's: the first voxel's
+    centre, origin + spacing / 2, is at the header's position in both spaces."""
 
     shape: tuple[int, int, int]
     dtype: np.dtype
     spacing: Optional[tuple[float, float, float]] = None
     origin: Optional[tuple[float, float, float]] = None
     info: dict = field(default_factory=dict)
+    #: 3 by 3, columns: the world (scanner) vectors of the array's x, y, z axes per unit of
+    #: length (unit vectors for a rotation or flip); None when the file has no orientation
+    direction: Optional[np.ndarray] = None
     #: uncompressed voxel data stored in a file at an offset: the caller checks that the file
     #: holds header.nbytes from there (exactly, with ``exact_size``) before reading
     data_path: Optional[str] = None

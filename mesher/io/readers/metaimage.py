@@ -4,6 +4,9 @@ volume needs, and :func:`write_metaimage` the matching writer.
 
 ``DimSize`` is (X, Y, Z), our shape (Z, Y, X); ``ElementSpacing`` (x, y, z); ``Offset`` (or
 ``Origin``/``Position``) is the first voxel's centre, our origin its corner (offset - s/2).
+``TransformMatrix`` (or ``Rotation``/``Orientation``) lists the world direction of each array
+axis in turn, x's first (ITK's MetaImageIO reads it so: world = offset + sum of index_a *
+spacing_a * direction_a).
 ``CompressedData = True`` is a zlib stream, inflated with a cap."""
 from __future__ import annotations
 
@@ -99,9 +102,13 @@ def peek(path, ctx: ReadContext) -> Header:
         offs = offs + [0.0] * (3 - len(offs))
         origin = tuple(float(v) for v in np.array(offs) - 0.5 * s)
     info = {}
-    tm = _floats(f, ("TransformMatrix", "Rotation", "Orientation"), 9, src)
-    if tm is not None and not np.allclose(tm, np.eye(3).ravel()):
-        info["transform_ignored"] = tm
+    direction = None
+    tm = _floats(f, ("TransformMatrix", "Rotation", "Orientation"), 9, src) if ndims >= 3 else None
+    if tm is not None:
+        if not all(np.isfinite(tm)):
+            raise InputError("not finite", field="TransformMatrix", source=src)
+        direction = np.asarray(tm, dtype=np.float64).reshape(3, 3).T  # axis a's: column a
+        info["transform_matrix"] = tm
     compressed = f.get("CompressedData", "False").lower() == "true"
     data_file = f["ElementDataFile"]
     if data_file.upper() == "LOCAL":
@@ -112,7 +119,7 @@ def peek(path, ctx: ReadContext) -> Header:
     else:
         data_path = sibling(path, data_file, src, "ElementDataFile")
         start = int(f.get("HeaderSize", "0"))
-    h = Header(shape, dtype, spacing=spacing, origin=origin, info=info,
+    h = Header(shape, dtype, spacing=spacing, origin=origin, info=info, direction=direction,
                private={"path": str(data_path), "start": start, "compressed": compressed})
     if not compressed:
         h.data_path = str(data_path)

@@ -3,9 +3,10 @@ lazily); the data are read by nibabel, which reads exactly the bytes the header 
 from a gzip stream.
 
 NIfTI arrays are (x, y, z) with x fastest, i.e. the same memory as our (z, y, x): the data are
-handed over as a transposed view, without a copy. Spacing: the header's zooms; origin: the
-affine's translation is the first voxel's centre, our origin its corner (t - s/2). Rotations and
-flips in the affine are not applied (recorded in ``info``)."""
+handed over as a transposed view, without a copy. With a qform or sform (nibabel's ``affine``,
+world = A (i, j, k, 1)): spacing is the lengths of A's columns (the zooms), the direction its
+columns divided by them, origin the translation (the first voxel's centre) minus s/2. Without
+either (NIfTI "method 1") the header has no orientation and no origin: spacing the zooms."""
 from __future__ import annotations
 
 import gzip
@@ -38,18 +39,23 @@ def peek(path, ctx: ReadContext) -> Header:
     zooms += [1.0] * (3 - len(zooms))
     info = {}
     spacing = tuple(z if z > 0 else 1.0 for z in zooms)
-    origin = None
+    origin = direction = None
+    codes = [int(hdr[k]) for k in ("qform_code", "sform_code") if k in hdr]
     aff = img.affine
-    if aff is not None:
-        origin = tuple(float(v) for v in np.asarray(aff[:3, 3]) - 0.5 * np.array(spacing))
-        lin = np.asarray(aff[:3, :3])
-        if not np.allclose(lin, np.diag(spacing)):
-            info["affine_ignored"] = np.asarray(aff).round(9).tolist()
+    if aff is not None and any(codes):
+        aff = np.asarray(aff, dtype=np.float64)
+        lin = aff[:3, :3]
+        lengths = np.linalg.norm(lin, axis=0)
+        if np.all(lengths > 0) and np.all(np.isfinite(aff)):
+            spacing = tuple(float(v) for v in lengths)
+            direction = lin / lengths
+        origin = tuple(float(v) for v in aff[:3, 3] - 0.5 * np.array(spacing))
+        info["affine"] = aff.round(9).tolist()
     slope, inter = hdr.get_slope_inter()
     if (slope not in (None, 1.0) and not np.isnan(slope)) or (inter not in (None, 0.0) and not np.isnan(inter)):
         info["scaled"] = {"slope": float(slope if slope is not None else 1.0),
                           "inter": float(inter if inter is not None else 0.0)}
-    h = Header(shape, dtype, spacing=spacing, origin=origin, info=info)
+    h = Header(shape, dtype, spacing=spacing, origin=origin, info=info, direction=direction)
     if not str(path).lower().endswith(".gz"):
         h.data_path, h.data_offset = str(path), int(hdr.get_data_offset())
     return h

@@ -3,8 +3,10 @@ here, not by pynrrd, so that gzip/bz2 streams are inflated with a cap (pynrrd in
 stream whatever its header says).
 
 NRRD axes are listed fastest first (x, y, z): ``sizes`` [X, Y, Z] is our shape (Z, Y, X).
-Spacing: the lengths of ``space directions`` (else ``spacings``); origin: ``space origin`` is
-the first voxel's centre, our origin its corner (origin - s/2)."""
+Spacing: the lengths of ``space directions`` (else ``spacings``), the direction those vectors
+divided by them (world = space origin + sum of index_a * direction vector of axis a, in the
+header's ``space``); origin: ``space origin`` is the first voxel's centre, our origin its corner
+(origin - s/2)."""
 from __future__ import annotations
 
 import bz2
@@ -51,7 +53,7 @@ def _dtype(header, source):
 
 def _geometry(header, n):
     directions = header.get("space directions")
-    spacing = origin = None
+    spacing = origin = direction = None
     info = {}
     if directions is not None:
         d = np.array([row for row in directions if row is not None and not np.all(np.isnan(row))],
@@ -60,19 +62,22 @@ def _geometry(header, n):
             d = d[-3:, :3] if d.shape[1] >= 3 else None
     else:
         d = None
-    if d is not None and d.shape == (3, 3):
-        spacing = tuple(float(v) for v in np.linalg.norm(d, axis=1))
-        if not np.allclose(d, np.diag(np.diag(d))):
-            info["directions_ignored"] = d.tolist()
+    if d is not None and d.shape == (3, 3) and np.all(np.isfinite(d)):
+        lengths = np.linalg.norm(d, axis=1)
+        if np.all(lengths > 0):
+            spacing = tuple(float(v) for v in lengths)
+            direction = (d / lengths[:, None]).T  # row a of d is axis a's vector: a column
+            info["space_directions"] = d.tolist()
+            if header.get("space") is not None:
+                info["space"] = str(header["space"])
     elif header.get("spacings") is not None:
         sp = [float(v) for v in np.asarray(header["spacings"], dtype=float) if not np.isnan(v)]
         if len(sp) >= 3:
             spacing = tuple(sp[-3:])
     if header.get("space origin") is not None and spacing is not None:
         o = np.asarray(header["space origin"], dtype=float)[:3]
-        half = 0.5 * (d.sum(axis=0) if d is not None and d.shape == (3, 3) else np.array(spacing))
-        origin = tuple(float(v) for v in o - half)
-    return spacing, origin, info
+        origin = tuple(float(v) for v in o - 0.5 * np.array(spacing))
+    return spacing, origin, direction, info
 
 
 def peek(path, ctx: ReadContext) -> Header:
@@ -95,7 +100,7 @@ def peek(path, ctx: ReadContext) -> Header:
     sizes = [int(v) for v in header["sizes"]]
     shape = as_shape3(sizes[::-1], src, field="sizes")
     dtype = _dtype(header, src)
-    spacing, origin, info = _geometry(header, len(sizes))
+    spacing, origin, direction, info = _geometry(header, len(sizes))
     encoding = str(header.get("encoding", "raw")).strip().lower()
     if encoding not in ("raw", "gzip", "gz", "bzip2", "bz2", "ascii", "text", "txt"):
         raise InputError(f"unsupported NRRD encoding {encoding!r}", field="encoding", source=src)
@@ -110,7 +115,7 @@ def peek(path, ctx: ReadContext) -> Header:
         raise InputError("negative line skip or byte skip", field="header", source=src)
     if byte_skip == -1 and encoding not in ("raw",):
         raise InputError("byte skip -1 needs raw encoding", field="byte skip", source=src)
-    h = Header(shape, dtype, spacing=spacing, origin=origin, info=info,
+    h = Header(shape, dtype, spacing=spacing, origin=origin, info=info, direction=direction,
                private={"encoding": encoding, "data_path": data_path, "start": start,
                         "line_skip": line_skip, "byte_skip": byte_skip})
     if encoding == "raw" and line_skip == 0:
