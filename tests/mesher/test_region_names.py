@@ -74,6 +74,7 @@ def test_region_names_option_names_them_for_what_they_are(berea_pore, tmp_path):
 @pytest.mark.parametrize("names", [("pore", "pore"), ("two words", "b"), ("a,b", "c"),
                                    ('q"', "c"), ("", "c"), ("1st", "c"), ("x" * 65, "c")])
 def test_bad_region_names_are_refused(names):
+    assert MeshOptions(region_names=("pore-space", "grain_2")).region_names == ("pore-space", "grain_2")
     with pytest.raises(ValidationError):
         MeshOptions(region_names=names)
 
@@ -81,8 +82,8 @@ def test_bad_region_names_are_refused(names):
 def test_region_names_may_not_be_patch_names(berea_pore):
     with pytest.raises(InputError) as e:
         generate(berea_pore, {**FAST, "region_names": ("interface", "grain")})
-    assert e.value.field == "region_names"
+    assert e.value.field == "region_names" and "patch name" in str(e.value)
     with pytest.raises(InputError) as e:
         generate(berea_pore, {**FAST, "region_names": ("pore", "wall"), "material": "both",
                               "inlet_length": 2.0})
-    assert e.value.field == "region_names"
+    assert e.value.field == "region_names" and "'wall'" in str(e.value)
