@@ -37,19 +37,12 @@ class ChannelSetup:
 
     @classmethod
     def from_options(cls, options: MeshOptions) -> "ChannelSetup | None":
-        """The set-up the options ask for, or None (no flow axis and no inlet/outlet lengths).
-        Refuses sections filled with a phase that ``material`` does not mesh."""
+        """The set-up the options ask for, or None (no flow axis and no inlet/outlet lengths)."""
         if options.flow_axis is None and options.inlet_length == 0 and options.outlet_length == 0:
             return None
         axis = options.flow_axis or ("y" if options.orientation == "rotated" else "x")
-        material = options.material
-        fluid = options.fluid or (material if material != "both" else "outside")
-        if material != "both" and fluid != material and (options.inlet_length > 0 or
-                                                         options.outlet_length > 0):
-            raise InputError(f"the inlet and outlet sections are {fluid} (the fluid) but material "
-                             f"{material} meshes the {material} phase only, so the inlet and "
-                             f"outlet would have no faces: set fluid {material}, or material "
-                             f"{fluid} or both", field="fluid", source="options")
+        # MeshOptions refuses a fluid that is not meshed
+        fluid = options.fluid or (options.material if options.material != "both" else "outside")
         return cls(AXES[axis], float(options.inlet_length), float(options.outlet_length), fluid)
 
     @property

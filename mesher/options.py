@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import Annotated, Literal, Optional, Union
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_validator
 
 PositiveLength = Field(default=None, gt=0)
 
@@ -104,6 +104,19 @@ class MeshOptions(BaseModel):
 
     # --- limits -----------------------------------------------------------------------------
     max_tets: Optional[int] = Field(None, ge=1, description="Refuse when the estimate exceeds this.")
+
+    @field_validator("fluid")
+    @classmethod
+    def _fluid_is_meshed(cls, fluid, info: ValidationInfo):
+        # Sections of a phase that is not meshed leave the inlet and outlet without faces.
+        d = info.data
+        material = d.get("material")
+        sections = (d.get("inlet_length") or 0) > 0 or (d.get("outlet_length") or 0) > 0
+        if fluid is not None and material in ("inside", "outside") and fluid != material and sections:
+            raise ValueError(f"the inlet and outlet sections would be {fluid} while material "
+                             f"{material} meshes the {material} phase only, so they would have "
+                             f"no faces: set fluid {material}, or material {fluid} or both")
+        return fluid
 
     @model_validator(mode="after")
     def _consistent(self) -> "MeshOptions":

@@ -178,6 +178,18 @@ def test_sections_of_a_phase_not_meshed_are_refused():
     assert e.value.field == "fluid"
 
 
+def test_the_service_refuses_sections_not_meshed_at_submit():
+    # the options parser of POST /v1/jobs: a 422 problem naming the option, before queuing
+    from service.jobs import parse_options
+    from service.problems import Problem
+
+    with pytest.raises(Problem) as e:
+        parse_options({"material": "inside", "fluid": "outside", "inlet_length": 1.0})
+    body = e.value.body()
+    assert body["status"] == 422 and body["field"] == "options.fluid", body
+    assert parse_options({"material": "inside", "fluid": "inside", "inlet_length": 1.0}).fluid == "inside"
+
+
 def test_an_empty_inlet_is_refused():
     # the spheres do not touch the box: meshing them with a flow axis and no sections leaves
     # the inlet and outlet without a face
