@@ -72,7 +72,8 @@ _int_list.__name__ = "comma-separated integers"
 
 #: names of the components of tuple options in --help (others are numbered)
 METAVARS = {"interval": ("LO", "HI"), "spacing": ("SX", "SY", "SZ"), "origin": ("OX", "OY", "OZ"),
-            "shape": ("Z", "Y", "X"), "crop": ("Z0", "Z1", "Y0", "Y1", "X0", "X1")}
+            "shape": ("Z", "Y", "X"), "crop": ("Z0", "Z1", "Y0", "Y1", "X0", "X1"),
+            "region_names": ("INSIDE", "OUTSIDE")}
 
 
 def _option_kwargs(name: str, field) -> dict:
