@@ -103,6 +103,9 @@ def test_nifti_nodes_are_the_affine_of_their_voxel_index(mri_dir, name, material
     assert sw["volume_fraction"] == pytest.approx(sv["volume_fraction"], rel=1e-9)
     assert sw["preprocessing"]["world"]["det"] == pytest.approx(det, abs=1e-6)
     assert sw["validity"] == {"inverted": 0, "zero_volume": 0}
+    # a rotation or flip keeps every shape: the same qualities and angles
+    assert sw["quality"]["mean"] == pytest.approx(sv["quality"]["mean"], rel=1e-9)
+    assert sw["dihedral_deg"]["min"] == pytest.approx(sv["dihedral_deg"]["min"], rel=1e-6)
     if material == "both":  # the whole box: its voxel count times the voxel volume
         nz, ny, nx = dv.array.shape
         assert sw["volume"] == pytest.approx(nx * ny * nz * np.prod(dv.spacing), rel=1e-9)
