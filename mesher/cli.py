@@ -133,22 +133,37 @@ def validate_options(given: dict) -> MeshOptions:
 # --- progress ----------------------------------------------------------------------------
 
 class _ProgressBar:
-    """A rich progress bar (stage, fraction) on a terminal; nothing on a pipe."""
+    """A rich progress bar (stage, fraction) on a terminal; nothing on a pipe. The clock is the
+    whole run's: rich's own elapsed column stops for good when a task first reaches 100 %,
+    which the first stage does."""
 
-    def __init__(self, enabled: bool):
+    def __init__(self, enabled: bool, console=None):
         self.enabled = enabled
+        self.console = console
         self._progress = None
         self._task = None
         self._stage = None
+        self._t0 = time.monotonic()
 
     def __enter__(self):
         if self.enabled:
             from rich.console import Console
-            from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeElapsedColumn
+            from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn
+            from rich.text import Text
 
+            bar = self
+
+            class RunElapsed(TextColumn):
+                def render(self, task):
+                    s = int(time.monotonic() - bar._t0)
+                    return Text(f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}",
+                                style="progress.elapsed")
+
+            self._t0 = time.monotonic()
             self._progress = Progress(TextColumn("{task.description:<12}"), BarColumn(),
-                                      TaskProgressColumn(), TimeElapsedColumn(),
-                                      console=Console(stderr=True), transient=True)
+                                      TaskProgressColumn(), RunElapsed(""),
+                                      console=self.console or Console(stderr=True),
+                                      transient=True)
             self._progress.__enter__()
             self._task = self._progress.add_task("start", total=1.0)
         return self
@@ -163,9 +178,6 @@ class _ProgressBar:
                 self._progress.refresh()
         return True
 
-    def stage(self, name: str) -> None:
-        self(name, 0.0)
-
     def __exit__(self, *exc):
         if self._progress is not None:
             self._progress.__exit__(*exc)
@@ -174,25 +186,15 @@ class _ProgressBar:
 
 # --- subcommands -------------------------------------------------------------------------
 
-def load_domain(path: Path, options: MeshOptions):
-    """The input as a Domain (``mesher.io.load_domain``: CSG .json or any volume format, with
-    its inside rule and preprocessing)."""
-    from .io import load_domain as _load
-
-    return _load(path, options)
-
-
 def _write_json(path: Path, data: dict) -> None:
-    from .io.writers import atomic_path
+    from .pipeline import write_json
 
-    with atomic_path(path) as tmp:
-        tmp.write_text(json.dumps(data, indent=2) + "\n")
+    write_json(path, data)
 
 
 def cmd_mesh(args) -> int:
-    from .api import generate
-    from .io.writers import format_for, write_mesh
-    from .stats import compute_stats
+    from .io.writers import format_for
+    from .pipeline import MeshOutput, mesh_file
 
     options = options_from_args(args)
     inp, out = Path(args.input), Path(args.output)
@@ -201,31 +203,13 @@ def cmd_mesh(args) -> int:
         if not target.parent.is_dir():
             raise InputError("the output folder does not exist", source=str(target))
     with _ProgressBar(sys.stderr.isatty() and not args.quiet) as bar:
-        bar.stage("reading")
-        t0 = time.perf_counter()
-        domain = load_domain(inp, options)
-        t_read = time.perf_counter() - t0
-        mesh = generate(domain, options, progress=bar)
-        mesh.timings_s["read"] = t_read
-        bar.stage("writing")
-        t0 = time.perf_counter()
-        files = write_mesh(mesh, out, fmt)
-        mesh.timings_s["write"] = time.perf_counter() - t0
-        stats = None
-        if args.stats:
-            bar.stage("statistics")
-            stats = compute_stats(mesh, _resolved(mesh, options), getattr(domain, "info", None))
-            _write_json(Path(args.stats), stats)
+        run = mesh_file(inp, [MeshOutput(out, fmt)], options,
+                        stats_path=Path(args.stats) if args.stats else None, progress=bar)
     if not args.quiet:
-        q = stats["quality"]["mean"] if stats else None
-        line = f"{', '.join(str(f) for f in files)}: {mesh.n_tets} tets, {mesh.n_points} nodes"
+        mesh, q = run.mesh, (run.stats["quality"]["mean"] if run.stats else None)
+        line = f"{', '.join(str(f) for f in run.files)}: {mesh.n_tets} tets, {mesh.n_points} nodes"
         print(line + (f", mean q {q:.3f}" if q is not None else ""))
     return 0
-
-
-def _resolved(mesh, options: MeshOptions) -> MeshOptions:
-    resolved = (mesh.info or {}).get("resolved_options")
-    return MeshOptions.model_validate(resolved) if resolved else options
 
 
 def cmd_stats(args) -> int:

@@ -6,9 +6,7 @@ horse, never the worker; the worker then fails the record with ``error_class: cr
 """
 from __future__ import annotations
 
-import json
 import logging
-import math
 import os
 import time
 from typing import Optional
@@ -18,6 +16,8 @@ import redis
 from service import defaults as d
 from service.settings import Settings, get_settings
 from service.storage import Storage
+
+from mesher.pipeline import READING
 
 from . import records
 
@@ -70,8 +70,29 @@ def start(r: redis.Redis, job_id: str) -> Optional[records.JobRecord]:
     old = records.transition(r, job_id, records.RUNNING, only_from=(records.QUEUED,),
                              increment_attempts=True, started_at=now, heartbeat_at=now,
                              worker=os.environ.get("RQ_WORKER_ID", f"pid-{os.getpid()}"),
-                             progress_stage="load", progress_fraction=0.0)
+                             progress_stage=READING, progress_fraction=0.0)
     return records.get(r, job_id) if old is not None else None
+
+
+def mesh_outputs(storage: Storage, job_id: str) -> list:
+    """The job's mesh files (``service.defaults.MESH_FILES``): one output per writer format, to
+    the file listed first for it; a format's other files (vtu's patches) are the ones its writer
+    puts beside that file, which :func:`check_mesh_files` verifies."""
+    from mesher.pipeline import MeshOutput
+
+    first: dict[str, str] = {}
+    for name, fmt in d.MESH_FILES.values():
+        first.setdefault(fmt, name)
+    return [MeshOutput(storage.path(job_id, name), fmt) for fmt, name in first.items()]
+
+
+def check_mesh_files(storage: Storage, job_id: str, written) -> None:
+    """Every file MESH_FILES lists was written: a download never finds a file missing because a
+    writer names its side files otherwise than the list says."""
+    missing = [name for name, _ in d.MESH_FILES.values()
+               if storage.path(job_id, name) not in set(written)]
+    if missing:
+        raise RuntimeError(f"the writers did not write {', '.join(missing)}")
 
 
 def run_job(job_id: str) -> dict:
@@ -83,31 +104,16 @@ def run_job(job_id: str) -> dict:
         return {"job": job_id, "status": records.status(r, job_id) or "missing"}
 
     import mesher
-    import mesher.io
     from mesher.options import MeshOptions
+    from mesher.pipeline import mesh_file
 
     progress = ProgressForwarder(r, job_id, settings.progress_interval_s)
     try:
         opts = MeshOptions.model_validate(rec.options)
-        domain = mesher.io.load_domain(storage.path(job_id, rec.input_file), opts,
-                                        max_voxels=settings.max_voxels)
-        if not progress("load", 1.0):
-            raise mesher.Canceled("canceled")
-        mesh = mesher.generate(domain, opts, progress=progress)
-        if len(mesh.tets) == 0:
-            raise mesher.InputError("the mesh is empty: no part of the object lies inside the "
-                                    "box (or the inside rule selects no voxel)")
-        progress("write", 0.0)
-        for i, (name, fmt) in enumerate(d.MESH_FILES.values()):
-            target = storage.path(job_id, name)
-            tmp = target.with_name(f".tmp-{os.getpid()}-{name}")
-            mesher.write_mesh(mesh, str(tmp), format=fmt)
-            os.replace(tmp, target)
-            if not progress("write", (i + 1) / (len(d.MESH_FILES) + 1)):
-                raise mesher.Canceled("canceled")
-        stats = mesher.compute_stats(mesh, opts)
-        storage.write_bytes(job_id, d.STATS_FILE,
-                            json.dumps(_finite(stats), indent=1, allow_nan=False).encode())
+        run = mesh_file(storage.path(job_id, rec.input_file), mesh_outputs(storage, job_id),
+                        opts, stats_path=storage.path(job_id, d.STATS_FILE),
+                        source=rec.input_name, max_voxels=settings.max_voxels, progress=progress)
+        check_mesh_files(storage, job_id, run.files)
     except mesher.Canceled:
         storage.delete(job_id)
         return {"job": job_id, "status": records.CANCELED}
@@ -130,21 +136,6 @@ def run_job(job_id: str) -> dict:
         storage.delete(job_id)
         return {"job": job_id, "status": records.CANCELED}
     return {"job": job_id, "status": records.SUCCEEDED}
-
-
-def _finite(x):
-    """Strict JSON for clients: NaN/Infinity (e.g. the quality of an empty region) become null."""
-    if isinstance(x, float):
-        return x if math.isfinite(x) else None
-    if isinstance(x, dict):
-        return {k: _finite(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_finite(v) for v in x]
-    if hasattr(x, "item") and hasattr(x, "dtype"):  # numpy scalars
-        return _finite(x.item())
-    if hasattr(x, "tolist"):
-        return _finite(x.tolist())
-    return x
 
 
 def _detail(e, rec: records.JobRecord, storage: Storage) -> str:

@@ -47,9 +47,9 @@ def _options(options) -> MeshOptions:
         raise InputError(err.get("msg", "invalid"), field=field) from None
 
 
-def _context(path, options, max_voxels) -> tuple[Path, ReadContext]:
+def _context(path, options, max_voxels, source=None) -> tuple[Path, ReadContext]:
     path = Path(path)
-    source = path.name
+    source = source or path.name
     if not path.is_file():
         raise InputError("no such file", field="path", source=source)
     mv = DEFAULT_MAX_VOXELS if max_voxels is None else int(max_voxels)
@@ -114,12 +114,14 @@ def _first_given(option, header, default: float) -> tuple[tuple[float, float, fl
     return (default, default, default), "default"
 
 
-def read_volume(path, options=None, *, max_voxels: Optional[int] = None) -> Volume:
+def read_volume(path, options=None, *, max_voxels: Optional[int] = None,
+                source: Optional[str] = None) -> Volume:
     """The volume in a file: array [z, y, x] (native byte order), spacing and origin (x, y, z).
     Spacing/origin: the ``spacing``/``origin`` options when given, else the file header's, else
     1 and 0. A header's rotation or flip is ``info["world"]`` (with option ``space scanner``,
-    the default), the map ``mesher.domain.WorldTransform`` applies to the mesh."""
-    path, ctx = _context(path, options, max_voxels)
+    the default), the map ``mesher.domain.WorldTransform`` applies to the mesh. ``source``: the
+    file's name in errors and ``info`` (default: its own name)."""
+    path, ctx = _context(path, options, max_voxels, source)
     reader, h = _peek(path, ctx)
     a = _guarded(lambda: reader.read(path, ctx, h), reader, ctx, "data")
     if tuple(a.shape) != tuple(h.shape):  # a reader bug, not a user error; never mesh it
@@ -205,14 +207,17 @@ def load_csg(path, source: str, threads: int = 0):
     return domain
 
 
-def load_domain(path, options=None, *, max_voxels: Optional[int] = None):
+def load_domain(path, options=None, *, max_voxels: Optional[int] = None,
+                source: Optional[str] = None):
     """The domain in a file: ``.json`` is a CSG spec (``mesher.csg``), anything else a volume
-    read by :func:`read_volume` with its inside rule and preprocessing applied."""
+    read by :func:`read_volume` with its inside rule and preprocessing applied. ``source``: the
+    file's name in errors and ``info`` (the service passes the name it was uploaded as)."""
     p = Path(path)
     o = _options(options)
+    source = source or p.name
     if p.name.lower().endswith(".json"):
         if not p.is_file():
-            raise InputError("no such file", field="path", source=p.name)
-        return load_csg(p, p.name, threads=o.threads)
-    vol = read_volume(p, o, max_voxels=max_voxels)
-    return volume_domain(vol, o, source=p.name, own=True)
+            raise InputError("no such file", field="path", source=source)
+        return load_csg(p, source, threads=o.threads)
+    vol = read_volume(p, o, max_voxels=max_voxels, source=source)
+    return volume_domain(vol, o, source=source, own=True)
