@@ -255,6 +255,12 @@ def peek_volume(path: Path, opts: MeshOptions, settings: Settings, name: str) ->
     if len(shape) < 3 or voxels == 0:
         raise problems.invalid(f"volume: {name} has no voxels (shape {tuple(shape)})",
                                field="volume")
+    from mesher.io import check_rule_applies
+    try:  # the inside rule follows from the dtype: refuse now what the worker would refuse
+        check_rule_applies(_dtype, opts, name)
+    except InputError as e:
+        field = f"options.{e.field}" if e.field else "options"
+        raise problems.invalid(f"{field}: {name}: {e.detail}", field=field) from None
     return tuple(int(s) for s in shape)
 
 

@@ -21,10 +21,10 @@ from ..errors import InputError, LimitError, MesherError
 from ..options import MeshOptions
 from .readers import ReadContext, reader_for
 from .readers._base import check_data_size, check_header
-from .volume import Volume, choose_rule, rule_mask
+from .volume import Volume, check_rule_applies, choose_rule, rule_mask
 
 __all__ = ["DEFAULT_MAX_VOXELS", "MAX_CSG_BYTES", "Volume", "read_volume", "peek_volume",
-           "load_domain", "volume_domain", "choose_rule", "rule_mask"]
+           "load_domain", "volume_domain", "choose_rule", "check_rule_applies", "rule_mask"]
 
 #: Largest volume read by default: 2**28 voxels (e.g. 645^3; a 400^3 scan is 2**26). The service
 #: passes its own BCCMESH_MAX_VOXELS setting as ``max_voxels``.

@@ -78,14 +78,15 @@ def otsu_threshold(a: np.ndarray) -> float:
     return float(threshold_otsu(a))
 
 
-def choose_rule(a: np.ndarray, options, info: Optional[dict] = None,
-                source: str | None = None) -> dict:
-    """The inside rule for array ``a`` under ``options`` (a MeshOptions), as the keyword
-    arguments of ``mesher.domain.InsideRule``. Records the choice in ``info``."""
-    o = options
-    info = info if info is not None else {}
-    integer = a.dtype.kind in "iu"
-    if a.dtype.kind == "b":
+def check_rule_applies(dtype, options, source: str | None = None) -> None:
+    """Refuse options whose inside rule cannot apply to voxels of ``dtype``: a numeric volume
+    without a rule, a threshold on a boolean one, labels on reals. Needs the dtype only, so the
+    service runs it on the upload's header before queuing (``options``: MeshOptions or dict)."""
+    from ..options import MeshOptions
+
+    o = options if isinstance(options, MeshOptions) else MeshOptions.model_validate(options or {})
+    kind = np.dtype(dtype).kind
+    if kind == "b":
         if o.threshold is not None or o.interval is not None or o.level_set:
             raise InputError("a boolean volume is inside where true; threshold, interval and "
                              "level_set apply to numeric volumes", field=_rule_field(o),
@@ -93,6 +94,24 @@ def choose_rule(a: np.ndarray, options, info: Optional[dict] = None,
         if o.labels is not None:
             raise InputError("labels apply to integer label images, this volume is boolean",
                              field="labels", source=source)
+    elif o.labels is not None and kind not in "iu":
+        raise InputError(f"labels need an integer label image, this volume is "
+                         f"{np.dtype(dtype)}", field="labels", source=source)
+    elif _rule_field(o) == "data":
+        raise InputError(f"a numeric volume ({np.dtype(dtype)}) needs an inside rule: threshold "
+                         "T|otsu with phase above|below, interval LO HI, labels 1,3,... or "
+                         "level_set", field="threshold", source=source)
+
+
+def choose_rule(a: np.ndarray, options, info: Optional[dict] = None,
+                source: str | None = None) -> dict:
+    """The inside rule for array ``a`` under ``options`` (a MeshOptions), as the keyword
+    arguments of ``mesher.domain.InsideRule``. Records the choice in ``info``."""
+    o = options
+    info = info if info is not None else {}
+    integer = a.dtype.kind in "iu"
+    check_rule_applies(a.dtype, o, source)
+    if a.dtype.kind == "b":
         rule = {"kind": "bool"}
     elif o.threshold is not None:
         t = o.threshold
@@ -114,16 +133,9 @@ def choose_rule(a: np.ndarray, options, info: Optional[dict] = None,
                                  field="interval", source=source)
         rule = {"kind": "interval", "lo": lo, "hi": hi}
     elif o.labels is not None:
-        if not integer:
-            raise InputError(f"labels need an integer label image, this volume is {a.dtype}",
-                             field="labels", source=source)
         rule = {"kind": "labels", "labels": sorted({int(v) for v in o.labels})}
-    elif o.level_set:
+    else:  # level_set: check_rule_applies refused every other case
         rule = {"kind": "level_set"}
-    else:
-        raise InputError(f"a numeric volume ({a.dtype}) needs an inside rule: threshold T|otsu "
-                         "with phase above|below, interval LO HI, labels 1,3,... or level_set",
-                         field="threshold", source=source)
     check_finite(a, o, source)
     info["inside_rule"] = rule["kind"]
     if rule["kind"] != "bool":

@@ -68,15 +68,17 @@ def check_dtype(dtype, source: str, field: str = "dtype") -> np.dtype:
     return dt
 
 
-def as_shape3(shape, source: str, field: str = "shape") -> tuple[int, int, int]:
-    """A 3-D (Z, Y, X) shape; a single 2-D image is one slice; extra unit axes are dropped."""
+def as_shape3(shape, source: str, field: str = "shape", *, slice_2d: bool = False
+              ) -> tuple[int, int, int]:
+    """A 3-D (Z, Y, X) shape; extra unit axes are dropped. A 2-D array is refused (it would be
+    meshed as a slab one voxel thick), unless ``slice_2d``: one slice of a stack of slices."""
     shape = tuple(int(n) for n in shape)
     if any(n < 0 for n in shape):
         raise InputError(f"negative size in shape {shape}", field=field, source=source)
     core = list(shape)
     while len(core) > 3 and 1 in core:
         core.remove(1)
-    if len(core) == 2:
+    if len(core) == 2 and slice_2d:
         core = [1] + core
     if len(core) != 3:
         raise InputError(f"need a 3-D volume, the file holds an array of shape {shape}",

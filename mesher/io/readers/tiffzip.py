@@ -40,7 +40,8 @@ def peek(path, ctx: ReadContext) -> Header:
         with zf.open(members[0]) as fh:
             fh.MAX_SEEK_READ = 1 << 20  # seeking forward inflates in 1 MiB steps, not 16
             with open_tiff(fh, ctx) as tif:
-                first = tiff_header(tif, ctx, None, every_page=False)
+                first = tiff_header(tif, ctx, None, every_page=False,
+                                    slice_2d=len(members) > 1)
     if len(members) == 1:
         first.private["members"] = [members[0].filename]
         return first
@@ -59,7 +60,7 @@ def read(path, ctx: ReadContext, h: Header) -> np.ndarray:
         for name in names:
             data = member_bytes(zf, zf.getinfo(name), ctx)
             with open_tiff(io.BytesIO(data), ctx) as tif:
-                sh = tiff_header(tif, ctx, len(data))
+                sh = tiff_header(tif, ctx, len(data), slice_2d=len(names) > 1)
                 if sh.shape[1:] != h.shape[1:] or sh.dtype != h.dtype or z + sh.shape[0] > h.shape[0]:
                     raise InputError(f"slice {name!r} has shape {sh.shape[1:]} and dtype "
                                      f"{sh.dtype}, the first slice {h.shape[1:]} and {h.dtype}",
