@@ -204,6 +204,21 @@ def _format_for(out: Path, fmt: Optional[str]) -> str:
     return "vtu" if out.suffix.lower() == ".vtu" else "msh"
 
 
+def side_files(fmt: str, out: Path) -> list[tuple[str, Path]]:
+    """The other downloads written by the same writer as ``fmt`` when ``fmt`` is its first file
+    (vtu: vtu_patches), each with its local name beside ``out``: the job's file name with the
+    main file's stem replaced by ``out``'s (``mesh_patches.vtu`` -> ``scan_patches.vtu`` for
+    ``-o scan.vtu``), as ``bccmesh mesh`` names them."""
+    name, writer = d.MESH_FILES[fmt]
+    same = [(f, n) for f, (n, w) in d.MESH_FILES.items() if w == writer]
+    if same[0][0] != fmt:
+        return []
+    ext = "".join(Path(name).suffixes)
+    stem = name[: -len(ext)] if ext else name
+    local = out.name[: -len(ext)] if out.name.lower().endswith(ext.lower()) else out.stem
+    return [(f, out.with_name(local + n[len(stem):])) for f, n in same[1:]]
+
+
 def submit(args: argparse.Namespace) -> int:
     import httpx2
     options: dict = {}
@@ -259,6 +274,8 @@ def submit(args: argparse.Namespace) -> int:
                 out = Path(args.output)
                 fmt = _format_for(out, args.format)
                 _download(c, f"/v1/jobs/{job['id']}/mesh", {"format": fmt}, out)
+                for side, path in side_files(fmt, out):
+                    _download(c, f"/v1/jobs/{job['id']}/mesh", {"format": side}, path)
                 if args.stats:
                     _download(c, f"/v1/jobs/{job['id']}/stats", {}, Path(args.stats))
                 if not quiet:
@@ -336,8 +353,9 @@ def register_submit(subparsers) -> None:
     p.add_argument("input", help="volume file or CSG spec (.json)")
     p.add_argument("--wait", action="store_true", help="wait until the job is finished")
     p.add_argument("-o", "--output", default=None, help="download the mesh here (implies --wait)")
-    p.add_argument("--format", choices=["msh", "msh22", "vtu"], default=None,
-                   help="mesh format (default from the output's extension)")
+    p.add_argument("--format", choices=list(d.MESH_FILES), default=None,
+                   help="mesh format (default from the output's extension; vtu also downloads "
+                        "the boundary triangles to <OUT>_patches.vtu)")
     p.add_argument("--stats", default=None, help="also download the statistics JSON here")
     p.add_argument("--server", default=os.environ.get("BCCMESH_SERVER", f"http://{d.HOST}:{d.PORT}"),
                    help="server URL (default $BCCMESH_SERVER or http://127.0.0.1:8000)")

@@ -87,6 +87,10 @@ IDEMPOTENCY_HOURS = 24
 PROGRESS_INTERVAL_S = 0.25
 #: Seconds between two heartbeats of a worker into the record of its running job.
 HEARTBEAT_S = 5
-#: Mesh files written per job: file name -> format passed to mesher.write_mesh.
-MESH_FILES = {"msh": ("mesh.msh", "msh"), "msh22": ("mesh.msh22", "msh22"), "vtu": ("mesh.vtu", "vtu")}
+#: Mesh files of a job, the one list of download formats (API, `bccmesh submit`, the job's
+#: links): download format -> (file in the job folder, writer format of mesher.write_mesh). A
+#: writer that writes several files lists each, the file it is given first: vtu writes the
+#: tets to mesh.vtu and the boundary triangles beside it to mesh_patches.vtu.
+MESH_FILES = {"msh": ("mesh.msh", "msh"), "msh22": ("mesh.msh22", "msh22"), "vtu": ("mesh.vtu", "vtu"),
+              "vtu_patches": ("mesh_patches.vtu", "vtu")}
 STATS_FILE = "stats.json"

@@ -7,6 +7,8 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from mesher.options import MeshOptions
 
+from .defaults import MESH_FILES
+
 Status = Literal["queued", "running", "succeeded", "failed", "canceled"]
 
 SPHERE_SPEC = {"box": {"min": [0, 0, 0], "max": [1, 1, 1]},
@@ -43,7 +45,7 @@ class InputInfo(BaseModel):
 
 class JobLinks(BaseModel):
     self: str
-    mesh: dict[str, str] = Field(description="format -> download URL (msh, msh22, vtu)")
+    mesh: dict[str, str] = Field(description=f"format -> download URL ({', '.join(MESH_FILES)})")
     stats: str
 
 

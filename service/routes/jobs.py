@@ -122,8 +122,13 @@ def _file_response(request: Request, path, media_type: str, filename: str | None
     return resp
 
 
+#: the download formats, from their one list
+MeshFormat = Literal[tuple(d.MESH_FILES)]  # type: ignore[valid-type]
+
+
 @router.get("/{job_id}/mesh", operation_id="download_mesh",
-            summary="The mesh file (msh = Gmsh 4.1, msh22 = Gmsh 2.2, vtu = VTK XML)",
+            summary="The mesh file (msh = Gmsh 4.1, msh22 = Gmsh 2.2, vtu = VTK XML tets, "
+                    "vtu_patches = VTK XML boundary triangles)",
             response_class=FileResponse,
             responses={200: {"content": {"application/octet-stream": {}},
                              "description": "The mesh; Range and ETag supported"},
@@ -132,11 +137,12 @@ def _file_response(request: Request, path, media_type: str, filename: str | None
                        **_err(401, 404, 409, 416, 422, 503)})
 def download_mesh(request: Request, job_id: str, owner: CurrentOwner, r: RedisDep,
                   storage: StorageDep,
-                  format: Annotated[Literal["msh", "msh22", "vtu"], Query()] = "msh"):
+                  format: Annotated[MeshFormat, Query()] = "msh"):
     name, _fmt = d.MESH_FILES[format]
     path = _succeeded_file(r, storage, job_id, owner, name)
-    ext = "msh" if format.startswith("msh") else "vtu"
-    return _file_response(request, path, "application/octet-stream", f"{job_id}.{ext}")
+    # <id>.msh, <id>.vtu, <id>_patches.vtu: the names the CLI gives the same files
+    filename = f"{job_id}.msh" if format.startswith("msh") else job_id + name.removeprefix("mesh")
+    return _file_response(request, path, "application/octet-stream", filename)
 
 
 @router.get("/{job_id}/stats", operation_id="get_stats",

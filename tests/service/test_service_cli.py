@@ -129,3 +129,26 @@ def test_keys_add_prints_a_key_and_stores_its_hash(tmp_path):
     r = subprocess.run([BCCMESH, "keys", "add", "bad:name", "--file", str(f)], capture_output=True,
                        text=True, env=clean_env(), timeout=60)
     assert r.returncode != 0 and "owner" in r.stderr
+
+
+def test_submit_vtu_downloads_the_patches_beside_it(served, tmp_path):
+    url, _base, env = served
+    (tmp_path / "sphere.json").write_text(json.dumps(SPHERE))
+    r = _submit(env, url, "sphere.json", "-o", "out.vtu", "--stats", "s.json", "--h-max", "0.25",
+                "--h-min", "0.1", "-q", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.vtu", "out_patches.vtu", "s.json",
+                                                          "sphere.json"]
+    stats = json.loads((tmp_path / "s.json").read_text())
+    vol, patches = meshio.read(tmp_path / "out.vtu"), meshio.read(tmp_path / "out_patches.vtu")
+    assert sum(len(b.data) for b in vol.cells if b.type == "tetra") == stats["n_tets"]
+    tris = sum(len(b.data) for b in patches.cells if b.type == "triangle")
+    assert tris == sum(p["n_faces"] for p in stats["patches"].values()) > 0
+    # the command line and the API take the same format names
+    r = _submit(env, url, "sphere.json", "-o", "p.vtu", "--format", "vtu_patches", "--h-max",
+                "0.25", "--h-min", "0.1", "-q", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    alone = meshio.read(tmp_path / "p.vtu")
+    assert {b.type for b in alone.cells} == {"triangle"}
+    assert sum(len(b.data) for b in alone.cells) == tris
+    assert not (tmp_path / "p_patches.vtu").exists()

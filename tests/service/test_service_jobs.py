@@ -203,3 +203,74 @@ def test_worker_runs_only_allowed_functions(stack, tmp_path):
     assert got.status == "failed" and "not allowed" in got.error["detail"]
     assert not marker.exists()
     records.delete(r, rec.id, "mallory")
+
+
+def job_folder_names(stack, job_id: str) -> list[str]:
+    return sorted(p.name for p in (stack.storage / "jobs" / job_id).iterdir())
+
+
+def test_every_format_downloads_and_no_temporary_file_is_left(stack, tmp_path):
+    """The job folder holds exactly the listed files, none under a temporary name, and every
+    format of the job's links downloads, the VTU's boundary triangles (vtu_patches) too."""
+    import service.defaults as d
+
+    with stack.client("alice") as c:
+        job = wait_final(c, c.post("/v1/jobs", json={"csg": SPHERE, "options": SMALL}).json()["id"])
+        assert job["status"] == "succeeded", job
+        assert set(job["links"]["mesh"]) == set(d.MESH_FILES) >= {"msh", "msh22", "vtu", "vtu_patches"}
+        expected = sorted(["input.json", d.STATS_FILE] + [n for n, _ in d.MESH_FILES.values()])
+        assert job_folder_names(stack, job["id"]) == expected
+        stats = job["stats"]
+        for fmt, url in job["links"]["mesh"].items():
+            r = c.get(url)
+            assert r.status_code == 200, (fmt, r.text)
+            name = d.MESH_FILES[fmt][0]
+            assert r.content == (stack.storage / "jobs" / job["id"] / name).read_bytes()
+            disposition = r.headers["content-disposition"]
+            assert job["id"] in disposition
+            assert ("_patches.vtu" in disposition) == (fmt == "vtu_patches"), disposition
+            assert job_folder_names(stack, job["id"]) == expected, fmt
+        p = tmp_path / "patches.vtu"
+        p.write_bytes(c.get(job["links"]["mesh"]["vtu_patches"]).content)
+        m = meshio.read(p)
+        tris = sum(len(b.data) for b in m.cells if b.type == "triangle")
+        assert tris == sum(x["n_faces"] for x in stats["patches"].values()) > 0
+        assert "patch" in m.cell_data and "interface" in m.field_data
+        assert c.get(f"/v1/jobs/{job['id']}/mesh", params={"format": "stl"}).status_code == 422
+
+
+def test_volume_statistics_name_the_upload_and_time_read_and_write(stack, ct_dir):
+    src = ct_dir / "berea_128.tif"
+    opts = {"threshold": 128, "phase": "below", "h_max": 32, "h_min": 16, "crop": [0, 48, 0, 48, 0, 48]}
+    with stack.client("alice") as c, open(src, "rb") as f:
+        r = c.post("/v1/jobs", files={"volume": ("my scan.tif", f, "image/tiff"),
+                                      "options": (None, json.dumps(opts), "application/json")})
+        assert r.status_code == 202, r.text
+        job = wait_final(c, r.json()["id"], 90)
+    assert job["status"] == "succeeded", job
+    assert job["progress"] == {"stage": "done", "fraction": 1.0}
+    s = job["stats"]
+    assert s["preprocessing"]["source"] == "my scan.tif"
+    assert {"read", "setup", "refine", "conform", "smooth", "write", "stats"} <= set(s["timings_s"])
+    assert s["timings_s"]["read"] > 0 and s["timings_s"]["write"] > 0
+    assert "input.tif" not in json.dumps(s)
+
+
+def test_grey_volume_without_an_inside_rule_is_refused_at_submit(stack):
+    before = set((stack.storage / "jobs").iterdir())
+    with stack.client("alice") as c:
+        r = c.post("/v1/jobs", files={"volume": ("grey.npy", blank_npy()),
+                                      "options": (None, '{"h_max": 4}')})
+        assert r.status_code == 422, r.text
+        assert r.headers["content-type"].startswith("application/problem+json")
+        p = r.json()
+        assert p["status"] == 422 and p["field"] == "options.threshold"
+        assert "grey.npy" in p["detail"] and "inside rule" in p["detail"]
+        assert "storage" not in p["detail"] and "input.npy" not in p["detail"]
+        # a boolean mask needs no rule; a threshold on it is refused the same way
+        buf = io.BytesIO()
+        np.save(buf, np.ones((8, 8, 8), bool))
+        r = c.post("/v1/jobs", files={"volume": ("mask.npy", buf.getvalue()),
+                                      "options": (None, '{"threshold": 0.5, "phase": "above"}')})
+        assert r.status_code == 422 and r.json()["field"] == "options.threshold", r.text
+    assert set((stack.storage / "jobs").iterdir()) == before  # nothing queued, nothing kept
