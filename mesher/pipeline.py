@@ -10,8 +10,9 @@ stage, and the core's own reports in between; returning False cancels (``mesher.
 Every file is written under a temporary name beside its target and renamed when complete.
 
 ``outputs`` is a list of things to write once the mesh exists: :class:`MeshOutput` (a mesh
-file, through ``mesher.io.writers``) or any object with ``write(mesh) -> list[Path]`` and a
-``label``; the statistics JSON is written last, so that it carries the write timings.
+file, through ``mesher.io.writers``) or any object with ``write(mesh, progress) -> list[Path]``
+(``progress(fraction)`` of that output, which it may call) and a ``label``; the statistics JSON
+is written last, so that it carries the write timings.
 """
 from __future__ import annotations
 
@@ -20,7 +21,7 @@ import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Optional, Protocol, Sequence
+from typing import Callable, Optional, Protocol, Sequence
 
 from .errors import Canceled, InputError
 from .options import MeshOptions
@@ -35,7 +36,7 @@ EMPTY_MESH = ("the mesh is empty: no part of the object lies inside the box (or 
 class Output(Protocol):
     label: str
 
-    def write(self, mesh) -> list[Path]:
+    def write(self, mesh, progress: Callable[[float], None]) -> list[Path]:
         """Writes the output; returns the files written."""
 
 
@@ -51,10 +52,10 @@ class MeshOutput:
     def label(self) -> str:
         return self.format or Path(self.path).suffix.lstrip(".")
 
-    def write(self, mesh) -> list[Path]:
+    def write(self, mesh, progress: Callable[[float], None] | None = None) -> list[Path]:
         from .io.writers import write_mesh
 
-        return write_mesh(mesh, Path(self.path), self.format)
+        return write_mesh(mesh, Path(self.path), self.format, progress=progress)
 
 
 @dataclass
@@ -104,9 +105,11 @@ def mesh_file(input_path, outputs: Sequence[Output], options: MeshOptions | dict
     run = MeshRun(mesh)
     report(WRITING, 0.0)
     t0 = time.perf_counter()
+    n = len(outputs)
     for i, out in enumerate(outputs):
-        run.files.extend(out.write(mesh))
-        report(WRITING, (i + 1) / len(outputs))
+        # one step per output, and within it what the writer tells (vtu: bytes compressed)
+        run.files.extend(out.write(mesh, lambda f, i=i: report(WRITING, (i + min(f, 1.0)) / n)))
+        report(WRITING, (i + 1) / n)
     mesh.timings_s["write"] = time.perf_counter() - t0
 
     if stats_path is not None:

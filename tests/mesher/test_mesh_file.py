@@ -45,9 +45,10 @@ def test_every_stage_ends_at_one_and_in_order(sphere, tmp_path):
     assert {"refine", "conform", "smooth"} <= set(stages)
     last = last_per_stage(seen)
     assert last[WRITING] == 1.0 and last[STATISTICS] == 1.0 and last["reading"] == 1.0
-    # one step per output while writing, never backwards
+    # a step at the end of each output, what the writer tells in between, never backwards
     writing = [f for s, f in seen if s == WRITING]
-    assert writing == [0.0, 1 / 3, 2 / 3, 1.0]
+    assert writing[0] == 0.0 and writing == sorted(writing)
+    assert {1 / 3, 2 / 3, 1.0} <= set(writing)
     assert run.files == [tmp_path / "m.msh", tmp_path / "m.vtu", tmp_path / "m_patches.vtu",
                          tmp_path / "m.msh22"]
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
@@ -123,3 +124,27 @@ def test_cli_statistics_carry_read_and_write_timings(sphere, tmp_path, capsys):
     s = json.loads((tmp_path / "s.json").read_text())
     assert {"read", "write", "stats"} <= set(s["timings_s"])
     assert out.startswith(f"{tmp_path / 'o.vtu'}, {tmp_path / 'o_patches.vtu'}: {s['n_tets']} tets")
+
+
+def test_vtu_writing_reports_its_progress_and_a_cancel_leaves_no_file(tmp_path):
+    """The VTU writer, most of the writing time of a job (13.7 s of 17.9 for Berea 128^3),
+    tells how many of its bytes it has compressed; a cancel in the middle removes its
+    temporary file."""
+    import mesher
+    from mesher.domain import CsgDomain
+    from mesher.io.writers import write_mesh
+
+    mesh = mesher.generate(CsgDomain(SPHERE), {"h_max": 0.05, "h_min": 0.02})
+    assert mesh.n_tets > 100_000
+    seen: list[float] = []
+    files = write_mesh(mesh, tmp_path / "m.vtu", progress=seen.append)
+    assert [f.name for f in files] == ["m.vtu", "m_patches.vtu"]
+    assert len(seen) >= 20 and seen == sorted(seen) and 0 < seen[0] and seen[-1] <= 1.0
+    assert seen[-1] > 0.9
+
+    def cancel(f):
+        if f > 0.3:
+            raise Canceled("canceled")
+    with pytest.raises(Canceled):
+        write_mesh(mesh, tmp_path / "c.vtu", progress=cancel)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.vtu", "m_patches.vtu"]

@@ -1,14 +1,16 @@
 """Mesh writers: one module per format behind one registry (like meshio's ``register_format``).
 
-``write_mesh(mesh, path, format=None)`` picks the writer from ``format`` or the file extension.
-Every writer writes to a temporary name beside the target and renames it, so that a reader never
-sees half a file.
+``write_mesh(mesh, path, format=None, progress=None)`` picks the writer from ``format`` or the
+file extension. Every writer writes to a temporary name beside the target and renames it, so that
+a reader never sees half a file. A writer whose file takes long may tell how far it is with
+:class:`WriteProgress` (``progress(fraction)`` of ``write_mesh``); the others need not.
 """
 from __future__ import annotations
 
 import os
 import tempfile
 from contextlib import contextmanager
+from contextvars import ContextVar
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -50,10 +52,38 @@ def format_for(path: str | os.PathLike, format: str | None = None) -> str:
                      f"give one of {', '.join(_WRITERS)}", field="format")
 
 
-def write_mesh(mesh, path: str | os.PathLike, format: str | None = None) -> list[Path]:
-    """Writes ``mesh`` to ``path``; returns the files written (vtu also writes the patches)."""
+_PROGRESS: ContextVar[Callable[[float], object] | None] = ContextVar("write_progress", default=None)
+
+
+def write_mesh(mesh, path: str | os.PathLike, format: str | None = None,
+               progress: Callable[[float], object] | None = None) -> list[Path]:
+    """Writes ``mesh`` to ``path``; returns the files written (vtu also writes the patches).
+    ``progress(fraction)`` is called while writers that count their work write (an exception it
+    raises, e.g. ``mesher.Canceled``, stops the write and leaves no temporary file)."""
     path = Path(path)
-    return _WRITERS[format_for(path, format)].write(mesh, path)
+    token = _PROGRESS.set(progress)
+    try:
+        return _WRITERS[format_for(path, format)].write(mesh, path)
+    finally:
+        _PROGRESS.reset(token)
+
+
+class WriteProgress:
+    """A writer's count of its work (e.g. bytes to compress), reported to ``write_mesh``'s
+    ``progress`` in steps of at least ``step`` of the total."""
+
+    def __init__(self, total: float, step: float = 0.01):
+        self.total, self.step = max(float(total), 1.0), step
+        self.done = 0.0
+        self._said = 0.0
+        self._report = _PROGRESS.get()
+
+    def add(self, amount: float) -> None:
+        self.done += amount
+        f = min(self.done / self.total, 1.0)
+        if self._report is not None and f - self._said >= self.step:
+            self._said = f
+            self._report(f)
 
 
 def _umask() -> int:

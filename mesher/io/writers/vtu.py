@@ -16,7 +16,7 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
-from . import atomic_path, register_writer
+from . import WriteProgress, atomic_path, register_writer
 
 BLOCK = 1 << 16  # bytes per compressed block (VTK's header lists every block's size)
 LEVEL = 1        # zlib level: most of the size gain of level 6 at a fraction of the time
@@ -35,7 +35,7 @@ class _Array:
     """One compressed DataArray: a VTK header (UInt64: #blocks, block size, last block size,
     compressed sizes) followed by the zlib blocks."""
 
-    def __init__(self, name: str, dtype, ncomp: int, chunks):
+    def __init__(self, name: str, dtype, ncomp: int, chunks, progress: WriteProgress | None = None):
         self.name, self.dtype, self.ncomp = name, np.dtype(dtype), ncomp
         self.blocks: list[bytes] = []
         nbytes = 0
@@ -57,6 +57,8 @@ class _Array:
             while len(mv) - start >= BLOCK:
                 self.blocks.append(zlib.compress(mv[start:start + BLOCK], LEVEL))
                 start += BLOCK
+                if progress is not None:
+                    progress.add(BLOCK)
             if start < len(mv):
                 pending += bytes(mv[start:])
         if pending or not self.blocks:
@@ -77,14 +79,23 @@ def _ranges(n: int, step: int, fn):
         yield fn(s, min(n, s + step))
 
 
-def _write_grid(path: Path, points, cells, vtk_type, cell_data: dict, field: dict) -> None:
+def grid_bytes(n_points: int, cells, cell_data: dict) -> int:
+    """Bytes a grid's arrays hold before compression (the work of :func:`_write_grid`)."""
+    n, k = cells.shape
+    return 24 * n_points + n * (4 * k + 8 + 1) + sum(a.nbytes for a in cell_data.values())
+
+
+def _write_grid(path: Path, points, cells, vtk_type, cell_data: dict, field: dict,
+                progress: WriteProgress | None = None) -> None:
     n_cells, k = cells.shape
     step = BLOCK  # elements per generated chunk
-    pts = _Array("Points", "float64", 3, [points])
-    conn = _Array("connectivity", "int32", 1, [cells])
-    offs = _Array("offsets", "int64", 1, _ranges(n_cells, step, lambda a, b: np.arange(a + 1, b + 1) * k))
-    types = _Array("types", "uint8", 1, _ranges(n_cells, step, lambda a, b: np.full(b - a, vtk_type)))
-    data = [_Array(name, arr.dtype, 1, [arr]) for name, arr in cell_data.items()]
+    pts = _Array("Points", "float64", 3, [points], progress)
+    conn = _Array("connectivity", "int32", 1, [cells], progress)
+    offs = _Array("offsets", "int64", 1, _ranges(n_cells, step, lambda a, b: np.arange(a + 1, b + 1) * k),
+                  progress)
+    types = _Array("types", "uint8", 1, _ranges(n_cells, step, lambda a, b: np.full(b - a, vtk_type)),
+                   progress)
+    data = [_Array(name, arr.dtype, 1, [arr], progress) for name, arr in cell_data.items()]
 
     off = 0
     parts = ['<?xml version="1.0"?>\n<VTKFile type="UnstructuredGrid" version="1.0" '
@@ -130,13 +141,16 @@ def _quality(mesh) -> np.ndarray:
 def write(mesh, path: Path) -> list[Path]:
     path = Path(path)
     points = np.ascontiguousarray(mesh.points, dtype="<f8")
-    _write_grid(path, points, mesh.tets, VTK_TETRA,
-                {"region": mesh.region, "quality": _quality(mesh)},
-                {name: rid for rid, name in mesh.region_names.items()})
+    tet_data = {"region": mesh.region, "quality": _quality(mesh)}
+    face_data = {"patch": mesh.face_patch, "region": mesh.face_region}
+    # compressing is most of the time: count its bytes
+    progress = WriteProgress(grid_bytes(len(points), mesh.tets, tet_data)
+                             + grid_bytes(len(points), mesh.faces, face_data))
+    _write_grid(path, points, mesh.tets, VTK_TETRA, tet_data,
+                {name: rid for rid, name in mesh.region_names.items()}, progress)
     ppath = patches_path(path)
-    _write_grid(ppath, points, mesh.faces, VTK_TRIANGLE,
-                {"patch": mesh.face_patch, "region": mesh.face_region},
-                {name: pid for pid, name in mesh.patch_names.items()})
+    _write_grid(ppath, points, mesh.faces, VTK_TRIANGLE, face_data,
+                {name: pid for pid, name in mesh.patch_names.items()}, progress)
     return [path, ppath]
 
 
