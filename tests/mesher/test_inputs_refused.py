@@ -60,8 +60,6 @@ def _stacks(ct_dir: Path, tmp_path: Path) -> dict[str, Path]:
 
 @pytest.mark.parametrize("kind", ["berea", "plain", "pages", "imagej"])
 def test_every_truncated_tiff_is_refused_or_read_whole(ct_dir, tmp_path, kind):
-    import logging
-
     src = _stacks(ct_dir, tmp_path)[kind]
     data = src.read_bytes()
     whole = read_volume(src).array
@@ -69,7 +67,6 @@ def test_every_truncated_tiff_is_refused_or_read_whole(ct_dir, tmp_path, kind):
     lengths = truncation_lengths(data)
     assert len(lengths) >= N_EVEN
     cut = tmp_path / f"cut_{kind}.tif"
-    logging.getLogger("tifffile").setLevel(logging.CRITICAL)  # its notices are not the point
     accepted: list[int] = []
     for n in lengths:
         cut.write_bytes(data[:n])

@@ -45,7 +45,7 @@ class _Warnings(logging.Handler):
         msg = record.getMessage()
         # tifffile logs what it could not parse as an error and goes on without it
         if record.levelno >= logging.ERROR or any(s in msg for s in self.SIGNS):
-            self.bad.append(msg.split(">")[-1].strip())
+            self.bad.append(msg.split(">")[-1].strip().rstrip("')\""))  # the text, no repr
 
 
 @contextmanager
