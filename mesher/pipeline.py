@@ -11,8 +11,8 @@ Every file is written under a temporary name beside its target and renamed when 
 
 ``outputs`` is a list of things to write once the mesh exists: :class:`MeshOutput` (a mesh
 file, through ``mesher.io.writers``) or any object with ``write(mesh, progress) -> list[Path]``
-(``progress(fraction)`` of that output, which it may call) and a ``label``; the statistics JSON
-is written last, so that it carries the write timings.
+(``progress(fraction)`` of that output, which it may call); the statistics JSON is written
+last, so that it carries the write timings.
 """
 from __future__ import annotations
 
@@ -34,8 +34,6 @@ EMPTY_MESH = ("the mesh is empty: no part of the object lies inside the box (or 
 
 
 class Output(Protocol):
-    label: str
-
     def write(self, mesh, progress: Callable[[float], None]) -> list[Path]:
         """Writes the output; returns the files written."""
 
@@ -47,10 +45,6 @@ class MeshOutput:
 
     path: Path
     format: Optional[str] = None
-
-    @property
-    def label(self) -> str:
-        return self.format or Path(self.path).suffix.lstrip(".")
 
     def write(self, mesh, progress: Callable[[float], None] | None = None) -> list[Path]:
         from .io.writers import write_mesh
