@@ -22,7 +22,9 @@ from worker import queue as rq_queue
 
 from . import problems
 from .auth import KeyRing
-from .routes import health, jobs
+from . import jobs
+from .routes import health
+from .routes import jobs as job_routes
 from .schemas import CsgSubmission, VolumeSubmission
 from .settings import Settings
 from .storage import Storage
@@ -66,6 +68,8 @@ def create_app(settings: Optional[Settings] = None, *, redis_client=None) -> Fas
     @asynccontextmanager
     async def lifespan(app: FastAPI):
         yield
+        await jobs.drain_submissions()
+        jobs.stop_helper()
         try:
             app.state.redis.close()
         except Exception:
@@ -81,7 +85,7 @@ def create_app(settings: Optional[Settings] = None, *, redis_client=None) -> Fas
     app.state.redis = redis_client
     problems.install(app)
     app.include_router(health.router)
-    app.include_router(jobs.router)
+    app.include_router(job_routes.router)
 
     if importlib.util.find_spec("service.metrics") is not None:
         _install_metrics(app, importlib.import_module("service.metrics"))

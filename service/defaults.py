@@ -37,6 +37,10 @@ MAX_TETS = 50_000_000
 MAX_ACTIVE_JOBS_PER_OWNER = 8
 #: Largest JSON part (the options part of an upload, or a whole JSON submission's options).
 MAX_OPTIONS_BYTES = 1 << 20
+#: Seconds a reserved job slot (counted against MAX_ACTIVE_JOBS_PER_OWNER while its upload is
+#: read) lives without being renewed; a reading upload renews it, so this only bounds how long
+#: a crashed API process can hold one.
+SLOT_RESERVATION_TTL_S = 120
 #: Upper bound of any job's run time in seconds; shorter jobs get a timeout from their size.
 JOB_TIMEOUT_S = 6 * 3600
 #: Smallest job timeout given to RQ, whatever the estimate.
@@ -81,6 +85,15 @@ HOST = "127.0.0.1"
 PORT = 8000
 #: Hours an Idempotency-Key is remembered (capped by the retention).
 IDEMPOTENCY_HOURS = 24
+#: Longest `field` path in a problem (head and tail kept): deep CSG trees give long paths.
+FIELD_MAX_CHARS = 200
+#: JSON bodies larger than this are parsed in a helper process: the C JSON parser holds the GIL
+#: for the whole document, which would stall every other request of the API process.
+PARSE_IN_PROCESS_BYTES = 256 << 10
+#: Seconds a client may take to send a request's line and headers (`bccmesh serve`).
+HEADER_TIMEOUT_S = 10.0
+#: Seconds a request body may pause between two chunks before the request is dropped (408).
+BODY_IDLE_TIMEOUT_S = 30.0
 
 # --- worker ------------------------------------------------------------------------------------
 #: Seconds between two progress writes to a job record (the core calls back far more often).

@@ -8,10 +8,16 @@ Python models: options (``MeshOptions``), the CSG grammar (``mesher.csg``) and t
 """
 from __future__ import annotations
 
+import asyncio
 import hashlib
 import json
 import logging
 import math
+import multiprocessing as mp
+import threading
+import time
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
 from typing import AsyncIterator, Optional
@@ -48,22 +54,37 @@ def _check_length_header(request: Request, cap: int) -> None:
                                  f"the request body ({int(cl)} bytes) exceeds MAX_UPLOAD_BYTES = {cap}")
 
 
-async def _capped_stream(request: Request, cap: int, sha) -> AsyncIterator[bytes]:
-    """The body chunk by chunk; stops with 413 as soon as more than ``cap`` bytes arrived."""
+async def _capped_stream(request: Request, cap: int, idle_s: float) -> AsyncIterator[bytes]:
+    """The body in pieces of about UPLOAD_CHUNK_BYTES (fewer hand-offs to the threads that
+    parse and write it); stops with 413 as soon as more than ``cap`` bytes arrived and with 408
+    when the client sends nothing for ``idle_s`` seconds."""
     _check_length_header(request, cap)
     n = 0
+    buf = bytearray()
+    chunks = request.stream().__aiter__()
     try:
-        async for chunk in request.stream():
+        while True:
+            try:
+                with anyio.fail_after(idle_s):
+                    chunk = await chunks.__anext__()
+            except StopAsyncIteration:
+                break
+            except TimeoutError:
+                raise problems.timed_out(f"the request body paused for more than {idle_s:g} s")
             n += len(chunk)
             if n > cap:
                 raise problems.too_large(
                     "MAX_UPLOAD_BYTES", cap,
                     f"the request body exceeds MAX_UPLOAD_BYTES = {cap} bytes")
-            sha.update(chunk)
-            yield chunk
+            buf += chunk
+            if len(buf) >= d.UPLOAD_CHUNK_BYTES:
+                yield bytes(buf)
+                buf.clear()
     except ClientDisconnect:
         raise problems.Problem(400, "incomplete-body", "Bad request",
                                "the client closed the connection before the body was complete")
+    if buf:
+        yield bytes(buf)
 
 
 @dataclass
@@ -72,6 +93,7 @@ class Upload:
     file_name: Optional[str]       # client's file name
     stored_as: Optional[str]       # file name in the job folder
     size: int
+    content_sha256: str            # of the parts' names, file names and contents (idempotency)
 
 
 def _suffix(name: str) -> str:
@@ -84,89 +106,129 @@ def _suffix(name: str) -> str:
         + ", ".join(VOLUME_SUFFIXES), field="volume")
 
 
-async def read_multipart(request: Request, storage: Storage, job_id: str, cap: int, sha) -> Upload:
-    """Streams a multipart body: the ``volume`` part to ``input<suffix>`` in the job folder
-    (through a temporary name), the ``options`` part (small) into memory."""
-    ctype, params = parse_options_header(request.headers.get("content-type", ""))
-    boundary = params.get(b"boundary")
-    if not boundary:
-        raise problems.invalid("multipart body without a boundary", field="content-type")
+class MultipartReader:
+    """A streaming multipart parser fed piece by piece (in a worker thread: parsing and disk
+    writes stay off the event loop): the ``volume`` part goes to ``input<suffix>`` in the job
+    folder (through a temporary name), the ``options`` part (small) into memory. Each part is
+    hashed on its own, so that a retried request with another boundary has the same digest."""
 
-    state: dict = {"name": None, "filename": None, "hname": b"", "hval": b"", "disp": b"",
-                   "writer": None, "buf": None, "options": None, "file": None, "stored": None,
-                   "size": 0, "error": None}
+    def __init__(self, boundary: bytes, storage: Storage, job_id: str):
+        self.storage, self.job_id = storage, job_id
+        self.name: Optional[str] = None
+        self.hname, self.hval, self.disp = b"", b"", b""
+        self.writer: Optional[AtomicWriter] = None
+        self.buf: Optional[bytearray] = None
+        self.options: Optional[str] = None
+        self.file: Optional[str] = None
+        self.stored: Optional[str] = None
+        self.size = 0
+        self.ended = False
+        self.part_sha = None
+        self.part_key = b""
+        self.digests: list[bytes] = []
+        self.parser = MultipartParser(boundary, {
+            "on_part_begin": self._part_begin, "on_part_data": self._part_data,
+            "on_part_end": self._part_end, "on_header_field": self._header_field,
+            "on_header_value": self._header_value, "on_header_end": self._header_end,
+            "on_headers_finished": self._headers_finished, "on_end": self._end})
 
-    def on_part_begin():
-        state.update(name=None, filename=None, disp=b"", writer=None, buf=None)
+    def _part_begin(self):
+        self.name, self.disp, self.writer, self.buf = None, b"", None, None
 
-    def on_header_field(data, start, end):
-        state["hname"] += data[start:end]
+    def _header_field(self, data, start, end):
+        self.hname += data[start:end]
 
-    def on_header_value(data, start, end):
-        state["hval"] += data[start:end]
+    def _header_value(self, data, start, end):
+        self.hval += data[start:end]
 
-    def on_header_end():
-        if state["hname"].lower() == b"content-disposition":
-            state["disp"] = state["hval"]
-        state["hname"], state["hval"] = b"", b""
+    def _header_end(self):
+        if self.hname.lower() == b"content-disposition":
+            self.disp = self.hval
+        self.hname, self.hval = b"", b""
 
-    def on_headers_finished():
-        _, opts = parse_options_header(state["disp"])
+    def _headers_finished(self):
+        _, opts = parse_options_header(self.disp)
         name = opts.get(b"name", b"").decode("utf-8", "replace")
-        state["name"] = name
+        fname = opts.get(b"filename", b"").decode("utf-8", "replace")
+        self.name = name
+        self.part_sha = hashlib.sha256()
+        self.part_key = json.dumps([name, Path(fname).name if fname else None]).encode()
         if name == "volume":
-            if state["file"] is not None:
+            if self.file is not None:
                 raise problems.invalid("more than one volume part", field="volume")
-            fname = opts.get(b"filename", b"").decode("utf-8", "replace")
             if not fname:
                 raise problems.invalid("the volume part needs a file name (its extension names "
                                        "the format)", field="volume")
             stored = "input" + _suffix(Path(fname).name)
-            state.update(file=Path(fname).name, stored=stored,
-                         writer=AtomicWriter(storage.path(job_id, stored)))
+            self.file, self.stored = Path(fname).name, stored
+            self.writer = self.storage.writer(self.job_id, stored)
         elif name == "options":
-            state["buf"] = bytearray()
+            self.buf = bytearray()
         else:
             raise problems.invalid(f"unknown form part {name!r}; expected volume and options",
                                    field=name or "multipart")
 
-    def on_part_data(data, start, end):
-        if state["writer"] is not None:
-            state["writer"].write(data[start:end])
-            state["size"] += end - start
-        elif state["buf"] is not None:
-            state["buf"] += data[start:end]
-            if len(state["buf"]) > d.MAX_OPTIONS_BYTES:
+    def _part_data(self, data, start, end):
+        piece = data[start:end]
+        self.part_sha.update(piece)
+        if self.writer is not None:
+            self.writer.write(piece)
+            self.size += end - start
+        elif self.buf is not None:
+            self.buf += piece
+            if len(self.buf) > d.MAX_OPTIONS_BYTES:
                 raise problems.too_large("MAX_OPTIONS_BYTES", d.MAX_OPTIONS_BYTES,
                                          f"the options part exceeds {d.MAX_OPTIONS_BYTES} bytes")
 
-    def on_part_end():
-        if state["writer"] is not None:
-            state["writer"].commit()
-            state["writer"] = None
-        elif state["buf"] is not None:
-            state["options"] = bytes(state["buf"]).decode("utf-8", "replace")
-            state["buf"] = None
+    def _part_end(self):
+        if self.part_sha is not None:
+            self.digests.append(self.part_key + b"\0" + self.part_sha.hexdigest().encode())
+            self.part_sha = None
+        if self.writer is not None:
+            self.writer.commit()
+            self.writer = None
+        elif self.buf is not None:
+            self.options = bytes(self.buf).decode("utf-8", "replace")
+            self.buf = None
 
-    parser = MultipartParser(boundary, {
-        "on_part_begin": on_part_begin, "on_part_data": on_part_data, "on_part_end": on_part_end,
-        "on_header_field": on_header_field, "on_header_value": on_header_value,
-        "on_header_end": on_header_end, "on_headers_finished": on_headers_finished})
-    try:
-        async for chunk in _capped_stream(request, cap, sha):
-            parser.write(chunk)
-        parser.finalize()
-    except problems.Problem:
-        raise
-    except Exception as e:  # the multipart library's parse errors
-        raise problems.invalid(f"malformed multipart body ({type(e).__name__})",
-                               field="multipart") from None
-    finally:
-        if state["writer"] is not None:
-            state["writer"].abort()
-    if state["file"] is None or not storage.exists(job_id, state["stored"]):
-        raise problems.invalid("a volume upload needs a `volume` file part", field="volume")
-    return Upload(state["options"], state["file"], state["stored"], state["size"])
+    def _end(self):
+        self.ended = True
+
+    def write(self, piece: bytes) -> None:
+        try:
+            self.parser.write(piece)
+        except (problems.Problem, OSError):  # ours, and the storage's (507)
+            raise
+        except Exception as e:  # the multipart library's parse errors
+            raise problems.invalid(f"malformed multipart body ({type(e).__name__})",
+                                   field="multipart") from None
+
+    def finish(self) -> Upload:
+        try:
+            self.parser.finalize()
+        except Exception as e:
+            raise problems.invalid(f"malformed multipart body ({type(e).__name__})",
+                                   field="multipart") from None
+        if not self.ended:
+            raise problems.invalid("the multipart body ends before its closing boundary (an "
+                                   "interrupted upload?)", field="multipart")
+        if self.file is None or not self.storage.exists(self.job_id, self.stored):
+            raise problems.invalid("a volume upload needs a `volume` file part", field="volume")
+        digest = hashlib.sha256(b"\n".join(sorted(self.digests))).hexdigest()
+        return Upload(self.options, self.file, self.stored, self.size, digest)
+
+    def abort(self) -> None:
+        if self.writer is not None:
+            self.writer.abort()
+            self.writer = None
+
+
+def multipart_boundary(request: Request) -> bytes:
+    _, params = parse_options_header(request.headers.get("content-type", ""))
+    boundary = params.get(b"boundary")
+    if not boundary:
+        raise problems.invalid("multipart body without a boundary", field="content-type")
+    return boundary
 
 
 # --- validation ---------------------------------------------------------------------------------
@@ -175,10 +237,18 @@ def _no_constant(name: str):
     raise ValueError(f"{name} is not a JSON number")
 
 
+def _finite_float(text: str) -> float:
+    x = float(text)
+    if not math.isfinite(x):  # 1e999: a JSON number, but no double (and no JSON once stored)
+        raise ValueError(f"{text[:40]} is beyond the range of finite numbers")
+    return x
+
+
 def loads(text, field: str):
-    """Strict JSON: no NaN/Infinity, bounded nesting; errors are 422 naming ``field``."""
+    """Strict JSON: no NaN/Infinity, no number that overflows to infinity, bounded nesting;
+    errors are 422 naming ``field``."""
     try:
-        return json.loads(text, parse_constant=_no_constant)
+        return json.loads(text, parse_constant=_no_constant, parse_float=_finite_float)
     except json.JSONDecodeError as e:
         raise problems.invalid(f"{field}: not valid JSON: {e.msg} at line {e.lineno} column "
                                f"{e.colno}", field=field) from None
@@ -210,7 +280,7 @@ def parse_csg(spec) -> tuple[list[float], dict]:
         parsed = parse_spec(spec)
         lo, hi = _box_of(parsed)
     except InputError as e:
-        field = "csg" + ("." + e.field if e.field else "")
+        field = problems.bounded_field("csg" + ("." + e.field if e.field else ""))
         raise problems.invalid(f"{field}: {e.detail}", field=field) from None
     except (ValueError, TypeError, ArithmeticError, RecursionError) as e:
         raise problems.invalid(f"csg: not a valid CSG spec ({type(e).__name__})",
@@ -232,6 +302,14 @@ def _box_of(parsed) -> tuple[tuple, tuple]:
 def peek_volume(path: Path, opts: MeshOptions, settings: Settings, name: str) -> tuple[int, ...]:
     """The volume header: 422 for a file that is not a volume, 413 over MAX_VOXELS."""
     from mesher.io import peek_volume as _peek
+    if opts.shape is not None and name.lower().endswith(".raw"):
+        # exact integers: a product that overflows a 64-bit count must not pass as small
+        voxels = math.prod(int(s) for s in opts.shape)
+        if voxels > settings.max_voxels:
+            raise problems.too_large(
+                "MAX_VOXELS", settings.max_voxels,
+                f"options.shape {tuple(opts.shape)} gives {voxels} voxels, over MAX_VOXELS = "
+                f"{settings.max_voxels}")
     try:
         shape, _dtype = _peek(path, opts, max_voxels=settings.max_voxels)
     except LimitError as e:
@@ -269,8 +347,8 @@ def _strip(msg: str, path: Path, name: str) -> str:
     return str(msg).replace(str(path), name).replace(str(path.parent) + "/", "")
 
 
-def check_tets(estimate: int, opts: MeshOptions, settings: Settings) -> int:
-    cap = settings.max_tets
+def check_tets(estimate: int, opts: MeshOptions, cap: int) -> int:
+    """413 over MAX_TETS (``cap``) or the job's own max_tets; returns the job's tet guard."""
     if estimate > cap:
         raise problems.too_large(
             "MAX_TETS", cap, f"the options would give about {estimate} tets, over MAX_TETS = {cap}"
@@ -282,20 +360,19 @@ def check_tets(estimate: int, opts: MeshOptions, settings: Settings) -> int:
     return min(cap, opts.max_tets or cap)
 
 
-def check_active(r: redis.Redis, owner: str, settings: Settings) -> None:
-    if records.count_active(r, owner) >= settings.max_active_jobs_per_owner:
-        raise problems.too_many_jobs(settings.max_active_jobs_per_owner)
-
-
 # --- idempotency --------------------------------------------------------------------------------
 
 def _idem_key(owner: str, key: str) -> str:
     return f"{records.PREFIX}:idem:{owner}:{hashlib.sha256(key.encode()).hexdigest()}"
 
 
+def idempotency_known(r: redis.Redis, owner: str, key: str) -> bool:
+    return bool(r.exists(_idem_key(owner, key)))
+
+
 def idempotent_lookup(r: redis.Redis, owner: str, key: str, body_sha: str) -> Optional[str]:
-    """The job id a previous request with this key created, if its body was the same; 422 when
-    the key was used with another body."""
+    """The job id a previous request with this key created, if its content was the same; 422
+    when the key was used with another content."""
     v = r.get(_idem_key(owner, key))
     if v is None:
         return None
@@ -311,90 +388,22 @@ def idempotent_claim(r: redis.Redis, owner: str, key: str, body_sha: str, job_id
     """Claims the key for job_id; if another request claimed it first, returns its job id."""
     if r.set(_idem_key(owner, key), f"{body_sha}:{job_id}", nx=True, ex=ttl_s):
         return None
-    other = idempotent_lookup(r, owner, key, body_sha)
-    return other
+    return idempotent_lookup(r, owner, key, body_sha)
 
 
-# --- the submission ------------------------------------------------------------------------------
-
-async def submit(request: Request, owner: str, settings: Settings, r: redis.Redis,
-                 storage: Storage) -> tuple[JobRecord, bool]:
-    """Reads, validates and queues a submission. Returns (record, created)."""
-    idem = request.headers.get("idempotency-key")
-    if idem is not None and not (0 < len(idem) <= 255):
-        raise problems.invalid("Idempotency-Key must have 1 to 255 characters",
-                               field="Idempotency-Key")
-    if idem is None:
-        check_active(r, owner, settings)
-    ctype, _ = parse_options_header(request.headers.get("content-type", ""))
-    ctype = ctype.decode().lower() if isinstance(ctype, bytes) else str(ctype).lower()
-    job_id = new_job_id()
-    sha = hashlib.sha256()
-    storage.ensure()
-    storage.create_job_dir(job_id)
-    try:
-        if ctype == "application/json":
-            body = b"".join([c async for c in _capped_stream(request, settings.max_upload_bytes, sha)])
-            kind, opts, extent, voxel, input_name, input_file, payload = _json_submission(body)
-        elif ctype == "multipart/form-data":
-            up = await read_multipart(request, storage, job_id, settings.max_upload_bytes, sha)
-            opts = parse_options(up.options_text)
-            shape = await anyio.to_thread.run_sync(
-                peek_volume, storage.path(job_id, up.stored_as), opts, settings, up.file_name)
-            extent, voxel = limits.volume_extent(shape, opts)
-            if not all(x > 0 for x in extent):
-                raise problems.invalid("options.crop: the crop leaves no voxel", field="options.crop")
-            kind, input_name, input_file, payload = "volume", up.file_name, up.stored_as, None
-        else:
-            raise problems.Problem(
-                415, "unsupported-media-type", "Unsupported media type",
-                "send application/json ({csg, options}) or multipart/form-data (volume, options)",
-                field="content-type")
-        body_sha = sha.hexdigest()
-        if idem is not None:
-            existing = idempotent_lookup(r, owner, idem, body_sha)
-            if existing is not None:
-                rec = records.get(r, existing)
-                if rec is not None:
-                    storage.delete(job_id)
-                    return rec, False
-                r.delete(_idem_key(owner, idem))  # its job was removed: the key is free again
-        factor = d.SURFACE_FACTOR_CSG if kind == "csg" else d.SURFACE_FACTOR_VOLUME
-        estimate = limits.estimate_tets(extent, opts, voxel=voxel, surface_factor=factor)
-        max_tets = check_tets(estimate, opts, settings)
-        if idem is not None:
-            check_active(r, owner, settings)
-            ttl = int(min(d.IDEMPOTENCY_HOURS, settings.retention_hours) * 3600)
-            other = idempotent_claim(r, owner, idem, body_sha, job_id, ttl)
-            if other is not None:
-                rec = records.get(r, other)
-                if rec is None:
-                    raise problems.conflict("a request with this Idempotency-Key is in progress")
-                storage.delete(job_id)
-                return rec, False
-        if payload is not None:
-            storage.write_bytes(job_id, input_file, payload)
-        stored_opts = opts.model_dump(mode="json", exclude_unset=True)
-        stored_opts["max_tets"] = max_tets
-        rec = JobRecord(id=job_id, owner=owner, options=stored_opts, input_kind=kind,
-                        input_name=input_name, input_file=input_file, estimated_tets=estimate,
-                        timeout_s=limits.timeout_for(estimate, settings.job_timeout_s),
-                        body_sha256=body_sha)
-        records.create(r, rec)
-        try:
-            rq_queue.enqueue(r, job_id, timeout_s=rec.timeout_s, result_ttl_s=settings.result_ttl_s,
-                             failure_ttl_s=settings.failure_ttl_s, name=settings.queue_name)
-        except BaseException:
-            records.delete(r, job_id, owner)
-            raise
-        return rec, True
-    except BaseException:
-        storage.delete(job_id)
-        raise
+def forget_idempotency(r: redis.Redis, owner: str, key: str) -> None:
+    r.delete(_idem_key(owner, key))
 
 
-def _json_submission(body: bytes):
-    doc = loads(body, "body")
+# --- JSON submissions: parsed off the event loop ------------------------------------------------
+
+def csg_from_body(body_path: str, input_path: str,
+                  max_tets: int) -> tuple[MeshOptions, list[float]]:
+    """Reads a JSON submission ``{csg, options}`` from ``body_path``, validates it (the tet
+    estimate too, before a large spec is written again) and writes the CSG spec to
+    ``input_path``. Runs in a thread, or for large bodies in the helper process (its Problems
+    and OSErrors travel back)."""
+    doc = loads(Path(body_path).read_bytes(), "body")
     if not isinstance(doc, dict):
         raise problems.invalid("body: must be a JSON object {csg, options}", field="body")
     unknown = sorted(set(doc) - {"csg", "options"})
@@ -404,10 +413,236 @@ def _json_submission(body: bytes):
     if "csg" not in doc:
         raise problems.invalid("csg: is required (volumes are sent as multipart/form-data)",
                                field="csg")
-    opts = parse_options(doc.get("options") or {})
+    raw_opts = doc.get("options") or {}
+    n_opts = len(json.dumps(raw_opts, separators=(",", ":")))
+    if n_opts > d.MAX_OPTIONS_BYTES:
+        raise problems.too_large("MAX_OPTIONS_BYTES", d.MAX_OPTIONS_BYTES,
+                                 f"the options take {n_opts} bytes, over MAX_OPTIONS_BYTES = "
+                                 f"{d.MAX_OPTIONS_BYTES}")
+    opts = parse_options(raw_opts)
     extent, spec = parse_csg(doc["csg"])
-    payload = json.dumps(spec, separators=(",", ":")).encode()
-    return "csg", opts, extent, None, "csg.json", "input.json", payload
+    check_tets(_estimate("csg", extent, opts, None), opts, max_tets)
+    with AtomicWriter(Path(input_path)) as w:
+        w.write(json.dumps(spec, separators=(",", ":")).encode())
+    return opts, extent
+
+
+_helper: Optional[ProcessPoolExecutor] = None
+_helper_lock = threading.Lock()
+
+
+def _helper_pool() -> ProcessPoolExecutor:
+    global _helper
+    with _helper_lock:
+        if _helper is None:
+            # spawn, not fork: the API process has threads (Redis, the reaper, the thread pool)
+            _helper = ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("spawn"))
+        return _helper
+
+
+def stop_helper() -> None:
+    """Ends the parsing helper process (the app's shutdown)."""
+    global _helper
+    with _helper_lock:
+        if _helper is not None:
+            _helper.shutdown(wait=False, cancel_futures=True)
+            _helper = None
+
+
+def _estimate(kind: str, extent, opts: MeshOptions, voxel: Optional[float]) -> int:
+    factor = d.SURFACE_FACTOR_CSG if kind == "csg" else d.SURFACE_FACTOR_VOLUME
+    return limits.estimate_tets(extent, opts, voxel=voxel, surface_factor=factor)
+
+
+async def _parse_json_body(body_path: Path, input_path: Path, size: int, max_tets: int):
+    args = (csg_from_body, str(body_path), str(input_path), max_tets)
+    if size <= d.PARSE_IN_PROCESS_BYTES:
+        return await anyio.to_thread.run_sync(*args)
+    try:
+        fut = _helper_pool().submit(*args)
+        return await asyncio.wrap_future(fut)
+    except BrokenProcessPool:  # the helper died (e.g. killed for memory): a new one next time
+        stop_helper()
+        raise
+
+
+# --- the submission ------------------------------------------------------------------------------
+
+def _run(fn, *args):
+    """Blocking work (Redis, disk) in the thread pool: a slow Redis or disk never stalls the loop."""
+    return anyio.to_thread.run_sync(fn, *args)
+
+
+async def submit(request: Request, owner: str, settings: Settings, r: redis.Redis,
+                 storage: Storage) -> tuple[JobRecord, bool]:
+    """Reads, validates and queues a submission. Returns (record, created).
+
+    A job slot of the owner is reserved before the body is read (atomically, limits.reserve_slot)
+    and released once the record holds it, or the submission failed. A storage that cannot take
+    the files is a 507."""
+    idem = request.headers.get("idempotency-key")
+    if idem is not None and not (0 < len(idem) <= 255):
+        raise problems.invalid("Idempotency-Key must have 1 to 255 characters",
+                               field="Idempotency-Key")
+    ctype, _ = parse_options_header(request.headers.get("content-type", ""))
+    ctype = ctype.decode().lower() if isinstance(ctype, bytes) else str(ctype).lower()
+    if ctype not in ("application/json", "multipart/form-data"):
+        raise problems.Problem(
+            415, "unsupported-media-type", "Unsupported media type",
+            "send application/json ({csg, options}) or multipart/form-data (volume, options)",
+            field="content-type")
+    boundary = multipart_boundary(request) if ctype == "multipart/form-data" else None
+    job_id = new_job_id()
+    limit = settings.max_active_jobs_per_owner
+    slot = {"held": False}
+
+    async def reserve() -> None:
+        if not await _run(limits.reserve_slot, r, owner, job_id, limit):
+            raise problems.too_many_jobs(limit)
+        slot["held"] = True
+
+    created = False
+    _in_flight.add(job_id)
+    try:
+        # a retry of an idempotent request must not be refused for the slot its first try holds
+        if idem is None or not await _run(idempotency_known, r, owner, idem):
+            await reserve()
+        try:
+            await _run(_make_job_dir, storage, job_id)
+            kind, opts, extent, voxel, input_name, input_file, body_sha = await _read_submission(
+                request, ctype, boundary, settings, r, storage, owner, job_id, slot)
+        except OSError as e:
+            raise problems.storage_failed(e) from None
+        if idem is not None:
+            existing = await _run(idempotent_lookup, r, owner, idem, body_sha)
+            if existing is not None:
+                rec = await _run(records.get, r, existing)
+                if rec is not None:
+                    return rec, False
+                await _run(forget_idempotency, r, owner, idem)  # its job was removed
+        estimate = _estimate(kind, extent, opts, voxel)
+        max_tets = check_tets(estimate, opts, settings.max_tets)
+        if not slot["held"]:
+            await reserve()
+        if idem is not None:
+            ttl = int(min(d.IDEMPOTENCY_HOURS, settings.retention_hours) * 3600)
+            other = await _run(idempotent_claim, r, owner, idem, body_sha, job_id, ttl)
+            if other is not None:
+                rec = await _run(records.get, r, other)
+                if rec is None:
+                    raise problems.conflict("a request with this Idempotency-Key is in progress")
+                return rec, False
+        stored_opts = opts.model_dump(mode="json", exclude_unset=True)
+        stored_opts["max_tets"] = max_tets
+        rec = JobRecord(id=job_id, owner=owner, options=stored_opts, input_kind=kind,
+                        input_name=input_name, input_file=input_file, estimated_tets=estimate,
+                        timeout_s=limits.timeout_for(estimate, settings.job_timeout_s),
+                        body_sha256=body_sha)
+        await _run(_record_and_enqueue, r, rec, settings)
+        created = True
+        return rec, True
+    finally:
+        # in a pool whose threads the interpreter waits for at exit: a request the server drops
+        # at shutdown (cancelled) still leaves no folder and no reserved slot behind
+        cleanup = _cleanup_pool.submit(_end_submission, r, storage, owner, job_id, slot["held"],
+                                       created)
+        try:
+            with anyio.CancelScope(shield=True):
+                await asyncio.wrap_future(cleanup)
+        finally:
+            _in_flight.discard(job_id)
+
+
+_cleanup_pool = ThreadPoolExecutor(max_workers=4, thread_name_prefix="bccmesh-submit-cleanup")
+#: job ids of the submissions being read or validated (the shutdown waits for their clean-up)
+_in_flight: set[str] = set()
+
+
+async def drain_submissions(timeout_s: float = 10.0) -> None:
+    """At shutdown, after the server cancelled the requests still in flight: waits until their
+    clean-up (folder, reserved slot) is done, before Redis is closed."""
+    with anyio.move_on_after(timeout_s):
+        while _in_flight:
+            await asyncio.sleep(0.02)
+
+
+def _make_job_dir(storage: Storage, job_id: str) -> None:
+    storage.ensure()
+    storage.create_job_dir(job_id)
+
+
+def _record_and_enqueue(r: redis.Redis, rec: JobRecord, settings: Settings) -> None:
+    records.create(r, rec)
+    try:
+        rq_queue.enqueue(r, rec.id, timeout_s=rec.timeout_s, result_ttl_s=settings.result_ttl_s,
+                         failure_ttl_s=settings.failure_ttl_s, name=settings.queue_name)
+    except BaseException:
+        records.delete(r, rec.id, rec.owner)
+        raise
+
+
+def _end_submission(r: redis.Redis, storage: Storage, owner: str, job_id: str, held: bool,
+                    created: bool) -> None:
+    if not created:
+        storage.delete(job_id)
+    if held:
+        try:
+            limits.release_slot(r, owner, job_id)
+        except redis.RedisError:  # it expires on its own
+            log.warning("could not release the job slot of %s", job_id)
+
+
+async def _read_submission(request: Request, ctype: str, boundary: Optional[bytes],
+                           settings: Settings, r: redis.Redis, storage: Storage, owner: str,
+                           job_id: str, slot: dict):
+    """Streams the body into the job folder and validates it. Returns (kind, options, extent,
+    voxel size, input name, input file, content digest)."""
+    cap, idle = settings.max_upload_bytes, settings.body_idle_timeout_s
+    renew_every = d.SLOT_RESERVATION_TTL_S / 4
+    last_renew = time.monotonic()
+
+    async def keep_slot() -> None:
+        nonlocal last_renew
+        if slot["held"] and time.monotonic() - last_renew > renew_every:
+            last_renew = time.monotonic()
+            await _run(limits.renew_slot, r, owner, job_id)
+
+    if ctype == "application/json":
+        sha = hashlib.sha256()
+        writer = await _run(storage.writer, job_id, "body.json")
+        try:
+            async for piece in _capped_stream(request, cap, idle):
+                await _run(_hash_and_write, sha, writer, piece)
+                await keep_slot()
+            body = await _run(writer.commit)
+        except BaseException:
+            writer.abort()
+            raise
+        opts, extent = await _parse_json_body(body, storage.path(job_id, "input.json"),
+                                              writer.size, settings.max_tets)
+        await _run(body.unlink)
+        return "csg", opts, extent, None, "csg.json", "input.json", sha.hexdigest()
+
+    reader = MultipartReader(boundary, storage, job_id)
+    try:
+        async for piece in _capped_stream(request, cap, idle):
+            await _run(reader.write, piece)
+            await keep_slot()
+        up = await _run(reader.finish)
+    finally:
+        reader.abort()
+    opts = await _run(parse_options, up.options_text)
+    shape = await _run(peek_volume, storage.path(job_id, up.stored_as), opts, settings,
+                       up.file_name)
+    extent, voxel = limits.volume_extent(shape, opts)
+    if not all(x > 0 for x in extent):
+        raise problems.invalid("options.crop: the crop leaves no voxel", field="options.crop")
+    return "volume", opts, extent, voxel, up.file_name, up.stored_as, up.content_sha256
+
+
+def _hash_and_write(sha, writer: AtomicWriter, piece: bytes) -> None:
+    sha.update(piece)
+    writer.write(piece)
 
 
 # --- cancel / delete ----------------------------------------------------------------------------

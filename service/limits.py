@@ -1,4 +1,5 @@
-"""Limits checked before a job is queued, and the size estimate behind MAX_TETS and the timeout.
+"""Limits checked before a job is queued, the size estimate behind MAX_TETS and the timeout, and
+the per-owner job slots behind MAX_ACTIVE_JOBS_PER_OWNER.
 
 The estimate models a graded BCC mesh (paper §3.1-3.2): the bulk of the box at the coarsest
 size h_max (12 tets per cubic cell of edge h_max), plus the surface region at h_surface and the
@@ -10,7 +11,10 @@ from __future__ import annotations
 import math
 from typing import Optional, Sequence
 
+import redis
+
 from mesher.options import MeshOptions
+from worker import records
 
 from . import defaults as d
 
@@ -70,3 +74,66 @@ def volume_extent(shape: Sequence[int], opts: MeshOptions) -> tuple[list[float],
                       zip(((z0, z1), (y0, y1), (x0, x1)), (nz, ny, nx)))
     sx, sy, sz = opts.spacing or (1.0, 1.0, 1.0)
     return [nx * sx, ny * sy, nz * sz], min(sx, sy, sz)
+
+
+# --- job slots ----------------------------------------------------------------------------------
+#
+# A submission takes a slot before its body is read, so that concurrent uploads of one owner
+# cannot all pass a count made before any of them was recorded. A slot is a reservation (sorted
+# set, score = expiry) until the job's record joins the owner's active set. One Lua script counts
+# and reserves, so no two requests see the same count.
+
+def reservations_key(owner: str) -> str:
+    return f"{records.PREFIX}:owner:{owner}:reserved"
+
+
+# KEYS[1] the owner's active set, KEYS[2] the owner's reservations. ARGV[1] job hash prefix,
+# ARGV[2] the limit, ARGV[3] reservation lifetime (s), ARGV[4] the job id, ARGV[5...] the active
+# statuses. Stale members of the active set (finished, removed) are dropped as they are met.
+# Returns 1 when the slot was reserved, 0 when the owner has no slot left.
+_RESERVE = """
+local t = redis.call('TIME')
+local now = tonumber(t[1]) + tonumber(t[2]) / 1e6
+redis.call('ZREMRANGEBYSCORE', KEYS[2], '-inf', now)
+local active = {}
+for i = 5, #ARGV do active[ARGV[i]] = true end
+local n = 0
+for _, id in ipairs(redis.call('SMEMBERS', KEYS[1])) do
+  local s = redis.call('HGET', ARGV[1] .. id, 'status')
+  if s and active[s] then n = n + 1 else redis.call('SREM', KEYS[1], id) end
+end
+for _, id in ipairs(redis.call('ZRANGE', KEYS[2], 0, -1)) do
+  if redis.call('SISMEMBER', KEYS[1], id) == 0 then n = n + 1 end
+end
+if n >= tonumber(ARGV[2]) then return 0 end
+redis.call('ZADD', KEYS[2], now + tonumber(ARGV[3]), ARGV[4])
+redis.call('EXPIRE', KEYS[2], math.ceil(tonumber(ARGV[3])) + 1)
+return 1
+"""
+
+_RENEW = """
+local t = redis.call('TIME')
+local until_ = tonumber(t[1]) + tonumber(t[2]) / 1e6 + tonumber(ARGV[1])
+if redis.call('ZADD', KEYS[1], 'XX', 'CH', until_, ARGV[2]) == 1 then
+  redis.call('EXPIRE', KEYS[1], math.ceil(tonumber(ARGV[1])) + 1)
+end
+return 1
+"""
+
+
+def reserve_slot(r: redis.Redis, owner: str, job_id: str, limit: int,
+                 ttl_s: float = d.SLOT_RESERVATION_TTL_S) -> bool:
+    """Reserves one of the owner's ``limit`` job slots for ``job_id``; False when none is left."""
+    return bool(r.eval(_RESERVE, 2, records.owner_active_key(owner), reservations_key(owner),
+                       records.job_key(""), limit, ttl_s, job_id, *records.ACTIVE))
+
+
+def renew_slot(r: redis.Redis, owner: str, job_id: str,
+               ttl_s: float = d.SLOT_RESERVATION_TTL_S) -> None:
+    """Extends a reservation while its upload is still arriving."""
+    r.eval(_RENEW, 1, reservations_key(owner), ttl_s, job_id)
+
+
+def release_slot(r: redis.Redis, owner: str, job_id: str) -> None:
+    """Ends the reservation: the job is recorded (its record holds the slot now) or refused."""
+    r.zrem(reservations_key(owner), job_id)

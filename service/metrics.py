@@ -15,7 +15,7 @@ import time
 from typing import Callable
 
 import redis
-from fastapi import APIRouter
+from fastapi import APIRouter, Depends
 from fastapi.responses import Response
 from prometheus_client import CONTENT_TYPE_LATEST, CollectorRegistry, Counter, Histogram
 from prometheus_client import generate_latest
@@ -23,6 +23,8 @@ from prometheus_client.core import (CounterMetricFamily, GaugeMetricFamily,
                                     HistogramMetricFamily)
 
 from worker import jobmetrics
+
+from .deps import require_admin
 
 log = logging.getLogger("bccmesh.metrics")
 
@@ -142,7 +144,8 @@ def router_for(get_redis: Callable[[], redis.Redis]) -> APIRouter:
     REGISTRY_REDIS.register(RedisCollector(get_redis))
     router = APIRouter()
 
-    @router.get("/metrics", include_in_schema=False)
+    # every owner's numbers: for the admins only (service.deps.require_admin)
+    @router.get("/metrics", include_in_schema=False, dependencies=[Depends(require_admin)])
     def metrics() -> Response:
         body = generate_latest(REGISTRY) + generate_latest(REGISTRY_REDIS)
         return Response(body, media_type=CONTENT_TYPE_LATEST)

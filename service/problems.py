@@ -16,8 +16,10 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from pydantic import BaseModel, ConfigDict
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.routing import Match
 
 from . import defaults as d
+from .storage import storage_trouble
 
 MEDIA_TYPE = "application/problem+json"
 TYPE_BASE = "https://bccmesh.example/problems/"
@@ -52,6 +54,24 @@ class Problem(Exception):
         return JSONResponse(self.body(), status_code=self.status, headers=self.headers,
                             media_type=MEDIA_TYPE)
 
+    def __reduce__(self):
+        # raised in the body-parsing helper process and re-raised in the API process
+        return (_restore, (self.status, self.slug, self.title, self.detail, self.headers,
+                           self.extra))
+
+
+def _restore(status, slug, title, detail, headers, extra) -> Problem:
+    return Problem(status, slug, title, detail, headers=headers, **extra)
+
+
+def bounded_field(path: Optional[str]) -> Optional[str]:
+    """A field path for a client: at most FIELD_MAX_CHARS, its head and tail kept (a path into a
+    deeply nested spec can be thousands of characters)."""
+    if path is None or len(path) <= d.FIELD_MAX_CHARS:
+        return path
+    keep = (d.FIELD_MAX_CHARS - 1) // 2
+    return path[:keep] + "…" + path[-keep:]
+
 
 # --- the problems the API raises, one constructor each ------------------------------------------
 
@@ -65,7 +85,26 @@ def unauthorized(detail: str) -> Problem:
 
 
 def invalid(detail: str, field: Optional[str] = None, **extra: Any) -> Problem:
-    return Problem(422, "invalid-input", "Invalid input", detail, field=field, **extra)
+    return Problem(422, "invalid-input", "Invalid input", detail, field=bounded_field(field),
+                   **extra)
+
+
+def forbidden(detail: str) -> Problem:
+    return Problem(403, "forbidden", "Forbidden", detail)
+
+
+def storage_failed(err: OSError) -> Problem:
+    """507 for a storage that cannot take the job's files (full, read-only, failing); the
+    server's path stays out of the detail."""
+    why = storage_trouble(err) or f"cannot be written ({err.strerror})"
+    return Problem(507, "insufficient-storage", "Insufficient storage",
+                   f"the job storage {why}; retry later",
+                   headers={"Retry-After": str(d.RETRY_AFTER_UNAVAILABLE_S)})
+
+
+def timed_out(detail: str) -> Problem:
+    return Problem(408, "request-timeout", "Request timeout", detail,
+                   headers={"Connection": "close"})
 
 
 def too_large(limit: str, value: int, detail: str) -> Problem:
@@ -112,16 +151,28 @@ def validation_problem(errors: list[dict], prefix: str = "") -> Problem:
         msg = str(e.get("msg", "invalid"))
         if msg.startswith("Value error, "):
             msg = msg[len("Value error, "):]
-        items.append({"field": path or None, "message": msg})
+        items.append({"field": bounded_field(path) or None, "message": msg})
     first = items[0] if items else {"field": None, "message": "invalid request"}
     detail = f"{first['field']}: {first['message']}" if first["field"] else first["message"]
     return invalid(detail, field=first["field"], errors=items)
 
 
+def allowed_methods(request: Request) -> list[str]:
+    """Every method some route serves on this path (Starlette's 405 names only the first route
+    that matched the path, though GET and POST /v1/jobs are two routes)."""
+    return [m for m in _METHODS
+            if any(route.matches({**request.scope, "method": m})[0] == Match.FULL
+                   for route in request.app.router.routes)]
+
+
+_METHODS = ("GET", "HEAD", "POST", "PUT", "PATCH", "DELETE", "OPTIONS")
+
+
 _STATUS_TITLES = {400: "Bad request", 401: "Unauthorized", 403: "Forbidden", 404: "Not found",
                   405: "Method not allowed", 406: "Not acceptable", 409: "Conflict",
-                  411: "Length required", 413: "Content too large", 415: "Unsupported media type",
-                  416: "Range not satisfiable", 422: "Invalid input", 429: "Too many requests"}
+                  408: "Request timeout", 411: "Length required", 413: "Content too large",
+                  415: "Unsupported media type", 416: "Range not satisfiable",
+                  422: "Invalid input", 429: "Too many requests", 431: "Header fields too large"}
 
 
 def install(app: FastAPI) -> None:
@@ -139,11 +190,12 @@ def install(app: FastAPI) -> None:
         detail = exc.detail if isinstance(exc.detail, str) else title
         if exc.status_code == 404:
             detail = f"no such resource: {request.url.path}"
-        elif exc.status_code == 405:
+        headers = dict(exc.headers or {})
+        if exc.status_code == 405:
             detail = f"{request.method} is not allowed on {request.url.path}"
+            headers["Allow"] = ", ".join(allowed_methods(request))
         slug = title.lower().replace(" ", "-")
-        return Problem(exc.status_code, slug, title, detail,
-                       headers=dict(exc.headers or {})).response()
+        return Problem(exc.status_code, slug, title, detail, headers=headers).response()
 
     @app.exception_handler(redis.exceptions.ConnectionError)
     @app.exception_handler(redis.exceptions.TimeoutError)

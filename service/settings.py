@@ -36,6 +36,15 @@ class Settings(BaseSettings):
     progress_interval_s: float = Field(d.PROGRESS_INTERVAL_S, gt=0)
     heartbeat_s: float = Field(d.HEARTBEAT_S, gt=0)
     queue_name: str = Field(d.QUEUE_NAME)
+    header_timeout_s: float = Field(
+        d.HEADER_TIMEOUT_S, gt=0, description="Seconds a client may take to send a request's "
+        "line and headers (`bccmesh serve`); then 408 and the connection is closed.")
+    body_idle_timeout_s: float = Field(
+        d.BODY_IDLE_TIMEOUT_S, gt=0, description="Seconds a request body may pause before the "
+        "request is dropped with 408.")
+    admin_owners: str = Field(
+        "", description="Comma-separated owners of the API keys file who may read /metrics "
+        "(every owner's numbers). Without a keys file /metrics is open, like the API.")
     worker_extra_tasks: str = Field(
         "", description="Comma-separated dotted names of job functions a worker may run besides "
         f"{d.JOB_FUNCTION} (test fixtures, e.g. a job that aborts its work horse).")
@@ -43,6 +52,10 @@ class Settings(BaseSettings):
     @property
     def jobs_dir(self) -> Path:
         return self.storage_dir / "jobs"
+
+    @property
+    def admins(self) -> frozenset[str]:
+        return frozenset(o.strip() for o in self.admin_owners.split(",") if o.strip())
 
     @property
     def allowed_tasks(self) -> frozenset[str]:

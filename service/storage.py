@@ -5,14 +5,42 @@ sees a half-written file. Uploads are streamed through :class:`AtomicWriter` chu
 """
 from __future__ import annotations
 
+import errno
 import os
 import re
 import shutil
 import uuid
 from pathlib import Path
+from typing import Optional
 
 JOB_ID = re.compile(r"^[0-9a-f]{32}$")
 TMP_PREFIX = ".tmp-"
+
+#: Errors of a storage that cannot take more files, whatever the request: a 507 at submit, error
+#: class ``storage`` for a job whose output does not fit.
+_TROUBLE = {errno.ENOSPC: "is full", errno.EDQUOT: "is over its quota",
+            errno.EROFS: "is read-only", errno.EIO: "fails (I/O error)"}
+
+
+#: Free bytes below which a failed write is put down to a full storage.
+_FULL_BELOW_BYTES = 1 << 20
+
+
+def storage_trouble(err: OSError, folder: Optional[Path] = None) -> Optional[str]:
+    """What is wrong with the storage ("is full", "is read-only"...), or None for other errors.
+    Some writers report a short write without an errno (numpy's ``tofile``): then the state of
+    ``folder``'s file system decides."""
+    why = _TROUBLE.get(err.errno)
+    if why is None and err.errno is None and folder is not None:
+        try:
+            st = os.statvfs(folder)
+        except OSError:
+            return None
+        if st.f_flag & os.ST_RDONLY:
+            return "is read-only"
+        if st.f_bavail * st.f_frsize < _FULL_BELOW_BYTES:
+            return "is full"
+    return why
 
 
 def new_job_id() -> str:

@@ -15,7 +15,8 @@ router = APIRouter(tags=["health"])
 
 @router.get("/healthz", operation_id="healthz", response_model=Health,
             summary="Liveness: the process answers")
-def healthz() -> dict:
+async def healthz() -> dict:
+    # on the event loop, not in the thread pool: it answers while every thread waits on Redis
     return {"status": "ok", "checks": {}}
 
 

@@ -24,8 +24,9 @@ def _err(*codes: int) -> dict:
     text = {400: "Bad request", 401: "No or wrong API key", 404: "No such job (or not yours)",
             409: "The job has not succeeded (yet)", 413: "A limit (bytes, voxels, tets) is exceeded",
             415: "Neither JSON nor multipart", 416: "Range not satisfiable",
-            422: "Invalid input, naming the field", 429: "Too many active jobs (Retry-After)",
-            503: "Redis unreachable (Retry-After)"}
+            408: "The request body paused too long", 422: "Invalid input, naming the field",
+            429: "Too many active jobs (Retry-After)", 503: "Redis unreachable (Retry-After)",
+            507: "The job storage is full or read-only (Retry-After)"}
     return {c: {"description": text[c], **PROBLEM} for c in codes}
 
 
@@ -69,11 +70,12 @@ def _job_response(rec, storage, status_code: int = 200, headers: dict | None = N
                             "parameters": [{"name": "Idempotency-Key", "in": "header",
                                             "required": False, "schema": {"type": "string",
                                                                           "maxLength": 255},
-                                            "description": "Same key and body: the same job; "
-                                            "same key, another body: 422"}]},
+                                            "description": "Same key and content (the JSON body, "
+                                            "or the upload's parts): the same job; same key, "
+                                            "other content: 422"}]},
              responses={202: {"description": "Queued; Location names the job",
                               "headers": {"Location": {"schema": {"type": "string"}}}},
-                        **_err(400, 401, 413, 415, 422, 429, 503)})
+                        **_err(400, 401, 408, 413, 415, 422, 429, 503, 507)})
 async def submit_job(request: Request, owner: CurrentOwner, settings: SettingsDep, r: RedisDep,
                      storage: StorageDep):
     rec, _created = await jobs.submit(request, owner, settings, r, storage)
@@ -160,7 +162,7 @@ def get_stats(request: Request, job_id: str, owner: CurrentOwner, r: RedisDep, s
                           204: {"description": "A finished job: removed with its files"},
                           **_err(401, 404, 503)})
 async def delete_job(job_id: str, owner: CurrentOwner, r: RedisDep, storage: StorageDep):
-    rec = _owned(r, job_id, owner)
+    rec = await anyio.to_thread.run_sync(_owned, r, job_id, owner)
     after = await anyio.to_thread.run_sync(jobs.cancel_or_delete, r, storage, rec)
     if after is None:
         return Response(status_code=204)

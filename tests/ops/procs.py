@@ -22,7 +22,8 @@ def env_for(redis_url: str, storage: Path | None = None, **extra: str) -> dict[s
     from tests.ops.jobs import FIXTURES
 
     return clean_env({"redis_url": redis_url, "storage_dir": storage,
-                      "worker_extra_tasks": FIXTURES}, **{**FAST, **extra})
+                      "worker_extra_tasks": FIXTURES, "admin_owners": "ops"},
+                     **{**FAST, **extra})
 
 
 def start_worker(redis_url: str, logdir: Path, name: str, **env: str) -> WorkerProc:

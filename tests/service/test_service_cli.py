@@ -99,6 +99,21 @@ def test_submit_wait_writes_a_valid_mesh(served, tmp_path):
     assert httpx2.get(f"{url}/v1/jobs/{job_id}").json()["options"]["h_max"] == 0.25
 
 
+def test_submit_with_an_idempotency_key_twice_is_one_job(served, tmp_path):
+    """A CI retry: the same upload with the same key, sent twice (each time with another
+    multipart boundary), succeeds both times and names the same job."""
+    url, _base, env = served
+    np.save(tmp_path / "grain.npy", np.pad(np.ones((6, 6, 6), np.uint8), 3))
+    args = ("grain.npy", "--idempotency-key", "ci-build-4711", "--h-max", "2", "-q")
+    first = _submit(env, url, *args, cwd=tmp_path)
+    second = _submit(env, url, *args, cwd=tmp_path)
+    assert first.returncode == 0 and second.returncode == 0, (first.stderr, second.stderr)
+    job_id = first.stdout.strip()
+    assert len(job_id) == 32 and second.stdout.strip() == job_id
+    listed = [j["id"] for j in httpx2.get(f"{url}/v1/jobs", params={"limit": 100}).json()["items"]]
+    assert listed.count(job_id) == 1
+
+
 def test_submit_of_a_failing_job_exits_nonzero_with_the_detail(served, tmp_path):
     url, _base, env = served
     buf = io.BytesIO()

@@ -233,3 +233,114 @@ def test_odd_submissions_are_4xx_problems(idle, body):
         r = c.post("/v1/jobs", content=body, headers={"content-type": "application/json"})
         assert r.status_code in (413, 422), r.text
         _problem(r, r.status_code)
+
+
+def _job_dirs(stack) -> set[str]:
+    jobs = stack.storage / "jobs"
+    return {p.name for p in jobs.iterdir()} if jobs.is_dir() else set()
+
+
+def _npy(shape=(8, 8, 8)) -> bytes:
+    buf = io.BytesIO()
+    np.save(buf, np.zeros(shape, np.uint8))
+    return buf.getvalue()
+
+
+def test_number_that_overflows_to_infinity_is_422_and_leaves_no_job(idle):
+    """1e999 is valid JSON but no finite double: refused at submit, in a JSON body and in an
+    upload's options part, and neither leaves a record or a folder behind."""
+    sphere = json.dumps(SPHERE).encode()
+    with idle.client("carol") as c:
+        total, dirs = c.get("/v1/jobs").json()["total"], _job_dirs(idle)
+        r = c.post("/v1/jobs", content=b'{"csg": ' + sphere + b', "options": {"h_max": 1e999}}',
+                   headers={"content-type": "application/json"})
+        body = _problem(r, 422)
+        assert body["field"] == "body" and "1e999" in body["detail"]
+        r = c.post("/v1/jobs", files={"volume": ("v.npy", _npy()),
+                                      "options": (None, '{"h_max": -1e400}')})
+        body = _problem(r, 422)
+        assert body["field"] == "options" and "1e400" in body["detail"]
+        assert c.get("/v1/jobs").json()["total"] == total
+    assert _job_dirs(idle) == dirs
+
+
+def test_options_limit_holds_for_json_submissions(stack):
+    """MAX_OPTIONS_BYTES (1 MiB) bounds a JSON submission's options as it bounds an upload's
+    options part: a 2 MiB `array` option is a 413 naming the limit, not a 2 MiB record."""
+    with stack.client("carol") as c:
+        total = c.get("/v1/jobs").json()["total"]
+        r = c.post("/v1/jobs", json={"csg": SPHERE, "options": {**SMALL, "array": "a" * (2 << 20)}})
+        body = _problem(r, 413)
+        assert body["limit"] == "MAX_OPTIONS_BYTES" and body["value"] == 1 << 20
+        assert c.get("/v1/jobs").json()["total"] == total
+
+
+def test_multipart_body_without_its_closing_boundary_is_refused(idle):
+    """A complete volume part, then an options part cut off (no closing boundary): never a job
+    meshed with the default options."""
+    b = "cutoffboundary"
+    body = (f"--{b}\r\nContent-Disposition: form-data; name=\"volume\"; filename=\"v.npy\"\r\n"
+            f"Content-Type: application/octet-stream\r\n\r\n").encode() + _npy() + (
+            f"\r\n--{b}\r\nContent-Disposition: form-data; name=\"options\"\r\n\r\n"
+            '{"h_max": 2, "thres').encode()
+    with idle.client("carol") as c:
+        total, dirs = c.get("/v1/jobs").json()["total"], _job_dirs(idle)
+        r = c.post("/v1/jobs", content=body,
+                   headers={"content-type": f"multipart/form-data; boundary={b}"})
+        problem = _problem(r, 422)
+        assert problem["field"] == "multipart" and "closing boundary" in problem["detail"]
+        assert c.get("/v1/jobs").json()["total"] == total
+    assert _job_dirs(idle) == dirs
+
+
+def test_idempotency_key_matches_a_retried_upload(idle):
+    """A retried upload has another multipart boundary (httpx draws one per request): the key
+    matches on the parts' content, so the retry is the same job; other content is a 422."""
+    vol = _npy((8, 8, 9))
+    h = {"Idempotency-Key": "upload-retry-1"}
+    with idle.client("carol") as c:
+        a = c.post("/v1/jobs", files={"volume": ("v.npy", vol), "options": (None, '{"h_max": 2}')},
+                   headers=h)
+        b = c.post("/v1/jobs", files={"volume": ("v.npy", vol), "options": (None, '{"h_max": 2}')},
+                   headers=h)
+        assert a.status_code == 202 and b.status_code == 202, (a.text, b.text)
+        assert a.json()["id"] == b.json()["id"]
+        other = c.post("/v1/jobs", files={"volume": ("v.npy", vol),
+                                          "options": (None, '{"h_max": 3}')}, headers=h)
+        assert _problem(other, 422)["field"] == "Idempotency-Key"
+        assert c.delete(f"/v1/jobs/{a.json()['id']}").json()["status"] == "canceled"
+        assert c.delete(f"/v1/jobs/{a.json()['id']}").status_code == 204
+
+
+def test_405_names_every_allowed_method(idle):
+    """GET and POST /v1/jobs are two routes; the Allow header of a 405 names both."""
+    with idle.client("carol") as c:
+        r = c.put("/v1/jobs")
+        _problem(r, 405)
+        assert {m.strip() for m in r.headers["Allow"].split(",")} >= {"GET", "POST"}
+        r = c.post("/v1/jobs/" + "0" * 32)
+        _problem(r, 405)
+        assert {m.strip() for m in r.headers["Allow"].split(",")} >= {"GET", "DELETE"}
+
+
+def test_nesting_error_names_a_bounded_field(idle):
+    shape = {"sphere": {"center": [0.5, 0.5, 0.5], "radius": 0.3}}
+    for _ in range(150):
+        shape = {"complement": {"union": [shape]}}
+    with idle.client("carol") as c:
+        body = _problem(c.post("/v1/jobs", json={"csg": {"box": SPHERE["box"], "shape": shape}}),
+                        422)
+    assert "deeper than" in body["detail"]
+    assert body["field"].startswith("csg.shape.complement") and len(body["field"]) <= 200
+    assert len(body["detail"]) <= 300
+
+
+def test_raw_shape_whose_product_overflows_is_413_saying_so(idle):
+    """2^21 * 2^21 * 2^22 = 2^64 voxels: zero in 64-bit arithmetic, so the exact count is what
+    must be compared with MAX_VOXELS."""
+    shape = [2 ** 21, 2 ** 21, 2 ** 22]
+    with idle.client("carol") as c:
+        r = c.post("/v1/jobs", files={"volume": ("v.raw", b"\0" * 64),
+                                      "options": (None, json.dumps({"shape": shape}))})
+    body = _problem(r, 413)
+    assert body["limit"] == "MAX_VOXELS" and str(2 ** 64) in body["detail"]
