@@ -108,8 +108,14 @@ def serve(args: argparse.Namespace) -> int:
                                             stdin=subprocess.DEVNULL))
         print(f"bccmesh: API on http://{args.host}:{args.port}, {args.workers} worker(s)",
               file=sys.stderr, flush=True)
+        from worker.supervisor import OpsSettings
+
+        from .http_limits import protocol_class
+        # SIGTERM: requests in flight (an upload) get the workers' grace, then they are dropped
         uvicorn.run("service.app:app_from_env", factory=True, host=args.host, port=args.port,
-                    log_level=args.log_level, proxy_headers=False)
+                    log_level=args.log_level, proxy_headers=False,
+                    http=protocol_class(settings.header_timeout_s),
+                    timeout_graceful_shutdown=OpsSettings.from_env().shutdown_grace_s)
     finally:
         _stop(workers)
         if redis_proc is not None:

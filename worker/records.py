@@ -27,7 +27,7 @@ QUEUED, RUNNING, SUCCEEDED, FAILED, CANCELED = "queued", "running", "succeeded",
 STATUSES = (QUEUED, RUNNING, SUCCEEDED, FAILED, CANCELED)
 ACTIVE = (QUEUED, RUNNING)
 FINAL = (SUCCEEDED, FAILED, CANCELED)
-ERROR_CLASSES = ("input", "crash", "timeout", "lost", "canceled")
+ERROR_CLASSES = ("input", "crash", "timeout", "lost", "canceled", "storage")
 
 FIELDS = ("id", "owner", "status", "created_at", "started_at", "finished_at", "progress_stage",
           "progress_fraction", "options", "input_kind", "input_name", "input_file", "error",

@@ -15,7 +15,7 @@ import redis
 
 from service import defaults as d
 from service.settings import Settings, get_settings
-from service.storage import Storage
+from service.storage import Storage, storage_trouble
 
 from mesher.pipeline import READING
 
@@ -129,6 +129,17 @@ def run_job(job_id: str) -> dict:
         if records.status(r, job_id) == records.CANCELED:  # its folder was deleted under us
             return {"job": job_id, "status": records.CANCELED}
         raise
+    except OSError as e:
+        trouble = storage_trouble(e, storage.job_dir(job_id))
+        if trouble is None:
+            raise
+        for name, _fmt in d.MESH_FILES.values():  # no half set of outputs
+            for p in storage.path(job_id, name).parent.glob(f"*{name}*"):
+                p.unlink(missing_ok=True)
+        _fail(r, job_id, records.problem("storage", "The output does not fit",
+                                         f"the job's files could not be written: the storage "
+                                         f"{trouble}", 507))
+        return {"job": job_id, "status": records.FAILED}
     old = records.transition(r, job_id, records.SUCCEEDED, only_from=(records.RUNNING,),
                              finished_at=records.now_iso(), progress_stage="done",
                              progress_fraction=1.0)
