@@ -30,6 +30,12 @@ def _err(*codes: int) -> dict:
     return {c: {"description": text[c], **PROBLEM} for c in codes}
 
 
+#: what a client does with a new job's id (OpenAPI links; the fuzzer follows them too)
+_JOB_LINKS = {name: {"operationId": op, "parameters": {"job_id": "$response.body#/id"}}
+              for name, op in (("GetJob", "get_job"), ("DownloadMesh", "download_mesh"),
+                               ("GetStats", "get_stats"), ("DeleteJob", "delete_job"))}
+
+
 SUBMIT_BODY = {
     "required": True,
     "content": {
@@ -74,7 +80,8 @@ def _job_response(rec, storage, status_code: int = 200, headers: dict | None = N
                                             "or the upload's parts): the same job; same key, "
                                             "other content: 422"}]},
              responses={202: {"description": "Queued; Location names the job",
-                              "headers": {"Location": {"schema": {"type": "string"}}}},
+                              "headers": {"Location": {"schema": {"type": "string"}}},
+                              "links": _JOB_LINKS},
                         **_err(400, 401, 408, 413, 415, 422, 429, 503, 507)})
 async def submit_job(request: Request, owner: CurrentOwner, settings: SettingsDep, r: RedisDep,
                      storage: StorageDep):

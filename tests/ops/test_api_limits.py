@@ -159,11 +159,12 @@ def test_metrics_are_for_admins_only(api):
         assert r.status_code == 200 and "bccmesh_jobs" in r.text
 
 
-def _read_reply(s: socket.socket, limit_s: float) -> bytes:
-    s.settimeout(limit_s)
+def _read_reply(s: socket.socket, deadline: float) -> bytes:
+    """What the server sends until it closes, or until the (monotonic) deadline."""
     reply = b""
     try:
         while True:
+            s.settimeout(max(0.01, deadline - time.monotonic()))
             more = s.recv(65536)
             if not more:
                 break
@@ -187,7 +188,7 @@ def test_half_sent_requests_are_dropped_with_408(api):
                   "Content-Type: application/json\r\nContent-Length: 1000\r\n\r\n").encode()
                  + b'{"csg": ' + b" " * 92)
     t0 = time.monotonic()
-    replies = [_read_reply(s, 10) for s in heads + [body]]
+    replies = [_read_reply(s, t0 + 10) for s in heads + [body]]
     took = time.monotonic() - t0
     for s in heads + [body]:
         s.close()
@@ -213,14 +214,14 @@ def test_oversized_header_is_431_problem_json(api):
             s.sendall(b"\r\n\r\n")
         except OSError:  # the server answered and closed before the end
             pass
-        reply = _read_reply(s, 10)
+        reply = _read_reply(s, time.monotonic() + 10)
     head, _, payload = reply.partition(b"\r\n\r\n")
     assert head.startswith(b"HTTP/1.1 431"), reply[:200]
     assert PROBLEM.encode() in head.lower()
     assert json.loads(payload)["status"] == 431
     with socket.create_connection(("127.0.0.1", a.port)) as s:
         s.sendall(b"GET /v1/jobs HTTP/1.1\r\nHost x\r\n\r\n")  # no colon: not HTTP
-        reply = _read_reply(s, 10)
+        reply = _read_reply(s, time.monotonic() + 10)
     head, _, payload = reply.partition(b"\r\n\r\n")
     assert head.startswith(b"HTTP/1.1 400") and PROBLEM.encode() in head.lower(), reply[:200]
     assert json.loads(payload)["status"] == 400
@@ -250,7 +251,8 @@ def test_sigterm_with_an_upload_in_flight_ends_within_the_grace(api, redis_serve
     sender = threading.Thread(target=trickle)
     sender.start()
     conn = redis_server.client()
-    wait_for(lambda: conn.keys("bccmesh:owner:ops:reserved"), 10, "the upload's slot")
+    jobs = Path(a.env["BCCMESH_STORAGE_DIR"]) / "jobs"
+    wait_for(lambda: jobs.is_dir() and any(jobs.iterdir()), 10, "the upload's job folder")
     time.sleep(0.5)
     t0 = time.monotonic()
     a.proc.send_signal(signal.SIGTERM)
@@ -265,6 +267,5 @@ def test_sigterm_with_an_upload_in_flight_ends_within_the_grace(api, redis_serve
     took = time.monotonic() - t0
     print(f"\nSIGTERM to exit: {took:.1f} s")
     assert took < 2 + 5, a.log_lines()[-20:]
-    jobs = Path(a.env["BCCMESH_STORAGE_DIR"]) / "jobs"
     assert [p for p in jobs.iterdir()] == []
     assert conn.keys("bccmesh:job:*") == [] and conn.zcard("bccmesh:owner:ops:reserved") == 0

@@ -12,6 +12,12 @@ from pathlib import Path
 from tests.ops.conftest import KEYS
 
 ROOT = Path(__file__).resolve().parents[2]
+#: every documented status, header and body; 405s that list their methods in Allow; no auth
+#: that is ignored; a deleted job that is gone; a created job that can be read
+CHECKS = ("not_a_server_error", "response_schema_conformance", "content_type_conformance",
+          "status_code_conformance", "response_headers_conformance", "unsupported_method",
+          "allow_header_conformance", "ignored_auth", "use_after_free",
+          "ensure_resource_availability")
 OPENAPI = ROOT / "openapi" / "openapi.json"
 
 
@@ -21,9 +27,9 @@ def test_schemathesis_finds_no_5xx_and_no_schema_violation(api, workdir):
     report = workdir / "schemathesis.json"
     cmd = [str(Path(sys.executable).with_name("schemathesis")), "run", location,
            "--url", a.url, "--header", f"Authorization: Bearer {KEYS['fuzz']}",
-           "--checks", "not_a_server_error,response_schema_conformance,content_type_conformance",
+           "--checks", ",".join(CHECKS),
            "--max-examples", "10", "--max-time", "20", "--seed", "20261212",
-           "--phases", "examples,coverage,fuzzing", "--workers", "1",
+           "--phases", "examples,coverage,fuzzing,stateful", "--workers", "1",
            "--request-timeout", "20", "--no-shrink", "--suppress-health-check", "all",
            "--report", "json", "--report-json-path", str(report)]
     run = subprocess.run(cmd, cwd=workdir, capture_output=True, text=True, timeout=120)

@@ -341,6 +341,6 @@ def test_raw_shape_whose_product_overflows_is_413_saying_so(idle):
     shape = [2 ** 21, 2 ** 21, 2 ** 22]
     with idle.client("carol") as c:
         r = c.post("/v1/jobs", files={"volume": ("v.raw", b"\0" * 64),
-                                      "options": (None, json.dumps({"shape": shape}))})
+                                      "options": (None, json.dumps({"shape": shape, "dtype": "uint8"}))})
     body = _problem(r, 413)
     assert body["limit"] == "MAX_VOXELS" and str(2 ** 64) in body["detail"]
