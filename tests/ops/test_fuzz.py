@@ -13,11 +13,11 @@ from tests.ops.conftest import KEYS
 
 ROOT = Path(__file__).resolve().parents[2]
 #: every documented status, header and body; 405s that list their methods in Allow; no auth
-#: that is ignored; a deleted job that is gone; a created job that can be read
+#: that is ignored; a created job that can be read. Not use_after_free: DELETE of an unfinished
+#: job cancels it, and the canceled job stays readable until a second DELETE (docs/service.md).
 CHECKS = ("not_a_server_error", "response_schema_conformance", "content_type_conformance",
           "status_code_conformance", "response_headers_conformance", "unsupported_method",
-          "allow_header_conformance", "ignored_auth", "use_after_free",
-          "ensure_resource_availability")
+          "allow_header_conformance", "ignored_auth", "ensure_resource_availability")
 OPENAPI = ROOT / "openapi" / "openapi.json"
 
 
