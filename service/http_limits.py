@@ -3,8 +3,9 @@
 * a client has ``header_timeout_s`` to send a request line and its headers, on a new connection
   and on a kept-alive one; then it gets a 408 problem and the connection is closed (uvicorn
   itself waits forever for a head that never ends, so held half-sent requests pile up);
-* a request h11 cannot parse, or whose head exceeds h11's size limit, gets a problem JSON body
-  (400, or 431 for an oversized head) instead of uvicorn's plain-text 400.
+* a request h11 cannot parse gets a problem JSON body (400) instead of uvicorn's plain-text
+  400, and a head over uvicorn's h11 size limit (16 KiB) a 431 problem; h11 checks that limit
+  only on a head still incomplete, so a head that arrives whole in one read is measured here.
 
 The body of a request is bounded by the app (``service.jobs``: a pause longer than
 ``body_idle_timeout_s`` is a 408), so it holds whichever server runs the app.
@@ -15,7 +16,7 @@ import json
 from typing import Optional
 
 import h11
-from uvicorn.protocols.http.h11_impl import H11Protocol
+from uvicorn.protocols.http.h11_impl import DEFAULT_MAX_INCOMPLETE_EVENT_SIZE, H11Protocol
 
 from . import problems
 
@@ -55,8 +56,26 @@ class BoundedH11Protocol(H11Protocol):
         self._watch_head()
 
     def data_received(self, data: bytes) -> None:
+        if self.conn.their_state is h11.IDLE and self._head_too_large(data):
+            self._refuse_large_head()
+            return
         super().data_received(data)
         self._watch_head()
+
+    def _head_too_large(self, data: bytes) -> bool:
+        limit = self.config.h11_max_incomplete_event_size or DEFAULT_MAX_INCOMPLETE_EVENT_SIZE
+        pending = self.conn.trailing_data[0]
+        if len(pending) + len(data) <= limit:
+            return False
+        end = (pending + data).find(b"\r\n\r\n")
+        return end == -1 or end > limit
+
+    def _refuse_large_head(self) -> None:
+        self._stop_head_timer()
+        self.transport.write(_problem_bytes(
+            431, "Header fields too large",
+            "the request line and headers exceed the server's limit"))
+        self.transport.close()
 
     def connection_lost(self, exc) -> None:
         self._stop_head_timer()
@@ -92,13 +111,12 @@ class BoundedH11Protocol(H11Protocol):
     def send_400_response(self, msg: str) -> None:
         err, self._protocol_error = self._protocol_error, None
         if err is not None and getattr(err, "error_status_hint", 400) == 431:
-            out = _problem_bytes(431, "Header fields too large",
-                                 "the request line and headers exceed the server's limit")
-        else:
-            why = f": {err}" if err is not None and str(err) else ""
-            out = _problem_bytes(400, "Bad request", f"not a valid HTTP/1.1 request{why}")
+            self._refuse_large_head()
+            return
+        why = f": {err}" if err is not None and str(err) else ""
         self._stop_head_timer()
-        self.transport.write(out)
+        self.transport.write(_problem_bytes(400, "Bad request",
+                                            f"not a valid HTTP/1.1 request{why}"))
         self.transport.close()
 
 

@@ -204,7 +204,15 @@ def test_half_sent_requests_are_dropped_with_408(api):
 
 
 def test_oversized_header_is_431_problem_json(api):
+    """A 70 KB header, sent at once and in pieces (h11 measures only a head still incomplete),
+    is a 431 problem; a head that is not HTTP is a 400 problem (uvicorn: plain text)."""
     a = api()
+    with socket.create_connection(("127.0.0.1", a.port)) as s:
+        s.sendall(b"GET /v1/jobs HTTP/1.1\r\nHost: x\r\nX-Big: " + b"a" * (70 << 10) + b"\r\n\r\n")
+        reply = _read_reply(s, time.monotonic() + 10)
+    head, _, payload = reply.partition(b"\r\n\r\n")
+    assert head.startswith(b"HTTP/1.1 431"), reply[:200]
+    assert PROBLEM.encode() in head.lower() and json.loads(payload)["status"] == 431
     with socket.create_connection(("127.0.0.1", a.port)) as s:
         s.sendall(b"GET /v1/jobs HTTP/1.1\r\nHost: x\r\nX-Big: ")
         try:
