@@ -18,9 +18,8 @@ import httpx2
 import pytest
 
 from tests.ops.conftest import KEYS, SPHERE, TINY
-from tests.ops.procs import error_class, record, wait_for, wait_status
+from tests.ops.procs import error_class, wait_for, wait_status
 
-AUTH = {"Authorization": f"Bearer {KEYS['ops']}"}
 PROBLEM = "application/problem+json"
 
 

@@ -1,6 +1,7 @@
 """Fixtures of the service tests: one real redis-server, real uvicorn processes and one real RQ
 worker. Two API instances share the Redis: ``stack`` (keys for alice and bob, a worker) and
-``idle`` (own queue name with no worker, for limits that need jobs to stay queued)."""
+``idle`` (own queue name with no worker, for limits that need jobs to stay queued); ``roomy``
+(no worker either, with a 64 MiB upload cap and the default of 8 active jobs per owner)."""
 from __future__ import annotations
 
 import json
@@ -66,4 +67,18 @@ def idle(redis_proc, keys_file, tmp_path_factory):
                          max_active_jobs_per_owner=2, queue_name="bccmesh-idle"))
     api = ApiProc(env, base / "api.log").start()
     yield Stack(api, storage, redis_proc)
+    api.stop()
+
+
+ROOMY_LIMIT = 8
+
+
+@pytest.fixture(scope="session")
+def roomy(redis_proc, keys_file, tmp_path_factory):
+    base = tmp_path_factory.mktemp("roomy")
+    env = clean_env(dict(redis_url=redis_proc.url, storage_dir=base / "storage",
+                         api_keys_file=keys_file, max_upload_bytes=64 << 20,
+                         max_active_jobs_per_owner=ROOMY_LIMIT, queue_name="bccmesh-roomy"))
+    api = ApiProc(env, base / "api.log").start()
+    yield Stack(api, base / "storage", redis_proc)
     api.stop()

@@ -10,23 +10,10 @@ import time
 
 import httpx2
 import numpy as np
-import pytest
 
 from tests.service.common import KEYS
-from tests.support.procs import ApiProc, clean_env
 
-LIMIT = 8
-
-
-@pytest.fixture(scope="module")
-def busy(redis_proc, keys_file, tmp_path_factory):
-    base = tmp_path_factory.mktemp("busy")
-    env = clean_env(dict(redis_url=redis_proc.url, storage_dir=base / "storage",
-                         api_keys_file=keys_file, max_upload_bytes=64 << 20,
-                         max_active_jobs_per_owner=LIMIT, queue_name="bccmesh-busy"))
-    api = ApiProc(env, base / "api.log").start()
-    yield api
-    api.stop()
+from tests.service.conftest import ROOMY_LIMIT as LIMIT
 
 
 def _client(api, owner: str) -> httpx2.Client:
@@ -34,7 +21,7 @@ def _client(api, owner: str) -> httpx2.Client:
                          timeout=60)
 
 
-def test_concurrent_uploads_of_one_owner_get_exactly_the_limit(busy):
+def test_concurrent_uploads_of_one_owner_get_exactly_the_limit(roomy):
     """50 uploads of one owner at once, limit 8: exactly 8 are queued, 42 are 429; the slots
     are reserved before the bodies are read (a count made before reading lets all 50 pass)."""
     buf = io.BytesIO()
@@ -44,7 +31,7 @@ def test_concurrent_uploads_of_one_owner_get_exactly_the_limit(busy):
     start = threading.Barrier(n)
 
     def upload(i: int) -> httpx2.Response:
-        with _client(busy, "bob") as c:
+        with _client(roomy, "erin") as c:
             start.wait()
             return c.post("/v1/jobs", files={"volume": (f"v{i}.npy", volume),
                                              "options": (None, '{"h_max": 4}')})
@@ -53,7 +40,7 @@ def test_concurrent_uploads_of_one_owner_get_exactly_the_limit(busy):
         answers = list(pool.map(upload, range(n)))
     codes = sorted(r.status_code for r in answers)
     assert codes.count(202) == LIMIT and codes.count(429) == n - LIMIT, codes
-    with _client(busy, "bob") as c:
+    with _client(roomy, "erin") as c:
         listed = c.get("/v1/jobs", params={"limit": 100}).json()
         assert listed["total"] == LIMIT
         # the slots are free again once the jobs are gone
@@ -73,7 +60,7 @@ def _sphere_pack_body(n: int) -> bytes:
             b'{"centers": ' + centers + b', "radii": 0.0001}}}, "options": {"max_tets": 1000}}')
 
 
-def test_healthz_answers_while_a_32mb_body_is_parsed(busy):
+def test_healthz_answers_while_a_32mb_body_is_parsed(roomy):
     """While one client's 32 MB submission is read, parsed and validated, /healthz (polled
     every 20 ms on another connection) answers within 100 ms every time."""
     body = _sphere_pack_body(10 ** 6)
@@ -82,7 +69,7 @@ def test_healthz_answers_while_a_32mb_body_is_parsed(busy):
     latencies: list[float] = []
 
     def poll():
-        with httpx2.Client(base_url=busy.url, timeout=30) as h:
+        with httpx2.Client(base_url=roomy.url, timeout=30) as h:
             h.get("/healthz")
             while not done.is_set():
                 t0 = time.perf_counter()
@@ -93,7 +80,7 @@ def test_healthz_answers_while_a_32mb_body_is_parsed(busy):
     poller = threading.Thread(target=poll)
     poller.start()
     try:
-        with _client(busy, "carol") as c:
+        with _client(roomy, "carol") as c:
             t0 = time.perf_counter()
             r = c.post("/v1/jobs", content=body, headers={"content-type": "application/json"})
             took = time.perf_counter() - t0

@@ -264,12 +264,14 @@ def test_number_that_overflows_to_infinity_is_422_and_leaves_no_job(idle):
     assert _job_dirs(idle) == dirs
 
 
-def test_options_limit_holds_for_json_submissions(stack):
+@pytest.mark.parametrize("mib", [2, 60])
+def test_options_limit_holds_for_json_submissions(roomy, mib):
     """MAX_OPTIONS_BYTES (1 MiB) bounds a JSON submission's options as it bounds an upload's
-    options part: a 2 MiB `array` option is a 413 naming the limit, not a 2 MiB record."""
-    with stack.client("carol") as c:
+    options part: an `array` option of 2 or 60 MiB (under the 64 MiB body cap) is a 413 naming
+    the limit, not a record of that size."""
+    with roomy.client("carol") as c:
         total = c.get("/v1/jobs").json()["total"]
-        r = c.post("/v1/jobs", json={"csg": SPHERE, "options": {**SMALL, "array": "a" * (2 << 20)}})
+        r = c.post("/v1/jobs", json={"csg": SPHERE, "options": {**SMALL, "array": "a" * (mib << 20)}})
         body = _problem(r, 413)
         assert body["limit"] == "MAX_OPTIONS_BYTES" and body["value"] == 1 << 20
         assert c.get("/v1/jobs").json()["total"] == total
