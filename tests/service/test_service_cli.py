@@ -103,7 +103,7 @@ def test_submit_with_an_idempotency_key_twice_is_one_job(served, tmp_path):
     """A CI retry: the same upload with the same key, sent twice (each time with another
     multipart boundary), succeeds both times and names the same job."""
     url, _base, env = served
-    np.save(tmp_path / "grain.npy", np.pad(np.ones((6, 6, 6), np.uint8), 3))
+    np.save(tmp_path / "grain.npy", np.pad(np.ones((6, 6, 6), bool), 3))  # a mask: no rule needed
     args = ("grain.npy", "--idempotency-key", "ci-build-4711", "--h-max", "2", "-q")
     first = _submit(env, url, *args, cwd=tmp_path)
     second = _submit(env, url, *args, cwd=tmp_path)

@@ -25,7 +25,7 @@ def test_concurrent_uploads_of_one_owner_get_exactly_the_limit(roomy):
     """50 uploads of one owner at once, limit 8: exactly 8 are queued, 42 are 429; the slots
     are reserved before the bodies are read (a count made before reading lets all 50 pass)."""
     buf = io.BytesIO()
-    np.save(buf, np.zeros((24, 24, 24), np.uint8))
+    np.save(buf, np.zeros((24, 24, 24), bool))  # a mask: no inside rule needed
     volume = buf.getvalue()
     n = 50
     start = threading.Barrier(n)

@@ -241,8 +241,9 @@ def _job_dirs(stack) -> set[str]:
 
 
 def _npy(shape=(8, 8, 8)) -> bytes:
+    """A boolean mask (it needs no inside rule)."""
     buf = io.BytesIO()
-    np.save(buf, np.zeros(shape, np.uint8))
+    np.save(buf, np.zeros(shape, bool))
     return buf.getvalue()
 
 
