@@ -15,20 +15,21 @@ execute_process(
   OUTPUT_STRIP_TRAILING_WHITESPACE OUTPUT_VARIABLE nanobind_ROOT)
 find_package(nanobind CONFIG REQUIRED)
 
-# The meshing core: a plain static library that knows nothing of Python.
-file(GLOB CORE_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/mesher/src/core/*.cpp)
+# The meshing core: a plain static library that knows nothing of Python, in folders by paper step
+# (docs/architecture.md); its files include each other by folder ("conform/clipper.hpp").
+set(CORE_DIR ${CMAKE_CURRENT_SOURCE_DIR}/mesher/src/core)
+file(GLOB_RECURSE CORE_SOURCES CONFIGURE_DEPENDS ${CORE_DIR}/*.cpp)
 add_library(bcccore STATIC ${CORE_SOURCES})
-target_include_directories(bcccore PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/mesher/src/core)
+target_include_directories(bcccore PUBLIC ${CORE_DIR})
 target_link_libraries(bcccore PUBLIC Threads::Threads)
 target_compile_options(bcccore PRIVATE -O3 -Wall -Wextra -Wno-unused-parameter)
 # The statistics and smoothing kernels are written for the vectoriser: square roots without
 # errno, selects and guarded divisions without trap semantics. The values are the same (no FMA
 # is enabled, so nothing is contracted, and no rounding changes).
 if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
-  set_source_files_properties(${CMAKE_CURRENT_SOURCE_DIR}/mesher/src/core/metrics.cpp
-    ${CMAKE_CURRENT_SOURCE_DIR}/mesher/src/core/quality.cpp
-    ${CMAKE_CURRENT_SOURCE_DIR}/mesher/src/core/smooth.cpp
-    PROPERTIES COMPILE_OPTIONS "-fno-math-errno;-fno-trapping-math")
+  file(GLOB VECTOR_SOURCES CONFIGURE_DEPENDS ${CORE_DIR}/metrics/*.cpp ${CORE_DIR}/smooth/*.cpp
+    ${CORE_DIR}/base/quality.cpp)
+  set_source_files_properties(${VECTOR_SOURCES} PROPERTIES COMPILE_OPTIONS "-fno-math-errno;-fno-trapping-math")
 endif()
 
 # The binding: one thin module, private to the mesher package.

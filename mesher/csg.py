@@ -1,5 +1,5 @@
 """The CSG grammar of DESIGN §3 as pydantic v2 models, and its compiler to the flat program that
-the C++ core evaluates per point (``mesher/src/core/csg.hpp``).
+the C++ core evaluates per point (``mesher/src/core/indicator/csg.hpp``).
 
 A spec is ``{"box": {"min": [x, y, z], "max": [x, y, z]}, "shape": node}``; every node is an object
 with exactly one key naming its kind:
@@ -444,7 +444,7 @@ def json_schema() -> dict:
 
 # --- compiler ----------------------------------------------------------------------------------
 
-# Opcodes: keep equal to enum CsgOp in mesher/src/core/csg.hpp.
+# Opcodes: keep equal to enum CsgOp in mesher/src/core/indicator/csg.hpp.
 OP = dict(sphere=1, box=2, cylinder=3, cone=4, torus=5, ellipsoid=6, halfspace=7, spheres=8,
           empty=9, min=20, max=21, maxneg=22, neg=23, xform_push=30, xform_pop=31,
           union_group=40)

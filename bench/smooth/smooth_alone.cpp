@@ -7,10 +7,10 @@
 #include <string>
 #include <vector>
 #include <algorithm>
-#include "smooth.hpp"
-#include "voxel_indicator.hpp"
-#include "metrics.hpp"
-#include "quality.hpp"
+#include "smooth/smooth.hpp"
+#include "indicator/voxel_indicator.hpp"
+#include "metrics/metrics.hpp"
+#include "base/quality.hpp"
 using namespace bcc;
 template <class T> std::vector<T> rd(const std::string& p, size_t n) {
   std::vector<T> v(n); std::ifstream f(p, std::ios::binary); f.read((char*)v.data(), n * sizeof(T)); return v;

@@ -10,8 +10,8 @@
 #include <cmath>
 #include <memory>
 
-#include "csg.hpp"
-#include "voxel_indicator.hpp"
+#include "indicator/csg.hpp"
+#include "indicator/voxel_indicator.hpp"
 #include "registry.hpp"
 
 namespace nb = nanobind;

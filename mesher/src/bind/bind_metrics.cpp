@@ -8,8 +8,8 @@
 
 #include <nanobind/stl/vector.h>
 
-#include "common.hpp"
-#include "metrics.hpp"
+#include "base/common.hpp"
+#include "metrics/metrics.hpp"
 #include "arrays.hpp"
 #include "registry.hpp"
 

@@ -10,8 +10,8 @@
 #include <string>
 #include <vector>
 
-#include "conform.hpp"
-#include "pipeline.hpp"
+#include "conform/conform.hpp"
+#include "pipeline/pipeline.hpp"
 #include "arrays.hpp"
 #include "registry.hpp"
 #include "options_dict.hpp"

@@ -2,7 +2,7 @@
 #include <nanobind/nanobind.h>
 #include <nanobind/ndarray.h>
 
-#include "quality.hpp"
+#include "base/quality.hpp"
 #include "registry.hpp"
 
 namespace nb = nanobind;

@@ -11,12 +11,12 @@
 #include <optional>
 #include <vector>
 
-#include "indicator.hpp"
+#include "indicator/indicator.hpp"
 #include "options_dict.hpp"
-#include "refine.hpp"
+#include "refine/refine.hpp"
 #include "arrays.hpp"
 #include "registry.hpp"
-#include "roughness.hpp"
+#include "refine/roughness.hpp"
 
 namespace nb = nanobind;
 

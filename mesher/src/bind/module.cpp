@@ -4,8 +4,8 @@
 
 #include <vector>
 
-#include "common.hpp"
-#include "indicator.hpp"
+#include "base/common.hpp"
+#include "indicator/indicator.hpp"
 #include "registry.hpp"
 
 namespace nb = nanobind;

@@ -6,8 +6,8 @@
 
 #include <string>
 
-#include "common.hpp"
-#include "options.hpp"
+#include "base/common.hpp"
+#include "base/options.hpp"
 
 namespace bccbind {
 

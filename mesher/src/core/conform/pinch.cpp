@@ -1,0 +1,184 @@
+#include "conform/pinch.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <utility>
+
+#include "base/quality.hpp"
+#include "conform/faces.hpp"
+#include "parallel/by_node.hpp"
+#include "parallel/gather.hpp"
+
+namespace bcc {
+namespace conformity {
+
+std::vector<uint64_t> pinched_edges(const Work& w, int threads, const std::vector<uint8_t>* zone,
+                                    bool both_ends) {
+  TetMesh tmp;
+  if (zone) {
+    const std::vector<uint8_t>& z = *zone;
+    const int need = both_ends ? 2 : 1;
+    const std::vector<int32_t> near = gather<int32_t>(w.nt(), threads, [&](std::size_t b, std::size_t e,
+                                                                           std::vector<int32_t>& local) {
+      for (std::size_t t = b; t < e; ++t) {
+        const int32_t* v = &w.T[4 * t];
+        if (int(z[v[0]]) + z[v[1]] + z[v[2]] + z[v[3]] >= need) local.push_back(int32_t(t));
+      }
+    });
+    extract_faces(w, tmp, threads, &near);
+  } else {
+    extract_faces(w, tmp, threads);
+  }
+  // the boundary edges of each region (the interface between the two is the boundary of both),
+  // each edge counted by bucketing on its smaller node id rather than by sorting the whole list
+  const std::size_t nf = tmp.face_patch.size();
+  std::vector<uint64_t> bad;
+  for (int r = 0; r < 2; ++r) {
+    auto keys = gather_lists<uint64_t>(nf, threads, [&](std::size_t b, std::size_t e, std::vector<uint64_t>& local) {
+      for (std::size_t f = b; f < e; ++f) {
+        const int fr = tmp.face_region[f];
+        if (fr != r && !(r == 1 && fr == 0 && tmp.face_patch[f] == PATCH_INTERFACE)) continue;
+        const int32_t* v = &tmp.faces[3 * f];
+        for (int j = 0; j < 3; ++j) local.push_back(edge_key(v[j], v[(j + 1) % 3]));
+      }
+    });
+    const std::vector<uint64_t> found = distinct_edges(std::move(keys), w.nn(), threads, 3, [&](uint64_t k) {
+      if (!zone) return true;
+      const bool a = (*zone)[k >> 32], b = (*zone)[k & 0xffffffffu];
+      return both_ends ? a && b : a || b;
+    });
+    bad.insert(bad.end(), found.begin(), found.end());
+  }
+  std::sort(bad.begin(), bad.end());
+  bad.erase(std::unique(bad.begin(), bad.end()), bad.end());
+  return bad;
+}
+
+namespace {
+
+// The midpoint of a pinched edge can lie on the surface itself: where the indicator has a saddle
+// line (a trilinear voxel indicator between diagonal voxels) the whole edge is on it. A node put
+// there is IN or OUT only by the sign of a zero; every crossing point on its edges then falls on
+// it, the forced pass makes it NIO, and its two half-edges are pinched again — a repair that
+// doubles its edges every round. The edge's star is re-triangulated from any point that sees all
+// of its link faces, so the node is moved off the edge, a third of the way towards the centroid of
+// one of the ring tets (kept on the box faces both ends lie on; along the edge when that leaves no
+// freedom), to the candidate with a nonzero indicator whose new tets have the best minimum quality.
+// pm and val are left as they are when no candidate qualifies.
+// The midpoint can also lie just off the surface (near_surface below): the node is pinned, so the
+// clip cannot shift it onto the crossing points that then fall close to it on its new edges, and
+// splits its tets into slivers as thin as that distance. Then (clear) only the candidates clear of
+// the surface qualify, with no fallback along the edge.
+// A value v at a point joined to ring node c by a new edge is near the surface when the linear
+// estimate of the crossing on that edge, v / (v - val[c]), is within NEAR_SURFACE of the point.
+constexpr double NEAR_SURFACE = 0.1;
+bool near_surface(const Work& w, const std::pair<uint64_t, int32_t>* rb, const std::pair<uint64_t, int32_t>* re,
+                  double v) {
+  if (v == 0) return true;
+  for (const auto* r = rb; r != re; ++r)
+    for (int j = 0; j < 4; ++j) {
+      const double c = w.val[w.T[4 * std::size_t(r->second) + j]];
+      if (v * c < 0 && std::fabs(v) < NEAR_SURFACE * (std::fabs(v) + std::fabs(c))) return true;
+    }
+  return false;
+}
+void off_surface_point(const Work& w, const Indicator& obj, int32_t a, int32_t b,
+                       const std::pair<uint64_t, int32_t>* rb, const std::pair<uint64_t, int32_t>* re,
+                       Vec3& pm, double& val, bool clear = false) {
+  const Vec3 pa = w.p(a), pb = w.p(b), mid = pm;
+  const uint8_t common = w.flag[a] & w.flag[b] & NODE_BOX_BITS;
+  auto star_quality = [&](const Vec3& p) {
+    double qmin = 1e300;
+    for (const auto* r = rb; r != re; ++r) {
+      const int32_t* v = &w.T[4 * std::size_t(r->second)];
+      Vec3 qa[4], qb[4];
+      for (int j = 0; j < 4; ++j) {
+        qa[j] = v[j] == b ? p : w.p(v[j]);  // (a, p, ...)
+        qb[j] = v[j] == a ? p : w.p(v[j]);  // (p, b, ...)
+      }
+      qmin = std::min(qmin, std::min(tet_quality(qa[0], qa[1], qa[2], qa[3]), tet_quality(qb[0], qb[1], qb[2], qb[3])));
+      if (qmin <= 0) return 0.0;
+    }
+    return qmin;
+  };
+  double best_q = 0;
+  auto consider = [&](const Vec3& p) {
+    const double v = obj.value(p);
+    if (v == 0 || (clear && near_surface(w, rb, re, v))) return;
+    const double q = star_quality(p);
+    if (q > best_q) { best_q = q; pm = p; val = v; }
+  };
+  for (const auto* r = rb; r != re; ++r) {
+    const int32_t* v = &w.T[4 * std::size_t(r->second)];
+    Vec3 p = mid + (1.0 / 3.0) * (0.25 * (w.p(v[0]) + w.p(v[1]) + w.p(v[2]) + w.p(v[3])) - mid);
+    for (int f = 0; f < 6; ++f)
+      if (common & (1u << f)) p[f / 2] = mid[f / 2];
+    consider(p);
+  }
+  if (best_q > 0 || clear) return;
+  for (double t : {0.25, 0.75}) consider(pa + t * (pb - pa));
+}
+
+}  // namespace
+
+std::size_t split_edges_at_midpoints(Work& w, const std::vector<uint64_t>& edges, const Indicator& obj,
+                                     int threads, std::vector<int32_t>& changed) {
+  std::vector<uint8_t> mark(w.nn(), 0);
+  for (uint64_t k : edges) { mark[k >> 32] = 1; mark[k & 0xffffffffu] = 1; }
+  // ring tets per edge
+  using RingEntry = std::pair<uint64_t, int32_t>;
+  const std::size_t m = w.nt();
+  std::vector<RingEntry> ring = gather<RingEntry>(m, threads, [&](std::size_t b, std::size_t e,
+                                                                  std::vector<RingEntry>& local) {
+    for (std::size_t t = b; t < e; ++t) {
+      const int32_t* v = &w.T[4 * t];
+      if (int(mark[v[0]]) + mark[v[1]] + mark[v[2]] + mark[v[3]] < 2) continue;
+      for (auto& ed : TET_EDGES) {
+        const uint64_t k = edge_key(v[ed[0]], v[ed[1]]);
+        if (std::binary_search(edges.begin(), edges.end(), k)) local.push_back({k, int32_t(t)});
+      }
+    }
+  });
+  std::sort(ring.begin(), ring.end());
+  changed.clear();
+  std::vector<uint8_t> claimed(m, 0);
+  std::size_t done = 0;
+  for (std::size_t i = 0; i < ring.size();) {
+    std::size_t j = i;
+    while (j < ring.size() && ring[j].first == ring[i].first) ++j;
+    bool free = true;
+    for (std::size_t k = i; k < j; ++k) free &= !claimed[ring[k].second];
+    if (free) {
+      const int32_t a = int32_t(ring[i].first >> 32), b = int32_t(ring[i].first & 0xffffffffu);
+      Vec3 pm = w.p(a) + 0.5 * (w.p(b) - w.p(a));
+      double val = obj.value(pm);
+      // on the surface (a saddle line) or just off it: moved off the edge
+      if (near_surface(w, &ring[i], &ring[j], val)) off_surface_point(w, obj, a, b, &ring[i], &ring[j], pm, val, val != 0);
+      if (val == 0) val = -1e-300;
+      const int32_t mid = w.add(pm, uint8_t((w.flag[a] & w.flag[b] & NODE_BOX_BITS) | NODE_PINNED), val);
+      for (std::size_t k = i; k < j; ++k) {
+        const int32_t t = ring[k].second;
+        claimed[t] = 1;
+        const int32_t* row = &w.T[4 * std::size_t(t)];
+        int32_t v[4] = {row[0], row[1], row[2], row[3]};
+        int32_t u[4] = {row[0], row[1], row[2], row[3]};
+        for (int q = 0; q < 4; ++q) {
+          if (v[q] == b) v[q] = mid;  // (a, mid, ...) keeps the orientation
+          if (u[q] == a) u[q] = mid;  // (mid, b, ...)
+        }
+        std::copy(v, v + 4, &w.T[4 * t]);
+        changed.push_back(t);
+        changed.push_back(int32_t(w.nt()));
+        w.T.insert(w.T.end(), u, u + 4);
+        w.R.push_back(w.R[t]);
+      }
+      ++done;
+    }
+    i = j;
+  }
+  return done;
+}
+
+
+}  // namespace conformity
+}  // namespace bcc

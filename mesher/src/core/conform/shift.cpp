@@ -1,0 +1,324 @@
+// Pass 1 of a clip (paper §3.3.1): nodes shifted onto the boundary in order of ascending
+// distance to their crossing point, and the forced shifts.
+#include "conform/clipper.hpp"
+
+#include <cmath>
+#include <cstring>
+
+#include "parallel/parallel.hpp"
+#include "parallel/sort_by_key.hpp"
+
+namespace bcc {
+namespace conformity {
+
+namespace {
+
+// A crossing point closer than this fraction of its edge to a vertex makes that vertex NIO
+// (forced shift): splitting there would leave slivers of numerically zero volume.
+constexpr double FORCE_EPS = 1e-3;
+
+// Pass 1 against the object: a shift whose tets fall below shift_quality, but not below this
+// fraction of it, is still taken when the pieces pass 2 would otherwise make at the node are
+// worse than the shifted node's pieces by more than SHIFT_OVER_SPLIT. Near a box face the
+// surface often crosses the face edges a fifth of an edge from a face node: the shift onto the
+// surface there leaves q of about 0.17, the split a face triangle with an angle near 160 degrees
+// and a tet of q 0.0004.
+constexpr double SHIFT_FLOOR = 0.5;
+constexpr double SHIFT_OVER_SPLIT = 2.0;
+
+}  // namespace
+
+double Clipper::min_q_with(int32_t x, int32_t ci, const Vec3& p, double limit) const {
+  // memory bound (random reads of the tets' vertices): issue the reads of all the candidate's
+  // tets, then of their vertices, before the first quality
+  for (int64_t k = inc_off_[ci]; k < inc_off_[ci + 1]; ++k) __builtin_prefetch(&w_.T[4 * std::size_t(inc_[k])]);
+  for (int64_t k = inc_off_[ci]; k < inc_off_[ci + 1]; ++k) {
+    const int32_t* v = &w_.T[4 * std::size_t(inc_[k])];
+    for (int j = 0; j < 4; ++j) __builtin_prefetch(&w_.P[3 * std::size_t(v[j])]);
+  }
+  // in batches of tets (the qualities vectorise), taken in order as one at a time
+  double qmin = 1e300;
+  double X[4][3][kQualityBatch], q[kQualityBatch];
+  for (int64_t k0 = inc_off_[ci]; k0 < inc_off_[ci + 1]; k0 += kQualityBatch) {
+    const int n = int(std::min<int64_t>(kQualityBatch, inc_off_[ci + 1] - k0));
+    for (int i = 0; i < kQualityBatch; ++i) {
+      const int32_t* v = &w_.T[4 * std::size_t(inc_[k0 + (i < n ? i : 0)])];
+      for (int j = 0; j < 4; ++j) {
+        const Vec3 c = v[j] == x ? p : w_.p(v[j]);
+        X[j][0][i] = c.x;
+        X[j][1][i] = c.y;
+        X[j][2][i] = c.z;
+      }
+    }
+    tet_quality_batch(X, q);
+    for (int i = 0; i < n; ++i) {
+      qmin = std::min(qmin, q[i]);
+      if (qmin <= 0) return 0;
+      if (qmin < limit) return qmin;
+    }
+  }
+  return qmin;
+}
+
+void Clipper::build_candidate_incidence() {
+  const std::size_t n = w_.nn();
+  for (int32_t x : cand_nodes_) cand_of_[x] = -1;
+  cand_of_.resize(n, -1);
+  cand_nodes_.clear();
+  for (uint64_t k : edges_) {
+    for (int32_t x : {int32_t(k >> 32), int32_t(k & 0xffffffffu)}) {
+      if (cand_of_[x] < 0) {
+        cand_of_[x] = int32_t(cand_nodes_.size());
+        cand_nodes_.push_back(x);
+      }
+    }
+  }
+  const std::size_t nc = cand_nodes_.size();
+  // the tets touching a candidate, found by one parallel scan, then the CSR over those only
+  // a whole-mesh scan reads one byte per node (a candidate or not), not the 4-byte index
+  std::vector<uint8_t> is_cand;
+  if (!scope_) {
+    is_cand.assign(n, 0);
+    for (int32_t x : cand_nodes_) is_cand[x] = 1;
+  }
+  const std::vector<std::vector<int32_t>> near = gather_tets_lists<int32_t>([&](std::size_t t, std::vector<int32_t>& local) {
+    const int32_t* v = &w_.T[4 * t];
+    // (indices: the AND of four is negative only when none is a candidate)
+    const bool hit = scope_ ? (cand_of_[v[0]] & cand_of_[v[1]] & cand_of_[v[2]] & cand_of_[v[3]]) >= 0
+                            : (is_cand[v[0]] | is_cand[v[1]] | is_cand[v[2]] | is_cand[v[3]]) != 0;
+    if (hit) local.push_back(int32_t(t));
+  });
+  std::vector<uint8_t>().swap(is_cand);
+  // CSR by the lists of `near` (in tet order): per list and candidate a count, then each list
+  // fills its slots, so every candidate's tets stay in ascending order for any thread count
+  const std::size_t nk = near.size();
+  std::vector<std::vector<int64_t>> pos(nk, std::vector<int64_t>(nc, 0));
+  auto chunk = [&](std::size_t k, auto&& fn) {
+    for (int32_t t : near[k]) {
+      const int32_t* v = &w_.T[4 * std::size_t(t)];
+      for (int j = 0; j < 4; ++j) {
+        const int32_t c = cand_of_[v[j]];
+        if (c >= 0) fn(c, t);
+      }
+    }
+  };
+  parallel_for(nk, int(nk), [&](std::size_t k0, std::size_t k1) {
+    for (std::size_t k = k0; k < k1; ++k) chunk(k, [&](int32_t c, int32_t) { ++pos[k][c]; });
+  }, 1);
+  inc_off_.assign(nc + 1, 0);
+  for (std::size_t c = 0; c < nc; ++c) {
+    int64_t o = inc_off_[c];
+    for (std::size_t k = 0; k < nk; ++k) {
+      const int64_t n = pos[k][c];
+      pos[k][c] = o;
+      o += n;
+    }
+    inc_off_[c + 1] = o;
+  }
+  inc_.resize(std::size_t(inc_off_[nc]));
+  parallel_for(nk, int(nk), [&](std::size_t k0, std::size_t k1) {
+    for (std::size_t k = k0; k < k1; ++k) chunk(k, [&](int32_t c, int32_t t) { inc_[std::size_t(pos[k][c]++)] = t; });
+  }, 1);
+}
+
+void Clipper::shift_pass() {
+  build_candidate_incidence();
+  struct Entry { double d; int32_t node; int32_t edge; };
+  const std::size_t ne = edges_.size();
+  FillVector<Entry> entries(2 * ne);
+  parallel_for(ne, threads_, [&](std::size_t b, std::size_t e) {
+    for (std::size_t i = b; i < e; ++i) {
+      const int32_t u = int32_t(edges_[i] >> 32), v = int32_t(edges_[i] & 0xffffffffu);
+      entries[2 * i] = {norm(ep_[i] - w_.p(u)), u, int32_t(i)};
+      entries[2 * i + 1] = {norm(ep_[i] - w_.p(v)), v, int32_t(i)};
+    }
+  }, 1 << 14);
+  // ascending (d, node, edge), compared as one 128-bit integer: d >= 0, so the bits of d are
+  // in the order of d, and one comparison costs no branch per field
+  auto rank = [](const Entry& a) {
+    uint64_t bits;
+    std::memcpy(&bits, &a.d, sizeof bits);
+    return static_cast<unsigned __int128>(bits) << 64 | (uint64_t(uint32_t(a.node)) << 32 | uint32_t(a.edge));
+  };
+  sort_by_key(entries, [](const Entry& a) { return a.d; }, [&](const Entry& a, const Entry& b) {
+    return rank(a) < rank(b);
+  }, threads_);
+  // the commit loops below run serially over the entries in order: their node, candidate and
+  // other end are gathered first (in parallel) so that those loops read them in sequence
+  struct Move { int32_t x, ci, y, edge; };
+  FillVector<Move> mv(entries.size());  // (every slot written by the parallel fill)
+  parallel_for(entries.size(), threads_, [&](std::size_t b, std::size_t e) {
+    for (std::size_t i = b; i < e; ++i) {
+      const Entry& en = entries[i];
+      const uint64_t k = edges_[std::size_t(en.edge)];
+      const int32_t u = int32_t(k >> 32), v = int32_t(k & 0xffffffffu);
+      mv[i] = {en.node, cand_of_[en.node], en.node == u ? v : u, en.edge};
+    }
+  }, 1 << 14);
+  FillVector<Entry>().swap(entries);
+  // The entries are committed strictly in order (the result is the sequential one). Per block
+  // of entries, the quality test of each candidate's first eligible entry is evaluated first in
+  // parallel on the positions at the block's start; at commit it is reused unless a vertex of
+  // one of the candidate's tets moved earlier in the block, and recomputed then. A move marks
+  // the candidates of its tets (`dirty`): exactly those whose tets have a vertex that moved.
+  const double limit = opt_.shift_quality, floor = SHIFT_FLOOR * limit;
+  std::vector<uint8_t> tried(cand_nodes_.size(), 0);
+  std::vector<uint32_t> seen(cand_nodes_.size(), 0), dirty(cand_nodes_.size(), 0);
+  constexpr std::size_t kBlock = 8192;
+  std::vector<double> qspec;
+  std::vector<uint32_t> spec;  // entry offsets within the block
+  for (std::size_t b0 = 0, block = 1; b0 < mv.size(); b0 += kBlock, ++block) {
+    const std::size_t b1 = std::min(mv.size(), b0 + kBlock);
+    const uint32_t stamp = uint32_t(block);
+    spec.clear();
+    qspec.assign(b1 - b0, std::numeric_limits<double>::quiet_NaN());
+    for (std::size_t i = b0; i < b1; ++i) {
+      if (i + 16 < b1) {  // memory bound: the per-node and per-candidate bytes read ahead
+        const Move& f = mv[i + 16];
+        __builtin_prefetch(&tried[f.ci]);
+        __builtin_prefetch(&seen[f.ci]);
+        __builtin_prefetch(&side_[f.x]);
+        __builtin_prefetch(&side_[f.y]);
+        __builtin_prefetch(&w_.flag[f.x]);
+        __builtin_prefetch(&w_.flag[f.y]);
+      }
+      const Move& e = mv[i];
+      if (tried[e.ci] || seen[e.ci] == stamp || side_[e.x] == 0 || side_[e.y] == 0 || !may_move(e.x, e.y)) continue;
+      seen[e.ci] = stamp;
+      spec.push_back(uint32_t(i - b0));
+    }
+    parallel_for(spec.size(), threads_, [&](std::size_t b, std::size_t e) {
+      for (std::size_t k = b; k < e; ++k) {
+        const Move& en = mv[b0 + spec[k]];
+        qspec[spec[k]] = min_q_with(en.x, en.ci, ep_[en.edge], limit);
+      }
+    }, 256);
+    for (std::size_t i = b0; i < b1; ++i) {
+      if (i + 16 < b1) {
+        const Move& f = mv[i + 16];
+        __builtin_prefetch(&tried[f.ci]);
+        __builtin_prefetch(&dirty[f.ci]);
+        __builtin_prefetch(&side_[f.x]);
+        __builtin_prefetch(&side_[f.y]);
+      }
+      // an entry whose speculative test passed will most likely move its node, and a move marks
+      // the candidates of its tets: the candidate's list bounds, then the list, then the tets'
+      // vertex rows, then their candidate ids are read ahead, each stage a few entries later
+      if (i + 16 < b1 && qspec[i + 16 - b0] >= limit) __builtin_prefetch(&inc_off_[mv[i + 16].ci]);
+      if (i + 12 < b1 && qspec[i + 12 - b0] >= limit) {
+        const int32_t c = mv[i + 12].ci;
+        const int32_t* l = inc_.data() + inc_off_[c];
+        __builtin_prefetch(l);
+        if (inc_off_[c + 1] - inc_off_[c] > 16) __builtin_prefetch(l + 16);
+      }
+      if (i + 8 < b1 && qspec[i + 8 - b0] >= limit) {
+        const int32_t c = mv[i + 8].ci;
+        for (int64_t k = inc_off_[c]; k < inc_off_[c + 1]; ++k) __builtin_prefetch(&w_.T[4 * std::size_t(inc_[k])]);
+      }
+      if (i + 3 < b1 && qspec[i + 3 - b0] >= limit) {
+        const int32_t c = mv[i + 3].ci;
+        for (int64_t k = inc_off_[c]; k < inc_off_[c + 1]; ++k) {
+          const int32_t* v = &w_.T[4 * std::size_t(inc_[k])];
+          for (int j = 0; j < 4; ++j) __builtin_prefetch(&cand_of_[v[j]]);
+        }
+      }
+      const Move& e = mv[i];
+      const int32_t x = e.x, ci = e.ci, y = e.y;
+      if (tried[ci] || side_[x] == 0) continue;
+      if (side_[y] == 0) continue;  // the other end moved: this edge no longer crosses
+      if (!may_move(x, y)) continue;
+      tried[ci] = 1;
+      double q = qspec[i - b0];
+      const bool fresh = !std::isnan(q) && dirty[ci] != stamp;
+      if (!fresh) q = min_q_with(x, ci, ep_[e.edge], limit);
+      const bool over_split = !s_.is_plane && q < limit && q >= floor &&
+                              min_q_with(x, ci, ep_[e.edge], floor) >= floor && shift_beats_split(x, ci, ep_[e.edge]);
+      if (over_split) cnt_.shifted_over_split += 1;
+      if (q >= limit || over_split) {
+        move_to_surface(x, ep_[e.edge]);
+        moved_.push_back(x);
+        for (int64_t k = inc_off_[ci]; k < inc_off_[ci + 1]; ++k) {
+          const int32_t* v = &w_.T[4 * inc_[k]];
+          for (int j = 0; j < 4; ++j) {
+            const int32_t c = cand_of_[v[j]];
+            if (c >= 0) dirty[c] = stamp;
+          }
+        }
+        cnt_.shifted += 1;
+      }
+    }
+  }
+}
+
+bool Clipper::shift_beats_split(int32_t x, int32_t ci, const Vec3& p) {
+  const double split_q = pieces_min_q(x, ci);
+  const Vec3 px = w_.p(x);
+  const int8_t sx = side_[x];
+  w_.set(x, p);
+  side_[x] = 0;
+  const double shift_q = pieces_min_q(x, ci, SHIFT_OVER_SPLIT * split_q);
+  w_.set(x, px);
+  side_[x] = sx;
+  return shift_q > SHIFT_OVER_SPLIT * split_q;
+}
+
+double Clipper::pieces_min_q(int32_t x, int32_t ci, double stop) {
+  double qmin = 1e300;
+  auto q_of = [&](const int32_t* v) { return tet_quality(w_.p(v[0]), w_.p(v[1]), w_.p(v[2]), w_.p(v[3])); };
+  // the tets that stay as they are first: no split is tried when one of them decides
+  for (int64_t k = inc_off_[ci]; k < inc_off_[ci + 1] && qmin > stop; ++k) {
+    const int32_t* v = &w_.T[4 * std::size_t(inc_[k])];
+    if (!crosses(v)) qmin = std::min(qmin, q_of(v));
+  }
+  const std::size_t nn = w_.nn(), nt = out_T_.size(), nr = out_R_.size();
+  const Counters saved = cnt_;
+  dry_run_ = true;
+  for (int64_t k = inc_off_[ci]; k < inc_off_[ci + 1] && qmin > stop; ++k) {
+    const int32_t t = inc_[k];
+    if (!crosses(&w_.T[4 * std::size_t(t)])) continue;
+    const std::size_t first = out_T_.size();
+    split_tet(t);
+    for (std::size_t i = first; i < out_T_.size(); i += 4) {
+      const int32_t* v = &out_T_[i];
+      if (v[0] == x || v[1] == x || v[2] == x || v[3] == x) qmin = std::min(qmin, q_of(v));
+    }
+  }
+  dry_run_ = false;
+  out_T_.resize(nt);
+  out_R_.resize(nr);
+  w_.P.resize(3 * nn);
+  w_.flag.resize(nn);
+  w_.val.resize(nn);
+  for (std::size_t i : dry_cuts_) enode_[i] = -1;
+  dry_cuts_.clear();
+  cnt_ = saved;
+  return qmin;
+}
+
+void Clipper::force_pass() {
+  for (std::size_t i = 0; i < edges_.size(); ++i) {
+    const int32_t u = int32_t(edges_[i] >> 32), v = int32_t(edges_[i] & 0xffffffffu);
+    if (side_[u] * side_[v] >= 0) continue;
+    const double t = et_[i];
+    int32_t x = -1, y = -1;
+    if (t < FORCE_EPS) { x = u; y = v; }
+    else if (t > 1.0 - FORCE_EPS) { x = v; y = u; }
+    else continue;
+    const int32_t ci = cand_of_[x];
+    if (may_move(x, y) && min_q_with(x, ci, ep_[i]) > 0) {
+      move_to_surface(x, ep_[i]);
+      moved_.push_back(x);
+    } else if (s_.is_plane) {
+      // must lie exactly on the plane: keep the node where it is and split normally
+      continue;
+    } else {
+      side_[x] = 0;  // within FORCE_EPS of the surface: NIO where it stands
+      w_.flag[x] |= NODE_SURFACE;
+      w_.val[x] = 0.0;
+    }
+    cnt_.forced += 1;
+  }
+}
+
+}  // namespace conformity
+}  // namespace bcc

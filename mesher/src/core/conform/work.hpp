@@ -1,0 +1,87 @@
+// The working mesh of the conformity and what its parts share: the node and tet arrays, the
+// counters, the surface a clip is clipped by, and the in-order removal of tets.
+#pragma once
+#include <algorithm>
+#include <cstdint>
+#include <vector>
+
+#include "base/common.hpp"
+#include "base/mesh.hpp"
+#include "conform/conform.hpp"
+#include "indicator/indicator.hpp"
+#include "parallel/fill_vector.hpp"
+
+namespace bcc {
+namespace conformity {
+
+// A node inserted to undo a pinch of the surface (below): never shifted onto the surface.
+constexpr uint8_t NODE_PINNED = 0x80;
+
+// Region code of a tet removed by a clip whose array is compacted later (scoped clips).
+constexpr int8_t TET_GONE = -2;
+
+struct Work {
+  std::vector<double> P;      // #nodes by 3
+  FillVector<int32_t> T;      // #tets by 4 (the template's tets array)
+  std::vector<int8_t> R;      // #tets region (0 inside, 1 outside; -1 not yet assigned)
+  std::vector<uint8_t> flag;  // #nodes constraint bits (conform.hpp)
+  std::vector<double> val;    // #nodes object indicator; NaN when stale (node moved or new)
+  // node -> candidate index of the running clip, -1 elsewhere (kept between clips, so that a clip
+  // touching a few nodes does not fill an array over all of them)
+  std::vector<int32_t> cand_of;
+  Vec3 p(int32_t i) const { return {P[3 * i], P[3 * i + 1], P[3 * i + 2]}; }
+  void set(int32_t i, const Vec3& v) { P[3 * i] = v.x; P[3 * i + 1] = v.y; P[3 * i + 2] = v.z; }
+  int32_t add(const Vec3& v, uint8_t f, double value) {
+    P.push_back(v.x); P.push_back(v.y); P.push_back(v.z);
+    flag.push_back(f);
+    val.push_back(value);
+    return int32_t(flag.size() - 1);
+  }
+  std::size_t nn() const { return flag.size(); }
+  std::size_t nt() const { return R.size(); }
+};
+
+struct Counters {
+  double shifted = 0, shifted_over_split = 0, forced = 0, split = 0, steiner = 0, centre = 0;
+  double crossing = 0, pieces = 0, degenerate = 0, pinches = 0, pinches_left = 0;
+};
+
+// What the clip is clipped by: a box plane (axis, value, side) or the object's indicator.
+struct Surface {
+  bool is_plane = false;
+  int face = -1;     // box face 0..5 for planes
+  int axis = 0;
+  double c = 0;      // plane coordinate
+  bool lo = true;    // inside is x_axis > c (lo face) or x_axis < c (hi face)
+  double snap = 0;   // nodes this close to the plane are moved onto it
+  const Indicator* obj = nullptr;
+  uint8_t bit() const { return is_plane ? uint8_t(1u << face) : NODE_SURFACE; }
+};
+
+inline uint64_t edge_key(int32_t a, int32_t b) {
+  if (a > b) std::swap(a, b);
+  return (uint64_t(uint32_t(a)) << 32) | uint32_t(b);
+}
+
+constexpr int TET_EDGES[6][2] = {{0, 1}, {0, 2}, {0, 3}, {1, 2}, {1, 3}, {2, 3}};
+
+// Removes the tets marked TET_GONE, keeping the order of the others: each chunk is compacted in
+// place in parallel, then the chunks are moved down in order.
+void compact_gone(Work& w, int threads);
+
+// The object's indicator at every node whose value is stale (NaN: moved or new).
+void refresh_values(Work& w, const Indicator& obj, int threads);
+
+// Shorter diagonal of the planar quad p0 p1 p2 p3 (cyclic order); ties go to the diagonal
+// through the smallest node id, so that both tets sharing the quad choose the same one.
+inline bool diag02(const Work& w, int32_t p0, int32_t p1, int32_t p2, int32_t p3) {
+  const Vec3 d02 = w.p(p2) - w.p(p0), d13 = w.p(p3) - w.p(p1);
+  const double l02 = dot(d02, d02), l13 = dot(d13, d13);
+  if (l02 < l13) return true;
+  if (l13 < l02) return false;
+  const int32_t m = std::min(std::min(p0, p1), std::min(p2, p3));
+  return m == p0 || m == p2;
+}
+
+}  // namespace conformity
+}  // namespace bcc
