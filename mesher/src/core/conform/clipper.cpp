@@ -66,7 +66,7 @@ void Clipper::find_crossing() {
   if (6 * cross_tets_.size() < w_.nn() / 4) {  // few (a plane, a re-clip): one sort of the keys
     for (int32_t t : cross_tets_) {
       const int32_t* v = &w_.T[4 * std::size_t(t)];
-      for (auto& ed : TET_EDGES) {
+      for (auto& ed : kTetEdges) {
         const int32_t a = v[ed[0]], b = v[ed[1]];
         if (side_[a] * side_[b] < 0) edges_.push_back(edge_key(a, b));
       }
@@ -78,7 +78,7 @@ void Clipper::find_crossing() {
                                                                         std::vector<uint64_t>& local) {
       for (std::size_t i = b; i < e; ++i) {
         const int32_t* v = &w_.T[4 * std::size_t(cross_tets_[i])];
-        for (auto& ed : TET_EDGES) {
+        for (auto& ed : kTetEdges) {
           const int32_t a = v[ed[0]], b = v[ed[1]];
           if (side_[a] * side_[b] < 0) local.push_back(edge_key(a, b));
         }

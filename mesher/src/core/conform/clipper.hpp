@@ -13,6 +13,7 @@
 #include "base/quality.hpp"
 #include "conform/work.hpp"
 #include "parallel/gather.hpp"
+#include "parallel/incidence.hpp"
 
 namespace bcc {
 namespace conformity {
@@ -43,7 +44,7 @@ class Clipper {
   void for_incident(int32_t x, Fn&& fn) const {
     if (std::size_t(x) >= cand_of_.size() || cand_of_[x] < 0) return;
     const int32_t ci = cand_of_[x];
-    for (int64_t k = inc_off_[ci]; k < inc_off_[ci + 1]; ++k) fn(inc_[k]);
+    for (int64_t k = inc_.off[ci]; k < inc_.off[ci + 1]; ++k) fn(inc_.items[k]);
   }
 
   void run();
@@ -67,8 +68,7 @@ class Clipper {
   // incident tets of candidate nodes (CSR)
   std::vector<int32_t>& cand_of_ = w_.cand_of;  // node -> candidate index or -1
   std::vector<int32_t> cand_nodes_;
-  std::vector<int64_t> inc_off_;
-  FillVector<int32_t> inc_;       // (every slot written by the parallel fill)
+  Incidence inc_;  // candidate index -> its tets, ascending
   const std::vector<int32_t>* scope_ = nullptr;
   std::vector<int32_t> relabelled_;
   std::size_t pieces_begin_ = 0;

@@ -133,7 +133,7 @@ std::size_t split_edges_at_midpoints(Work& w, const std::vector<uint64_t>& edges
     for (std::size_t t = b; t < e; ++t) {
       const int32_t* v = &w.T[4 * t];
       if (int(mark[v[0]]) + mark[v[1]] + mark[v[2]] + mark[v[3]] < 2) continue;
-      for (auto& ed : TET_EDGES) {
+      for (auto& ed : kTetEdges) {
         const uint64_t k = edge_key(v[ed[0]], v[ed[1]]);
         if (std::binary_search(edges.begin(), edges.end(), k)) local.push_back({k, int32_t(t)});
       }

@@ -5,6 +5,7 @@
 #include <cmath>
 #include <cstring>
 
+#include "parallel/incidence.hpp"
 #include "parallel/parallel.hpp"
 #include "parallel/sort_by_key.hpp"
 
@@ -31,18 +32,18 @@ constexpr double SHIFT_OVER_SPLIT = 2.0;
 double Clipper::min_q_with(int32_t x, int32_t ci, const Vec3& p, double limit) const {
   // memory bound (random reads of the tets' vertices): issue the reads of all the candidate's
   // tets, then of their vertices, before the first quality
-  for (int64_t k = inc_off_[ci]; k < inc_off_[ci + 1]; ++k) __builtin_prefetch(&w_.T[4 * std::size_t(inc_[k])]);
-  for (int64_t k = inc_off_[ci]; k < inc_off_[ci + 1]; ++k) {
-    const int32_t* v = &w_.T[4 * std::size_t(inc_[k])];
+  for (int64_t k = inc_.off[ci]; k < inc_.off[ci + 1]; ++k) __builtin_prefetch(&w_.T[4 * std::size_t(inc_.items[k])]);
+  for (int64_t k = inc_.off[ci]; k < inc_.off[ci + 1]; ++k) {
+    const int32_t* v = &w_.T[4 * std::size_t(inc_.items[k])];
     for (int j = 0; j < 4; ++j) __builtin_prefetch(&w_.P[3 * std::size_t(v[j])]);
   }
   // in batches of tets (the qualities vectorise), taken in order as one at a time
   double qmin = 1e300;
   double X[4][3][kQualityBatch], q[kQualityBatch];
-  for (int64_t k0 = inc_off_[ci]; k0 < inc_off_[ci + 1]; k0 += kQualityBatch) {
-    const int n = int(std::min<int64_t>(kQualityBatch, inc_off_[ci + 1] - k0));
+  for (int64_t k0 = inc_.off[ci]; k0 < inc_.off[ci + 1]; k0 += kQualityBatch) {
+    const int n = int(std::min<int64_t>(kQualityBatch, inc_.off[ci + 1] - k0));
     for (int i = 0; i < kQualityBatch; ++i) {
-      const int32_t* v = &w_.T[4 * std::size_t(inc_[k0 + (i < n ? i : 0)])];
+      const int32_t* v = &w_.T[4 * std::size_t(inc_.items[k0 + (i < n ? i : 0)])];
       for (int j = 0; j < 4; ++j) {
         const Vec3 c = v[j] == x ? p : w_.p(v[j]);
         X[j][0][i] = c.x;
@@ -73,7 +74,6 @@ void Clipper::build_candidate_incidence() {
       }
     }
   }
-  const std::size_t nc = cand_nodes_.size();
   // the tets touching a candidate, found by one parallel scan, then the CSR over those only
   // a whole-mesh scan reads one byte per node (a candidate or not), not the 4-byte index
   std::vector<uint8_t> is_cand;
@@ -89,36 +89,16 @@ void Clipper::build_candidate_incidence() {
     if (hit) local.push_back(int32_t(t));
   });
   std::vector<uint8_t>().swap(is_cand);
-  // CSR by the lists of `near` (in tet order): per list and candidate a count, then each list
-  // fills its slots, so every candidate's tets stay in ascending order for any thread count
-  const std::size_t nk = near.size();
-  std::vector<std::vector<int64_t>> pos(nk, std::vector<int64_t>(nc, 0));
-  auto chunk = [&](std::size_t k, auto&& fn) {
+  // CSR by the lists of `near` (in tet order), so every candidate's tets stay in ascending order
+  build_incidence(inc_, cand_nodes_.size(), near.size(), [&](std::size_t k, auto&& emit) {
     for (int32_t t : near[k]) {
       const int32_t* v = &w_.T[4 * std::size_t(t)];
       for (int j = 0; j < 4; ++j) {
         const int32_t c = cand_of_[v[j]];
-        if (c >= 0) fn(c, t);
+        if (c >= 0) emit(c, t);
       }
     }
-  };
-  parallel_for(nk, int(nk), [&](std::size_t k0, std::size_t k1) {
-    for (std::size_t k = k0; k < k1; ++k) chunk(k, [&](int32_t c, int32_t) { ++pos[k][c]; });
-  }, 1);
-  inc_off_.assign(nc + 1, 0);
-  for (std::size_t c = 0; c < nc; ++c) {
-    int64_t o = inc_off_[c];
-    for (std::size_t k = 0; k < nk; ++k) {
-      const int64_t n = pos[k][c];
-      pos[k][c] = o;
-      o += n;
-    }
-    inc_off_[c + 1] = o;
-  }
-  inc_.resize(std::size_t(inc_off_[nc]));
-  parallel_for(nk, int(nk), [&](std::size_t k0, std::size_t k1) {
-    for (std::size_t k = k0; k < k1; ++k) chunk(k, [&](int32_t c, int32_t t) { inc_[std::size_t(pos[k][c]++)] = t; });
-  }, 1);
+  });
 }
 
 void Clipper::shift_pass() {
@@ -204,21 +184,21 @@ void Clipper::shift_pass() {
       // an entry whose speculative test passed will most likely move its node, and a move marks
       // the candidates of its tets: the candidate's list bounds, then the list, then the tets'
       // vertex rows, then their candidate ids are read ahead, each stage a few entries later
-      if (i + 16 < b1 && qspec[i + 16 - b0] >= limit) __builtin_prefetch(&inc_off_[mv[i + 16].ci]);
+      if (i + 16 < b1 && qspec[i + 16 - b0] >= limit) __builtin_prefetch(&inc_.off[mv[i + 16].ci]);
       if (i + 12 < b1 && qspec[i + 12 - b0] >= limit) {
         const int32_t c = mv[i + 12].ci;
-        const int32_t* l = inc_.data() + inc_off_[c];
+        const int32_t* l = inc_.items.data() + inc_.off[c];
         __builtin_prefetch(l);
-        if (inc_off_[c + 1] - inc_off_[c] > 16) __builtin_prefetch(l + 16);
+        if (inc_.off[c + 1] - inc_.off[c] > 16) __builtin_prefetch(l + 16);
       }
       if (i + 8 < b1 && qspec[i + 8 - b0] >= limit) {
         const int32_t c = mv[i + 8].ci;
-        for (int64_t k = inc_off_[c]; k < inc_off_[c + 1]; ++k) __builtin_prefetch(&w_.T[4 * std::size_t(inc_[k])]);
+        for (int64_t k = inc_.off[c]; k < inc_.off[c + 1]; ++k) __builtin_prefetch(&w_.T[4 * std::size_t(inc_.items[k])]);
       }
       if (i + 3 < b1 && qspec[i + 3 - b0] >= limit) {
         const int32_t c = mv[i + 3].ci;
-        for (int64_t k = inc_off_[c]; k < inc_off_[c + 1]; ++k) {
-          const int32_t* v = &w_.T[4 * std::size_t(inc_[k])];
+        for (int64_t k = inc_.off[c]; k < inc_.off[c + 1]; ++k) {
+          const int32_t* v = &w_.T[4 * std::size_t(inc_.items[k])];
           for (int j = 0; j < 4; ++j) __builtin_prefetch(&cand_of_[v[j]]);
         }
       }
@@ -237,8 +217,8 @@ void Clipper::shift_pass() {
       if (q >= limit || over_split) {
         move_to_surface(x, ep_[e.edge]);
         moved_.push_back(x);
-        for (int64_t k = inc_off_[ci]; k < inc_off_[ci + 1]; ++k) {
-          const int32_t* v = &w_.T[4 * inc_[k]];
+        for (int64_t k = inc_.off[ci]; k < inc_.off[ci + 1]; ++k) {
+          const int32_t* v = &w_.T[4 * inc_.items[k]];
           for (int j = 0; j < 4; ++j) {
             const int32_t c = cand_of_[v[j]];
             if (c >= 0) dirty[c] = stamp;
@@ -266,15 +246,15 @@ double Clipper::pieces_min_q(int32_t x, int32_t ci, double stop) {
   double qmin = 1e300;
   auto q_of = [&](const int32_t* v) { return tet_quality(w_.p(v[0]), w_.p(v[1]), w_.p(v[2]), w_.p(v[3])); };
   // the tets that stay as they are first: no split is tried when one of them decides
-  for (int64_t k = inc_off_[ci]; k < inc_off_[ci + 1] && qmin > stop; ++k) {
-    const int32_t* v = &w_.T[4 * std::size_t(inc_[k])];
+  for (int64_t k = inc_.off[ci]; k < inc_.off[ci + 1] && qmin > stop; ++k) {
+    const int32_t* v = &w_.T[4 * std::size_t(inc_.items[k])];
     if (!crosses(v)) qmin = std::min(qmin, q_of(v));
   }
   const std::size_t nn = w_.nn(), nt = out_T_.size(), nr = out_R_.size();
   const Counters saved = cnt_;
   dry_run_ = true;
-  for (int64_t k = inc_off_[ci]; k < inc_off_[ci + 1] && qmin > stop; ++k) {
-    const int32_t t = inc_[k];
+  for (int64_t k = inc_.off[ci]; k < inc_.off[ci + 1] && qmin > stop; ++k) {
+    const int32_t t = inc_.items[k];
     if (!crosses(&w_.T[4 * std::size_t(t)])) continue;
     const std::size_t first = out_T_.size();
     split_tet(t);

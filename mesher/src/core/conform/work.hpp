@@ -10,6 +10,7 @@
 #include "conform/conform.hpp"
 #include "indicator/indicator.hpp"
 #include "parallel/fill_vector.hpp"
+#include "base/tet.hpp"
 
 namespace bcc {
 namespace conformity {
@@ -62,8 +63,6 @@ inline uint64_t edge_key(int32_t a, int32_t b) {
   if (a > b) std::swap(a, b);
   return (uint64_t(uint32_t(a)) << 32) | uint32_t(b);
 }
-
-constexpr int TET_EDGES[6][2] = {{0, 1}, {0, 2}, {0, 3}, {1, 2}, {1, 3}, {2, 3}};
 
 // Removes the tets marked TET_GONE, keeping the order of the others: each chunk is compacted in
 // place in parallel, then the chunks are moved down in order.

@@ -40,6 +40,16 @@ void meridian(const Vec3& p, const Vec3& p0, const Vec3& axis, double& rho, doub
   rho = norm(radial);
 }
 
+// meridian() about the axis from q[0..2] to q[3..5] (a cylinder's or a cone's); returns its length.
+double segment_meridian(const Vec3& p, const double* q, double& rho, double& z) {
+  Vec3 p0 = load3(q), p1 = load3(q + 3);
+  Vec3 ax = p1 - p0;
+  double len = norm(ax);
+  ax = (1.0 / len) * ax;
+  meridian(p, p0, ax, rho, z);
+  return len;
+}
+
 double sd_sphere(const Vec3& p, const double* q) { return norm(p - load3(q)) - q[3]; }
 
 // Where the segment a + t d, t in [0, 1], leaves the sphere of centre c and radius r, for a inside
@@ -67,12 +77,8 @@ double sd_box(const Vec3& p, const double* q) {
 }
 
 double sd_cylinder(const Vec3& p, const double* q) {
-  Vec3 p0 = load3(q), p1 = load3(q + 3);
-  Vec3 ax = p1 - p0;
-  double len = norm(ax);
-  ax = (1.0 / len) * ax;
   double rho, z;
-  meridian(p, p0, ax, rho, z);
+  const double len = segment_meridian(p, q, rho, z);
   return sd_excess(rho - q[6], std::abs(z - 0.5 * len) - 0.5 * len);
 }
 
@@ -80,12 +86,8 @@ double sd_cylinder(const Vec3& p, const double* q) {
 // rotating it about the axis gives the capped frustum, and the nearest point lies in the same
 // half plane, so the 2-D distance is the 3-D one.
 double sd_cone(const Vec3& p, const double* q) {
-  Vec3 p0 = load3(q), p1 = load3(q + 3);
-  Vec3 ax = p1 - p0;
-  double len = norm(ax);
-  ax = (1.0 / len) * ax;
   double rho, z;
-  meridian(p, p0, ax, rho, z);
+  const double len = segment_meridian(p, q, rho, z);
   const double r0 = q[6], r1 = q[7];
   const double vx[4] = {0.0, r0, r1, 0.0};
   const double vy[4] = {0.0, 0.0, len, len};

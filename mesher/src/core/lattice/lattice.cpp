@@ -1,4 +1,5 @@
 #include "lattice/lattice.hpp"
+#include "base/tet.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -131,8 +132,7 @@ bool LatticeFrame::tet_meets_box(const Vec3* p) const {
   static const int F[4][3] = {{1, 2, 3}, {0, 2, 3}, {0, 1, 3}, {0, 1, 2}};
   for (const auto& f : F)
     if (separated(cross(q[f[1]] - q[f[0]], q[f[2]] - q[f[0]]))) return false;
-  static const int E[6][2] = {{0, 1}, {0, 2}, {0, 3}, {1, 2}, {1, 3}, {2, 3}};
-  for (const auto& e : E)
+  for (const auto& e : kTetEdges)
     for (const auto& n : ax)
       if (separated(cross(q[e[1]] - q[e[0]], n))) return false;
   return true;

@@ -4,11 +4,13 @@
 #include <cstdint>
 #include <utility>
 
+#include "base/tet.hpp"
+
 namespace bcc {
 namespace refinement {
 
-// Edges by id (bit e of a half-point mask) and faces by vertex triple.
-constexpr int kEdge[6][2] = {{0, 1}, {0, 2}, {0, 3}, {1, 2}, {1, 3}, {2, 3}};
+// Faces by vertex triple, by their edges (ids of kTetEdges, the bits of a half-point mask) and as
+// masks of those bits.
 constexpr int kFaceVerts[4][3] = {{0, 1, 2}, {0, 1, 3}, {0, 2, 3}, {1, 2, 3}};
 constexpr int kFaceEdges[4][3] = {{0, 1, 3}, {0, 2, 4}, {1, 2, 5}, {3, 4, 5}};
 constexpr uint8_t kFaceMask[4] = {0x0B, 0x15, 0x26, 0x38};
@@ -17,7 +19,7 @@ constexpr double kSqrt3Half = 0.86602540378443864676;
 inline int edge_id(int a, int b) {
   if (a > b) std::swap(a, b);
   for (int e = 0; e < 6; ++e)
-    if (kEdge[e][0] == a && kEdge[e][1] == b) return e;
+    if (kTetEdges[e][0] == a && kTetEdges[e][1] == b) return e;
   return -1;
 }
 

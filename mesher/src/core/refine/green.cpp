@@ -80,7 +80,7 @@ TemplateMesh Refiner::output() {
         if (h == 0) continue;
         const Tet& t = T_[ti];
         for (int e = 0; e < 6; ++e)
-          if (h & (1u << e)) mk[e] = morton::mid(nkey_[t[kEdge[e][0]]], nkey_[t[kEdge[e][1]]]);
+          if (h & (1u << e)) mk[e] = morton::mid(nkey_[t[kTetEdges[e][0]]], nkey_[t[kTetEdges[e][1]]]);
         if (__builtin_popcount(h) == 1) {
           green_mid[gm++] = V_.find(mk[__builtin_ctz(h)]);
         } else {
@@ -124,8 +124,8 @@ TemplateMesh Refiner::output() {
           const int e = __builtin_ctz(h);
           const uint32_t mi = green_mid[gm++];
           Tet c1 = t, c2 = t;
-          c1[kEdge[e][0]] = mi;
-          c2[kEdge[e][1]] = mi;
+          c1[kTetEdges[e][0]] = mi;
+          c2[kTetEdges[e][1]] = mi;
           emit(c1[0], c1[1], c1[2], c1[3], lev);
           emit(c2[0], c2[1], c2[2], c2[3], lev);
         } else {  // (d): the three midpoints of one face

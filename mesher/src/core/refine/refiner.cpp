@@ -103,7 +103,7 @@ bool Refiner::size_round(int l, int round) {
         const Tet& t = T_[F[k]];
         if (flag[k] & 2) {
           for (int e = 0; e < 6; ++e) {
-            const uint32_t a = t[kEdge[e][0]], b = t[kEdge[e][1]];
+            const uint32_t a = t[kTetEdges[e][0]], b = t[kTetEdges[e][1]];
             const double va = nval_[a], vb = nval_[b];
             const double len = e == 0 || e == 5 ? D : D * kSqrt3Half;
             if (va == 0) dist_[a] = 0;
@@ -189,10 +189,10 @@ bool Refiner::size_round(int l, int round) {
       for (uint32_t v : T_[R[k + kB]]) __builtin_prefetch(&nkey_[v]);
     if (k + kC < R.size()) {
       const Tet& t = T_[R[k + kC]];
-      for (int e = 0; e < 6; ++e) V_.prefetch(morton::mid(nkey_[t[kEdge[e][0]]], nkey_[t[kEdge[e][1]]]));
+      for (int e = 0; e < 6; ++e) V_.prefetch(morton::mid(nkey_[t[kTetEdges[e][0]]], nkey_[t[kTetEdges[e][1]]]));
     }
     const Tet& t = T_[R[k]];
-    for (int e = 0; e < 6; ++e) mid[k][e] = insert_node(morton::mid(nkey_[t[kEdge[e][0]]], nkey_[t[kEdge[e][1]]]));
+    for (int e = 0; e < 6; ++e) mid[k][e] = insert_node(morton::mid(nkey_[t[kTetEdges[e][0]]], nkey_[t[kTetEdges[e][1]]]));
   }
   touch_new(first_node);
   resize_tets(at + 7 * R.size());

@@ -1,4 +1,5 @@
 #include "refine/roughness.hpp"
+#include "base/tet.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -37,9 +38,8 @@ Vec3 bisect(const Indicator& obj, Vec3 a, double va, Vec3 b, int steps) {
 RoughnessSample surface_roughness(const Indicator& obj, const Vec3 p[4], const double value[4], double voxel,
                                   const Vec3& grid_origin, std::vector<double>& scratch) {
   RoughnessSample out;
-  static const int E[6][2] = {{0, 1}, {0, 2}, {0, 3}, {1, 2}, {1, 3}, {2, 3}};
   double D = 0;
-  for (const auto& e : E) D = std::max(D, norm(p[e[0]] - p[e[1]]));
+  for (const auto& e : kTetEdges) D = std::max(D, norm(p[e[0]] - p[e[1]]));
   out.radius = D / 2;
   const Vec3 P = 0.25 * (p[0] + p[1] + p[2] + p[3]);
   const int steps = 24;
@@ -54,7 +54,7 @@ RoughnessSample surface_roughness(const Indicator& obj, const Vec3 p[4], const d
   };
   for (int i = 0; i < 4; ++i)
     if (value[i] == 0) consider(p[i]);
-  for (const auto& e : E) {
+  for (const auto& e : kTetEdges) {
     const double va = value[e[0]], vb = value[e[1]];
     if ((va < 0 && vb > 0) || (va > 0 && vb < 0)) consider(bisect(obj, p[e[0]], va, p[e[1]], steps));
   }

@@ -13,7 +13,7 @@ uint8_t Refiner::half_mask(const Tet& t, uint64_t m[6]) const {
   const uint64_t k[4] = {nkey_[t[0]], nkey_[t[1]], nkey_[t[2]], nkey_[t[3]]};
   uint8_t h = 0;
   for (int e = 0; e < 6; ++e) {
-    m[e] = morton::mid(k[kEdge[e][0]], k[kEdge[e][1]]);
+    m[e] = morton::mid(k[kTetEdges[e][0]], k[kTetEdges[e][1]]);
     if (V_.contains(m[e])) h |= uint8_t(1u << e);
   }
   return h;
@@ -27,8 +27,8 @@ uint8_t Refiner::half_mask(const Tet& t, uint64_t m[6]) const {
 bool Refiner::has_quarter_point(const Tet& t, uint8_t h, const uint64_t m[6]) const {
   for (int e = 0; e < 6; ++e) {
     if (!(h & (1u << e))) continue;
-    if (V_.contains(morton::mid(nkey_[t[kEdge[e][0]]], m[e]))) return true;
-    if (V_.contains(morton::mid(nkey_[t[kEdge[e][1]]], m[e]))) return true;
+    if (V_.contains(morton::mid(nkey_[t[kTetEdges[e][0]]], m[e]))) return true;
+    if (V_.contains(morton::mid(nkey_[t[kTetEdges[e][1]]], m[e]))) return true;
   }
   for (const auto& fe : kFaceEdges) {
     const bool b0 = h & (1u << fe[0]), b1 = h & (1u << fe[1]), b2 = h & (1u << fe[2]);
@@ -60,7 +60,7 @@ uint8_t Refiner::judge(uint32_t ti, int l) {
 void Refiner::apply(uint32_t ti, uint8_t action) {
   const Tet& t = T_[ti];
   uint64_t m[6];
-  for (int e = 0; e < 6; ++e) m[e] = morton::mid(nkey_[t[kEdge[e][0]]], nkey_[t[kEdge[e][1]]]);
+  for (int e = 0; e < 6; ++e) m[e] = morton::mid(nkey_[t[kTetEdges[e][0]]], nkey_[t[kTetEdges[e][1]]]);
   if (action == kExtend) {
     const uint8_t add = kClose.add[hmask_[ti]];
     const std::size_t n0 = nkey_.size();
@@ -154,7 +154,7 @@ void Refiner::closure_loop(int l, double f0) {
             ring[(c + kC) & 7] = need;
             if (need) {
               const Tet& t = T_[uint32_t(C[c + kC])];
-              for (int ed = 0; ed < 6; ++ed) V_.prefetch(morton::mid(nkey_[t[kEdge[ed][0]]], nkey_[t[kEdge[ed][1]]]));
+              for (int ed = 0; ed < 6; ++ed) V_.prefetch(morton::mid(nkey_[t[kTetEdges[ed][0]]], nkey_[t[kTetEdges[ed][1]]]));
             }
           }
           if (!ring[c & 7]) continue;

@@ -57,8 +57,8 @@ bool Smoother::eval_trial(Star& S, const Vec3& y, double q_floor, bool strict, d
 
 Vec3 Smoother::normal(int32_t a) const {
   Vec3 n(0, 0, 0);
-  for (int64_t k = foff[a]; k < foff[a + 1]; ++k) {
-    const int32_t* f = &m.faces[3 * std::size_t(finc[k])];
+  for (int64_t k = node_faces.off[a]; k < node_faces.off[a + 1]; ++k) {
+    const int32_t* f = &m.faces[3 * std::size_t(node_faces.items[k])];
     n = n + cross(p(f[1]) - p(f[0]), p(f[2]) - p(f[0]));
   }
   return n;
@@ -103,7 +103,7 @@ int Smoother::relax(int32_t a, int steps, int32_t now, bool rescue, Scratch& sc)
   const Vec3 p0 = x;
   // gather the incident tets
   Star& S = sc.star;
-  S.resize(std::size_t(toff[a + 1] - toff[a]));
+  S.resize(std::size_t(node_tets.off[a + 1] - node_tets.off[a]));
   {
     double *ux = S.f[Star::UX], *uy = S.f[Star::UY], *uz = S.f[Star::UZ];
     double *vx = S.f[Star::VX], *vy = S.f[Star::VY], *vz = S.f[Star::VZ];
@@ -111,18 +111,18 @@ int Smoother::relax(int32_t a, int steps, int32_t now, bool rescue, Scratch& sc)
     const double* P = m.points.data();
     // memory bound (random reads): issue the reads of all the star's tets, then of their
     // vertices, before the first use
-    for (int64_t k = toff[a]; k < toff[a + 1]; ++k) __builtin_prefetch(&m.tets[4 * std::size_t(tinc[k])]);
-    for (int64_t k = toff[a]; k < toff[a + 1]; ++k) {
-      const int32_t* v = &m.tets[4 * std::size_t(tinc[k])];
+    for (int64_t k = node_tets.off[a]; k < node_tets.off[a + 1]; ++k) __builtin_prefetch(&m.tets[4 * std::size_t(node_tets.items[k])]);
+    for (int64_t k = node_tets.off[a]; k < node_tets.off[a + 1]; ++k) {
+      const int32_t* v = &m.tets[4 * std::size_t(node_tets.items[k])];
       for (int j = 0; j < 4; ++j) __builtin_prefetch(P + 3 * std::size_t(v[j]));
     }
-    for (int64_t k = toff[a]; k < toff[a + 1]; ++k) {
-      const int32_t* v = &m.tets[4 * std::size_t(tinc[k])];
+    for (int64_t k = node_tets.off[a]; k < node_tets.off[a + 1]; ++k) {
+      const int32_t* v = &m.tets[4 * std::size_t(node_tets.items[k])];
       int j = 0;
       while (v[j] != node) ++j;
       const int* e = EVEN[j];
       const double *pu = P + 3 * std::size_t(v[e[1]]), *pv = P + 3 * std::size_t(v[e[2]]), *pw = P + 3 * std::size_t(v[e[3]]);
-      const std::size_t i = std::size_t(k - toff[a]);
+      const std::size_t i = std::size_t(k - node_tets.off[a]);
       ux[i] = pu[0]; uy[i] = pu[1]; uz[i] = pu[2];
       vx[i] = pv[0]; vy[i] = pv[1]; vz[i] = pv[2];
       wx[i] = pw[0]; wy[i] = pw[1]; wz[i] = pw[2];
@@ -225,8 +225,8 @@ int Smoother::relax(int32_t a, int steps, int32_t now, bool rescue, Scratch& sc)
   // a node that barely moved neither wakes its neighbours nor stays awake itself
   const Vec3 d0 = x - p0;
   if (moves && (rescue || dot(d0, d0) > IDLE_MOVE * IDLE_MOVE * L2)) {
-    for (int64_t k = toff[a]; k < toff[a + 1]; ++k) {
-      const int32_t* v = &m.tets[4 * std::size_t(tinc[k])];
+    for (int64_t k = node_tets.off[a]; k < node_tets.off[a + 1]; ++k) {
+      const int32_t* v = &m.tets[4 * std::size_t(node_tets.items[k])];
       for (int j = 0; j < 4; ++j) woken_at[v[j]].store(now, std::memory_order_relaxed);
     }
   } else {

@@ -24,6 +24,7 @@
 
 #include "base/quality.hpp"
 #include "conform/conform.hpp"
+#include "parallel/incidence.hpp"
 #include "parallel/parallel.hpp"
 #include "smooth/smoother.hpp"
 
@@ -90,7 +91,7 @@ void smooth(TetMesh& mesh, const Indicator& obj, const Box& box, const MeshOptio
     mesh.info["smooth_moves"] = 0;
     return;
   }
-  Smoother s{mesh, obj, opt.smooth_exponent, {}, {}, {}, {}, {}, {}, {}, {}, {}, {}, {}};
+  Smoother s{mesh, obj, opt.smooth_exponent, {}, {}, {}, {}, {}, {}, {}, {}, {}};
   progress("smooth", 0.0);
 
   // constraints: exact box planes, interface triangles
@@ -132,53 +133,24 @@ void smooth(TetMesh& mesh, const Indicator& obj, const Box& box, const MeshOptio
     s.act.push_back(int32_t(i));
   }
   const std::size_t na = s.act.size();
-  // incidence CSR of active nodes, each list in ascending tet order: per chunk of tets and node a
-  // count, the counts turned into each chunk's first slot in the node's list, then every chunk
-  // fills its own slots (the same arrays for any thread count)
-  {
-    const std::size_t nk = std::max<std::size_t>(1, std::min<std::size_t>(std::size_t(threads), nt >> 16));
-    std::vector<std::vector<int32_t>> pos(nk, std::vector<int32_t>(na, 0));
-    auto chunk = [&](std::size_t k, auto&& fn) {
-      for (std::size_t t = nt * k / nk, e = nt * (k + 1) / nk; t < e; ++t)
-        for (int j = 0; j < 4; ++j) {
-          const int32_t a = aid[mesh.tets[4 * t + j]];
-          if (a >= 0) fn(a, t);
-        }
-    };
-    run_tasks(int(nk), [&](int k) { chunk(std::size_t(k), [&](int32_t a, std::size_t) { ++pos[k][a]; }); });
-    s.toff.assign(na + 1, 0);
-    for (std::size_t a = 0; a < na; ++a) {
-      int32_t o = 0;
-      for (std::size_t k = 0; k < nk; ++k) {
-        const int32_t c = pos[k][a];
-        pos[k][a] = o;
-        o += c;
+  // the tets of each active node, each list in ascending tet order (by chunks of tets), and its
+  // interface faces
+  const std::size_t nk = std::max<std::size_t>(1, std::min<std::size_t>(std::size_t(threads), nt >> 16));
+  build_incidence(s.node_tets, na, nk, [&](std::size_t k, auto&& emit) {
+    for (std::size_t t = nt * k / nk, e = nt * (k + 1) / nk; t < e; ++t)
+      for (int j = 0; j < 4; ++j) {
+        const int32_t a = aid[mesh.tets[4 * t + j]];
+        if (a >= 0) emit(a, int32_t(t));
       }
-      s.toff[a + 1] = s.toff[a] + o;
-    }
-    s.tinc.resize(std::size_t(s.toff[na]));
-    run_tasks(int(nk), [&](int k) {
-      chunk(std::size_t(k), [&](int32_t a, std::size_t t) { s.tinc[std::size_t(s.toff[a] + pos[k][a]++)] = int32_t(t); });
-    });
-  }
-  s.foff.assign(na + 1, 0);
-  for (std::size_t f = 0; f < nf; ++f)
-    if (mesh.face_patch[f] == PATCH_INTERFACE)
-      for (int j = 0; j < 3; ++j) {
-        const int32_t a = aid[mesh.faces[3 * f + j]];
-        if (a >= 0) ++s.foff[a + 1];
-      }
-  for (std::size_t a = 0; a < na; ++a) s.foff[a + 1] += s.foff[a];
-  s.finc.resize(s.foff[na]);
-  {
-    std::vector<int64_t> pos(s.foff.begin(), s.foff.end() - 1);
+  });
+  build_incidence(s.node_faces, na, 1, [&](std::size_t, auto&& emit) {
     for (std::size_t f = 0; f < nf; ++f)
       if (mesh.face_patch[f] == PATCH_INTERFACE)
         for (int j = 0; j < 3; ++j) {
           const int32_t a = aid[mesh.faces[3 * f + j]];
-          if (a >= 0) s.finc[pos[a]++] = int32_t(f);
+          if (a >= 0) emit(a, int32_t(f));
         }
-  }
+  });
   // greedy colouring: no two active nodes of one colour share a tet (the colours also stored per
   // node, so that a neighbour's colour is one look-up)
   std::vector<int32_t> colour(na, -1), node_colour(n, -1);
@@ -190,16 +162,16 @@ void smooth(TetMesh& mesh, const Indicator& obj, const Box& box, const MeshOptio
       // (memory bound: the tets of the node after next, and the vertices of the next one's, are
       // read ahead)
       if (a + 2 < na)
-        for (int64_t k = s.toff[a + 2]; k < s.toff[a + 3]; ++k) __builtin_prefetch(&mesh.tets[4 * std::size_t(s.tinc[k])]);
+        for (int64_t k = s.node_tets.off[a + 2]; k < s.node_tets.off[a + 3]; ++k) __builtin_prefetch(&mesh.tets[4 * std::size_t(s.node_tets.items[k])]);
       if (a + 1 < na)
-        for (int64_t k = s.toff[a + 1]; k < s.toff[a + 2]; ++k) {
-          const int32_t* v = &mesh.tets[4 * std::size_t(s.tinc[k])];
+        for (int64_t k = s.node_tets.off[a + 1]; k < s.node_tets.off[a + 2]; ++k) {
+          const int32_t* v = &mesh.tets[4 * std::size_t(s.node_tets.items[k])];
           for (int j = 0; j < 4; ++j) __builtin_prefetch(&node_colour[v[j]]);
         }
       uint64_t mask = 0;
       bool many = false;
-      for (int64_t k = s.toff[a]; k < s.toff[a + 1]; ++k) {
-        const int32_t* v = &mesh.tets[4 * std::size_t(s.tinc[k])];
+      for (int64_t k = s.node_tets.off[a]; k < s.node_tets.off[a + 1]; ++k) {
+        const int32_t* v = &mesh.tets[4 * std::size_t(s.node_tets.items[k])];
         for (int j = 0; j < 4; ++j) {
           const int32_t cb = node_colour[v[j]];
           if (cb < 0) continue;
@@ -213,8 +185,8 @@ void smooth(TetMesh& mesh, const Indicator& obj, const Box& box, const MeshOptio
       } else {
         used.assign(ncol + 1, 0);
         if (many)
-          for (int64_t k = s.toff[a]; k < s.toff[a + 1]; ++k) {
-            const int32_t* v = &mesh.tets[4 * std::size_t(s.tinc[k])];
+          for (int64_t k = s.node_tets.off[a]; k < s.node_tets.off[a + 1]; ++k) {
+            const int32_t* v = &mesh.tets[4 * std::size_t(s.node_tets.items[k])];
             for (int j = 0; j < 4; ++j)
               if (node_colour[v[j]] >= 64) used[node_colour[v[j]]] = 1;
           }

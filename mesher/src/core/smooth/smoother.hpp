@@ -9,7 +9,7 @@
 #include "base/common.hpp"
 #include "base/mesh.hpp"
 #include "indicator/indicator.hpp"
-#include "parallel/fill_vector.hpp"
+#include "parallel/incidence.hpp"
 #include "smooth/star.hpp"
 
 namespace bcc {
@@ -59,10 +59,8 @@ struct Smoother {
   double expo;
   std::vector<uint8_t> cons;          // constraint bits per node (conform.hpp)
   std::vector<int32_t> act;           // active nodes
-  std::vector<int64_t> toff;          // CSR over act: incident tets
-  FillVector<int32_t> tinc;  // (every slot written by the parallel fill)
-  std::vector<int64_t> foff;          // CSR over act: incident interface faces
-  std::vector<int32_t> finc;
+  Incidence node_tets;                // per active node: its tets
+  Incidence node_faces;               // per active node: its interface faces
   // per node: time stamp of the last move of a node of one of its tets (0 never), written by the
   // moving node (the nodes of one colour that write one entry all write the same stamp)
   std::vector<std::atomic<int32_t>> woken_at;

@@ -41,6 +41,8 @@ BCC_SIMD_CLONES void star_q(Star& S, const Vec3& x) {
 
 // q and grad(ln q) with respect to x of every tet of the star into f[Q], f[GX..GZ]; q = 0 (and
 // the gradient meaningless) when degenerate or inverted.
+// (Deliberately a copy of star_q's set-up and first lines: each kernel is one self-contained
+// loop for the vectoriser, and q alone is the cheaper one the line search calls most.)
 BCC_SIMD_CLONES void star_q_grad(Star& S, const Vec3& x) {
   const std::size_t n = S.n;
   const double* __restrict ux = S.f[Star::UX]; const double* __restrict uy = S.f[Star::UY]; const double* __restrict uz = S.f[Star::UZ];
