@@ -130,6 +130,12 @@ class Clipper {
     else w_.val[x] = 0.0;
   }
 
+  // A shift candidate x on crossing edge `edge`, with its candidate index ci and the other end y.
+  struct Move { int32_t x, ci, y, edge; };
+  // The entries of pass 1 in the order of their commit: (node, edge) by ascending distance from
+  // the node to the edge's crossing point (then node, then edge). The commit loop runs serially
+  // over them, so their node, candidate and other end are gathered first.
+  FillVector<Move> shift_order() const;
   // Pass 1 (§3.3.1): candidates in ascending distance to their nearest crossing point.
   void shift_pass();
 

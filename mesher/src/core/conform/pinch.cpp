@@ -5,6 +5,7 @@
 #include <utility>
 
 #include "base/quality.hpp"
+#include "conform/clipper.hpp"
 #include "conform/faces.hpp"
 #include "parallel/by_node.hpp"
 #include "parallel/gather.hpp"
@@ -180,5 +181,69 @@ std::size_t split_edges_at_midpoints(Work& w, const std::vector<uint64_t>& edges
 }
 
 
+
+void repair_pinches(Work& w, Counters& cnt, const Indicator& obj, const MeshOptions& opt, int threads,
+                    std::size_t pieces) {
+  Surface s;
+  s.obj = &obj;
+  std::vector<int32_t> changed, scope;
+  // after a round, only edges with an end in `touched` can have become or stayed pinched: the
+  // ends of the round's pinched edges and the nodes of every tet the round split, added or
+  // relabelled (a boundary face changes only with one of its two tets)
+  // Before the first round, a pinched edge has both ends on the surface: every tet with an IN
+  // (OUT) node is inside (outside) after the clip, so around an edge with such an end there is no
+  // interface and only the box boundary, which the plane clips left closed.
+  std::vector<uint8_t> touched(w.nn());
+  parallel_for(w.nn(), threads, [&](std::size_t b, std::size_t e) {
+    for (std::size_t i = b; i < e; ++i) touched[i] = (w.flag[i] & NODE_SURFACE) != 0;
+  }, 1 << 16);
+  // Each round splits the pinched edges whose rings no other edge of the round claims; the
+  // search after the last split always runs, so a mesh that leaves the loop with pinches says so
+  // (pinches_left). A round's splits can pinch a neighbouring edge; the rounds converge quickly
+  // once no split node lands on the surface (off_surface_point), the cap only guards against a
+  // repair that would not.
+  constexpr int MAX_PINCH_ROUNDS = 16;
+  for (int round = 0;; ++round) {
+    // (before the first round, touched = the surface nodes and every pinched edge has both ends
+    // there)
+    const std::vector<uint64_t> bad = pinched_edges(w, threads, &touched, round == 0);
+    if (bad.empty()) break;
+    if (round == MAX_PINCH_ROUNDS) {
+      cnt.pinches_left = double(bad.size());
+      break;
+    }
+    const std::size_t p1 = w.nt(), p0 = p1 - pieces;
+    cnt.pinches += double(split_edges_at_midpoints(w, bad, obj, threads, changed));
+    // Re-clip only where it can change anything. Before the split nothing crosses, so the
+    // crossing tets are among the changed ones; their nodes (zone) hold every shift candidate,
+    // and the tets touching the zone every candidate's tets. Elsewhere a tet keeps its region,
+    // except a piece of the last clip whose nodes are all on the surface: the clip labels it by
+    // the indicator at its centroid, not by the side it was cut on, so those are included too.
+    std::vector<uint8_t> zone(w.nn(), 0);
+    for (int32_t t : changed)
+      for (int j = 0; j < 4; ++j) zone[w.T[4 * std::size_t(t) + j]] = 1;
+    auto nio = [&](int32_t i) { const double x = w.val[i]; return !(x < 0) && !(x > 0); };
+    scope = gather<int32_t>(w.nt(), threads, [&](std::size_t b, std::size_t e, std::vector<int32_t>& local) {
+      for (std::size_t t = b; t < e; ++t) {
+        const int32_t* v = &w.T[4 * t];
+        if ((zone[v[0]] | zone[v[1]] | zone[v[2]] | zone[v[3]]) ||
+            (t >= p0 && t < p1 && nio(v[0]) && nio(v[1]) && nio(v[2]) && nio(v[3])))
+          local.push_back(int32_t(t));
+      }
+    });
+    Clipper again(w, cnt, s, opt, threads, true, true);
+    again.set_scope(&scope);
+    again.run();
+    pieces = w.nt() - again.pieces_begin();
+    zone.resize(w.nn(), 1);  // the clip's new nodes
+    for (uint64_t k : bad) { zone[k >> 32] = 1; zone[k & 0xffffffffu] = 1; }
+    for (int32_t t : again.relabelled())
+      for (int j = 0; j < 4; ++j) zone[w.T[4 * std::size_t(t) + j]] = 1;
+    for (std::size_t t = again.pieces_begin(); t < w.nt(); ++t)
+      for (int j = 0; j < 4; ++j) zone[w.T[4 * t + j]] = 1;
+    touched = std::move(zone);
+    compact_gone(w, threads);
+  }
+}
 }  // namespace conformity
 }  // namespace bcc

@@ -3,6 +3,7 @@
 #include <cstdint>
 #include <vector>
 
+#include "base/options.hpp"
 #include "conform/work.hpp"
 
 namespace bcc {
@@ -25,5 +26,11 @@ std::vector<uint64_t> pinched_edges(const Work& w, int threads, const std::vecto
 std::size_t split_edges_at_midpoints(Work& w, const std::vector<uint64_t>& edges, const Indicator& obj,
                                      int threads, std::vector<int32_t>& changed);
 
+
+// The rounds of the pinch repair after the first object clip (whose `pieces` last tets are its
+// pieces): each splits the pinched edges found, and clips by the object again where that can
+// change anything, until no pinch is left or the rounds run out (cnt.pinches_left).
+void repair_pinches(Work& w, Counters& cnt, const Indicator& obj, const MeshOptions& opt, int threads,
+                    std::size_t pieces);
 }  // namespace conformity
 }  // namespace bcc

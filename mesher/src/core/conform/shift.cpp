@@ -101,8 +101,7 @@ void Clipper::build_candidate_incidence() {
   });
 }
 
-void Clipper::shift_pass() {
-  build_candidate_incidence();
+FillVector<Clipper::Move> Clipper::shift_order() const {
   struct Entry { double d; int32_t node; int32_t edge; };
   const std::size_t ne = edges_.size();
   FillVector<Entry> entries(2 * ne);
@@ -123,9 +122,7 @@ void Clipper::shift_pass() {
   sort_by_key(entries, [](const Entry& a) { return a.d; }, [&](const Entry& a, const Entry& b) {
     return rank(a) < rank(b);
   }, threads_);
-  // the commit loops below run serially over the entries in order: their node, candidate and
-  // other end are gathered first (in parallel) so that those loops read them in sequence
-  struct Move { int32_t x, ci, y, edge; };
+  // the moves' node, candidate and other end gathered (in parallel)
   FillVector<Move> mv(entries.size());  // (every slot written by the parallel fill)
   parallel_for(entries.size(), threads_, [&](std::size_t b, std::size_t e) {
     for (std::size_t i = b; i < e; ++i) {
@@ -136,6 +133,12 @@ void Clipper::shift_pass() {
     }
   }, 1 << 14);
   FillVector<Entry>().swap(entries);
+  return mv;
+}
+
+void Clipper::shift_pass() {
+  build_candidate_incidence();
+  const FillVector<Move> mv = shift_order();
   // The entries are committed strictly in order (the result is the sequential one). Per block
   // of entries, the quality test of each candidate's first eligible entry is evaluated first in
   // parallel on the positions at the block's start; at commit it is reused unless a vertex of

@@ -68,6 +68,14 @@ inline uint64_t edge_key(int32_t a, int32_t b) {
 // place in parallel, then the chunks are moved down in order.
 void compact_gone(Work& w, int threads);
 
+// Removes the tets of the other material than `keep` (0 inside, 1 outside), keeping the order.
+void keep_material(Work& w, int8_t keep, int threads);
+
+// The mesh on its used nodes only, in their original order (the used ones flagged, numbered by a
+// prefix count over chunks of nodes, then copied and the tets renumbered, on all threads); w is
+// left empty.
+Work compact_nodes(Work& w, int threads);
+
 // The object's indicator at every node whose value is stale (NaN: moved or new).
 void refresh_values(Work& w, const Indicator& obj, int threads);
 

@@ -244,9 +244,30 @@ void flush_block(SlotSums* slot, std::vector<uint8_t>& touched, BlockSums& out) 
   touched.clear();
 }
 
-}  // namespace
+// One task's share of the first pass.
+struct Local {
+  std::vector<uint32_t> fine;
+  std::vector<int64_t> q_counts, dihedral_counts;
+  double q_min = INFINITY, d_min = INFINITY, d_max = -INFINITY, c_min = INFINITY, c_max = -INFINITY;
+  int64_t inverted = 0, zero = 0;
+};
 
-MeshStats mesh_stats(const StatsInput& in) {
+// What the first pass leaves for the second: the fine q bin and D of every tet (every slot
+// written by the first pass, or the stats throw), and the fine histogram of q.
+struct TetScratch {
+  FillVector<uint16_t> qbin;
+  FillVector<double> diam;
+  std::vector<uint64_t> fine;
+};
+
+// The fine bins holding the requested ranks, and each rank's place inside its bin.
+struct RankTargets {
+  std::vector<int16_t> target_of;           // per fine bin: its target, or -1
+  std::vector<int> targets;                 // fine bin of each target
+  std::vector<std::pair<int, uint64_t>> rank_at;  // per rank: (target, rank in bin)
+};
+
+void check_input(const StatsInput& in) {
   const std::size_t n = in.n_tets;
   if (n == 0) throw InputError("the mesh has no tetrahedra");
   if (in.dihedral_bins < 1 || in.dihedral_bins > 255)
@@ -258,25 +279,44 @@ MeshStats mesh_stats(const StatsInput& in) {
   for (int64_t r : in.q_ranks)
     if (r < 0 || static_cast<std::size_t>(r) >= n) throw InputError("q_ranks: a rank is outside 0..n_tets-1");
   if (n >= (std::size_t(1) << 32)) throw InputError("too many tets for the statistics");
+}
 
-  MeshStats st;
-  st.n_tets = static_cast<int64_t>(n);
+// The tasks' shares merged (in task order) into st and the fine histogram.
+void merge_locals(const std::vector<Local>& local, const StatsInput& in, int q_bins, MeshStats& st, TetScratch& sc) {
+  std::vector<uint64_t>& fine = sc.fine;
+  fine.assign(kFineBins, 0);
+  st.q_counts.assign(q_bins, 0);
+  st.dihedral_counts.assign(in.dihedral_bins, 0);
+  st.q_min = st.diameter_min = st.dihedral_max = INFINITY;
+  st.diameter_max = -INFINITY;
+  double c_min = INFINITY, c_max = -INFINITY;
+  for (const Local& L : local) {
+    for (int i = 0; i < kFineBins; ++i) fine[i] += L.fine[i];
+    for (int i = 0; i < q_bins; ++i) st.q_counts[i] += L.q_counts[i];
+    for (int i = 0; i < in.dihedral_bins; ++i) st.dihedral_counts[i] += L.dihedral_counts[i];
+    st.q_min = std::min(st.q_min, L.q_min);
+    st.diameter_min = std::min(st.diameter_min, L.d_min);
+    st.diameter_max = std::max(st.diameter_max, L.d_max);
+    c_min = std::min(c_min, L.c_min);
+    c_max = std::max(c_max, L.c_max);
+    st.inverted += L.inverted;
+    st.zero_volume += L.zero;
+  }
+  st.dihedral_min = std::acos(c_max) * kRadToDeg;
+  st.dihedral_max = std::acos(c_min) * kRadToDeg;
+}
+
+// The first pass: q, volume, dihedral angles and D of every tet, summed per region, counted in
+// the histograms of q and of the dihedral angles, and the fine bin of q.
+void measure_tets(const StatsInput& in, int nt, MeshStats& st, TetScratch& sc) {
+  const std::size_t n = in.n_tets;
   const DihedralBins dihedral_bins(in.dihedral_bins);
   const EdgeBins q_bins(in.q_edges);
   const std::size_t n_blocks = (n + kBlock - 1) / kBlock;
-  const int nt = std::max<int>(1, std::min<std::size_t>(thread_count(in.threads), n_blocks));
-
-  // Scratch: the fine q bin and D of every tet, for the second pass (every slot written by the
-  // first pass, or the stats throw).
-  FillVector<uint16_t> qbin(n);
-  FillVector<double> diam(n);
-
-  struct Local {
-    std::vector<uint32_t> fine;
-    std::vector<int64_t> q_counts, dihedral_counts;
-    double q_min = INFINITY, d_min = INFINITY, d_max = -INFINITY, c_min = INFINITY, c_max = -INFINITY;
-    int64_t inverted = 0, zero = 0;
-  };
+  sc.qbin.resize(n);
+  sc.diam.resize(n);
+  FillVector<uint16_t>& qbin = sc.qbin;
+  FillVector<double>& diam = sc.diam;
   std::vector<Local> local(nt);
   std::vector<BlockSums> block_sums(n_blocks);
   std::atomic<std::size_t> next_block{0};
@@ -337,38 +377,21 @@ MeshStats mesh_stats(const StatsInput& in) {
     }
   });
   if (bad_id) throw InputError("tets: a node id is outside 0.." + std::to_string(in.n_points));
-
-  std::vector<uint64_t> fine(kFineBins, 0);
-  st.q_counts.assign(q_bins.bins(), 0);
-  st.dihedral_counts.assign(in.dihedral_bins, 0);
-  st.q_min = st.diameter_min = st.dihedral_max = INFINITY;
-  st.diameter_max = -INFINITY;
-  double c_min = INFINITY, c_max = -INFINITY;
-  for (const Local& L : local) {
-    for (int i = 0; i < kFineBins; ++i) fine[i] += L.fine[i];
-    for (int i = 0; i < q_bins.bins(); ++i) st.q_counts[i] += L.q_counts[i];
-    for (int i = 0; i < in.dihedral_bins; ++i) st.dihedral_counts[i] += L.dihedral_counts[i];
-    st.q_min = std::min(st.q_min, L.q_min);
-    st.diameter_min = std::min(st.diameter_min, L.d_min);
-    st.diameter_max = std::max(st.diameter_max, L.d_max);
-    c_min = std::min(c_min, L.c_min);
-    c_max = std::max(c_max, L.c_max);
-    st.inverted += L.inverted;
-    st.zero_volume += L.zero;
-  }
-  local.clear();
-  st.dihedral_min = std::acos(c_max) * kRadToDeg;
-  st.dihedral_max = std::acos(c_min) * kRadToDeg;
+  merge_locals(local, in, q_bins.bins(), st, sc);
   merge_blocks(block_sums, &st.total, st.regions);
+}
 
-  // The fine bins holding the requested ranks, and each rank's place inside its bin.
+RankTargets rank_targets(const std::vector<uint64_t>& fine, const std::vector<int64_t>& q_ranks) {
+  RankTargets rt;
   std::vector<uint64_t> start(kFineBins + 1, 0);  // start[b]: rank of the first q of bin b
   for (int b = 0; b < kFineBins; ++b) start[b + 1] = start[b] + fine[b];
-  std::vector<int16_t> target_of(kFineBins, -1);
-  std::vector<int> targets;  // fine bin of each target
-  std::vector<std::pair<int, uint64_t>> rank_at(in.q_ranks.size());  // (target, rank in bin)
-  for (std::size_t i = 0; i < in.q_ranks.size(); ++i) {
-    const uint64_t r = static_cast<uint64_t>(in.q_ranks[i]);
+  std::vector<int16_t>& target_of = rt.target_of;
+  target_of.assign(kFineBins, -1);
+  std::vector<int>& targets = rt.targets;
+  std::vector<std::pair<int, uint64_t>>& rank_at = rt.rank_at;
+  rank_at.resize(q_ranks.size());
+  for (std::size_t i = 0; i < q_ranks.size(); ++i) {
+    const uint64_t r = static_cast<uint64_t>(q_ranks[i]);
     const int b = static_cast<int>(std::upper_bound(start.begin(), start.end(), r) - start.begin()) - 1;
     if (target_of[b] < 0) {
       target_of[b] = static_cast<int16_t>(targets.size());
@@ -376,8 +399,18 @@ MeshStats mesh_stats(const StatsInput& in) {
     }
     rank_at[i] = {target_of[b], r - start[b]};
   }
+  return rt;
+}
 
-  // Second pass: D into its histogram, the q of the target bins collected.
+// The second pass: D into its histogram (whose edges depend on the minimum and maximum), the q
+// of the target bins collected, and the q at each requested rank.
+void diameters_and_ranks(const StatsInput& in, int nt, MeshStats& st, TetScratch& sc, const RankTargets& rt) {
+  const std::size_t n = in.n_tets;
+  const FillVector<uint16_t>& qbin = sc.qbin;
+  const FillVector<double>& diam = sc.diam;
+  const std::vector<int16_t>& target_of = rt.target_of;
+  const std::vector<int>& targets = rt.targets;
+  const std::vector<std::pair<int, uint64_t>>& rank_at = rt.rank_at;
   st.diameter_edges = linspace(st.diameter_min,
                                st.diameter_max > st.diameter_min ? st.diameter_max : st.diameter_min + 1.0,
                                in.diameter_bins + 1);
@@ -409,8 +442,8 @@ MeshStats mesh_stats(const StatsInput& in) {
     }
     if (count) flush();
   });
-  FillVector<uint16_t>().swap(qbin);
-  FillVector<double>().swap(diam);
+  FillVector<uint16_t>().swap(sc.qbin);
+  FillVector<double>().swap(sc.diam);
   st.diameter_counts.assign(in.diameter_bins, 0);
   for (const auto& dc : d_counts)
     for (int i = 0; i < in.diameter_bins; ++i) st.diameter_counts[i] += dc[i];
@@ -426,11 +459,14 @@ MeshStats mesh_stats(const StatsInput& in) {
       st.q_at_ranks[i] = *nth;
     }
   }
+}
 
-  // Faces: area per patch.
+// The faces' areas per patch.
+void face_areas(const StatsInput& in, int nt, MeshStats& st) {
+  std::atomic<std::size_t> next_block{0};
+  std::atomic<bool> bad_id{false};
   const std::size_t n_face_blocks = (in.n_faces + kBlock - 1) / kBlock;
   std::vector<BlockSums> face_sums(n_face_blocks);
-  next_block = 0;
   const int nf_threads = std::max<int>(1, std::min<std::size_t>(nt, n_face_blocks));
   run_tasks(nf_threads, [&](int) {
     std::vector<SlotSums> slot(256);
@@ -460,7 +496,23 @@ MeshStats mesh_stats(const StatsInput& in) {
   });
   if (bad_id) throw InputError("faces: a node id is outside 0.." + std::to_string(in.n_points));
   merge_blocks(face_sums, nullptr, st.patches);
+}
+
+}  // namespace
+
+MeshStats mesh_stats(const StatsInput& in) {
+  check_input(in);
+  const std::size_t n = in.n_tets;
+  MeshStats st;
+  st.n_tets = static_cast<int64_t>(n);
+  const std::size_t n_blocks = (n + kBlock - 1) / kBlock;
+  const int nt = std::max<int>(1, std::min<std::size_t>(thread_count(in.threads), n_blocks));
+  TetScratch sc;
+  measure_tets(in, nt, st, sc);
+  diameters_and_ranks(in, nt, st, sc, rank_targets(sc.fine, in.q_ranks));
+  face_areas(in, nt, st);
   return st;
 }
 
 }  // namespace bcc
+

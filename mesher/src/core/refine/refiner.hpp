@@ -90,7 +90,19 @@ class Refiner {
   void apply(uint32_t ti, uint8_t action);
   void refine_level(int l);
   bool size_round(int l, int round);
+  // TooBig of the tets F of diameter D (too_big.cpp): bit 8 set for those to red-refine
+  std::vector<uint8_t> too_big_flags(const std::vector<uint32_t>& F, double D);
+  void classify_for_size(const std::vector<uint32_t>& F, std::vector<uint8_t>& flag) const;
+  void mark_near_surface(const std::vector<uint32_t>& F, double D, double reach, std::vector<uint8_t>& flag);
+  void mark_rough(const std::vector<uint32_t>& F, double D, std::vector<uint8_t>& flag);
+  void red_refine(const std::vector<uint32_t>& R, int l);
   void closure_loop(int l, double f0);
+  // tets per block of a closure sweep (blocks of 1 024: the sphere's 13 602 candidates at its
+  // finest level make 14 blocks, which two threads share about evenly, where blocks of 4 096
+  // split them 8 192 to 5 410)
+  static constexpr std::size_t kBlock = 1024;
+  void judge_sweep(std::vector<uint64_t>& C, int l, std::vector<std::vector<uint64_t>>& acts);
+  bool apply_sweep(std::vector<uint64_t>& C, int l, const std::vector<std::vector<uint64_t>>& acts);
   void check_limit() const {
     if (max_tets_ > 0 && int64_t(T_.size()) > max_tets_)
       throw LimitError("the template mesh has " + std::to_string(T_.size()) + " tets, more than max_tets = " +
@@ -100,6 +112,17 @@ class Refiner {
     const int n = std::max(1, frame_.levels());
     progress_("refine", std::min(1.0, (double(l - 1) + f) / double(n + 1)));
   }
+  // The green closure's plan: per block of tets, where its output tets and its midpoints start.
+  struct GreenPlan {
+    static constexpr std::size_t kBlock = 1 << 16;  // tets per block
+    std::size_t blocks = 0;
+    std::vector<std::size_t> out_at, mid_at;  // blocks + 1 prefix sums
+    double n_green_a = 0, n_green_d = 0;      // tets split by (a), by (d)
+  };
+  uint8_t green_pattern(std::size_t ti) const;
+  GreenPlan green_plan() const;
+  std::vector<uint32_t> green_midpoints(const GreenPlan& g) const;
+  void write_green(const GreenPlan& g, const std::vector<uint32_t>& green_mid, TemplateMesh& M) const;
   TemplateMesh output();
 
   const Indicator& obj_;

@@ -75,15 +75,40 @@ void Refiner::apply(uint32_t ti, uint8_t action) {
   }
 }
 
+namespace {
+
+// Candidates of the closure loop: the tet's index (low word) with the stamp cells of its bounding
+// box (high word; kAny: not known yet), so that a tet judged again in a later sweep is judged
+// without decoding its keys.
+constexpr uint32_t kAny = StampGrid::kAny;
+constexpr uint64_t kDead = ~uint64_t(0);  // a candidate refined to level l: no longer one
+inline uint64_t entry(uint32_t ti, uint32_t code) { return uint64_t(code) << 32 | ti; }
+
+}  // namespace
+
+// Each sweep judges every candidate that needs a check on V as the sweep found it, in blocks
+// on all threads (judge() only reads V and writes the candidate's own entries), then applies
+// the blocks' decisions in candidate order on this thread. The rules are monotone (a pattern
+// that needs a midpoint or a red refinement needs it in every larger V), so the sweeps reach
+// the one closure of V whatever the order, and the template does not depend on the threads.
 void Refiner::closure_loop(int l, double f0) {
-  // Candidates with the stamp cells of their bounding box (high word; kAny: not known yet), so
-  // that a tet judged again in a later sweep is judged without decoding its keys.
-  constexpr uint32_t kAny = StampGrid::kAny;
-  constexpr uint64_t kDead = ~uint64_t(0);  // a candidate refined to level l: no longer one
-  auto entry = [](uint32_t ti, uint32_t code) { return uint64_t(code) << 32 | ti; };
   std::vector<uint64_t> C;
   for (uint32_t ti = 0; ti < T_.size(); ++ti)
     if (L_[ti] <= l - 1) C.push_back(entry(ti, kAny));
+  std::vector<std::vector<uint64_t>> acts;  // per block: (candidate position << 8 | action)
+  for (int sweep = 0;; ++sweep) {
+    ++stamp_;
+    judge_sweep(C, l, acts);
+    const bool changed = apply_sweep(C, l, acts);
+    ++n_sweeps_;
+    report(l, f0 + (0.95 - f0) * (1.0 - 1.0 / (sweep + 2)));
+    if (!changed) break;
+  }
+}
+
+// One sweep's judgements, in blocks of candidates on all threads (judge() only reads V and writes
+// the candidate's own entries): acts[k] the actions of block k, in candidate order.
+void Refiner::judge_sweep(std::vector<uint64_t>& C, int l, std::vector<std::vector<uint64_t>>& acts) {
   // Whether a candidate needs a check: new, or a node was added in its bounding box since its
   // check. Fills in the candidate's cells.
   auto needs_check = [&](uint64_t& c) {
@@ -111,88 +136,78 @@ void Refiner::closure_loop(int l, double f0) {
     }
     return g.latest(code) > checked_[ti];
   };
-  // Each sweep judges every candidate that needs a check on V as the sweep found it, in blocks
-  // on all threads (judge() only reads V and writes the candidate's own entries), then applies
-  // the blocks' decisions in candidate order on this thread. The rules are monotone (a pattern
-  // that needs a midpoint or a red refinement needs it in every larger V), so the sweeps reach
-  // the one closure of V whatever the order, and the template does not depend on the threads.
-  // (blocks of 1 024: the sphere's 13 602 candidates at its finest level make 14 blocks, which two
-  // threads share about evenly, where blocks of 4 096 split them 8 192 to 5 410)
-  constexpr std::size_t kBlock = 1024;
-  std::vector<std::vector<uint64_t>> acts;  // per block: (candidate position << 8 | action)
   // software pipeline within a block: the memory latency of the tet, its keys and the hash
   // probes of its midpoints is hidden behind the work on the candidates before it
   constexpr std::size_t kA = 12, kB = 6, kC = 3;
-  for (int sweep = 0;; ++sweep) {
-    ++stamp_;
-    const std::size_t nC = C.size(), nblk = (nC + kBlock - 1) / kBlock;
-    acts.resize(std::max(acts.size(), nblk));
-    for (std::size_t k = 0; k < nblk; ++k) acts[k].clear();
-    dynamic_for(nblk, threads_, 1, [&](std::size_t k0, std::size_t k1, int) {
-      for (std::size_t k = k0; k < k1; ++k) {
-        const std::size_t b = k * kBlock, e = std::min(nC, b + kBlock);
-        std::vector<uint64_t>& out = acts[k];
-        uint8_t ring[8] = {0};
-        for (std::size_t c = b; c < std::min(e, b + kC); ++c) ring[c & 7] = needs_check(C[c]);
-        for (std::size_t c = b; c < e; ++c) {
-          if (c + kB < e && C[c + kB] != kDead) {
-            const uint64_t cb = C[c + kB];
-            if ((cb >> 32) == kAny) {
-              for (uint32_t v : T_[uint32_t(cb)]) __builtin_prefetch(&nkey_[v]);
-            } else {
-              __builtin_prefetch(&checked_[uint32_t(cb)]);
-              grids_[L_[uint32_t(cb)]].prefetch(uint32_t(cb >> 32));
-            }
-          }
-          if (c + kA < e && C[c + kA] != kDead) {
-            const uint64_t ca = C[c + kA];
-            __builtin_prefetch(&L_[uint32_t(ca)]);
-            if ((ca >> 32) == kAny) __builtin_prefetch(&T_[uint32_t(ca)]);
-          }
-          if (c + kC < e) {
-            const bool need = needs_check(C[c + kC]);
-            ring[(c + kC) & 7] = need;
-            if (need) {
-              const Tet& t = T_[uint32_t(C[c + kC])];
-              for (int ed = 0; ed < 6; ++ed) V_.prefetch(morton::mid(nkey_[t[kTetEdges[ed][0]]], nkey_[t[kTetEdges[ed][1]]]));
-            }
-          }
-          if (!ring[c & 7]) continue;
-          const uint8_t action = judge(uint32_t(C[c]), l);
-          if (action != kKeep) out.push_back(uint64_t(c) << 8 | action);
-        }
-      }
-    });
-    bool changed = false;
-    for (std::size_t k = 0; k < nblk; ++k) {
-      const std::vector<uint64_t>& a = acts[k];
-      for (std::size_t i = 0; i < a.size(); ++i) {
-        if (i + 4 < a.size()) {
-          const Tet& t = T_[uint32_t(C[a[i + 4] >> 8])];
-          for (uint32_t v : t) __builtin_prefetch(&nkey_[v]);
-        }
-        const std::size_t c = std::size_t(a[i] >> 8);
-        const uint32_t ti = uint32_t(C[c]);
-        const uint8_t action = uint8_t(a[i] & 0xff);
-        changed = true;
-        apply(ti, action);
-        if (action == kRed) {
-          // its box and level changed, its children are new (all of level L_[ti])
-          if (L_[ti] <= l - 1) {
-            C[c] = entry(ti, kAny);
-            for (uint32_t ch = uint32_t(T_.size() - 7); ch < T_.size(); ++ch) C.push_back(entry(ch, kAny));
+  const std::size_t nC = C.size(), nblk = (nC + kBlock - 1) / kBlock;
+  acts.resize(std::max(acts.size(), nblk));
+  for (std::size_t k = 0; k < nblk; ++k) acts[k].clear();
+  dynamic_for(nblk, threads_, 1, [&](std::size_t k0, std::size_t k1, int) {
+    for (std::size_t k = k0; k < k1; ++k) {
+      const std::size_t b = k * kBlock, e = std::min(nC, b + kBlock);
+      std::vector<uint64_t>& out = acts[k];
+      uint8_t ring[8] = {0};
+      for (std::size_t c = b; c < std::min(e, b + kC); ++c) ring[c & 7] = needs_check(C[c]);
+      for (std::size_t c = b; c < e; ++c) {
+        if (c + kB < e && C[c + kB] != kDead) {
+          const uint64_t cb = C[c + kB];
+          if ((cb >> 32) == kAny) {
+            for (uint32_t v : T_[uint32_t(cb)]) __builtin_prefetch(&nkey_[v]);
           } else {
-            C[c] = kDead;
+            __builtin_prefetch(&checked_[uint32_t(cb)]);
+            grids_[L_[uint32_t(cb)]].prefetch(uint32_t(cb >> 32));
           }
+        }
+        if (c + kA < e && C[c + kA] != kDead) {
+          const uint64_t ca = C[c + kA];
+          __builtin_prefetch(&L_[uint32_t(ca)]);
+          if ((ca >> 32) == kAny) __builtin_prefetch(&T_[uint32_t(ca)]);
+        }
+        if (c + kC < e) {
+          const bool need = needs_check(C[c + kC]);
+          ring[(c + kC) & 7] = need;
+          if (need) {
+            const Tet& t = T_[uint32_t(C[c + kC])];
+            for (int ed = 0; ed < 6; ++ed) V_.prefetch(morton::mid(nkey_[t[kTetEdges[ed][0]]], nkey_[t[kTetEdges[ed][1]]]));
+          }
+        }
+        if (!ring[c & 7]) continue;
+        const uint8_t action = judge(uint32_t(C[c]), l);
+        if (action != kKeep) out.push_back(uint64_t(c) << 8 | action);
+      }
+    }
+  });
+}
+
+// The sweep's decisions applied in candidate order on this thread; whether any changed V.
+bool Refiner::apply_sweep(std::vector<uint64_t>& C, int l, const std::vector<std::vector<uint64_t>>& acts) {
+  const std::size_t nblk = (C.size() + kBlock - 1) / kBlock;
+  bool changed = false;
+  for (std::size_t k = 0; k < nblk; ++k) {
+    const std::vector<uint64_t>& a = acts[k];
+    for (std::size_t i = 0; i < a.size(); ++i) {
+      if (i + 4 < a.size()) {
+        const Tet& t = T_[uint32_t(C[a[i + 4] >> 8])];
+        for (uint32_t v : t) __builtin_prefetch(&nkey_[v]);
+      }
+      const std::size_t c = std::size_t(a[i] >> 8);
+      const uint32_t ti = uint32_t(C[c]);
+      const uint8_t action = uint8_t(a[i] & 0xff);
+      changed = true;
+      apply(ti, action);
+      if (action == kRed) {
+        // its box and level changed, its children are new (all of level L_[ti])
+        if (L_[ti] <= l - 1) {
+          C[c] = entry(ti, kAny);
+          for (uint32_t ch = uint32_t(T_.size() - 7); ch < T_.size(); ++ch) C.push_back(entry(ch, kAny));
+        } else {
+          C[c] = kDead;
         }
       }
     }
-    ++n_sweeps_;
-    report(l, f0 + (0.95 - f0) * (1.0 - 1.0 / (sweep + 2)));
-    if (!changed) break;
   }
+  return changed;
 }
-
 
 }  // namespace refinement
 }  // namespace bcc

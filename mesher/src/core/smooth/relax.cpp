@@ -87,6 +87,73 @@ bool Smoother::project(const Vec3& x, const Vec3& n, double s, Vec3& out) const 
   return true;
 }
 
+// The star of active node a (at node) into S: its tets as (x, u, v, w), even permutations of the
+// tets with the node first.
+void Smoother::gather_star(int32_t a, int32_t node, Star& S) const {
+  S.resize(std::size_t(node_tets.off[a + 1] - node_tets.off[a]));
+  double *ux = S.f[Star::UX], *uy = S.f[Star::UY], *uz = S.f[Star::UZ];
+  double *vx = S.f[Star::VX], *vy = S.f[Star::VY], *vz = S.f[Star::VZ];
+  double *wx = S.f[Star::WX], *wy = S.f[Star::WY], *wz = S.f[Star::WZ];
+  const double* P = m.points.data();
+  // memory bound (random reads): issue the reads of all the star's tets, then of their
+  // vertices, before the first use
+  for (int64_t k = node_tets.off[a]; k < node_tets.off[a + 1]; ++k) __builtin_prefetch(&m.tets[4 * std::size_t(node_tets.items[k])]);
+  for (int64_t k = node_tets.off[a]; k < node_tets.off[a + 1]; ++k) {
+    const int32_t* v = &m.tets[4 * std::size_t(node_tets.items[k])];
+    for (int j = 0; j < 4; ++j) __builtin_prefetch(P + 3 * std::size_t(v[j]));
+  }
+  for (int64_t k = node_tets.off[a]; k < node_tets.off[a + 1]; ++k) {
+    const int32_t* v = &m.tets[4 * std::size_t(node_tets.items[k])];
+    int j = 0;
+    while (v[j] != node) ++j;
+    const int* e = EVEN[j];
+    const double *pu = P + 3 * std::size_t(v[e[1]]), *pv = P + 3 * std::size_t(v[e[2]]), *pw = P + 3 * std::size_t(v[e[3]]);
+    const std::size_t i = std::size_t(k - node_tets.off[a]);
+    ux[i] = pu[0]; uy[i] = pu[1]; uz[i] = pu[2];
+    vx[i] = pv[0]; vy[i] = pv[1]; vz[i] = pv[2];
+    wx[i] = pw[0]; wy[i] = pw[1]; wz[i] = pw[2];
+  }
+}
+
+// The constrained subspace of surface node a: the unit normal n of its interface triangles
+// (mode 1, the tangent plane), or on a box face plane_axis also the unit tangent t of the surface
+// curve in that plane (mode 2, the line along t). false when there is none.
+bool Smoother::surface_frame(int32_t a, int plane_axis, Vec3& n, Vec3& t, int& mode) const {
+  n = normal(a);
+  const double nl = norm(n);
+  if (!(nl > 0)) return false;
+  n = (1.0 / nl) * n;
+  mode = 1;
+  if (plane_axis >= 0) {
+    // on surface ∩ box face: along the curve, re-projected within the plane
+    Vec3 e(0, 0, 0);
+    e[plane_axis] = 1;
+    t = cross(n, e);
+    const double tl = norm(t);
+    if (!(tl > 1e-6)) return false;
+    t = (1.0 / tl) * t;
+    t[plane_axis] = 0;
+    n = cross(e, t);
+    n[plane_axis] = 0;
+    mode = 2;
+  }
+  return true;
+}
+
+// After relax moved node a by d0 in `moves` moves: a node that moved far enough (or at all, in the
+// rescue sweeps) wakes the nodes of its tets; one that barely moved neither wakes its neighbours nor
+// stays awake itself.
+void Smoother::wake_or_sleep(int32_t a, int moves, const Vec3& d0, double L2, int32_t now, bool rescue) {
+  if (moves && (rescue || dot(d0, d0) > IDLE_MOVE * IDLE_MOVE * L2)) {
+    for (int64_t k = node_tets.off[a]; k < node_tets.off[a + 1]; ++k) {
+      const int32_t* v = &m.tets[4 * std::size_t(node_tets.items[k])];
+      for (int j = 0; j < 4; ++j) woken_at[v[j]].store(now, std::memory_order_relaxed);
+    }
+  } else {
+    (rescue ? rescue_idle_at : idle_at)[a] = now;
+  }
+}
+
 int Smoother::relax(int32_t a, int steps, int32_t now, bool rescue, Scratch& sc) {
   const int32_t node = act[a];
   const uint8_t c = cons[node];
@@ -101,33 +168,8 @@ int Smoother::relax(int32_t a, int steps, int32_t now, bool rescue, Scratch& sc)
   if (!rescue && qlast[a] >= QUIET_Q) return 0;
   Vec3 x = p(node);
   const Vec3 p0 = x;
-  // gather the incident tets
   Star& S = sc.star;
-  S.resize(std::size_t(node_tets.off[a + 1] - node_tets.off[a]));
-  {
-    double *ux = S.f[Star::UX], *uy = S.f[Star::UY], *uz = S.f[Star::UZ];
-    double *vx = S.f[Star::VX], *vy = S.f[Star::VY], *vz = S.f[Star::VZ];
-    double *wx = S.f[Star::WX], *wy = S.f[Star::WY], *wz = S.f[Star::WZ];
-    const double* P = m.points.data();
-    // memory bound (random reads): issue the reads of all the star's tets, then of their
-    // vertices, before the first use
-    for (int64_t k = node_tets.off[a]; k < node_tets.off[a + 1]; ++k) __builtin_prefetch(&m.tets[4 * std::size_t(node_tets.items[k])]);
-    for (int64_t k = node_tets.off[a]; k < node_tets.off[a + 1]; ++k) {
-      const int32_t* v = &m.tets[4 * std::size_t(node_tets.items[k])];
-      for (int j = 0; j < 4; ++j) __builtin_prefetch(P + 3 * std::size_t(v[j]));
-    }
-    for (int64_t k = node_tets.off[a]; k < node_tets.off[a + 1]; ++k) {
-      const int32_t* v = &m.tets[4 * std::size_t(node_tets.items[k])];
-      int j = 0;
-      while (v[j] != node) ++j;
-      const int* e = EVEN[j];
-      const double *pu = P + 3 * std::size_t(v[e[1]]), *pv = P + 3 * std::size_t(v[e[2]]), *pw = P + 3 * std::size_t(v[e[3]]);
-      const std::size_t i = std::size_t(k - node_tets.off[a]);
-      ux[i] = pu[0]; uy[i] = pu[1]; uz[i] = pu[2];
-      vx[i] = pv[0]; vy[i] = pv[1]; vz[i] = pv[2];
-      wx[i] = pw[0]; wy[i] = pw[1]; wz[i] = pw[2];
-    }
-  }
+  gather_star(a, node, S);
   const double L2 = star_prepare(S, x);
   const double L = std::sqrt(L2);
   if (!(L > 0) || !(L2 < 1e300)) return 0;
@@ -147,26 +189,7 @@ int Smoother::relax(int32_t a, int steps, int32_t now, bool rescue, Scratch& sc)
     // the subspace the constraints allow: an orthogonal projector P
     Vec3 n(0, 0, 0), t(0, 0, 0);
     int mode = 0;  // 0 free or box axes zeroed, 1 tangent plane of n, 2 line along t
-    if (surf) {
-      n = normal(a);
-      const double nl = norm(n);
-      if (!(nl > 0)) break;
-      n = (1.0 / nl) * n;
-      mode = 1;
-      if (plane_axis >= 0) {
-        // on surface ∩ box face: along the curve, re-projected within the plane
-        Vec3 e(0, 0, 0);
-        e[plane_axis] = 1;
-        t = cross(n, e);
-        const double tl = norm(t);
-        if (!(tl > 1e-6)) break;
-        t = (1.0 / tl) * t;
-        t[plane_axis] = 0;
-        n = cross(e, t);
-        n[plane_axis] = 0;
-        mode = 2;
-      }
-    }
+    if (surf && !surface_frame(a, plane_axis, n, t, mode)) break;
     auto P = [&](Vec3 g) {
       if (mode == 1) return g - dot(g, n) * n;
       if (mode == 2) return dot(g, t) * t;
@@ -222,16 +245,7 @@ int Smoother::relax(int32_t a, int steps, int32_t now, bool rescue, Scratch& sc)
     m.points[3 * node + 2] = x.z;
     ++moves;
   }
-  // a node that barely moved neither wakes its neighbours nor stays awake itself
-  const Vec3 d0 = x - p0;
-  if (moves && (rescue || dot(d0, d0) > IDLE_MOVE * IDLE_MOVE * L2)) {
-    for (int64_t k = node_tets.off[a]; k < node_tets.off[a + 1]; ++k) {
-      const int32_t* v = &m.tets[4 * std::size_t(node_tets.items[k])];
-      for (int j = 0; j < 4; ++j) woken_at[v[j]].store(now, std::memory_order_relaxed);
-    }
-  } else {
-    (rescue ? rescue_idle_at : idle_at)[a] = now;
-  }
+  wake_or_sleep(a, moves, x - p0, L2, now, rescue);
   return moves;
 }
 

@@ -78,34 +78,27 @@ void for_each_node(std::size_t n, int threads, Fn&& fn) {
   });
 }
 
-}  // namespace
-
-void smooth(TetMesh& mesh, const Indicator& obj, const Box& box, const MeshOptions& opt,
-            const Progress& progress) {
-  const auto t0 = Clock::now();
-  const int threads = thread_count(opt.threads);
-  const std::size_t n = mesh.n_points(), nt = mesh.n_tets();
-  if (opt.smooth_iterations <= 0 || nt == 0) {
-    mesh.timings_s["smooth"] = 0;
-    mesh.info["smooth_nodes"] = 0;
-    mesh.info["smooth_moves"] = 0;
-    return;
-  }
-  Smoother s{mesh, obj, opt.smooth_exponent, {}, {}, {}, {}, {}, {}, {}, {}, {}};
-  progress("smooth", 0.0);
-
-  // constraints: exact box planes, interface triangles
-  s.cons.assign(n, 0);
+// The constraint bits of every node (conform/conform.hpp): the box faces it lies on exactly, and
+// NODE_SURFACE on the interface triangles.
+std::vector<uint8_t> node_constraints(const TetMesh& mesh, const Box& box) {
+  const std::size_t n = mesh.n_points();
+  std::vector<uint8_t> cons(n, 0);
   const double planes[6] = {box.lo.x, box.hi.x, box.lo.y, box.hi.y, box.lo.z, box.hi.z};
   for (std::size_t i = 0; i < n; ++i)
     for (int f = 0; f < 6; ++f)
-      if (mesh.points[3 * i + f / 2] == planes[f]) s.cons[i] |= uint8_t(1u << f);
+      if (mesh.points[3 * i + f / 2] == planes[f]) cons[i] |= uint8_t(1u << f);
   const std::size_t nf = mesh.face_patch.size();
   for (std::size_t f = 0; f < nf; ++f)
     if (mesh.face_patch[f] == PATCH_INTERFACE)
-      for (int j = 0; j < 3; ++j) s.cons[mesh.faces[3 * f + j]] |= NODE_SURFACE;
+      for (int j = 0; j < 3; ++j) cons[mesh.faces[3 * f + j]] |= NODE_SURFACE;
+  return cons;
+}
 
-  // active nodes: those of a tet that is not an unsplit BCC tet
+// The nodes that may move, with their index among them (aid, -1 for the others): the nodes of a
+// tet that is not an unsplit BCC tet, except corners and nodes on the surface and a box edge.
+void find_active_nodes(const TetMesh& mesh, const std::vector<uint8_t>& cons, int threads,
+                       std::vector<int32_t>& act, std::vector<int32_t>& aid) {
+  const std::size_t n = mesh.n_points(), nt = mesh.n_tets();
   std::vector<uint8_t> active(n, 0);
   {
     std::vector<std::atomic<uint8_t>> flag(n);
@@ -124,14 +117,56 @@ void smooth(TetMesh& mesh, const Indicator& obj, const Box& box, const MeshOptio
     });
     for (std::size_t i = 0; i < n; ++i) active[i] = flag[i].load(std::memory_order_relaxed);
   }
-  std::vector<int32_t> aid(n, -1);
+  aid.assign(n, -1);
   for (std::size_t i = 0; i < n; ++i) {
-    const uint8_t c = s.cons[i];
+    const uint8_t c = cons[i];
     const int nbox = __builtin_popcount(c & NODE_BOX_BITS);
     if (!active[i] || nbox >= 3 || ((c & NODE_SURFACE) && nbox >= 2)) continue;
-    aid[i] = int32_t(s.act.size());
-    s.act.push_back(int32_t(i));
+    aid[i] = int32_t(act.size());
+    act.push_back(int32_t(i));
   }
+}
+
+// The active nodes of tets below RESCUE_Q, by colour: the nodes of the rescue sweeps.
+std::vector<std::vector<int32_t>> rescue_nodes(const TetMesh& mesh, const std::vector<int32_t>& aid,
+                                               const std::vector<int32_t>& colour, int ncol, int threads) {
+  const std::size_t na = colour.size(), nt = mesh.n_tets();
+  std::vector<std::vector<int32_t>> rescue(ncol);
+  std::vector<std::atomic<uint8_t>> bad(na);
+  for (auto& f : bad) f.store(0, std::memory_order_relaxed);
+  parallel_for(nt, threads, [&](std::size_t b, std::size_t e) {
+    for_quality(mesh, b, e, [](std::size_t) { return true; }, [&](std::size_t t, double q) {
+      if (q >= RESCUE_Q) return;
+      const int32_t* v = &mesh.tets[4 * t];
+      for (int j = 0; j < 4; ++j)
+        if (aid[v[j]] >= 0) bad[aid[v[j]]].store(1, std::memory_order_relaxed);
+    });
+  });
+  for (std::size_t a = 0; a < na; ++a)
+    if (bad[a].load(std::memory_order_relaxed)) rescue[colour[a]].push_back(int32_t(a));
+  return rescue;
+}
+
+}  // namespace
+
+void smooth(TetMesh& mesh, const Indicator& obj, const Box& box, const MeshOptions& opt,
+            const Progress& progress) {
+  const auto t0 = Clock::now();
+  const int threads = thread_count(opt.threads);
+  const std::size_t n = mesh.n_points(), nt = mesh.n_tets();
+  if (opt.smooth_iterations <= 0 || nt == 0) {
+    mesh.timings_s["smooth"] = 0;
+    mesh.info["smooth_nodes"] = 0;
+    mesh.info["smooth_moves"] = 0;
+    return;
+  }
+  Smoother s{mesh, obj, opt.smooth_exponent, {}, {}, {}, {}, {}, {}, {}, {}, {}};
+  progress("smooth", 0.0);
+
+  s.cons = node_constraints(mesh, box);
+  const std::size_t nf = mesh.face_patch.size();
+  std::vector<int32_t> aid;
+  find_active_nodes(mesh, s.cons, threads, s.act, aid);
   const std::size_t na = s.act.size();
   // the tets of each active node, each list in ascending tet order (by chunks of tets), and its
   // interface faces
@@ -151,53 +186,8 @@ void smooth(TetMesh& mesh, const Indicator& obj, const Box& box, const MeshOptio
           if (a >= 0) emit(a, int32_t(f));
         }
   });
-  // greedy colouring: no two active nodes of one colour share a tet (the colours also stored per
-  // node, so that a neighbour's colour is one look-up)
-  std::vector<int32_t> colour(na, -1), node_colour(n, -1);
-  int ncol = 0;
-  {
-    // colours of the neighbours: a bit mask for the first 64, a list beyond (rare)
-    std::vector<uint8_t> used;
-    for (std::size_t a = 0; a < na; ++a) {
-      // (memory bound: the tets of the node after next, and the vertices of the next one's, are
-      // read ahead)
-      if (a + 2 < na)
-        for (int64_t k = s.node_tets.off[a + 2]; k < s.node_tets.off[a + 3]; ++k) __builtin_prefetch(&mesh.tets[4 * std::size_t(s.node_tets.items[k])]);
-      if (a + 1 < na)
-        for (int64_t k = s.node_tets.off[a + 1]; k < s.node_tets.off[a + 2]; ++k) {
-          const int32_t* v = &mesh.tets[4 * std::size_t(s.node_tets.items[k])];
-          for (int j = 0; j < 4; ++j) __builtin_prefetch(&node_colour[v[j]]);
-        }
-      uint64_t mask = 0;
-      bool many = false;
-      for (int64_t k = s.node_tets.off[a]; k < s.node_tets.off[a + 1]; ++k) {
-        const int32_t* v = &mesh.tets[4 * std::size_t(s.node_tets.items[k])];
-        for (int j = 0; j < 4; ++j) {
-          const int32_t cb = node_colour[v[j]];
-          if (cb < 0) continue;
-          if (cb < 64) mask |= uint64_t(1) << cb;
-          else many = true;
-        }
-      }
-      int c = 0;
-      if (~mask) {
-        c = __builtin_ctzll(~mask);
-      } else {
-        used.assign(ncol + 1, 0);
-        if (many)
-          for (int64_t k = s.node_tets.off[a]; k < s.node_tets.off[a + 1]; ++k) {
-            const int32_t* v = &mesh.tets[4 * std::size_t(s.node_tets.items[k])];
-            for (int j = 0; j < 4; ++j)
-              if (node_colour[v[j]] >= 64) used[node_colour[v[j]]] = 1;
-          }
-        c = 64;
-        while (used[c]) ++c;
-      }
-      colour[a] = c;
-      node_colour[s.act[a]] = c;
-      ncol = std::max(ncol, c + 1);
-    }
-  }
+  std::vector<int32_t> colour;
+  const int ncol = colour_nodes(s, n, colour);
   std::vector<std::vector<int32_t>> by_colour(ncol);
   for (std::size_t a = 0; a < na; ++a) by_colour[colour[a]].push_back(int32_t(a));
 
@@ -221,21 +211,7 @@ void smooth(TetMesh& mesh, const Indicator& obj, const Box& box, const MeshOptio
     progress("smooth", double(it + 1) / (sweeps + RESCUE_SWEEPS));
   }
   // rescue sweeps: the active nodes of tets below RESCUE_Q, by colour
-  std::vector<std::vector<int32_t>> rescue(ncol);
-  {
-    std::vector<std::atomic<uint8_t>> bad(na);
-    for (auto& f : bad) f.store(0, std::memory_order_relaxed);
-    parallel_for(nt, threads, [&](std::size_t b, std::size_t e) {
-      for_quality(mesh, b, e, [](std::size_t) { return true; }, [&](std::size_t t, double q) {
-        if (q >= RESCUE_Q) return;
-        const int32_t* v = &mesh.tets[4 * t];
-        for (int j = 0; j < 4; ++j)
-          if (aid[v[j]] >= 0) bad[aid[v[j]]].store(1, std::memory_order_relaxed);
-      });
-    });
-    for (std::size_t a = 0; a < na; ++a)
-      if (bad[a].load(std::memory_order_relaxed)) rescue[colour[a]].push_back(int32_t(a));
-  }
+  const std::vector<std::vector<int32_t>> rescue = rescue_nodes(mesh, aid, colour, ncol, threads);
   for (int it = 0; it < RESCUE_SWEEPS; ++it) {
     for (int c = 0; c < ncol; ++c) {
       const auto& nodes = rescue[c];

@@ -104,6 +104,9 @@ struct Smoother {
   // one node, at time stamp `now`: up to `steps` steps along the constrained descent direction
   // with backtracking; returns the number of accepted moves
   int relax(int32_t a, int steps, int32_t now, bool rescue, Scratch& sc);
+  void gather_star(int32_t a, int32_t node, Star& S) const;
+  bool surface_frame(int32_t a, int plane_axis, Vec3& n, Vec3& t, int& mode) const;
+  void wake_or_sleep(int32_t a, int moves, const Vec3& d0, double L2, int32_t now, bool rescue);
 
   // The unit descent direction: -gF, turned into the half-spaces dot(d, gS) >= 0 (when keep_sum)
   // and dot(d, gM) >= 0 if it leaves them (gradients already projected into the allowed
@@ -112,5 +115,10 @@ struct Smoother {
   static bool direction(const Vec3& gF, const Vec3& gS, const Vec3& gM, bool keep_sum, Proj&& P, Vec3& d);
 };
 
+
+// Greedy colouring of the active nodes of s: no two of one colour share a tet (the colours also
+// stored per node, so that a neighbour's colour is one look-up). colour: per active node;
+// returns the number of colours.
+int colour_nodes(const Smoother& s, std::size_t n_nodes, std::vector<int32_t>& colour);
 }  // namespace smoothing
 }  // namespace bcc
