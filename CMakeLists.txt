@@ -33,7 +33,15 @@ if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
 endif()
 
 # The binding: one thin module, private to the mesher package.
-file(GLOB BIND_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/mesher/src/bind/*.cpp)
+set(BIND_DIR ${CMAKE_CURRENT_SOURCE_DIR}/mesher/src/bind)
+file(GLOB BIND_SOURCES CONFIGURE_DEPENDS ${BIND_DIR}/*.cpp)
 nanobind_add_module(_core NB_STATIC ${BIND_SOURCES})
+target_include_directories(_core PRIVATE ${BIND_DIR})
 target_link_libraries(_core PRIVATE bcccore)
-install(TARGETS _core LIBRARY DESTINATION mesher)
+# The test entries (single steps of the core, analytic indicators) in a module of their own, so that
+# the production module holds none of them; only the tests import it.
+file(GLOB TESTING_SOURCES CONFIGURE_DEPENDS ${BIND_DIR}/testing/*.cpp)
+nanobind_add_module(_core_testing NB_STATIC ${TESTING_SOURCES})
+target_include_directories(_core_testing PRIVATE ${BIND_DIR})
+target_link_libraries(_core_testing PRIVATE bcccore)
+install(TARGETS _core _core_testing LIBRARY DESTINATION mesher)

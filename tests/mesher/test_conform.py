@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy.spatial import ConvexHull
 
-from mesher import _core
+from mesher import _core, _core_testing
 from mesher.domain import CsgDomain
 
 from meshcheck_helpers import (bcc_template, check_mesh, mesh_volume, patch_area, quality_summary,
@@ -20,7 +20,7 @@ def conform(domain_or_ind, box, a, rotated=False, **opts):
     ind = domain_or_ind.indicator() if hasattr(domain_or_ind, "indicator") else domain_or_ind
     p, t, nb = bcc_template(box[0], box[1], a, rotated=rotated)
     opts.setdefault("smooth_iterations", 0)
-    m = _core._conform_template(p, t, nb, ind, list(box[0]), list(box[1]), opts)
+    m = _core_testing.conform_template(p, t, nb, ind, list(box[0]), list(box[1]), opts)
     return m, ind
 
 
@@ -48,7 +48,7 @@ def test_box_faces_that_are_lattice_planes_need_no_split():
     dom = csg({"sphere": {"center": [0.4, 0.4, 0.4], "radius": 5.0}}, box)
     p, t, nb = bcc_template([0.1, 0.1, 0.1], [0.7, 0.7, 0.7], 0.2)  # node planes every 0.2 from -0.2
     pts = p.copy()
-    m = _core._conform_template(pts, t, nb, dom.indicator(), box[0], box[1], {"smooth_iterations": 0})
+    m = _core_testing.conform_template(pts, t, nb, dom.indicator(), box[0], box[1], {"smooth_iterations": 0})
     check_mesh(m, dom.indicator(), box)
     assert mesh_volume(m) == pytest.approx(0.8 ** 3, abs=1e-12)
 
@@ -274,9 +274,9 @@ def test_splitting_cases_on_single_tets(heights, case):
         pts.extend(p)
     pts, tets = np.array(pts), np.array(tets, np.int32)
     box = ([0.0, 0.0, 0.0], [1.0, 1.0, 1.0])
-    plane = _core._PlaneIndicator([0.5, 0.5, 0.5], [0, 0, 1])
+    plane = _core_testing.PlaneIndicator([0.5, 0.5, 0.5], [0, 0, 1])
     # with a quality limit of 0.89 for shifts nothing shifts: every tet is split
-    m = _core._conform_template(pts, tets, np.zeros(len(pts), np.uint8), plane, box[0], box[1],
+    m = _core_testing.conform_template(pts, tets, np.zeros(len(pts), np.uint8), plane, box[0], box[1],
                                 {"material": "both", "smooth_iterations": 0, "shift_quality": 0.89})
     # (isolated tets: their outer faces are no boundary of the box, so no full check_mesh)
     assert np.all(tet_volumes(m["points"], m["tets"]) > 0)
@@ -309,8 +309,8 @@ def test_wedge_with_cyclic_diagonals_gets_a_steiner_point():
     t = np.array([[0, 1, 2, 3]], np.int32)
     if np.dot(np.cross(p[1] - p[0], p[2] - p[0]), p[3] - p[0]) < 0:
         t = t[:, [0, 1, 3, 2]]
-    plane = _core._PlaneIndicator([0.5, 0.5, 0.5], [0, 0, 1])
-    m = _core._conform_template(p, t, np.zeros(4, np.uint8), plane, [0, 0, 0], [1, 1, 1],
+    plane = _core_testing.PlaneIndicator([0.5, 0.5, 0.5], [0, 0, 1])
+    m = _core_testing.conform_template(p, t, np.zeros(4, np.uint8), plane, [0, 0, 0], [1, 1, 1],
                                 {"material": "both", "smooth_iterations": 0, "shift_quality": 0.89})
     assert m["info"]["steiner_points"] == 1
     assert np.bincount(m["region"]).tolist() == [1, 8]
@@ -325,8 +325,8 @@ def test_crossing_point_on_a_vertex_makes_it_nio():
     t = np.array([[0, 1, 2, 3]], np.int32)
     if np.dot(np.cross(p[1] - p[0], p[2] - p[0]), p[3] - p[0]) < 0:
         t = t[:, [0, 1, 3, 2]]
-    plane = _core._PlaneIndicator([0.5, 0.5, 0.5], [0, 0, 1])
-    m = _core._conform_template(p, t, np.zeros(4, np.uint8), plane, [0, 0, 0], [1, 1, 1],
+    plane = _core_testing.PlaneIndicator([0.5, 0.5, 0.5], [0, 0, 1])
+    m = _core_testing.conform_template(p, t, np.zeros(4, np.uint8), plane, [0, 0, 0], [1, 1, 1],
                                 {"material": "both", "smooth_iterations": 0, "shift_quality": 0.89})
     assert m["info"]["nodes_forced"] == 1
     assert len(m["tets"]) == 1 and m["region"][0] == 1  # the whole tet is outside, one face on z = 0.5
@@ -338,7 +338,7 @@ def test_bad_template_is_refused():
     t = t.copy()
     t[0, 0] = len(p) + 5
     with pytest.raises(ValueError, match="out of range"):
-        _core._conform_template(p, t, nb, _core._SpheresIndicator([0.5, 0.5, 0.5], [0.3]), [0, 0, 0], [1, 1, 1], {})
+        _core_testing.conform_template(p, t, nb, _core_testing.SpheresIndicator([0.5, 0.5, 0.5], [0.3]), [0, 0, 0], [1, 1, 1], {})
 
 
 # --- pinches of the surface --------------------------------------------------------------

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from mesher import _core
+from mesher import _core, _core_testing
 from test_refine_checks import (Q_BCC, check_conforming, quality, volume_in_box, volumes)
 
 SQ2 = math.sqrt(2.0)
@@ -13,12 +13,12 @@ SQ2 = math.sqrt(2.0)
 
 def uniform(orientation, lo, hi, a, levels=0):
     """A mesh with no surface in the box: the pure lattice, refined `levels` times everywhere."""
-    ind = _core._PlaneIndicator([0, 0, -100.0], [0, 0, 1.0])  # everything outside, no surface
+    ind = _core_testing.PlaneIndicator([0, 0, -100.0], [0, 0, 1.0])  # everything outside, no surface
     opts = dict(h_max=a, h_min=a / 2**levels, grading=0.0, orientation=orientation)
     if levels:
         # grading 0: target h_surface everywhere, i.e. uniform refinement to a / 2^levels
         opts["h_surface"] = a / 2**levels
-    return _core.build_template(ind, lo, hi, opts)
+    return _core_testing.build_template(ind, lo, hi, opts)
 
 
 @pytest.mark.parametrize("orientation", ["aligned", "rotated"])
@@ -73,8 +73,8 @@ def test_rotated_x_and_z_faces_are_lattice_planes():
     a = 0.25
     lo = np.array([0.1, 0.0, -0.2])
     hi = lo + np.array([10 * a / SQ2, 0.63, 9 * a / SQ2])
-    ind = _core._SphereIndicator(list((lo + hi) / 2), 0.1)
-    m = _core.build_template(ind, lo, hi, dict(h_max=a, h_min=a / 4, grading=4.0, orientation="rotated"))
+    ind = _core_testing.SphereIndicator(list((lo + hi) / 2), 0.1)
+    m = _core_testing.build_template(ind, lo, hi, dict(h_max=a, h_min=a / 4, grading=4.0, orientation="rotated"))
     P, T, nb = m["points"], m["tets"], m["node_box"]
     assert m["levels"] == 2 and m["tet_level"].max() == 2  # refined near the sphere
     assert (quality(P, T) < 0.8).sum() > 50  # and green tets exist
@@ -123,6 +123,6 @@ def test_aligned_node_box_bits_exact():
 
 
 def test_box_too_fine_for_keys_is_a_limit_error():
-    ind = _core._PlaneIndicator([0, 0, 0.5], [0, 0, 1.0])
+    ind = _core_testing.PlaneIndicator([0, 0, 0.5], [0, 0, 1.0])
     with pytest.raises(_core.CoreLimitError, match="key range"):
-        _core.build_template(ind, [0, 0, 0], [1000.0, 1, 1], dict(h_max=1.0, h_min=1 / 1024))
+        _core_testing.build_template(ind, [0, 0, 0], [1000.0, 1, 1], dict(h_max=1.0, h_min=1 / 1024))

@@ -4,7 +4,7 @@ its element sizes follow h(d) = h_surface + grading * d."""
 import numpy as np
 import pytest
 
-from mesher import _core
+from mesher import _core, _core_testing
 from test_refine_checks import (Q_BCC, Q_GREEN, Q_TEMPLATE, check_conforming, diameters,
                                 edge_diameter_ratio, edge_level_spread, quality, volume_in_box,
                                 volumes)
@@ -15,7 +15,7 @@ C = [0.5, 0.5, 0.5]
 def sphere_mesh(orientation="aligned", r=0.3, **opts):
     o = dict(h_max=0.25, h_min=0.25 / 8, grading=1.0, orientation=orientation)
     o.update(opts)
-    return _core.build_template(_core._SphereIndicator(C, r), [0, 0, 0], [1, 1, 1], o)
+    return _core_testing.build_template(_core_testing.SphereIndicator(C, r), [0, 0, 0], [1, 1, 1], o)
 
 
 @pytest.fixture(scope="module", params=["aligned", "rotated"])
@@ -76,8 +76,8 @@ def test_steep_grading_is_graded_by_the_rules_the_same_on_any_threads():
 
 
 def test_node_values_are_the_indicator():
-    ind = _core._SphereIndicator(C, 0.3)
-    m = _core.build_template(ind, [0, 0, 0], [1, 1, 1], dict(h_max=0.25, h_min=1 / 32))
+    ind = _core_testing.SphereIndicator(C, 0.3)
+    m = _core_testing.build_template(ind, [0, 0, 0], [1, 1, 1], dict(h_max=0.25, h_min=1 / 32))
     np.testing.assert_array_equal(m["node_value"], ind.values(m["points"]))
 
 
@@ -128,8 +128,8 @@ def test_features_between_nodes_found_by_classify_box(classify):
     it; the indicator's box classification finds it (a CT scan's small pores)."""
     a = 0.25
     # centre of a BCC tet's face region, away from all lattice nodes (multiples of a/2)
-    ind = _core._SphereIndicator([0.3, 0.41, 0.37], 0.02, classify=classify)
-    m = _core.build_template(ind, [0, 0, 0], [1, 1, 1], dict(h_max=a, h_min=a / 16))
+    ind = _core_testing.SphereIndicator([0.3, 0.41, 0.37], 0.02, classify=classify)
+    m = _core_testing.build_template(ind, [0, 0, 0], [1, 1, 1], dict(h_max=a, h_min=a / 16))
     v = m["node_value"]
     if classify:
         assert m["tet_level"].max() == 4
@@ -147,7 +147,7 @@ def test_csg_sphere_template(tmp_path):
     from mesher.domain import CsgDomain
     dom = CsgDomain({"box": {"min": [0, 0, 0], "max": [1, 1, 1]},
                      "shape": {"sphere": {"center": C, "radius": 0.3}}})
-    m = _core.build_template(dom.indicator(), *dom.box, dict(h_max=0.25, h_min=1 / 16))
+    m = _core_testing.build_template(dom.indicator(), *dom.box, dict(h_max=0.25, h_min=1 / 16))
     check_conforming(m["points"], m["tets"])
     q = quality(m["points"], m["tets"])
     assert np.min(np.abs(q[:, None] - np.array(Q_TEMPLATE)), axis=1).max() < 5e-5
@@ -158,7 +158,7 @@ def test_ct_crop_template(ct_dir):
     from mesher.domain import InsideRule, VoxelDomain
     vol = tifffile.imread(ct_dir / "berea_128.tif")[:32, :32, :32]
     dom = VoxelDomain(vol, rule=InsideRule("threshold", threshold=127, phase="below"))
-    m = _core.build_template(dom.indicator(), *dom.box, dict(h_max=8, h_min=2, threads=2))
+    m = _core_testing.build_template(dom.indicator(), *dom.box, dict(h_max=8, h_min=2, threads=2))
     P, T, v = m["points"], m["tets"], m["node_value"]
     check_conforming(P, T)
     crossing = (v[T] < 0).any(axis=1) & (v[T] > 0).any(axis=1)
@@ -170,20 +170,20 @@ def test_ct_crop_template(ct_dir):
 
 
 def test_options_errors():
-    ind = _core._SphereIndicator(C, 0.3)
+    ind = _core_testing.SphereIndicator(C, 0.3)
     box = ([0, 0, 0], [1, 1, 1])
     with pytest.raises(ValueError, match="unknown core option 'hmax'"):
-        _core.build_template(ind, *box, dict(hmax=0.1))
+        _core_testing.build_template(ind, *box, dict(hmax=0.1))
     with pytest.raises(ValueError, match="orientation"):
-        _core.build_template(ind, *box, dict(h_max=0.25, orientation="diagonal"))
+        _core_testing.build_template(ind, *box, dict(h_max=0.25, orientation="diagonal"))
     with pytest.raises(ValueError, match="h_min"):
-        _core.build_template(ind, *box, dict(h_max=0.25, h_min=0.5))
+        _core_testing.build_template(ind, *box, dict(h_max=0.25, h_min=0.5))
     with pytest.raises(ValueError, match="h_max: expected a number"):
-        _core.build_template(ind, *box, dict(h_max="big"))
+        _core_testing.build_template(ind, *box, dict(h_max="big"))
     with pytest.raises(ValueError, match="empty"):
-        _core.build_template(ind, [0, 0, 0], [1, 0, 1], dict(h_max=0.25))
+        _core_testing.build_template(ind, [0, 0, 0], [1, 0, 1], dict(h_max=0.25))
     # None = unset: defaults (h_max = box/8, h_min = h_max/8 for an indicator without voxels)
-    m = _core.build_template(ind, *box, dict(h_max=None, h_min=None, h_surface=None,
+    m = _core_testing.build_template(ind, *box, dict(h_max=None, h_min=None, h_surface=None,
                                              roughness=None, max_tets=None, material="both"))
     assert m["a"] == pytest.approx(1 / 8) and m["levels"] == 3
 
@@ -195,14 +195,14 @@ def test_max_tets_is_a_limit_error():
 
 def test_progress_reports_and_cancels():
     seen = []
-    m = _core.build_template(_core._SphereIndicator(C, 0.3), [0, 0, 0], [1, 1, 1],
+    m = _core_testing.build_template(_core_testing.SphereIndicator(C, 0.3), [0, 0, 0], [1, 1, 1],
                              dict(h_max=0.25, h_min=1 / 32), lambda s, f: seen.append((s, f)))
     assert len(m["tets"]) > 0
     assert {s for s, _ in seen} == {"refine"}
     fr = [f for _, f in seen]
     assert fr[0] == 0.0 and fr[-1] == 1.0 and fr == sorted(fr) and len(fr) >= 6
     with pytest.raises(_core.CoreCancelled):
-        _core.build_template(_core._SphereIndicator(C, 0.3), [0, 0, 0], [1, 1, 1],
+        _core_testing.build_template(_core_testing.SphereIndicator(C, 0.3), [0, 0, 0], [1, 1, 1],
                              dict(h_max=0.25, h_min=1 / 32), lambda s, f: f < 0.3)
 
     class Boom(Exception):
@@ -213,7 +213,7 @@ def test_progress_reports_and_cancels():
             raise Boom("from the callback")
 
     with pytest.raises(Boom):
-        _core.build_template(_core._SphereIndicator(C, 0.3), [0, 0, 0], [1, 1, 1],
+        _core_testing.build_template(_core_testing.SphereIndicator(C, 0.3), [0, 0, 0], [1, 1, 1],
                              dict(h_max=0.25, h_min=1 / 32), explode)
 
 
@@ -222,7 +222,7 @@ def test_template_is_the_same_on_any_thread_count(case, ct_dir):
     """The refinement gives the same nodes in the same order and the same tets for 1, 2 and 3
     threads. Each case has several blocks of 2^16 red tets, so the green closure is split."""
     if case == "sphere_rotated":
-        ind, box = _core._SphereIndicator(C, 0.3), ([0, 0, 0], [1, 1, 1])
+        ind, box = _core_testing.SphereIndicator(C, 0.3), ([0, 0, 0], [1, 1, 1])
         opts = dict(h_max=0.125, h_min=1 / 64, orientation="rotated")
     elif case == "torus_outside":
         from mesher.domain import CsgDomain
@@ -238,7 +238,7 @@ def test_template_is_the_same_on_any_thread_count(case, ct_dir):
         dom = VoxelDomain(vol, rule=InsideRule("threshold", threshold=127, phase="below"))
         ind, box = dom.indicator(), dom.box
         opts = dict(h_max=8, h_min=1)
-    runs = [_core.build_template(ind, *box, dict(opts, threads=t)) for t in (1, 2, 3)]
+    runs = [_core_testing.build_template(ind, *box, dict(opts, threads=t)) for t in (1, 2, 3)]
     assert runs[0]["info"]["n_red_tets"] > 3 * 65536
     for m in runs[1:]:
         for key in ("points", "tets", "tet_level", "node_value", "node_box"):

@@ -4,7 +4,7 @@ surface tets whose sigma exceeds roughness * D."""
 import numpy as np
 import pytest
 
-from mesher import _core
+from mesher import _core_testing
 from test_refine_checks import check_conforming, diameters, edge_level_spread, quality
 
 # A regular BCC tet centred at 0 with diameter 1 (long edges of length 1).
@@ -26,9 +26,9 @@ def test_sigma_is_zero_for_a_plane():
     for _ in range(8):
         n = rng.normal(size=3)
         p0 = rng.uniform(0.3, 0.7, size=3)
-        ind = _core._PlaneIndicator(list(p0), list(n))
+        ind = _core_testing.PlaneIndicator(list(p0), list(n))
         D = rng.uniform(0.05, 0.2)
-        r = _core.roughness(ind, placed(D, p0 + rng.normal(size=3) * 0.05 * D, rng), D / 12)
+        r = _core_testing.roughness(ind, placed(D, p0 + rng.normal(size=3) * 0.05 * D, rng), D / 12)
         assert r["crossing"] and r["n"] > 100
         assert r["sigma"] < 1e-8 * D
         # Q lies on the plane
@@ -36,8 +36,8 @@ def test_sigma_is_zero_for_a_plane():
 
 
 def test_sigma_is_zero_off_the_surface():
-    ind = _core._PlaneIndicator([0, 0, 0.5], [0, 0, 1.0])
-    r = _core.roughness(ind, placed(0.1, [0.5, 0.5, 0.8], np.random.default_rng(0)), 0.01)
+    ind = _core_testing.PlaneIndicator([0, 0, 0.5], [0, 0, 1.0])
+    r = _core_testing.roughness(ind, placed(0.1, [0.5, 0.5, 0.8], np.random.default_rng(0)), 0.01)
     assert not r["crossing"] and r["sigma"] == 0 and r["n"] == 0
 
 
@@ -47,13 +47,13 @@ def test_sigma_is_the_same_for_equal_tets_anywhere_on_a_sphere():
     rng = np.random.default_rng(3)
     R, D = 0.4, 0.1
     c = np.array([0.5, 0.5, 0.5])
-    ind = _core._SphereIndicator(list(c), R)
+    ind = _core_testing.SphereIndicator(list(c), R)
     sig = []
     for _ in range(10):
         d = rng.normal(size=3)
         d /= np.linalg.norm(d)
         # the tet's centre near the surface, anywhere, in any orientation
-        r = _core.roughness(ind, placed(D, c + (R + rng.uniform(-0.2, 0.2) * D) * d, rng), D / 20)
+        r = _core_testing.roughness(ind, placed(D, c + (R + rng.uniform(-0.2, 0.2) * D) * d, rng), D / 20)
         assert abs(np.linalg.norm(np.array(r["center"]) - c) - R) < 1e-7  # Q on the sphere
         assert r["radius"] == pytest.approx(D / 2)
         sig.append(r["sigma"])
@@ -67,8 +67,8 @@ def test_sigma_grows_with_curvature_and_size():
     c = np.array([0.5, 0.5, 0.5])
 
     def sigma(R, D):
-        ind = _core._SphereIndicator(list(c), R)
-        return _core.roughness(ind, placed(D, c + np.array([R, 0, 0]), rng), D / 20)["sigma"]
+        ind = _core_testing.SphereIndicator(list(c), R)
+        return _core_testing.roughness(ind, placed(D, c + np.array([R, 0, 0]), rng), D / 20)["sigma"]
 
     assert sigma(0.2, 0.1) > 1.8 * sigma(0.4, 0.1)  # ~ 1/R
     assert sigma(0.4, 0.1) > 3.5 * sigma(0.4, 0.05)  # ~ D^2
@@ -86,9 +86,9 @@ def test_roughness_refines_where_sigma_is_large_on_a_ct_crop(berea32):
     ind = berea32.indicator()
     lo, hi = berea32.box
     base = dict(h_max=8, h_min=2, h_surface=4, threads=2)
-    A = _core.build_template(ind, lo, hi, base)
+    A = _core_testing.build_template(ind, lo, hi, base)
     rough = 0.07
-    B = _core.build_template(ind, lo, hi, dict(base, roughness=rough))
+    B = _core_testing.build_template(ind, lo, hi, dict(base, roughness=rough))
     assert B["info"]["roughness_voxel"] == 1.0  # the scan's own voxel
     assert len(B["tets"]) > 1.3 * len(A["tets"])
     PB, TB = B["points"], B["tets"]
@@ -103,7 +103,7 @@ def test_roughness_refines_where_sigma_is_large_on_a_ct_crop(berea32):
     D = diameters(P, T)
     sel = np.flatnonzero(crossing & inside & red & (np.abs(D - 4) < 1e-9))
     assert len(sel) > 300
-    sigma = np.array([_core.roughness(ind, np.ascontiguousarray(P[T[i]]), 1.0)["sigma"] for i in sel])
+    sigma = np.array([_core_testing.roughness(ind, np.ascontiguousarray(P[T[i]]), 1.0)["sigma"] for i in sel])
     # Red-refined in B iff all six edge midpoints of the A tet are nodes of B (a green split
     # of it would use at most three).
     nodes = {tuple(x) for x in np.round(PB * 4).astype(np.int64)}
@@ -125,8 +125,8 @@ def test_roughness_refines_where_sigma_is_large_on_a_ct_crop(berea32):
 
 def test_roughness_voxel_option(berea32):
     ind = berea32.indicator()
-    m = _core.build_template(ind, *berea32.box, dict(h_max=8, h_min=2, h_surface=4, roughness=0.07,
+    m = _core_testing.build_template(ind, *berea32.box, dict(h_max=8, h_min=2, h_surface=4, roughness=0.07,
                                                      roughness_voxel=0.5))
     assert m["info"]["roughness_voxel"] == 0.5
     with pytest.raises(ValueError, match="roughness_voxel"):
-        _core.build_template(ind, *berea32.box, dict(h_max=8, roughness_voxel=-1))
+        _core_testing.build_template(ind, *berea32.box, dict(h_max=8, roughness_voxel=-1))

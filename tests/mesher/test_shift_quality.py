@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from mesher import _core
+from mesher import _core, _core_testing
 from mesher.domain import CsgDomain
 from mesher.errors import InputError
 
@@ -69,7 +69,7 @@ def unsplit_tets_at_shifted_nodes(m, template):
 def test_no_shift_leaves_a_tet_below_shift_quality(template, limit, next_limit):
     p, t, nb = template[:3]
     dom = CsgDomain(SPHERE)
-    m = _core._conform_template(p, t, nb, dom.indicator(), *UNIT,
+    m = _core_testing.conform_template(p, t, nb, dom.indicator(), *UNIT,
                                 {"smooth_iterations": 0, "shift_quality": limit, "material": "both"})
     check_mesh(m, dom.indicator(), UNIT)
     sel = unsplit_tets_at_shifted_nodes(m, template)
@@ -105,5 +105,5 @@ def test_shift_quality_must_be_positive(tmp_path):
     # the core refuses it too, for callers that bypass the options model
     p, t, nb = bcc_template(*UNIT, 0.25)
     with pytest.raises(_core.CoreInputError, match="shift_quality"):
-        _core._conform_template(p, t, nb, CsgDomain(SPHERE).indicator(), *UNIT,
+        _core_testing.conform_template(p, t, nb, CsgDomain(SPHERE).indicator(), *UNIT,
                                 {"shift_quality": 0.0})

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import tifffile
 
-from mesher import _core
+from mesher import _core_testing
 from mesher.domain import CsgDomain, InsideRule, VoxelDomain
 
 from meshcheck_helpers import bcc_template, check_mesh, mesh_volume, quality_summary, tet_quality
@@ -23,7 +23,7 @@ def pair(ind, box, a, rotated=False, **opts):
     p, t, nb = bcc_template(box[0], box[1], a, rotated=rotated)
     out = []
     for it in (0, opts.pop("smooth_iterations", 4)):
-        out.append(_core._conform_template(p, t, nb, ind, list(box[0]), list(box[1]),
+        out.append(_core_testing.conform_template(p, t, nb, ind, list(box[0]), list(box[1]),
                                            dict(opts, smooth_iterations=it)))
     return out
 
@@ -67,18 +67,18 @@ def test_box_nodes_stay_on_faces_edges_and_corners(rotated):
 
 
 def test_same_mesh_on_one_or_two_threads():
-    ind = _core._SpheresIndicator([0.5, 0.5, 0.5], [0.3])
+    ind = _core_testing.SpheresIndicator([0.5, 0.5, 0.5], [0.3])
     p, t, nb = bcc_template(*UNIT, 0.05)
-    m1 = _core._conform_template(p, t, nb, ind, *UNIT, {"threads": 1})
-    m2 = _core._conform_template(p, t, nb, ind, *UNIT, {"threads": 2})
+    m1 = _core_testing.conform_template(p, t, nb, ind, *UNIT, {"threads": 1})
+    m2 = _core_testing.conform_template(p, t, nb, ind, *UNIT, {"threads": 2})
     assert np.array_equal(m1["points"], m2["points"])
 
 
 def test_exponent_option_is_used():
-    ind = _core._SpheresIndicator([0.5, 0.5, 0.5], [0.3])
+    ind = _core_testing.SpheresIndicator([0.5, 0.5, 0.5], [0.3])
     p, t, nb = bcc_template(*UNIT, 0.05)
-    m3 = _core._conform_template(p, t, nb, ind, *UNIT, {"smooth_exponent": 3})
-    m1 = _core._conform_template(p, t, nb, ind, *UNIT, {"smooth_exponent": 1})
+    m3 = _core_testing.conform_template(p, t, nb, ind, *UNIT, {"smooth_exponent": 3})
+    m1 = _core_testing.conform_template(p, t, nb, ind, *UNIT, {"smooth_exponent": 1})
     assert not np.array_equal(m1["points"], m3["points"])
     for m in (m1, m3):
         check_mesh(m, ind, UNIT)
@@ -110,8 +110,8 @@ def test_voxel_smoothing_same_on_one_or_two_threads(ct_dir):
     dom, (lo, hi) = _berea_crop(ct_dir)
     ind = dom.indicator()
     p, t, nb = bcc_template(lo, hi, 1.0)
-    m1 = _core._conform_template(p, t, nb, ind, list(lo), list(hi), {"threads": 1})
-    m2 = _core._conform_template(p, t, nb, ind, list(lo), list(hi), {"threads": 2})
+    m1 = _core_testing.conform_template(p, t, nb, ind, list(lo), list(hi), {"threads": 1})
+    m2 = _core_testing.conform_template(p, t, nb, ind, list(lo), list(hi), {"threads": 2})
     assert m1["info"]["smooth_moves"] > 0
     assert np.array_equal(m1["points"], m2["points"])
 

@@ -131,10 +131,10 @@ def test_stats_command_bad_file_is_one_line(tmp_path, capsys):
 
 
 def test_core_figures_equal_the_per_tet_measures_for_any_thread_count(distorted):
-    """_core.mesh_stats (one pass, no per-tet arrays) against numpy on _core.tet_metrics'
+    """_core.mesh_stats (one pass, no per-tet arrays) against numpy on _core_testing.tet_metrics'
     per-tet arrays: histograms and order statistics exactly, sums to rounding; the same result
     on 1, 2 and 3 threads. Many tets so that the work is split into several blocks."""
-    from mesher import _core
+    from mesher import _core, _core_testing
 
     base = box_mesh(24, split_x=0.5)
     rng = np.random.default_rng(3)
@@ -150,7 +150,7 @@ def test_core_figures_equal_the_per_tet_measures_for_any_thread_count(distorted)
             for t in (1, 2, 3)]
     assert runs[0] == runs[1] == runs[2]
     s = runs[0]
-    m = _core.tet_metrics(pts, tets, 36, 1)
+    m = _core_testing.tet_metrics(pts, tets, 36, 1)
     q, d = m["q"], m["diameter"]
     assert s["q_at_ranks"] == [float(x) for x in np.sort(q)[ranks]]
     assert s["q_counts"] == np.histogram(q, q_edges)[0].tolist()

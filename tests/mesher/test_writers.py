@@ -9,7 +9,7 @@ import meshio
 import numpy as np
 import pytest
 
-from mesher import _core, write_mesh
+from mesher import _core_testing, write_mesh
 from mesher.errors import InputError
 from mesher.io.writers import writers
 from test_writers_meshes import big_mesh, box_mesh
@@ -70,7 +70,7 @@ def test_vtu_quality_and_patch_file(tmp_path, two_phase):
     vol, patches = write_mesh(m, tmp_path / "m.vtu")
     assert patches.name == "m_patches.vtu"
     r = meshio.read(str(vol))
-    np.testing.assert_allclose(r.cell_data["quality"][0], _core.tet_metrics(m.points, m.tets)["q"], rtol=0, atol=0)
+    np.testing.assert_allclose(r.cell_data["quality"][0], _core_testing.tet_metrics(m.points, m.tets)["q"], rtol=0, atol=0)
     assert {k: int(v[0]) for k, v in r.field_data.items()} == {"solid": 0, "fluid": 1}
     s = meshio.read(str(patches))
     np.testing.assert_array_equal(s.points, m.points)

@@ -1,5 +1,5 @@
 // The statistics JSON's figures: _core.mesh_stats(...) -> dict of totals, sums and histograms;
-// per-tet measures: _core.tet_metrics(points, tets) -> dict of arrays, _core.tet_qualities.
+// q per tet for the writers: _core.tet_qualities.
 #include <nanobind/nanobind.h>
 #include <nanobind/ndarray.h>
 
@@ -102,30 +102,6 @@ static bccbind::Registrar reg([](nb::module_& m) {
         "to max D), validity counts and q at the given 0-based ranks of the sorted q. Same "
         "results for any thread count. points N by 3 float64, tets M by 4 int32, region M int8, "
         "faces K by 3 int32, face_patch K int8, all C-contiguous.");
-  m.def(
-      "tet_metrics",
-      [](nb::ndarray<const double, nb::shape<-1, 3>, nb::c_contig, nb::device::cpu> points,
-         nb::ndarray<const int32_t, nb::shape<-1, 4>, nb::c_contig, nb::device::cpu> tets,
-         int dihedral_bins, int threads) {
-        bcc::TetMetrics r;
-        {
-          nb::gil_scoped_release release;
-          r = bcc::tet_metrics(points.data(), points.shape(0), tets.data(), tets.shape(0),
-                               dihedral_bins, threads);
-        }
-        nb::dict out;
-        out["q"] = to_numpy(std::move(r.q));
-        out["volume"] = to_numpy(std::move(r.volume));
-        out["dihedral_min"] = to_numpy(std::move(r.dihedral_min));
-        out["dihedral_max"] = to_numpy(std::move(r.dihedral_max));
-        out["diameter"] = to_numpy(std::move(r.diameter));
-        out["dihedral_counts"] = to_numpy(std::move(r.dihedral_counts));
-        return out;
-      },
-      nb::arg("points"), nb::arg("tets"), nb::arg("dihedral_bins") = 36, nb::arg("threads") = 0,
-      "Per-tet q, signed volume, min/max dihedral angle (degrees), diameter (longest edge), and a "
-      "histogram of all dihedral angles over [0, 180] degrees. points: N by 3 float64, tets: M by "
-      "4 int32 (0-based), both C-contiguous.");
   m.def(
       "tet_qualities",
       [](nb::ndarray<const double, nb::shape<-1, 3>, nb::c_contig, nb::device::cpu> points,

@@ -1,5 +1,6 @@
-// Binding of the lattice and red-green refinement: _core.build_template, _core.roughness, and two
-// analytic indicators used by the refinement tests (_PlaneIndicator, _SphereIndicator).
+// Test entries of the lattice and the red-green refinement: build_template (the template mesh
+// alone), roughness (sigma of one tet), and two analytic indicators (PlaneIndicator,
+// SphereIndicator).
 #include <nanobind/nanobind.h>
 #include <nanobind/ndarray.h>
 #include <nanobind/stl/array.h>
@@ -30,7 +31,7 @@ nb::dict to_dict(const std::map<std::string, double>& m) {
   return d;
 }
 
-// Test helper: half-space below the plane through `point` with normal `normal`; the value is the
+// Half-space below the plane through `point` with normal `normal`; the value is the
 // signed distance (negative on the side opposite to the normal).
 class PlaneIndicator : public bcc::Indicator {
  public:
@@ -50,7 +51,7 @@ class PlaneIndicator : public bcc::Indicator {
   bcc::Vec3 p_, n_;
 };
 
-// Test helper: ball (or its complement with inside=False); value |q - c| - r.
+// Ball (or its complement with inside=False); value |q - c| - r.
 class SphereIndicator : public bcc::Indicator {
  public:
   SphereIndicator(std::array<double, 3> c, double r, bool inside, bool classify)
@@ -84,11 +85,11 @@ class SphereIndicator : public bcc::Indicator {
 }  // namespace
 
 static bccbind::Registrar reg([](nb::module_& m) {
-  nb::class_<PlaneIndicator, bcc::Indicator>(m, "_PlaneIndicator",
-                                             "Test helper: half-space {(x - point) . normal < 0}, value = signed distance.")
+  nb::class_<PlaneIndicator, bcc::Indicator>(m, "PlaneIndicator",
+                                             "Half-space {(x - point) . normal < 0}, value = signed distance.")
       .def(nb::init<std::array<double, 3>, std::array<double, 3>>(), nb::arg("point"), nb::arg("normal"));
-  nb::class_<SphereIndicator, bcc::Indicator>(m, "_SphereIndicator",
-                                              "Test helper: ball (inside=True) or its complement; value = |x - c| - r;\n"
+  nb::class_<SphereIndicator, bcc::Indicator>(m, "SphereIndicator",
+                                              "Ball (inside=True) or its complement; value = |x - c| - r;\n"
                                               "classify=False makes classify_box answer Unknown.")
       .def(nb::init<std::array<double, 3>, double, bool, bool>(), nb::arg("center"), nb::arg("radius"),
            nb::arg("inside") = true, nb::arg("classify") = true);
