@@ -1,0 +1,77 @@
+"""The reference meshes of the core: SHA-1 (first 16 digits) of points, tets, region, faces,
+face_patch and face_region of each case on 1 and 2 threads, against the values below. A change
+meant to keep the meshes must keep these; one that changes them says so and records the new ones.
+
+    .venv/bin/python bench/hashes.py [CASE ...]     (from the checkout's root; exit 1 on a change)
+
+The cases cover the box planes (boxcut_rot, rotated lattice), both materials, the outside material
+(torus_out), roughness refinement (rough), a voxel volume (berea48_both, a crop of
+tests/data/ct/berea_128.tif) and the pinch repair (blob16)."""
+import hashlib
+import sys
+import time
+
+import numpy as np
+import tifffile
+
+sys.path.insert(0, "tests/mesher")
+from mesher import _core  # noqa: E402
+from mesher.domain import CsgDomain, InsideRule, VoxelDomain  # noqa: E402
+from test_conform import PINCH_BLOB_16  # noqa: E402
+from test_csg import disjoint_pack  # noqa: E402
+
+
+def gen(d, **o):
+    return _core.generate(d.indicator(), list(map(float, d.box[0])), list(map(float, d.box[1])), o, None)
+def csg(shape):
+    return CsgDomain({"box": {"min": [0, 0, 0], "max": [1, 1, 1]}, "shape": shape})
+arr = tifffile.imread("tests/data/ct/berea_128.tif")[:48, :48, :48]
+def berea(**o):
+    return gen(VoxelDomain(np.ascontiguousarray(arr), rule=InsideRule("threshold", threshold=127.5, phase="below")), **o)
+def blob16(**o):
+    a = np.unpackbits(np.frombuffer(bytes.fromhex(PINCH_BLOB_16), np.uint8)).reshape(16, 16, 16)
+    d = VoxelDomain(np.ascontiguousarray(a), (1.0, 1.0, 1.0), (0.0, 0.0, 0.0),
+                    InsideRule("threshold", threshold=0.5, phase="above"))
+    return gen(d, h_min=2.0, h_surface=2.0, h_max=8.0, **o)
+r = 0.09
+CASES = {
+    "pack125": lambda **o: gen(csg({"spheres": {"centers": disjoint_pack(125, r).tolist(), "radii": r}}),
+                               h_max=0.125, h_min=r / 2.5, smooth_iterations=0, **o),
+    "sphere_both": lambda **o: gen(csg({"sphere": {"center": [0.5, 0.5, 0.5], "radius": 0.37}}),
+                              h_max=0.24, h_min=0.03, h_surface=0.03, material="both", **o),
+    "torus_out": lambda **o: gen(csg({"torus": {"center": [0.5, 0.5, 0.5], "axis": [0, 0, 1], "major": 0.3,
+                                            "minor": 0.1}}), h_max=0.2, h_min=0.025, material="outside", **o),
+    "boxcut_rot": lambda **o: gen(csg({"sphere": {"center": [0.5, 0.5, 0.45], "radius": 0.6}}),
+                              h_max=0.2, h_min=0.03, material="both", orientation="rotated", **o),
+    "rough": lambda **o: gen(csg({"torus": {"center": [0.5, 0.5, 0.5], "axis": [1, 0, 1], "major": 0.3,
+                                            "minor": 0.12}}), h_max=0.25, h_min=0.02, h_surface=0.08, roughness=0.02, **o),
+    "berea48_both": lambda **o: berea(h_min=1.0, h_surface=1.0, h_max=8.0, material="both", **o),
+    "blob16": blob16,
+}
+REFERENCE = {  # case: (tets, hash), the same on 1 and 2 threads
+    "pack125": (159909, "670763dc7f7ae7c5"),
+    "sphere_both": (125504, "e94ac30cad7051a4"),
+    "torus_out": (82336, "4b212327b55b31ec"),
+    "boxcut_rot": (238398, "c0fb0986323c69f8"),
+    "rough": (7720, "0bd6ed7e050ee464"),
+    "berea48_both": (650785, "d96791805e6afaa7"),
+    "blob16": (4472, "baa3f7f9653f22c6"),
+}
+
+names = sys.argv[1:] or list(CASES)
+changed = []
+for name in names:
+    h = []
+    t0 = time.time()
+    for threads in (1, 2):
+        m = CASES[name](threads=threads)
+        s = hashlib.sha1()
+        for k in ("points", "tets", "region", "faces", "face_patch", "face_region"):
+            s.update(np.ascontiguousarray(m[k]).tobytes())
+        h.append(s.hexdigest()[:16])
+    ok = (len(m["tets"]), h[0]) == REFERENCE[name] and h[0] == h[1]
+    print(name, len(m["tets"]), h[0], "same" if h[0] == h[1] else h[1], "ok" if ok else "CHANGED",
+          f"{time.time() - t0:.1f}s", flush=True)
+    if not ok:
+        changed.append(name)
+sys.exit(1 if changed else 0)
