@@ -137,7 +137,7 @@ class MeshOptions(BaseModel):
         return self
 
     def core_dict(self) -> dict:
-        """The subset the C++ core takes (mesher/src/core/options.hpp), with defaults resolved
+        """The subset the C++ core takes (mesher/src/core/base/options.hpp), with defaults resolved
         by the caller beforehand."""
         keys = ("h_max", "h_min", "h_surface", "grading", "orientation", "smooth_iterations",
                 "smooth_exponent", "shift_quality", "roughness", "roughness_voxel", "material",

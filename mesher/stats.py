@@ -1,7 +1,7 @@
 """Quality statistics of a mesh: the JSON of DESIGN §4, written beside the mesh by the CLI and
 served by the HTTP API. Measures are those of tests/tools/meshcheck.py (q = 9 (r/R)^2,
 dihedral angles, diameter D = longest edge), computed in one parallel pass of the core
-(core/metrics.hpp, mesh_stats) without per-tet arrays.
+(core/metrics/metrics.hpp, mesh_stats) without per-tet arrays.
 Table III's columns (paper §5) are under ``table_iii``; the histograms of q and D are those of
 Fig. 12-13. Schema: openapi/stats.schema.json.
 """
