@@ -11,5 +11,5 @@ out=${2:-/tmp/smooth_alone}
 for f in "$src"/*.cpp "$S"/metrics/*.cpp "$S/base/quality.cpp"; do
   g++ -O3 -g -std=c++17 -fno-math-errno -fno-trapping-math -I"$S" -c -o "$out.$(basename "$f" .cpp).o" "$f"
 done
-g++ -O3 -g -std=c++17 -I"$S" -o "$out" "$here/smooth_alone.cpp" "$out".*.o "$S/indicator/voxel_indicator.cpp" \
-  "$S/parallel/pool.cpp" "$S/indicator/csg.cpp" "$S/indicator/indicator.cpp" -lpthread
+g++ -O3 -g -std=c++17 -I"$S" -o "$out" "$here/smooth_alone.cpp" "$out".*.o "$S"/indicator/*.cpp \
+  "$S/parallel/pool.cpp" -lpthread

@@ -31,7 +31,7 @@ int main(int argc, char** argv) {
   VoxelIndicator ind(g, r, threads);
   TetMesh m;
   m.points = rd<double>(d + "/points.bin", 3 * np);
-  m.tets = rd<int32_t>(d + "/tets.bin", 4 * nt);
+  { const auto t = rd<int32_t>(d + "/tets.bin", 4 * nt); m.tets.assign(t.begin(), t.end()); }
   m.faces = rd<int32_t>(d + "/faces.bin", 3 * nf);
   m.face_patch = rd<int8_t>(d + "/face_patch.bin", nf);
   Box box{{lo[0], lo[1], lo[2]}, {hi[0], hi[1], hi[2]}};
