@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 
@@ -193,3 +194,19 @@ def read(data: bytes) -> tuple[dict, dict[str, np.ndarray]]:
         arr = np.frombuffer(data, dt, count, base + a["offset"]) if count else np.zeros(0, dt)
         arrays[name] = arr.reshape(a["shape"])
     return header, arrays
+
+
+class PreviewOutput:
+    """The extract as an output of ``mesher.pipeline.mesh_file`` (written beside the mesh files,
+    through a temporary name)."""
+
+    def __init__(self, path, budget_bytes: int = DEFAULT_BUDGET_BYTES):
+        self.path, self.budget_bytes = Path(path), budget_bytes
+
+    def write(self, mesh, progress=None) -> list[Path]:
+        from .io.writers import atomic_path
+
+        data = extract(mesh, self.budget_bytes)
+        with atomic_path(self.path) as tmp:
+            tmp.write_bytes(data)
+        return [self.path]

@@ -107,3 +107,5 @@ HEARTBEAT_S = 5
 MESH_FILES = {"msh": ("mesh.msh", "msh"), "msh22": ("mesh.msh22", "msh22"), "vtu": ("mesh.vtu", "vtu"),
               "vtu_patches": ("mesh_patches.vtu", "vtu")}
 STATS_FILE = "stats.json"
+#: The bounded 3-D preview extract (mesher.preview) the web page shows.
+PREVIEW_FILE = "preview.bin"

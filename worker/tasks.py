@@ -106,13 +106,16 @@ def run_job(job_id: str) -> dict:
     import mesher
     from mesher.options import MeshOptions
     from mesher.pipeline import mesh_file
+    from mesher.preview import PreviewOutput
 
     progress = ProgressForwarder(r, job_id, settings.progress_interval_s)
     try:
         opts = MeshOptions.model_validate(rec.options)
-        run = mesh_file(storage.path(job_id, rec.input_file), mesh_outputs(storage, job_id),
-                        opts, stats_path=storage.path(job_id, d.STATS_FILE),
-                        source=rec.input_name, max_voxels=settings.max_voxels, progress=progress)
+        outputs = [*mesh_outputs(storage, job_id),  # and the web page's 3-D preview
+                   PreviewOutput(storage.path(job_id, d.PREVIEW_FILE))]
+        run = mesh_file(storage.path(job_id, rec.input_file), outputs, opts,
+                        stats_path=storage.path(job_id, d.STATS_FILE), source=rec.input_name,
+                        max_voxels=settings.max_voxels, progress=progress)
         check_mesh_files(storage, job_id, run.files)
     except mesher.Canceled:
         storage.delete(job_id)
