@@ -20,7 +20,7 @@ import mesher
 
 from worker import queue as rq_queue
 
-from . import problems
+from . import problems, web
 from .auth import KeyRing
 from . import jobs
 from .routes import health
@@ -76,7 +76,8 @@ def create_app(settings: Optional[Settings] = None, *, redis_client=None) -> Fas
             pass
 
     app = FastAPI(title="bccmesh", version=API_VERSION, description=DESCRIPTION,
-                  lifespan=lifespan, openapi_url="/openapi.json")
+                  lifespan=lifespan, openapi_url="/openapi.json", docs_url=None,
+                  redoc_url=None)  # web.install serves both pages with local assets
     app.state.settings = settings
     app.state.storage = Storage(settings.storage_dir)
     app.state.keyring = KeyRing(settings.api_keys_file)
@@ -86,6 +87,7 @@ def create_app(settings: Optional[Settings] = None, *, redis_client=None) -> Fas
     problems.install(app)
     app.include_router(health.router)
     app.include_router(job_routes.router)
+    web.install(app)
 
     if importlib.util.find_spec("service.metrics") is not None:
         _install_metrics(app, importlib.import_module("service.metrics"))

@@ -31,7 +31,7 @@ def test_openapi_has_stable_ids_and_both_submission_examples():
     spec = json.loads((ROOT / "openapi" / "openapi.json").read_text())
     ids = {op["operationId"] for path in spec["paths"].values() for op in path.values()}
     assert ids == {"submit_job", "list_jobs", "get_job", "download_mesh", "get_stats",
-                   "delete_job", "healthz", "readyz"}
+                   "delete_job", "healthz", "readyz", "get_me", "estimate_job", "get_preview"}
     body = spec["paths"]["/v1/jobs"]["post"]["requestBody"]["content"]
     assert body["application/json"]["examples"]["sphere"]["value"]["csg"]["shape"]["sphere"]
     assert "threshold" in body["multipart/form-data"]["examples"]["ct_scan"]["value"]["options"]
