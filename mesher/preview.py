@@ -65,8 +65,12 @@ def decimate_surface(points: np.ndarray, faces: np.ndarray, keep: np.ndarray, ma
         ok = (t[:, 0] != t[:, 1]) & (t[:, 1] != t[:, 2]) & (t[:, 0] != t[:, 2])
         t, attrs = t[ok], keep[ok]
         # the same triangle twice (both sides of a thin wall) is drawn once
-        srt = np.sort(t, axis=1)
-        _, first = np.unique(srt, axis=0, return_index=True)
+        srt = np.sort(t, axis=1).astype(np.int64)
+        if len(uk) < 1 << 21:  # one int64 key per triangle: far faster than unique rows
+            _, first = np.unique((srt[:, 0] << 42) | (srt[:, 1] << 21) | srt[:, 2],
+                                 return_index=True)
+        else:
+            _, first = np.unique(srt, axis=0, return_index=True)
         first.sort()
         t, attrs = t[first], attrs[first]
         if len(t) <= max_tris:

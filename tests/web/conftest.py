@@ -79,6 +79,7 @@ class OfflineContext:
         self.ctx = browser.new_context(viewport={"width": 1200, "height": 900},
                                        accept_downloads=True, **kw)
         self.blocked: list[str] = []
+        self.errors: list[str] = []  # uncaught exceptions of the page's scripts
         self.ctx.route("**/*", self._route)
 
     def _route(self, route):
@@ -91,7 +92,9 @@ class OfflineContext:
             route.abort("internetdisconnected")
 
     def page(self):
-        return self.ctx.new_page()
+        page = self.ctx.new_page()
+        page.on("pageerror", lambda e: self.errors.append(str(e)))
+        return page
 
     def close(self):
         self.ctx.close()

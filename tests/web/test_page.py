@@ -75,6 +75,7 @@ def test_sign_in_upload_result_preview_download(stack_and_job):
     page.wait_for_function("document.querySelector('#clip-text').textContent.includes('tets')")
     px2 = canvas_pixels(page)
     assert np.any(px2 != px), "the clip plane changed nothing"
+    shot(page.locator("#viewer"), "6-clip")
     # rotate by dragging: the picture changes
     box = page.locator("#gl").bounding_box()
     page.mouse.move(box["x"] + 300, box["y"] + 200)
@@ -82,7 +83,6 @@ def test_sign_in_upload_result_preview_download(stack_and_job):
     page.mouse.move(box["x"] + 420, box["y"] + 260, steps=5)
     page.mouse.up()
     assert np.any(canvas_pixels(page) != px2)
-    shot(page.locator("#viewer"), "6-clip")
 
     # the msh download is the API's file, byte for byte
     with page.expect_download() as dl:
@@ -97,7 +97,7 @@ def test_sign_in_upload_result_preview_download(stack_and_job):
     fmts = page.locator("#downloads button[data-format]").evaluate_all(
         "els => els.map(e => e.dataset.format)")
     assert fmts == list(job["links"]["mesh"])
-    assert ctx.blocked == []
+    assert ctx.blocked == [] and ctx.errors == []
 
 
 @pytest.fixture(scope="module")
@@ -130,7 +130,7 @@ def stack_and_job(web_stack, browser, ct_dir):
         est = c.post("/v1/estimate", json={"shape": [128, 128, 128], "options": {
             "threshold": 127, "phase": "below", "h_max": 16, "h_min": 8}}).json()
     assert f"about {est['estimated_tets']:,} tets" in page.inner_text("#estimate")
-    shot(page, "2-submit")
+    shot(page, "2-submit", full_page=True)
 
     page.click("#submit-btn")
     page.wait_for_selector("#upload-text:has-text('uploaded')")
@@ -143,9 +143,9 @@ def stack_and_job(web_stack, browser, ct_dir):
     while True:
         status = page.locator(f"#job-table tr[data-id='{job_id}']").get_attribute("data-status")
         seen.add(status)
-        if status == "running" and "3-running" not in seen:
-            seen.add("3-running")
-            shot(page, "3-running")
+        if status in ("queued", "running") and "shot" not in seen:
+            seen.add("shot")
+            shot(page.locator("#jobs"), "3-running")
         if status in ("succeeded", "failed", "canceled"):
             break
         assert time.monotonic() < deadline, seen
@@ -160,6 +160,8 @@ def stack_and_job(web_stack, browser, ct_dir):
         assert header["n_tets"] == job["stats"]["n_tets"]
     assert job["estimated_tets"] == est["estimated_tets"]
     page.wait_for_selector("#table-iii td")
+    # the list shows the job's real tet count once it succeeded
+    page.wait_for_selector(f"#job-table tr[data-id='{job_id}'] td:has-text('{job['stats']['n_tets']:,}')")
     yield page, web_stack, job, ctx
     ctx.close()
 
@@ -174,7 +176,7 @@ def test_csg_error_names_the_field(stack_and_job):
     err = page.locator("[data-field-error=csg]")
     err.wait_for(state="visible")
     assert "csg.shape.sphere.radius" in err.inner_text()
-    shot(page, "7-csg-error")
+    shot(page.locator("#tab-csg"), "7-csg-error")
     # an option out of its bounds is shown next to that option
     page.fill("#csg", json.dumps({**bad, "shape": {"sphere": {"center": [0.5, 0.5, 0.5],
                                                               "radius": 0.3}}}))
@@ -184,10 +186,16 @@ def test_csg_error_names_the_field(stack_and_job):
     opt.wait_for(state="visible")
     assert opt.inner_text().startswith("options.h_max:")
     assert page.locator(".opt.invalid").count() == 1
+    # a limit the options would break is shown before submitting, naming the limit
+    page.fill("#opt-h_max", "0.002")
+    page.fill("#opt-h_min", "0.002")
+    page.wait_for_selector("#estimate:has-text('MAX_TETS')")
+    assert "Limit exceeded (413)" in page.inner_text("#estimate")
     page.fill("#opt-h_max", "")
+    page.fill("#opt-h_min", "")
     with api(stack, "alice") as c:
         assert c.get("/v1/jobs").json()["total"] == 1  # neither bad submission made a job
-    assert ctx.blocked == []
+    assert ctx.blocked == [] and ctx.errors == []
 
 
 def test_second_user_sees_only_their_jobs(stack_and_job, offline):
@@ -201,7 +209,7 @@ def test_second_user_sees_only_their_jobs(stack_and_job, offline):
     # and alice's page still lists it
     assert page.locator(f"#job-table tr[data-id='{job['id']}']").count() == 1
     shot(bob, "8-second-user")
-    assert ctx.blocked == []
+    assert ctx.blocked == [] and ctx.errors == []
 
 
 def test_open_mode_needs_no_key(open_stack, offline):
@@ -211,7 +219,7 @@ def test_open_mode_needs_no_key(open_stack, offline):
     page.wait_for_selector("#who:has-text('open mode')")
     assert page.locator("#signin").is_hidden()
     assert page.locator("#app").is_visible()
-    assert ctx.blocked == []
+    assert ctx.blocked == [] and ctx.errors == []
 
 
 def test_options_form_is_the_mesh_options_schema(web_stack, offline):

@@ -92,4 +92,4 @@ def test_header_facts_of_every_format(web_stack, offline, tmp_path):
             drop(page, p)
             page.wait_for_selector(f"#file-facts td:has-text('{p.name}')")
             assert "server" in page.inner_text("#file-facts")
-    assert ctx.blocked == []
+    assert ctx.blocked == [] and ctx.errors == []

@@ -8,7 +8,7 @@ import { PALETTE, Viewer, parseExtract } from "./viewer.js";
 
 const $ = (s) => document.querySelector(s);
 const state = { me: null, form: null, file: null, header: null, tab: "volume", jobs: [], selected: null,
-  timer: null, viewer: null, shownResult: null };
+  timer: null, viewer: null, shownResult: null, tets: {}, asking: new Set() };
 
 function text(el, s) { el.textContent = s; }
 function cell(row, s) { const td = row.insertCell(); td.textContent = s; return td; }
@@ -89,7 +89,7 @@ $("#signin-form").addEventListener("submit", (e) => {
 $("#signout").addEventListener("click", () => {
   auth.key = "";
   clearTimeout(state.timer);
-  state.jobs = []; state.selected = null;
+  state.jobs = []; state.selected = null; state.tets = {};
   $("#result").hidden = true;
   $("#job-table tbody").replaceChildren();
   signIn();
@@ -243,7 +243,20 @@ async function refreshJobs() {
   state.timer = setTimeout(refreshJobs, delay * 1000);
 }
 
+// The list has no statistics (it stays small): a succeeded job's tet count is asked once.
+function fetchTets(jobs) {
+  for (const j of jobs) {
+    if (j.status !== "succeeded" || j.id in state.tets || state.asking.has(j.id)) continue;
+    state.asking.add(j.id);
+    getJSON(`/v1/jobs/${j.id}`).then((full) => {
+      state.tets[j.id] = full.stats ? full.stats.n_tets : null;
+      renderJobs();
+    }).catch(() => {}).finally(() => state.asking.delete(j.id));
+  }
+}
+
 function renderJobs() {
+  fetchTets(state.jobs);
   const body = $("#job-table tbody");
   body.replaceChildren();
   $("#jobs-empty").hidden = state.jobs.length > 0;
@@ -261,7 +274,8 @@ function renderJobs() {
     const p = document.createElement("progress");
     p.max = 1; p.value = j.status === "succeeded" ? 1 : j.progress.fraction;
     pc.append(p);
-    cell(r, fmtInt(j.status === "succeeded" && j.stats ? j.stats.n_tets : j.estimated_tets) + (j.status === "succeeded" ? "" : " (est.)"));
+    if (j.status === "succeeded") cell(r, j.id in state.tets ? fmtInt(state.tets[j.id]) : "…");
+    else cell(r, `${fmtInt(j.estimated_tets)} (est.)`);
     cell(r, age(j.created_at));
     const act = r.insertCell();
     const active = j.status === "queued" || j.status === "running";

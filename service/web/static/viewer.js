@@ -35,7 +35,8 @@ void main() { gl_Position = mvp * vec4(pos, 1.0); vPos = pos;
 const FS = `precision mediump float; varying vec3 vCol; varying float vLight; varying vec3 vPos;
 uniform vec4 clip; uniform float useClip;
 void main() { if (useClip > 0.5 && dot(clip.xyz, vPos) < clip.w) discard;
-  gl_FragColor = vec4(vCol * vLight, 1.0); }`;
+  vec3 c = useClip > 0.5 ? mix(vCol, vec3(0.85), 0.6) : vCol;  // the cut tets stand out
+  gl_FragColor = vec4(c * vLight, 1.0); }`;
 
 function mul(a, b) { // column-major 4x4
   const o = new Float32Array(16);
