@@ -13,6 +13,7 @@ import pytest
 from PIL import Image
 
 from mesher import preview
+from tests.support.specs import SPHERE
 from tests.web.conftest import KEYS, shot
 
 BEREA_OPTS = {"threshold": "127", "phase": "below", "h_max": "16", "h_min": "8"}
@@ -60,7 +61,8 @@ def test_sign_in_upload_result_preview_download(stack_and_job):
     # the 3-D preview draws: many colours, most of the canvas not background
     page.click("#preview-btn")
     page.wait_for_selector("#viewer", state="visible")
-    page.wait_for_function("Number(document.querySelector('#gl').dataset.triangles) > 0")
+    page.wait_for_selector("#gl[data-triangles]")
+    assert int(page.get_attribute("#gl", "data-triangles")) > 0
     px = canvas_pixels(page)
     not_white = np.any(px < 245, axis=2).mean()
     colours = len(np.unique(px.reshape(-1, 3), axis=0))
@@ -72,7 +74,7 @@ def test_sign_in_upload_result_preview_download(stack_and_job):
     n_planes = int(page.get_attribute("#clip", "max"))
     assert n_planes >= 3
     page.locator("#clip").fill(str(n_planes // 2 + 1))
-    page.wait_for_function("document.querySelector('#clip-text').textContent.includes('tets')")
+    page.wait_for_selector("#clip-text:has-text('tets')")
     px2 = canvas_pixels(page)
     assert np.any(px2 != px), "the clip plane changed nothing"
     shot(page.locator("#viewer"), "6-clip")
@@ -143,9 +145,6 @@ def stack_and_job(web_stack, browser, ct_dir):
     while True:
         status = page.locator(f"#job-table tr[data-id='{job_id}']").get_attribute("data-status")
         seen.add(status)
-        if status in ("queued", "running") and "shot" not in seen:
-            seen.add("shot")
-            shot(page.locator("#jobs"), "3-running")
         if status in ("succeeded", "failed", "canceled"):
             break
         assert time.monotonic() < deadline, seen
@@ -236,3 +235,34 @@ def test_options_form_is_the_mesh_options_schema(web_stack, offline):
     assert page.get_attribute("#opt-smooth_iterations", "max") == "100"
     assert page.get_attribute("#opt-grading", "placeholder") == "1"
     assert page.input_value("#opt-orientation") == "aligned"
+
+
+def test_cancel_and_delete_from_the_list(stack_and_job):
+    """A larger CSG job is seen running with its progress, canceled with its row's button, then
+    deleted; the API agrees at each step."""
+    page, stack, job, ctx = stack_and_job
+    page.click(".tabs button[data-tab=csg]")
+    page.fill("#csg", json.dumps(SPHERE))
+    page.fill("#opt-h_max", "0.1")
+    page.fill("#opt-h_min", "0.01")
+    page.fill("#opt-smooth_iterations", "100")  # long enough to be seen running
+    page.click("#submit-btn")
+    page.locator("#job-table tr[data-id]").nth(1).wait_for()
+    row = page.locator("#job-table tr[data-id]").first
+    jid = row.get_attribute("data-id")
+    assert jid != job["id"]
+    page.wait_for_selector(f"#job-table tr[data-id='{jid}'][data-status=running]", timeout=60_000)
+    assert "(est.)" in row.inner_text()
+    shot(page.locator("#jobs"), "3-running")
+    row.locator("button.cancel").click()
+    page.wait_for_selector(f"#job-table tr[data-id='{jid}'][data-status=canceled]")
+    with api(stack, "alice") as c:
+        assert c.get(f"/v1/jobs/{jid}").json()["status"] == "canceled"
+    page.locator(f"#job-table tr[data-id='{jid}'] button.delete").click()
+    page.locator(f"#job-table tr[data-id='{jid}']").wait_for(state="detached")
+    with api(stack, "alice") as c:
+        assert c.get(f"/v1/jobs/{jid}").status_code == 404
+    page.fill("#opt-h_max", "")
+    page.fill("#opt-h_min", "")
+    page.fill("#opt-smooth_iterations", "")
+    assert ctx.blocked == [] and ctx.errors == []
