@@ -68,7 +68,11 @@ async function signIn() {
       text($("#signin-error"), had ? e.message : "");
       return;
     }
-    throw e;
+    // the service answers but cannot check keys (503) or is unreachable: say so, keep the form
+    $("#signin").hidden = false;
+    $("#app").hidden = true;
+    text($("#signin-error"), e instanceof ApiError ? `${e.problem.title || "Error"} (${e.status}): ${e.message}` : e.message);
+    return;
   }
   $("#signin").hidden = true;
   $("#app").hidden = false;
