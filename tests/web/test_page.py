@@ -266,3 +266,34 @@ def test_cancel_and_delete_from_the_list(stack_and_job):
     page.fill("#opt-h_min", "")
     page.fill("#opt-smooth_iterations", "")
     assert ctx.blocked == [] and ctx.errors == []
+
+
+def test_upload_progress_and_a_refusal_after_upload(web_stack, offline, ct_dir):
+    """On a slow link the progress bar moves through the upload; the API's refusal of the
+    options afterwards is shown as its problem."""
+    ctx = offline()
+    page = ctx.page()
+    sign_in(page, web_stack.url, "bob")
+    cdp = ctx.ctx.new_cdp_session(page)
+    cdp.send("Network.enable")
+    cdp.send("Network.emulateNetworkConditions", {"offline": False, "latency": 0,
+                                                  "downloadThroughput": -1,
+                                                  "uploadThroughput": 600_000})
+    src = ct_dir / "soil_100x128x128.npy"
+    page.set_input_files("#file", str(src))
+    page.wait_for_selector("#file-facts td:has-text('100 × 128 × 128')")
+    page.fill("#opt-threshold", "100")  # no phase: refused by MeshOptions
+    page.click("#submit-btn")
+    seen = []
+    deadline = time.monotonic() + 60
+    while not page.inner_text("#submit-error"):
+        seen.append(page.evaluate("document.querySelector('#upload').value"))
+        assert time.monotonic() < deadline, seen
+        time.sleep(0.1)
+    partial = [v for v in seen if 0 < v < 1]
+    assert len(set(partial)) >= 3, seen  # bytes of a 1.6 MB file went out in steps
+    err = page.inner_text("#submit-error")
+    assert err.startswith("Invalid input (422)") and "threshold needs phase" in err
+    with api(web_stack, "bob") as c:
+        assert c.get("/v1/jobs").json()["total"] == 0
+    assert ctx.blocked == [] and ctx.errors == []

@@ -4,7 +4,7 @@ import { ApiError, auth, download, getJSON, request, upload } from "./api.js";
 import { OptionsForm, resolve } from "./form.js";
 import { readHeader } from "./headers.js";
 import { histogram } from "./plots.js";
-import { PALETTE, Viewer, parseExtract } from "./viewer.js";
+import { PALETTE, Viewer, parseExtract, qColour } from "./viewer.js";
 
 const $ = (s) => document.querySelector(s);
 const state = { me: null, form: null, file: null, header: null, tab: "volume", jobs: [], selected: null,
@@ -377,7 +377,13 @@ $("#preview-btn").addEventListener("click", async () => {
   } catch (e) { showProblem(e, $("#preview-info")); }
 });
 
+function qBar() {
+  const stops = [0, 0.25, 0.5, 0.75, 1].map((q) => `rgb(${qColour(q).map((c) => Math.round(255 * c)).join(",")}) ${100 * q}%`);
+  $("#qbar").style.background = `linear-gradient(to right, ${stops.join(", ")})`;
+}
+
 function legend() {
+  qBar();
   const names = state.viewer.names();
   const el = $("#legend");
   el.replaceChildren();
