@@ -99,6 +99,10 @@ def test_sign_in_upload_result_preview_download(stack_and_job):
     fmts = page.locator("#downloads button[data-format]").evaluate_all(
         "els => els.map(e => e.dataset.format)")
     assert fmts == list(job["links"]["mesh"])
+    # a side file keeps the API's name, with the input's name for the job id
+    with page.expect_download() as dl:
+        page.click("#downloads button[data-format=vtu_patches]")
+    assert dl.value.suggested_filename == "berea_128_patches.vtu"
     assert ctx.blocked == [] and ctx.errors == []
 
 

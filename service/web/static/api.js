@@ -60,9 +60,14 @@ export function upload(path, file, optionsJSON, onProgress) {
   });
 }
 
-// A file download with the key (a plain link cannot send Authorization).
-export async function download(path, filename) {
-  const blob = await (await request("GET", path)).blob();
+// A file download with the key (a plain link cannot send Authorization). The file name is
+// the one the API gives (Content-Disposition), passed through ``rename``; else ``fallback``.
+export async function download(path, fallback, rename = (n) => n) {
+  const resp = await request("GET", path);
+  const disp = resp.headers.get("Content-Disposition") || "";
+  const m = /filename\*?=(?:UTF-8'')?"?([^";]+)"?/i.exec(disp);
+  const filename = m ? rename(decodeURIComponent(m[1])) : fallback;
+  const blob = await resp.blob();
   const url = URL.createObjectURL(blob);
   const a = document.createElement("a");
   a.href = url;

@@ -341,8 +341,9 @@ async function showResult(id) {
     const b = document.createElement("button");
     b.textContent = `Download ${fmt}`;
     b.dataset.format = fmt;
-    const ext = fmt === "msh22" ? "gmsh22.msh" : fmt;
-    b.addEventListener("click", () => download(path, `${stem}.${ext}`).catch((e) => showProblem(e, $("#preview-info"))));
+    // the API's name (<id>.msh, <id>_patches.vtu ...) with the input's name for the id
+    b.addEventListener("click", () => download(path, `${stem}.${fmt}`, (n) => n.replace(id, stem))
+      .catch((e) => showProblem(e, $("#preview-info"))));
     dl.append(b);
   }
   const sb = document.createElement("button");
