@@ -210,15 +210,17 @@ def job_folder_names(stack, job_id: str) -> list[str]:
 
 
 def test_every_format_downloads_and_no_temporary_file_is_left(stack, tmp_path):
-    """The job folder holds exactly the listed files, none under a temporary name, and every
-    format of the job's links downloads, the VTU's boundary triangles (vtu_patches) too."""
+    """The job folder holds exactly the listed files (the preview extract too), none under a
+    temporary name, and every format of the job's links downloads, the VTU's boundary
+    triangles (vtu_patches) too."""
     import service.defaults as d
 
     with stack.client("alice") as c:
         job = wait_final(c, c.post("/v1/jobs", json={"csg": SPHERE, "options": SMALL}).json()["id"])
         assert job["status"] == "succeeded", job
         assert set(job["links"]["mesh"]) == set(d.MESH_FILES) >= {"msh", "msh22", "vtu", "vtu_patches"}
-        expected = sorted(["input.json", d.STATS_FILE] + [n for n, _ in d.MESH_FILES.values()])
+        expected = sorted(["input.json", d.STATS_FILE, d.PREVIEW_FILE]
+                          + [n for n, _ in d.MESH_FILES.values()])
         assert job_folder_names(stack, job["id"]) == expected
         stats = job["stats"]
         for fmt, url in job["links"]["mesh"].items():
