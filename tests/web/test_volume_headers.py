@@ -74,9 +74,8 @@ def test_header_facts_of_every_format(web_stack, offline, tmp_path):
     for suffix in VOLUME_SUFFIXES:
         if suffix in read_here:
             path, dtype, spacing = vols[suffix]
-            if suffix != ".mhd":  # its data is in a second file: the mesher reads it beside
-                shape, _ = peek_volume(path)
-                assert tuple(shape) == SHAPE
+            shape, _ = peek_volume(path)  # the mesher's reader agrees with the file
+            assert tuple(shape) == SHAPE
             drop(page, path)
             page.wait_for_selector(f"#file-facts td:has-text('{path.name}')")
             facts = dict(zip(*[iter(page.locator("#file-facts td").all_inner_texts())] * 2))
