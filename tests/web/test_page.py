@@ -84,7 +84,17 @@ def test_sign_in_upload_result_preview_download(stack_and_job):
     page.mouse.down()
     page.mouse.move(box["x"] + 420, box["y"] + 260, steps=5)
     page.mouse.up()
-    assert np.any(canvas_pixels(page) != px2)
+    px3 = canvas_pixels(page)
+    assert np.any(px3 != px2)
+    # the wheel zooms in: more of the canvas is drawn
+    page.mouse.wheel(0, -600)
+    px4 = canvas_pixels(page)
+    assert np.any(px4 < 245, axis=2).mean() > np.any(px3 < 245, axis=2).mean()
+    # colour by region: the legend names the job's regions and the picture changes
+    page.select_option("#colour-by", "region")
+    legend = page.inner_text("#legend")
+    assert all(name in legend for name in job["stats"]["regions"]), legend
+    assert np.any(canvas_pixels(page) != px4)
 
     # the msh download is the API's file, byte for byte
     with page.expect_download() as dl:
