@@ -61,7 +61,7 @@ def get_me(request: Request, owner: CurrentOwner, settings: SettingsDep):
 @router.post("/estimate", operation_id="estimate_job", response_model=Estimate,
              summary="The size estimate and limit checks a submission with this shape or CSG "
                      "spec and these options would get (nothing is queued)",
-             responses=_err(401, 413, 422))
+             responses=_err(400, 401, 413, 422))
 def estimate_job(body: EstimateRequest, owner: CurrentOwner, settings: SettingsDep):
     opts = jobs.parse_options(body.options)
     voxels = None
@@ -69,7 +69,7 @@ def estimate_job(body: EstimateRequest, owner: CurrentOwner, settings: SettingsD
         raise problems.invalid("give either shape (of a volume) or csg", field="shape")
     if body.csg is not None:
         extent, _ = jobs.parse_csg(body.csg)
-        voxel, factor = None, d.SURFACE_FACTOR_CSG
+        kind, voxel = "csg", None
     else:
         if min(body.shape) < 1:
             raise problems.invalid("shape: every axis needs at least one voxel", field="shape")
@@ -81,9 +81,9 @@ def estimate_job(body: EstimateRequest, owner: CurrentOwner, settings: SettingsD
         extent, voxel = limits.volume_extent(body.shape, opts)
         if not all(x > 0 for x in extent):
             raise problems.invalid("options.crop: the crop leaves no voxel", field="options.crop")
-        factor = d.SURFACE_FACTOR_VOLUME
-    estimate = limits.estimate_tets(extent, opts, voxel=voxel, surface_factor=factor)
-    cap = jobs.check_tets(estimate, opts, settings)
+        kind = "volume"
+    estimate = jobs._estimate(kind, extent, opts, voxel)
+    cap = jobs.check_tets(estimate, opts, settings.max_tets)
     return {"estimated_tets": estimate, "max_tets": cap, "voxels": voxels}
 
 
