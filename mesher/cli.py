@@ -242,9 +242,13 @@ def build_parser(plugins: bool = True) -> argparse.ArgumentParser:
     p = sub.add_parser("mesh", help="mesh a volume file or a CSG .json",
                        description="Mesh INPUT (a volume file or a CSG .json spec) into OUT.")
     p.add_argument("input", metavar="INPUT")
+    from .io.writers import writers
+
     p.add_argument("-o", "--output", metavar="OUT", required=True,
-                   help="mesh file; the format follows the extension (.msh, .msh22, .vtu, .xdmf, .inp)")
-    p.add_argument("--format", choices=["msh", "msh22", "vtu", "xdmf", "inp"], default=None)
+                   help="mesh file (a case folder for foam); the format follows the extension "
+                   "(.msh is Gmsh 4.1, .vtu, .xdmf, .inp) unless --format says otherwise")
+    p.add_argument("--format", choices=list(writers()), default=None,
+                   help="; ".join(f"{w.name}: {w.description}" for w in writers().values()))
     p.add_argument("--stats", metavar="S.json", help="also write the statistics JSON")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar, no summary line")
     add_mesh_options(p)

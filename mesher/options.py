@@ -102,6 +102,15 @@ class MeshOptions(BaseModel):
         "inside (where the inside rule holds, e.g. the pore space of a scan) or outside. "
         "Default: the meshed phase (material inside or outside); outside with material both.")
 
+    # --- output files (read by the writers, mesher/io/writers) -----------------------------
+    ascii: bool = Field(
+        False, description="Write the Gmsh formats (msh, msh22) and the OpenFOAM polyMesh (foam) "
+        "as ASCII text instead of binary: gmshToFoam and dolfin-convert read ASCII Gmsh only.")
+    patch_types: Optional[dict[str, Literal["patch", "wall", "symmetry"]]] = Field(
+        None, description="Boundary type per patch name in the foam and fluent files, e.g. "
+        "xmin=symmetry,ymax=wall. Default: inlet, outlet and box faces patch; wall and "
+        "interface wall.")
+
     # --- limits -----------------------------------------------------------------------------
     max_tets: Optional[int] = Field(None, ge=1, description="Refuse when the estimate exceeds this.")
 
@@ -117,6 +126,20 @@ class MeshOptions(BaseModel):
                              f"{material} meshes the {material} phase only, so they would have "
                              f"no faces: set fluid {material}, or material {fluid} or both")
         return fluid
+
+    @field_validator("patch_types", mode="before")
+    @classmethod
+    def _patch_types_text(cls, v):
+        """The command line's form, ``name=type,name=type``, as a mapping."""
+        if isinstance(v, str):
+            out = {}
+            for item in filter(None, (x.strip() for x in v.split(","))):
+                name, sep, kind = item.partition("=")
+                if not sep or not name.strip():
+                    raise ValueError(f"expected name=type, got {item!r}")
+                out[name.strip()] = kind.strip()
+            return out
+        return v
 
     @model_validator(mode="after")
     def _consistent(self) -> "MeshOptions":

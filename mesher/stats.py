@@ -176,6 +176,10 @@ def read_mesh(path: str | Path):
     path = Path(path)
     if not path.is_file():
         raise InputError("no such file", source=path.name)
+    if path.suffix.lower() in (".xdmf", ".xmf"):
+        ours = _read_our_xdmf(path)
+        if ours is not None:
+            return ours
     # .msh is ambiguous to meshio (ANSYS or Gmsh), and meshio exits the process when every
     # guess fails: name the format where we know it.
     fmt = {".msh": "gmsh", ".msh22": "gmsh"}.get(path.suffix.lower())
@@ -248,7 +252,68 @@ def read_mesh(path: str | Path):
     face_patch, patch_names = compact(face_tags, 2, "patch")
     return Mesh(points=m.points, tets=tets, region=region, faces=faces, face_patch=face_patch,
                 face_region=np.zeros(len(faces), np.int8), patch_names=patch_names,
-                region_names=region_names, timings_s={}, info={"file": path.name})
+                region_names=region_names, timings_s={},
+                info={"file": path.name, "input": _file_info(path, fmt or m_format(path))})
+
+
+def m_format(path: Path) -> str:
+    return path.suffix.lower().lstrip(".")
+
+
+def _file_info(path: Path, fmt: str) -> dict:
+    """What the statistics say about a mesh file: its name and format; for Gmsh the version
+    and encoding from its header (``msh22`` is a ``.msh`` like 4.1, and meshio reads both)."""
+    info = {"source": path.name, "format": fmt}
+    if fmt == "gmsh":
+        with open(path, "rb") as f:
+            head = f.read(64).split(b"\n")
+        if len(head) > 1 and head[0].strip() == b"$MeshFormat":
+            version, kind = (head[1].split() + [b"", b""])[:2]
+            info["format"] = {b"2.2": "msh22", b"4.1": "msh"}.get(version, f"gmsh {version.decode()}")
+            info["encoding"] = "binary" if kind == b"1" else "ascii"
+    return info
+
+
+def _read_our_xdmf(path: Path):
+    """Our XDMF layout (``mesher.io.writers.xdmf``): mesh, cell_tags, facet_tags and the names;
+    None for any other XDMF file (meshio reads those)."""
+    import json
+    import xml.etree.ElementTree as ET
+
+    from .api import Mesh
+
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as exc:
+        raise InputError(f"not an XDMF file: {exc}", source=path.name) from None
+    domain = root.find("Domain")
+    infos = {i.get("Name"): i.get("Value") for i in (domain.findall("Information") if domain is not None else [])}
+    if "region_names" not in infos or "patch_names" not in infos:
+        return None
+    import h5py
+
+    def dataset(grid: str, tag: str):
+        el = domain.find(f"Grid[@Name='{grid}']/{tag}/DataItem")
+        if el is None:
+            raise InputError(f"the XDMF grid {grid!r} has no {tag}", source=path.name)
+        h5name, _, name = el.text.strip().partition(":")
+        with h5py.File(path.with_name(h5name), "r") as f:
+            return f[name][()]
+
+    try:
+        names = {k: {int(i): str(v) for i, v in json.loads(infos[k]).items()}
+                 for k in ("region_names", "patch_names")}
+        points = dataset("mesh", "Geometry")
+        tets = dataset("mesh", "Topology")
+        region = dataset("cell_tags", "Attribute")
+        faces = dataset("facet_tags", "Topology")
+        patch = dataset("facet_tags", "Attribute")
+    except (OSError, KeyError, ValueError) as exc:
+        raise InputError(f"cannot read the mesh: {exc}", source=path.name) from None
+    return Mesh(points=points, tets=tets, region=region, faces=faces, face_patch=patch,
+                face_region=np.zeros(len(faces), np.int8), patch_names=names["patch_names"],
+                region_names=names["region_names"], timings_s={},
+                info={"file": path.name, "input": {"source": path.name, "format": "xdmf"}})
 
 
 def _tags_from_sets(cell_sets: dict, block: int, n: int, names: dict):

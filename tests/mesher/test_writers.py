@@ -15,7 +15,10 @@ from mesher.io.writers import writers
 from test_writers_meshes import big_mesh, box_mesh
 from tests.support.meshfiles import gmsh_physical_groups
 
-FORMATS = {"msh": "m.msh", "msh22": "m.msh22", "vtu": "m.vtu", "xdmf": "m.xdmf", "inp": "m.inp"}
+#: the formats meshio reads back, with a file name for each (Gmsh 2.2 is a .msh like 4.1)
+FORMATS = {"msh": "m.msh", "msh22": "m22.msh", "vtu": "m.vtu", "xdmf": "m.xdmf", "inp": "m.inp"}
+#: the finite-volume formats, read back by OpenFOAM in tests/solvers and by test_writers_solvers
+SOLVER_FORMATS = {"foam", "fluent"}
 
 
 @pytest.fixture(scope="module")
@@ -24,7 +27,14 @@ def two_phase():
 
 
 def _read(path):
-    return meshio.read(str(path), file_format="gmsh" if str(path).endswith(".msh22") else None)
+    if str(path).endswith(".xdmf"):
+        # meshio's XDMF reader takes one grid only; ours has three (mesh, cell_tags,
+        # facet_tags, as dolfinx reads them: tests/solvers/test_fenicsx.py), read by read_mesh
+        from mesher.stats import read_mesh
+
+        m = read_mesh(path)
+        return meshio.Mesh(m.points, [("tetra", m.tets)], cell_data={"region": [m.region]})
+    return meshio.read(str(path), file_format="gmsh" if str(path).endswith(".msh") else None)
 
 
 def _sorted_rows(a):
@@ -33,13 +43,14 @@ def _sorted_rows(a):
 
 
 def test_registry_has_every_cli_format():
-    assert set(writers()) == set(FORMATS)
+    assert set(writers()) == set(FORMATS) | SOLVER_FORMATS
 
 
+@pytest.mark.parametrize("ascii", [False, True], ids=["binary", "ascii"])
 @pytest.mark.parametrize("fmt", FORMATS)
-def test_round_trip_points_tets_regions(tmp_path, two_phase, fmt):
+def test_round_trip_points_tets_regions(tmp_path, two_phase, fmt, ascii):
     m = two_phase
-    files = write_mesh(m, tmp_path / FORMATS[fmt])
+    files = write_mesh(m, tmp_path / FORMATS[fmt], fmt, options={"ascii": ascii})
     assert all(f.is_file() for f in files)
     r = _read(files[0])
     np.testing.assert_array_equal(r.points, m.points)
@@ -80,10 +91,14 @@ def test_vtu_quality_and_patch_file(tmp_path, two_phase):
     assert {k: int(v[0]) for k, v in s.field_data.items()} == {v: k for k, v in m.patch_names.items()}
 
 
+@pytest.mark.parametrize("ascii", [False, True], ids=["binary", "ascii"])
 @pytest.mark.parametrize("fmt", ["msh", "msh22"])
-def test_gmsh_lists_physical_groups_by_name(tmp_path, two_phase, fmt):
+def test_gmsh_lists_physical_groups_by_name(tmp_path, two_phase, fmt, ascii):
     m = two_phase
-    (path,) = write_mesh(m, tmp_path / FORMATS[fmt])
+    (path,) = write_mesh(m, tmp_path / FORMATS[fmt], fmt, options={"ascii": ascii})
+    head = path.read_bytes()[:20]
+    assert head.startswith(b"$MeshFormat\n" + (b"4.1" if fmt == "msh" else b"2.2")
+                           + (b" 0 8\n" if ascii else b" 1 8\n"))
     found, node_tags, coords = gmsh_physical_groups(path)
     expected = {(3, name): int(np.sum(m.region == rid)) for rid, name in m.region_names.items()}
     expected.update({(2, name): int(np.sum(m.face_patch == pid)) for pid, name in m.patch_names.items()})
@@ -142,6 +157,6 @@ def test_writing_needs_less_extra_memory_than_the_mesh(tmp_path, fmt):
     with open("/proc/self/clear_refs", "w") as f:
         f.write("5")  # reset VmHWM to the current RSS
     before = _rss_kib("VmRSS")
-    write_mesh(m, tmp_path / FORMATS[fmt])
+    write_mesh(m, tmp_path / FORMATS[fmt], fmt)
     extra = (_rss_kib("VmHWM") - before) * 1024
     assert extra < 1.0 * m.nbytes(), (extra, m.nbytes())

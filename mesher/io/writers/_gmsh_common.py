@@ -62,3 +62,10 @@ def connectivity_chunks(g: Group):
         if len(rows):
             yield done, rows.astype(np.int64) + 1
             done += len(rows)
+
+
+def ascii_rows(f, block: np.ndarray, row: str) -> None:
+    """A 2-D block as text, one %-format per row, formatted in one go (np.savetxt formats row
+    by row in Python, several times slower)."""
+    if len(block):
+        f.write(((row * len(block)) % tuple(block.ravel().tolist())).encode())

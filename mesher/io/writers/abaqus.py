@@ -32,7 +32,7 @@ def _ids(f, ids: np.ndarray) -> None:
         _rows(f, rest, ", ".join(["%d"] * rest.shape[1]) + "\n")
 
 
-def write(mesh, path: Path) -> list[Path]:
+def write(mesh, path: Path, options=None) -> list[Path]:
     path = Path(path)
     with atomic_path(path) as tmp, open(tmp, "w") as f:
         f.write("*HEADING\nbccmesh tetrahedral mesh\n*NODE\n")
@@ -62,4 +62,5 @@ def write(mesh, path: Path) -> list[Path]:
     return [path]
 
 
-register_writer("inp", (".inp",), write, "Abaqus input: C3D4, ELSET per region, NSET per patch")
+register_writer("inp", (".inp",), write, "Abaqus input: C3D4, ELSET per region, NSET per patch",
+                solver="Abaqus, CalculiX", command="abaqus job=FILE (CalculiX: ccx FILE)")

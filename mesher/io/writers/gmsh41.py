@@ -1,5 +1,5 @@
-"""Gmsh MSH 4.1, binary (the default format): a physical volume per region, a physical surface
-per patch, names in $PhysicalNames. Written by hand rather than through meshio, whose 4.1 writer
+"""Gmsh MSH 4.1, binary (the default format), or ASCII with the ``ascii`` option: a physical
+volume per region, a physical surface per patch, names in $PhysicalNames. Written by hand rather than through meshio, whose 4.1 writer
 drops physical groups unless every node carries an entity tag, and copies the connectivity
 several times; here connectivity is streamed in chunks."""
 from __future__ import annotations
@@ -8,8 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
-from . import atomic_path, register_writer
-from ._gmsh_common import TETRAHEDRON, TRIANGLE, check_names, connectivity_chunks, groups, physical_names_block
+from . import atomic_path, register_writer, writer_options
+from ._gmsh_common import (TETRAHEDRON, TRIANGLE, ascii_rows, check_names, connectivity_chunks,
+                           groups, physical_names_block)
 
 SIZE_T = np.dtype("<u8")
 INT = np.dtype("<i4")
@@ -23,8 +24,10 @@ def _sizes(*values) -> bytes:
     return np.array(values, dtype=SIZE_T).tobytes()
 
 
-def write(mesh, path: Path) -> list[Path]:
+def write(mesh, path: Path, options=None) -> list[Path]:
     check_names(mesh)
+    if writer_options(mesh, options)["ascii"]:
+        return _write_ascii(mesh, path)
     gs = groups(mesh)
     surfaces = [g for g in gs if g.dim == 2]
     volumes = [g for g in gs if g.dim == 3]
@@ -76,4 +79,47 @@ def write(mesh, path: Path) -> list[Path]:
     return [path]
 
 
-register_writer("msh", (".msh",), write, "Gmsh MSH 4.1 binary, physical groups with names")
+def _write_ascii(mesh, path: Path) -> list[Path]:
+    """The same sections and tags as the binary file, as text."""
+    gs = groups(mesh)
+    surfaces = [g for g in gs if g.dim == 2]
+    volumes = [g for g in gs if g.dim == 3]
+    pts = mesh.points
+    n = len(pts)
+    bb = np.concatenate([pts.min(axis=0), pts.max(axis=0)]) if n else np.zeros(6)
+    box = " ".join(repr(float(v)) for v in bb)
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        f.write(b"$MeshFormat\n4.1 0 8\n$EndMeshFormat\n")
+        f.write(physical_names_block(gs))
+        f.write(f"$Entities\n0 0 {len(surfaces)} {len(volumes)}\n".encode())
+        for g in surfaces + volumes:
+            f.write(f"{g.tag} {box} 1 {g.tag} 0\n".encode())
+        f.write(b"$EndEntities\n$Nodes\n")
+        home = volumes[0] if volumes else (surfaces[0] if surfaces else None)
+        if home is None or n == 0:
+            f.write(b"0 0 0 0\n")
+        else:
+            f.write(f"1 {n} 1 {n}\n{home.dim} {home.tag} 0 {n}\n".encode())
+            for s in range(0, n, 1 << 16):
+                ascii_rows(f, np.arange(s + 1, min(n, s + (1 << 16)) + 1).reshape(-1, 1), "%d\n")
+            for s in range(0, n, 1 << 16):
+                ascii_rows(f, pts[s:s + (1 << 16)], "%.17g %.17g %.17g\n")
+        f.write(b"$EndNodes\n")
+        n_el = sum(g.count for g in gs)
+        f.write(f"$Elements\n{len(gs)} {n_el} {1 if n_el else 0} {n_el}\n".encode())
+        next_tag = 1
+        for g in surfaces + volumes:
+            etype = TRIANGLE if g.dim == 2 else TETRAHEDRON
+            f.write(f"{g.dim} {g.tag} {etype} {g.count}\n".encode())
+            for s, conn in connectivity_chunks(g):
+                block = np.empty((len(conn), conn.shape[1] + 1), dtype=np.int64)
+                block[:, 0] = np.arange(next_tag + s, next_tag + s + len(conn))
+                block[:, 1:] = conn
+                ascii_rows(f, block, " ".join(["%d"] * block.shape[1]) + "\n")
+            next_tag += g.count
+        f.write(b"$EndElements\n")
+    return [path]
+
+
+register_writer("msh", (".msh",), write, "Gmsh MSH 4.1 binary (or ASCII), physical groups with names",
+                solver="Gmsh, meshio, FEniCSx (gmshio)", command="gmsh FILE.msh")

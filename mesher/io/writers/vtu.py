@@ -138,7 +138,7 @@ def _quality(mesh) -> np.ndarray:
     return _core.tet_qualities(mesh.points, mesh.tets)
 
 
-def write(mesh, path: Path) -> list[Path]:
+def write(mesh, path: Path, options=None) -> list[Path]:
     path = Path(path)
     points = np.ascontiguousarray(mesh.points, dtype="<f8")
     tet_data = {"region": mesh.region, "quality": _quality(mesh)}
@@ -154,4 +154,5 @@ def write(mesh, path: Path) -> list[Path]:
     return [path, ppath]
 
 
-register_writer("vtu", (".vtu",), write, "VTK XML (binary, zlib); patches in <name>_patches.vtu")
+register_writer("vtu", (".vtu",), write, "VTK XML (binary, zlib); patches in <name>_patches.vtu",
+                solver="ParaView, VisIt, meshio", command="paraview FILE.vtu")
