@@ -205,9 +205,16 @@ def _check(resp, ok=(200, 201, 202)) -> None:
 
 
 def _format_for(out: Path, fmt: Optional[str]) -> str:
+    """--format, else the format of the output's extension (a .zip or an unknown one: msh)."""
+    from mesher.errors import InputError
+    from mesher.io.writers import format_for
+
     if fmt:
         return fmt
-    return "vtu" if out.suffix.lower() == ".vtu" else "msh"
+    try:
+        return format_for(out)
+    except InputError:
+        return "msh"
 
 
 def side_files(fmt: str, out: Path) -> list[tuple[str, Path]]:
@@ -361,7 +368,8 @@ def register_submit(subparsers) -> None:
     p.add_argument("-o", "--output", default=None, help="download the mesh here (implies --wait)")
     p.add_argument("--format", choices=list(d.MESH_FILES), default=None,
                    help="mesh format (default from the output's extension; vtu also downloads "
-                        "the boundary triangles to <OUT>_patches.vtu)")
+                        "the boundary triangles to <OUT>_patches.vtu; foam and xdmf download "
+                        "as a zip)")
     p.add_argument("--stats", default=None, help="also download the statistics JSON here")
     p.add_argument("--server", default=os.environ.get("BCCMESH_SERVER", f"http://{d.HOST}:{d.PORT}"),
                    help="server URL (default $BCCMESH_SERVER or http://127.0.0.1:8000)")

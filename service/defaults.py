@@ -101,11 +101,23 @@ PROGRESS_INTERVAL_S = 0.25
 #: Seconds between two heartbeats of a worker into the record of its running job.
 HEARTBEAT_S = 5
 #: Mesh files of a job, the one list of download formats (API, `bccmesh submit`, the job's
-#: links): download format -> (file in the job folder, writer format of mesher.write_mesh). A
-#: writer that writes several files lists each, the file it is given first: vtu writes the
-#: tets to mesh.vtu and the boundary triangles beside it to mesh_patches.vtu.
-MESH_FILES = {"msh": ("mesh.msh", "msh"), "msh22": ("mesh.msh22", "msh22"), "vtu": ("mesh.vtu", "vtu"),
-              "vtu_patches": ("mesh_patches.vtu", "vtu")}
+#: links): download format -> (file in the job folder, writer format of mesher.write_mesh). One
+#: per format of the writers' registry (``mesher.io.writers``, the one list of formats; pure
+#: Python, no core), named by ``Writer.download_name`` (formats of several files as one zip); a
+#: writer that writes files beside the one it is given lists them too: vtu writes the tets to
+#: mesh.vtu and the boundary triangles beside it to mesh_patches.vtu (``vtu_patches``).
+def _mesh_files() -> dict[str, tuple[str, str]]:
+    from mesher.io.writers import writers
+
+    files = {}
+    for name, w in writers().items():
+        files[name] = (w.download_name("mesh"), name)
+        if name == "vtu":
+            files["vtu_patches"] = ("mesh_patches.vtu", "vtu")
+    return files
+
+
+MESH_FILES = _mesh_files()
 STATS_FILE = "stats.json"
 #: The bounded 3-D preview extract (mesher.preview) the web page shows.
 PREVIEW_FILE = "preview.bin"

@@ -8,6 +8,7 @@ import anyio
 from fastapi import APIRouter, Query, Request
 from fastapi.responses import FileResponse, JSONResponse, Response
 
+from mesher.io.writers import writers
 from worker import records
 
 from .. import defaults as d
@@ -133,11 +134,14 @@ def _file_response(request: Request, path, media_type: str, filename: str | None
 
 #: the download formats, from their one list
 MeshFormat = Literal[tuple(d.MESH_FILES)]  # type: ignore[valid-type]
+#: the formats of the writers' registry, each with what it is and who reads it
+FORMATS_TEXT = "; ".join(f"{f} = {w.description} ({w.solver})" + (", a zip" if w.bundled else "")
+                         for f, w in writers().items()) + "; vtu_patches = the vtu's boundary triangles"
 
 
 @router.get("/{job_id}/mesh", operation_id="download_mesh",
-            summary="The mesh file (msh = Gmsh 4.1, msh22 = Gmsh 2.2, vtu = VTK XML tets, "
-                    "vtu_patches = VTK XML boundary triangles)",
+            summary="The mesh file in one of the formats of the writers' registry",
+            description=FORMATS_TEXT,
             response_class=FileResponse,
             responses={200: {"content": {"application/octet-stream": {}},
                              "description": "The mesh; Range and ETag supported"},
@@ -149,9 +153,10 @@ def download_mesh(request: Request, job_id: str, owner: CurrentOwner, r: RedisDe
                   format: Annotated[MeshFormat, Query()] = "msh"):
     name, _fmt = d.MESH_FILES[format]
     path = _succeeded_file(r, storage, job_id, owner, name)
-    # <id>.msh, <id>.vtu, <id>_patches.vtu: the names the CLI gives the same files
-    filename = f"{job_id}.msh" if format.startswith("msh") else job_id + name.removeprefix("mesh")
-    return _file_response(request, path, "application/octet-stream", filename)
+    # <id>.msh, <id>-msh22.msh, <id>.vtu, <id>_patches.vtu, <id>-foam.zip ...: the stored
+    # name with the job's id for "mesh"
+    media = "application/zip" if name.endswith(".zip") else "application/octet-stream"
+    return _file_response(request, path, media, job_id + name.removeprefix("mesh"))
 
 
 @router.get("/{job_id}/stats", operation_id="get_stats",

@@ -114,6 +114,19 @@ def test_submit_with_an_idempotency_key_twice_is_one_job(served, tmp_path):
     assert listed.count(job_id) == 1
 
 
+def test_submit_downloads_the_foam_case_as_a_zip_in_ascii(served, tmp_path):
+    import zipfile
+
+    url, _base, env = served
+    (tmp_path / "sphere.json").write_text(json.dumps(SPHERE))
+    r = _submit(env, url, "sphere.json", "-o", "case.zip", "--format", "foam", "--ascii",
+                "--h-max", "0.25", "--h-min", "0.1", "-q", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    with zipfile.ZipFile(tmp_path / "case.zip") as z:
+        assert b"format      ascii;" in z.read("mesh/constant/polyMesh/points")
+        assert "mesh/constant/polyMesh/boundary" in z.namelist()
+
+
 def test_submit_of_a_failing_job_exits_nonzero_with_the_detail(served, tmp_path):
     url, _base, env = served
     buf = io.BytesIO()
