@@ -5,7 +5,7 @@ boundary triangles with their patch id), both pointing at the mesh's geometry. S
 ``XDMFFile.read_mesh(name="mesh")``, ``read_meshtags(mesh, name="cell_tags")`` and
 ``read_meshtags(mesh, name="facet_tags")`` give the regions and the patches. The names of the
 ids are in ``Information`` elements (``region_names``, ``patch_names``: JSON, id -> name),
-which ``bccmesh stats`` reads back; meshio reads the first grid (points, tets, ``region``)."""
+which ``bccmesh stats`` reads back (meshio's XDMF reader takes files of one grid only)."""
 from __future__ import annotations
 
 import json
