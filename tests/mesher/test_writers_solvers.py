@@ -123,6 +123,8 @@ def test_foam_patch_types_and_a_users_case_kept(tmp_path, two_phase):
     assert sorted(p.name for p in (case / "constant").iterdir()) == ["polyMesh"]
     with pytest.raises(InputError, match="patch_types"):
         write_mesh(two_phase, case, "foam", options={"patch_types": {"xmin": "inlet"}})
+    with pytest.raises(InputError, match="no patch named 'xmn'"):
+        write_mesh(two_phase, case, "foam", options={"patch_types": {"xmn": "wall"}})
 
 
 def test_a_tets_faces_are_outward():

@@ -60,7 +60,7 @@ def register_writer(name: str, extensions: tuple[str, ...], write: Callable, des
     _WRITERS[name] = Writer(name, extensions, write, description, **kw)
 
 
-def writer_options(mesh, options=None) -> dict:
+def writer_options(mesh, options=None, check_patches: bool = False) -> dict:
     """The output fields of the options (``ascii``, ``patch_types``): from ``options`` (a
     MeshOptions or a dict), else from the options the mesh was generated with, else defaults."""
     from ...options import MeshOptions
@@ -77,7 +77,12 @@ def writer_options(mesh, options=None) -> dict:
             err = e.errors(include_url=False)[0]
             field = ".".join(str(x) for x in err.get("loc", ())) or "options"
             raise InputError(err.get("msg", "invalid"), field=field) from None
-    return {"ascii": bool(options.ascii), "patch_types": dict(options.patch_types or {})}
+    types = dict(options.patch_types or {})
+    unknown = sorted(set(types) - set((getattr(mesh, "patch_names", None) or {}).values()))
+    if check_patches and unknown:  # a typo would silently keep the default type
+        raise InputError(f"no patch named {', '.join(map(repr, unknown))}; the mesh's patches are "
+                         f"{', '.join(sorted(mesh.patch_names.values()))}", field="patch_types")
+    return {"ascii": bool(options.ascii), "patch_types": types}
 
 
 def writers() -> dict[str, Writer]:

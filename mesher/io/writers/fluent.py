@@ -54,7 +54,7 @@ def _faces(f, zone: int, first: int, faces: np.ndarray, c0: np.ndarray, c1: np.n
 
 
 def write(mesh, path: Path, options=None) -> list[Path]:
-    o = writer_options(mesh, options)
+    o = writer_options(mesh, options, check_patches=True)
     cf = cell_faces(mesh, o["patch_types"])
     n_pts, n_cells, n_faces = len(cf.points), cf.n_cells, len(cf.faces)
     ni = cf.n_internal

@@ -143,7 +143,7 @@ def _write_poly(cf: CellFaces, folder: Path, binary: bool, patch_types: dict | N
 
 
 def write(mesh, path: Path, options=None) -> list[Path]:
-    o = writer_options(mesh, options)
+    o = writer_options(mesh, options, check_patches=True)
     case = Path(path)
     if case.exists() and not case.is_dir():
         raise ValueError(f"{case.name} exists and is not a folder (foam writes a case folder)")
