@@ -90,6 +90,24 @@ def _rq_job(conn: redis.Redis, job_id: str) -> Job | None:
         return None
 
 
+def _started_entries(conn: redis.Redis, queue: Queue, job_id: str) -> list[str]:
+    """The job's entries (``job_id:execution_id``) in RQ's started registry, read from the
+    registry itself: RQ's execution records expire ~60 s after their worker's last beat, so
+    ``job.get_executions()`` raises for a job whose worker died a while ago."""
+    prefix = f"{job_id}:"
+    return [m for m, _ in conn.zscan_iter(queue.started_job_registry.key, match=f"{prefix}*")
+            if (m.decode() if isinstance(m, bytes) else m).startswith(prefix)]
+
+
+def _dead_executions(conn: redis.Redis, job_id: str) -> list[str]:
+    """The keys of the job's RQ execution records (its registry and each run's hash): every
+    run of a job being requeued or failed here is dead, and RQ's own clean-ups
+    (``get_executions``) raise on a registry that names an expired run."""
+    registry = f"rq:executions:{job_id}"
+    runs = [m.decode() if isinstance(m, bytes) else m for m in conn.zrange(registry, 0, -1)]
+    return [registry, *(f"rq:execution:{job_id}:{run}" for run in runs)]
+
+
 def last_sign_of_life(rec: dict[str, str]) -> datetime | None:
     times = [_parse_time(rec.get(k)) for k in ("heartbeat_at", "started_at")]
     times = [t for t in times if t is not None]
@@ -116,12 +134,14 @@ def requeue(conn: redis.Redis, job_id: str, *, reason: str, count_loss: bool,
             if expect_worker is not None and rec.get("worker") not in (None, "", expect_worker):
                 return False
             job = _rq_job(conn, job_id)
-            stale = [e.composite_key for e in job.get_executions()] if job is not None else []
+            stale = _started_entries(conn, queue, job_id)
+            dead = _dead_executions(conn, job_id)
             losses = int(rec.get("losses") or 0) + (1 if count_loss else 0)
             pipe.multi()
             pipe.hset(key, mapping={"status": "queued", "losses": losses,
                                     "progress_stage": "queued", "progress_fraction": 0})
             pipe.hdel(key, "started_at", "worker", "heartbeat_at")
+            pipe.delete(*dead)
             if job is None:
                 queue.enqueue(JOB_FUNC, job_id, job_id=job_id, pipeline=pipe)
             else:
@@ -148,8 +168,8 @@ def fail(conn: redis.Redis, job_id: str, error_class: str, detail: str, *,
             rec = _decode(pipe.hgetall(key))
             if rec.get("status") != expect_status:
                 return False
-            job = _rq_job(conn, job_id)
-            stale = [e.composite_key for e in job.get_executions()] if job is not None else []
+            stale = _started_entries(conn, queue, job_id)
+            dead = _dead_executions(conn, job_id)
             pipe.multi()
             pipe.hset(key, mapping={"status": "failed", "finished_at": isoformat(utcnow()),
                                     "error": json.dumps(records.problem(
@@ -159,6 +179,7 @@ def fail(conn: redis.Redis, job_id: str, error_class: str, detail: str, *,
                 pipe.srem(records.owner_active_key(rec["owner"]), job_id)
             if stale:
                 pipe.zrem(queue.started_job_registry.key, *stale)
+            pipe.delete(*dead)
             pipe.execute()
         except redis.WatchError:
             return False
@@ -177,6 +198,8 @@ def fail(conn: redis.Redis, job_id: str, error_class: str, detail: str, *,
 class ReapReport:
     requeued: list[str] = field(default_factory=list)
     failed: list[str] = field(default_factory=list)
+    #: jobs whose handling raised (logged); the sweep went on with the others
+    errors: list[str] = field(default_factory=list)
     skipped_locked: bool = False
 
 
@@ -195,27 +218,38 @@ def reap(conn: redis.Redis, *, lost_after_s: float = DEFAULT_LOST_AFTER_S,
             job_id = key[len(JOB_KEY_PREFIX):]
             if ":" in job_id:
                 continue
-            status, hb, started, losses = conn.hmget(key, "status", "heartbeat_at", "started_at",
-                                                     "losses")
-            if (status.decode() if isinstance(status, bytes) else status) != "running":
-                continue
-            alive = last_sign_of_life(_decode({"heartbeat_at": hb or "",
-                                               "started_at": started or ""}))
-            if alive is not None and (now - alive).total_seconds() < lost_after_s:
-                continue
-            silent = "never" if alive is None else f"{(now - alive).total_seconds():.0f} s ago"
-            if int(losses or 0) + 1 >= MAX_LOSSES:
-                if fail(conn, job_id, "lost", f"the job's worker vanished {MAX_LOSSES} times "
-                        f"(last heartbeat {silent}); it was not run again"):
-                    report.failed.append(job_id)
-            elif requeue(conn, job_id, reason=f"worker silent since {silent}", count_loss=True):
-                report.requeued.append(job_id)
+            try:
+                _reap_one(conn, key, job_id, now, lost_after_s, report)
+            except redis.exceptions.ConnectionError:
+                raise  # Redis itself is away: the next tick tries again
+            except Exception:  # one bad record never stops the sweep for the others
+                log.exception("reaper: job %s could not be checked; going on with the others",
+                              job_id, extra={"job_id": job_id})
+                report.errors.append(job_id)
     finally:
         try:
             lock.release()
         except redis.exceptions.LockError:
             pass
     return report
+
+
+def _reap_one(conn: redis.Redis, key: str, job_id: str, now: datetime, lost_after_s: float,
+              report: ReapReport) -> None:
+    status, hb, started, losses = conn.hmget(key, "status", "heartbeat_at", "started_at",
+                                             "losses")
+    if (status.decode() if isinstance(status, bytes) else status) != "running":
+        return
+    alive = last_sign_of_life(_decode({"heartbeat_at": hb or "", "started_at": started or ""}))
+    if alive is not None and (now - alive).total_seconds() < lost_after_s:
+        return
+    silent = "never" if alive is None else f"{(now - alive).total_seconds():.0f} s ago"
+    if int(losses or 0) + 1 >= MAX_LOSSES:
+        if fail(conn, job_id, "lost", f"the job's worker vanished {MAX_LOSSES} times "
+                f"(last heartbeat {silent}); it was not run again"):
+            report.failed.append(job_id)
+    elif requeue(conn, job_id, reason=f"worker silent since {silent}", count_loss=True):
+        report.requeued.append(job_id)
 
 
 class ReaperThread(threading.Thread):

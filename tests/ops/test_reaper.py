@@ -98,3 +98,41 @@ def test_default_settings_detect_a_vanished_worker_within_60_s(monkeypatch):
     ops = OpsSettings.from_env()
     assert ops.lost_after_s + ops.reaper_interval_s <= 60
     assert 0 < defaults.HEARTBEAT_S <= ops.lost_after_s / 3
+
+
+def _dead_run(conn, q, job_id, run_id="dead-run"):
+    """What RQ leaves of a run whose worker died over a minute ago: the job's list of runs
+    and the started registry still name it, its own record has expired."""
+    conn.zadd(f"rq:executions:{job_id}", {run_id: 4102444800})
+    conn.zadd(q.started_job_registry.key, {f"{job_id}:{run_id}": 4102444800})
+
+
+def test_a_run_whose_record_expired_is_requeued_then_failed(redis_server):
+    conn = redis.Redis.from_url(redis_server.url)
+    q, _ = _enqueue_started(conn, "j-expired")
+    _dead_run(conn, q, "j-expired")
+    _record(conn, "j-expired", status="running", heartbeat_age_s=120)
+    assert reaper.reap(conn, lost_after_s=30).requeued == ["j-expired"]
+    assert q.get_job_ids() == ["j-expired"]
+    assert conn.zcard(q.started_job_registry.key) == 0
+    assert not conn.exists("rq:executions:j-expired"), "the dead runs are forgotten"
+
+    conn.lrem(q.key, 0, "j-expired")
+    _dead_run(conn, q, "j-expired", "dead-run-2")
+    _record(conn, "j-expired", status="running", heartbeat_age_s=45, losses=1)
+    assert reaper.reap(conn, lost_after_s=30).failed == ["j-expired"]
+    assert conn.zcard(q.started_job_registry.key) == 0
+    assert redis_server.client().hget(reaper.job_key("j-expired"), "status") == "failed"
+
+
+def test_one_bad_record_never_stops_the_sweep(redis_server, caplog):
+    conn = redis.Redis.from_url(redis_server.url)
+    for i in range(5):  # whichever order SCAN gives, a bad record sits among good ones
+        _record(conn, f"j-bad{i}", status="running", heartbeat_age_s=120)
+        conn.hset(reaper.job_key(f"j-bad{i}"), "losses", "not a number")
+        _record(conn, f"j-good{i}", status="running", heartbeat_age_s=120)
+    report = reaper.reap(conn, lost_after_s=30)
+    assert sorted(report.requeued) == [f"j-good{i}" for i in range(5)]
+    assert sorted(report.errors) == [f"j-bad{i}" for i in range(5)]
+    assert sum("could not be checked" in r.getMessage() for r in caplog.records) == 5
+    assert redis_server.client().hget(reaper.job_key("j-bad0"), "status") == "running"
