@@ -96,6 +96,40 @@ def test_twice_lost_fails_lost(redis_server, conn, workers):
         api_side.stop()
 
 
+def test_a_second_loss_is_lost_within_40_s_after_the_first_runs_record_expired(conn, workers,
+                                                                             api):
+    """RQ's record of a run (``rq:execution:JOB:RUN``) expires about 60 s after its worker's
+    last beat, while the job's list of runs still names it: a reaper that asks RQ for the
+    job's runs then fails. Here the first run's record is expired by hand as those 60 s would
+    (a real Redis, one key's TTL cut short). The reaper runs in the API process, as no worker
+    outlives its job; the other job, lost once at the same time, is requeued meanwhile."""
+    api()
+    submit_fixture(conn, "j-twice", J + "sleep_job", 60)
+    w = workers("w-first")
+    wait_status(conn, "j-twice", "running", 30)
+    first_runs = [m.decode() for m in conn.zrange("rq:executions:j-twice", 0, -1)]
+    assert first_runs, "RQ keeps a record of the run"
+    os.kill(w.pid, signal.SIGKILL)
+    w.proc.wait()
+    wait_status(conn, "j-twice", "queued", 40)
+
+    submit_fixture(conn, "j-once", J + "sleep_job", 60)
+    a, b = workers("w-second"), workers("w-third")
+    wait_for(lambda: record(conn, "j-twice").get("status") == "running"
+             and record(conn, "j-once").get("status") == "running", 30, "both jobs running")
+    for run in first_runs:
+        conn.pexpire(f"rq:execution:j-twice:{run}", 1)
+    for victim in (a, b):
+        os.kill(victim.pid, signal.SIGKILL)
+        victim.proc.wait()
+    t0 = time.monotonic()
+    rec = wait_status(conn, "j-twice", "failed", 40)
+    print(f"second loss failed lost after {time.monotonic() - t0:.1f} s")
+    assert error_class(rec) == "lost" and rec["losses"] == "1" and rec["runs"] == "2"
+    other = wait_status(conn, "j-once", "queued", 40 - (time.monotonic() - t0))
+    assert other["losses"] == "1"
+
+
 def test_sigterm_mid_job_lets_it_finish(conn, workers):
     w = workers("w-term")
     submit_fixture(conn, "j-term", J + "sleep_job", 2)
