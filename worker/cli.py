@@ -12,10 +12,12 @@ import argparse
 import logging
 import os
 import signal
+import socket
 import sys
 import time
+from datetime import datetime, timezone
 
-from rq import Worker
+from rq import Worker, worker_registration
 from rq.serializers import JSONSerializer
 from rq.timeouts import JobTimeoutException
 
@@ -39,6 +41,58 @@ def _signal_text(ret_val) -> str:
     return "unknown cause"
 
 
+class NameTaken(Exception):
+    """Another live worker holds this worker's name."""
+
+
+def _parse_utc(value) -> datetime | None:
+    if isinstance(value, bytes):
+        value = value.decode()
+    try:
+        t = datetime.fromisoformat(str(value).replace("Z", "+00:00"))
+    except ValueError:
+        return None
+    return t if t.tzinfo else t.replace(tzinfo=timezone.utc)
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process: alive
+        return True
+    return True
+
+
+def stale_registration(fields: dict, *, hostname: str, pid: int, ttl_s: float,
+                       now: datetime | None = None) -> str | None:
+    """Why an RQ worker registration (the ``rq:worker:NAME`` hash, without ``death``) belongs to
+    no live worker, or None when it may. A live worker renews ``last_heartbeat`` at least every
+    ``ttl_s`` (RQ's worker TTL bounds its blocking dequeue); the registration of a process of
+    this host is stale when that process is this one (a worker that re-registers after losing
+    Redis) or no longer exists (a worker killed and started again under its name)."""
+    f = {(k.decode() if isinstance(k, bytes) else k): (v.decode() if isinstance(v, bytes) else v)
+         for k, v in fields.items()}
+    beat = _parse_utc(f.get("last_heartbeat") or f.get("birth") or "")
+    now = now or datetime.now(timezone.utc)
+    if beat is None:
+        return "it has no heartbeat"
+    age = (now - beat).total_seconds()
+    if age > ttl_s:
+        return f"its last heartbeat is {age:.0f} s old"
+    try:
+        old_pid = int(f.get("pid") or 0)
+    except ValueError:
+        old_pid = 0
+    if f.get("hostname") == hostname and old_pid > 0:
+        if old_pid == pid:
+            return "it is this process's own earlier registration"
+        if not _pid_alive(old_pid):
+            return f"its process {old_pid} on this host is gone"
+    return None
+
+
 class BccWorker(Worker):
     """rq.Worker with our job records kept in step with what happens to the work horse."""
 
@@ -54,6 +108,28 @@ class BccWorker(Worker):
     def execute_job(self, job, queue):
         self._job_t0 = time.monotonic()
         return super().execute_job(job, queue)
+
+    # --- the worker's name --------------------------------------------------------------------
+    def register_birth(self):
+        """RQ refuses a name whose registration has no ``death``; a registration left by this
+        worker's own dead or earlier self (a kill -9, a Redis restart that kept the key in its
+        append-only file) is taken over instead. A name held by a live worker stays refused."""
+        key = self.key
+        fields = self.connection.hgetall(key)
+        if fields and b"death" not in fields:
+            why = stale_registration(fields, hostname=self.hostname or socket.gethostname(),
+                                     pid=os.getpid(), ttl_s=self.worker_ttl)
+            if why is None:
+                f = {k.decode(): v.decode() for k, v in fields.items()}
+                raise NameTaken(f"a live worker is named {self.name!r} already (pid "
+                                f"{f.get('pid')} on {f.get('hostname')}, last heartbeat "
+                                f"{f.get('last_heartbeat')})")
+            log.warning("taking over the name %r: its registration is stale (%s)", self.name, why)
+            with self.connection.pipeline() as p:
+                worker_registration.unregister(self, p)
+                p.delete(key)
+                p.execute()
+        super().register_birth()
 
     # --- which functions may run ------------------------------------------------------------
     def perform_job(self, job, queue) -> bool:

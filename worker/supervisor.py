@@ -9,7 +9,10 @@
 * SIGTERM: the worker stops taking jobs and lets the running one finish within
   ``shutdown_grace_s``; after that (or at a second SIGTERM) it stops the horse and puts the job
   back on the queue, not counted as a loss;
-* Redis unreachable: the worker waits with exponential backoff and carries on when it is back;
+* Redis unreachable: the worker waits with exponential backoff and carries on when it is back,
+  under its own name (its registration, kept by Redis' append-only file, is taken over); a job
+  whose horse runs through a short outage goes on; past half of ``lost_after_s`` (when the
+  reapers could take it for lost) the horse is stopped and the job handed back on reconnection;
 * logs: JSON lines with the job id (worker.logs).
 """
 from __future__ import annotations
@@ -28,7 +31,7 @@ from rq.exceptions import StopRequested
 
 from service.settings import Settings, get_settings
 from worker import jobmetrics, logs, records
-from worker.cli import BccWorker
+from worker.cli import BccWorker, NameTaken
 from worker.reaper import (DEFAULT_INTERVAL_S, DEFAULT_LOST_AFTER_S, JOB_FUNC, ReaperThread,
                            requeue)
 
@@ -87,15 +90,21 @@ class ResilientWorker(BccWorker):
     SIGTERM finishes or hands back the job, job ids in every log line, job metrics."""
 
     def __init__(self, *args, shutdown_grace_s: float = DEFAULT_SHUTDOWN_GRACE_S,
-                 timeout_grace_s: float = DEFAULT_TIMEOUT_GRACE_S, **kwargs):
+                 timeout_grace_s: float = DEFAULT_TIMEOUT_GRACE_S,
+                 redis_outage_grace_s: float = DEFAULT_LOST_AFTER_S / 2, **kwargs):
         kwargs.setdefault("serializer", JSONSerializer)
         kwargs.setdefault("queue_class", _JobBindingQueue)
         super().__init__(*args, **kwargs)
         self.shutdown_grace_s = shutdown_grace_s
         self.timeout_grace_s = timeout_grace_s
         self.max_connection_wait_time = MAX_RECONNECT_WAIT_S
+        self.redis_outage_grace_s = redis_outage_grace_s
         self._kill_reason: str | None = None
         self._stop_signal_at: float | None = None
+        self._redis_lost_at: float | None = None
+        #: the record id of a job whose horse was stopped because Redis was away: handed back to
+        #: the queue by the supervisor once Redis answers again
+        self.job_to_hand_back: str | None = None
 
     # -- the worker process ------------------------------------------------------------------
 
@@ -103,8 +112,12 @@ class ResilientWorker(BccWorker):
         rid = record_id_of(job)
         logs.bind_job(rid)
         self._kill_reason = None
+        self._redis_lost_at = None
         try:
             super().execute_job(job, queue)
+        except BaseException:
+            self._abandon_horse(rid)
+            raise
         finally:
             self._count_finished(rid)
             logs.bind_job(None)
@@ -118,8 +131,44 @@ class ResilientWorker(BccWorker):
         except Exception:  # metrics never break the job's bookkeeping
             log.warning("could not count job %s in the metrics", rid, exc_info=True)
 
+    def _abandon_horse(self, rid: str) -> None:
+        """The work loop is left while a horse still runs (Redis gone mid-job): the horse is
+        stopped, so that the job never runs twice at once, and the job is to be handed back."""
+        pid = self._horse_pid
+        if not pid:
+            return
+        try:
+            os.kill(pid, signal.SIGKILL)
+            os.waitpid(pid, 0)
+        except (ProcessLookupError, ChildProcessError):
+            pass
+        self._horse_pid = 0
+        self.job_to_hand_back = rid
+        log.warning("work horse %s stopped: the worker lost Redis mid-job; the job goes back to "
+                    "the queue once Redis answers", pid)
+
+    def _redis_trouble(self, exc: Exception) -> None:
+        """A Redis error while the horse runs: tolerated for ``redis_outage_grace_s`` (a
+        restart), then raised, which stops the horse (:meth:`_abandon_horse`)."""
+        now = time.monotonic()
+        if self._redis_lost_at is None:
+            self._redis_lost_at = now
+            log.warning("Redis unreachable while a job runs (%s); the job goes on", exc)
+        if now - self._redis_lost_at > self.redis_outage_grace_s:
+            raise exc
+
+    def set_current_job_working_time(self, *args, **kwargs):
+        try:
+            return super().set_current_job_working_time(*args, **kwargs)
+        except (redis.exceptions.ConnectionError, redis.exceptions.TimeoutError) as exc:
+            self._redis_trouble(exc)
+
     def maintain_heartbeats(self, job):
-        super().maintain_heartbeats(job)
+        try:
+            super().maintain_heartbeats(job)
+            self._redis_lost_at = None
+        except (redis.exceptions.ConnectionError, redis.exceptions.TimeoutError) as exc:
+            self._redis_trouble(exc)
         if self._kill_reason is not None:
             return
         worked = self.current_job_working_time
@@ -134,6 +183,22 @@ class ResilientWorker(BccWorker):
                         self.shutdown_grace_s)
             self._kill_reason = "shutdown"
             self.kill_horse()
+
+    def teardown(self):
+        """RQ's teardown writes the worker's death; with Redis away that fails, and the pubsub
+        thread of this (abandoned) worker object must stop all the same."""
+        try:
+            super().teardown()
+        except (redis.exceptions.ConnectionError, redis.exceptions.TimeoutError):
+            thread = getattr(self, "pubsub_thread", None)
+            if thread is not None:
+                thread.stop()
+                thread.join(timeout=1)
+                try:
+                    self.pubsub.close()
+                except Exception:
+                    pass
+            raise
 
     def handle_warm_shutdown_request(self):
         super().handle_warm_shutdown_request()
@@ -258,6 +323,7 @@ def run_worker(settings: Settings | None = None, ops: OpsSettings | None = None,
                           interval_s=ops.reaper_interval_s, lost_after_s=ops.lost_after_s)
     reaper.start()
     wait = 0.5
+    hand_back: str | None = None
     try:
         while not stop["requested"]:
             signal.signal(signal.SIGTERM, on_signal)
@@ -266,6 +332,10 @@ def run_worker(settings: Settings | None = None, ops: OpsSettings | None = None,
             try:
                 conn = connect(settings.redis_url)
                 conn.ping()
+                if hand_back is not None:
+                    requeue(conn, hand_back, reason="its worker lost Redis while it ran",
+                            count_loss=False, expect_worker=name)
+                    hand_back = None
                 worker = ResilientWorker(
                     [_JobBindingQueue(settings.queue_name, connection=conn,
                                       serializer=JSONSerializer)],
@@ -273,7 +343,9 @@ def run_worker(settings: Settings | None = None, ops: OpsSettings | None = None,
                     default_result_ttl=settings.result_ttl_s,
                     job_monitoring_interval=max(1, int(settings.heartbeat_s)),
                     worker_ttl=ops.worker_ttl_s, shutdown_grace_s=ops.shutdown_grace_s,
-                    timeout_grace_s=ops.timeout_grace_s)
+                    timeout_grace_s=ops.timeout_grace_s,
+                    redis_outage_grace_s=ops.lost_after_s / 2)
+                name = worker.name  # the same name again after a reconnection
                 logs.bind_worker(worker.name)
                 wait = 0.5
                 worker.work(burst=burst, logging_level=log_level, max_jobs=max_jobs)
@@ -282,9 +354,14 @@ def run_worker(settings: Settings | None = None, ops: OpsSettings | None = None,
                 log.warning("worker loop ended (Redis trouble); reconnecting")
             except StopRequested:
                 return 0
+            except NameTaken as exc:
+                log.error("bccmesh worker: %s", exc)
+                return 2
             except (redis.exceptions.ConnectionError, redis.exceptions.TimeoutError,
                     redis.exceptions.BusyLoadingError, OSError) as exc:
                 log.warning("Redis unreachable (%s); retrying in %.1f s", exc, wait)
+            if worker is not None and worker.job_to_hand_back is not None:
+                hand_back, worker.job_to_hand_back = worker.job_to_hand_back, None
             if worker is not None and _stop_requested(worker):
                 return 0
             deadline = time.monotonic() + wait

@@ -176,6 +176,12 @@ def _survive_restart(redis_server, conn, w):
     wait_for(lambda: conn.scard("rq:workers:bccmesh") == 1, 20, "worker registered")
     submit_fixture(conn, "j-before", J + "sleep_job", 0.1)
     wait_status(conn, "j-before", "succeeded", 20)
+    # Redis goes away while the worker watches a running job, not only while it waits on the
+    # queue: the worker's own calls (heartbeats, its state) then fail outside RQ's retry loop,
+    # and the worker must come back under its name, which Redis' append-only file still holds
+    submit_fixture(conn, "j-during", J + "sleep_job", 3)
+    wait_status(conn, "j-during", "running", 20)
+    time.sleep(1.5)  # past the first heartbeat
     redis_server.stop()
     time.sleep(3)
     redis_server.start()
@@ -183,4 +189,56 @@ def _survive_restart(redis_server, conn, w):
     assert record(conn, "j-before")["status"] == "succeeded", "the append-only file kept it"
     submit_fixture(conn, "j-afterwards", J + "sleep_job", 0.1)
     wait_status(conn, "j-afterwards", "succeeded", 60)
+    wait_status(conn, "j-during", "succeeded", 60)
     assert w.alive()
+    assert conn.smembers("rq:workers:bccmesh") == {b"rq:worker:w-patient"}
+
+
+def test_named_workers_survive_a_redis_kill9_and_the_queue_drains(redis_server, workers):
+    conn = redis.Redis.from_url(redis_server.url)
+    ws = [workers("w1"), workers("w2")]
+    wait_for(lambda: conn.scard("rq:workers:bccmesh") == 2, 20, "two workers registered")
+    ids = [f"j-drain{i:02d}" for i in range(12)]
+    for job_id in ids:
+        submit_fixture(conn, job_id, J + "sleep_job", 1.5)
+    wait_for(lambda: sum(record(conn, j).get("status") == "running" for j in ids) == 2, 30,
+             "both workers busy")
+    time.sleep(1.2)  # the workers are watching their horses (heartbeats) when Redis dies
+    redis_server.kill()
+    time.sleep(2)
+    redis_server.start()  # the same folder: the append-only file
+    conn = redis.Redis.from_url(redis_server.url)
+    wait_for(lambda: all(record(conn, j).get("status") == "succeeded" for j in ids), 120,
+             "the queue to drain: " + str({j: record(conn, j).get("status") for j in ids}))
+    assert conn.llen("rq:queue:bccmesh") == 0
+    assert all(w.alive() for w in ws), [w.log_lines()[-5:] for w in ws if not w.alive()]
+    assert conn.smembers("rq:workers:bccmesh") == {b"rq:worker:w1", b"rq:worker:w2"}
+
+
+def test_a_killed_named_worker_restarts_under_its_name(conn, workers):
+    first = workers("w-phoenix")
+    wait_for(lambda: conn.sismember("rq:workers:bccmesh", "rq:worker:w-phoenix"), 20,
+             "the worker registered")
+    os.kill(first.pid, signal.SIGKILL)
+    first.proc.wait()
+    # its registration (no death written, TTL 2 min) is still there when it is started again
+    assert conn.exists("rq:worker:w-phoenix") and not conn.hexists("rq:worker:w-phoenix", "death")
+    again = workers("w-phoenix")
+    submit_fixture(conn, "j-phoenix", J + "sleep_job", 0.1)
+    rec = wait_status(conn, "j-phoenix", "succeeded", 30)
+    assert rec["worker"] == "w-phoenix" and again.alive()
+    assert conn.hget("rq:worker:w-phoenix", "pid") == str(again.pid).encode()
+
+
+def test_a_live_workers_name_is_not_taken(conn, workers):
+    holder = workers("w-taken")
+    wait_for(lambda: conn.sismember("rq:workers:bccmesh", "rq:worker:w-taken"), 20,
+             "the worker registered")
+    twin = workers("w-taken")
+    assert twin.proc.wait(30) == 2
+    assert any("a live worker is named 'w-taken' already" in line for line in twin.log_lines())
+    assert not any("Traceback" in line for line in twin.log_lines())
+    submit_fixture(conn, "j-holder", J + "sleep_job", 0.1)
+    rec = wait_status(conn, "j-holder", "succeeded", 30)
+    assert rec["worker"] == "w-taken" and holder.alive()
+    assert conn.hget("rq:worker:w-taken", "pid") == str(holder.pid).encode()

@@ -108,6 +108,14 @@ class RedisServer:
         terminate(self.proc)
         self.proc = None
 
+    def kill(self) -> None:
+        """SIGKILL: no shutdown at all; with ``appendfsync always`` the append-only file holds
+        every write it acknowledged, and start() again reads it."""
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+        self.proc = None
+
 
 class LoggedProc:
     """A child process of this checkout with its output in a log file."""
