@@ -1,7 +1,7 @@
 """Plug-in subcommands of ``bccmesh`` (entry points group ``bccmesh.commands``):
 
-* ``bccmesh serve [--host 127.0.0.1] [--port 8000] [--workers N]``: the API (uvicorn) and N
-  workers; without ``BCCMESH_REDIS_URL`` a private ``redis-server`` (append-only file on, under
+* ``bccmesh serve [--host 127.0.0.1] [--port 8000] [--workers N] [--api-workers N]``: the API
+  (uvicorn, N processes on one port) and N workers; without ``BCCMESH_REDIS_URL`` a private ``redis-server`` (append-only file on, under
   the storage folder, on a unix socket) that is stopped on exit;
 * ``bccmesh submit INPUT [options] [--wait] [-o OUT] [--server URL] [--key KEY]``: the client
   for CI scripts;
@@ -106,21 +106,37 @@ def serve(args: argparse.Namespace) -> int:
         for i in range(args.workers):
             workers.append(subprocess.Popen([sys.executable, "-m", "worker.cli"], env=env,
                                             stdin=subprocess.DEVNULL))
-        print(f"bccmesh: API on http://{args.host}:{args.port}, {args.workers} worker(s)",
-              file=sys.stderr, flush=True)
+        api_workers = args.api_workers if args.api_workers is not None else settings.api_workers
+        print(f"bccmesh: API on http://{args.host}:{args.port} ({api_workers} process(es)), "
+              f"{args.workers} worker(s)", file=sys.stderr, flush=True)
         from worker.supervisor import OpsSettings
 
         from .http_limits import protocol_class
+        # more than one API process: uvicorn's supervisor spawns them onto the one listening
+        # socket, and each loads the bounded protocol by its import path
+        http = (protocol_class(settings.header_timeout_s) if api_workers == 1
+                else "service.http_limits:SettingsBoundedH11Protocol")
         # SIGTERM: requests in flight (an upload) get the workers' grace, then they are dropped
         uvicorn.run("service.app:app_from_env", factory=True, host=args.host, port=args.port,
-                    log_level=args.log_level, proxy_headers=False,
-                    http=protocol_class(settings.header_timeout_s),
-                    timeout_graceful_shutdown=OpsSettings.from_env().shutdown_grace_s)
+                    log_level=args.log_level, proxy_headers=False, http=http,
+                    timeout_graceful_shutdown=OpsSettings.from_env().shutdown_grace_s,
+                    access_log=args.log_level in ("debug", "info"),
+                    workers=api_workers if api_workers > 1 else None)
     finally:
         _stop(workers)
         if redis_proc is not None:
             _stop([redis_proc], grace=10)
     return 0
+
+
+def _positive_int(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"must be a whole number of at least 1, not {text!r}")
+    return n
 
 
 def register_serve(subparsers) -> None:
@@ -130,6 +146,9 @@ def register_serve(subparsers) -> None:
     p.add_argument("--host", default=d.HOST, help=f"bind address (default {d.HOST})")
     p.add_argument("--port", type=int, default=d.PORT, help=f"port (default {d.PORT})")
     p.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
+    p.add_argument("--api-workers", type=_positive_int, default=None, metavar="N",
+                   help="API processes on the one port (default BCCMESH_API_WORKERS, else "
+                   f"{d.API_WORKERS}); more serve more status reads on more cores")
     p.add_argument("--log-level", default="info", choices=["debug", "info", "warning", "error"])
     p.set_defaults(func=serve)
 

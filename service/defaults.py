@@ -19,6 +19,11 @@ RQ_FAILURE_TTL_S = 24 * 3600
 #: Socket timeout of Redis connections of the API, so a dead Redis is a 503, never a hang.
 REDIS_SOCKET_TIMEOUT_S = 5.0
 
+# --- API processes -----------------------------------------------------------------------------
+#: API processes `bccmesh serve` runs on its one port (uvicorn workers); each has its own event
+#: loop, so reads scale with the cores.
+API_WORKERS = 1
+
 # --- storage -----------------------------------------------------------------------------------
 #: Storage folder when BCCMESH_STORAGE_DIR is unset (relative to the working directory).
 STORAGE_DIR = "storage"

@@ -1,11 +1,15 @@
 """Request dependencies as ``Annotated`` aliases (the full-stack-fastapi-template habit)."""
 from __future__ import annotations
 
+import asyncio
 from typing import Annotated, Optional
 
 import redis
+import redis.asyncio
 from fastapi import Depends, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+
+from worker import queue as rq_queue
 
 from . import defaults as d
 from . import problems
@@ -16,19 +20,35 @@ from .storage import Storage
 _bearer = HTTPBearer(auto_error=False, description="API key: `Authorization: Bearer KEY`")
 
 
-def get_settings(request: Request) -> Settings:
+# The dependencies are coroutines: FastAPI runs a plain function in its thread pool, a hop per
+# dependency and request; these only read app.state (and the keys file's stat).
+
+async def get_settings(request: Request) -> Settings:
     return request.app.state.settings
 
 
-def get_redis(request: Request) -> redis.Redis:
+async def get_redis(request: Request) -> redis.Redis:
     return request.app.state.redis
 
 
-def get_storage(request: Request) -> Storage:
+async def get_async_redis(request: Request) -> redis.asyncio.Redis:
+    """The API's ``redis.asyncio`` client for reads on the event loop, made on first use in
+    the loop that serves the requests (a new loop, e.g. a second test client, gets its own)."""
+    state = request.app.state
+    loop = asyncio.get_running_loop()
+    held = getattr(state, "async_redis", None)
+    if held is None or held[0] is not loop:  # its connections belong to one loop
+        if not state.settings.redis_url:
+            raise problems.unavailable("the job queue (Redis) is not configured")
+        held = state.async_redis = (loop, rq_queue.connect_async(state.settings.redis_url))
+    return held[1]
+
+
+async def get_storage(request: Request) -> Storage:
     return request.app.state.storage
 
 
-def current_owner(request: Request,
+async def current_owner(request: Request,
                   cred: Annotated[Optional[HTTPAuthorizationCredentials], Depends(_bearer)]) -> str:
     ring: KeyRing = request.app.state.keyring
     if ring.open:
@@ -57,5 +77,6 @@ def require_admin(request: Request,
 
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 RedisDep = Annotated[redis.Redis, Depends(get_redis)]
+AsyncRedisDep = Annotated[redis.asyncio.Redis, Depends(get_async_redis)]
 StorageDep = Annotated[Storage, Depends(get_storage)]
 CurrentOwner = Annotated[str, Depends(current_owner)]

@@ -120,6 +120,16 @@ class BoundedH11Protocol(H11Protocol):
         self.transport.close()
 
 
+class SettingsBoundedH11Protocol(BoundedH11Protocol):
+    """The bounded protocol with the head timeout of the environment's settings, by import
+    path: the API processes of ``bccmesh serve --api-workers N`` are spawned and load it."""
+
+    @property
+    def header_timeout_s(self) -> float:  # type: ignore[override]
+        from .settings import get_settings
+        return get_settings().header_timeout_s
+
+
 def protocol_class(header_timeout_s: float) -> type[BoundedH11Protocol]:
     """uvicorn's ``http=`` argument: the bounded protocol with this head timeout."""
     return type("BoundedH11Protocol", (BoundedH11Protocol,), {"header_timeout_s": header_timeout_s})

@@ -45,6 +45,8 @@ class Settings(BaseSettings):
     admin_owners: str = Field(
         "", description="Comma-separated owners of the API keys file who may read /metrics "
         "(every owner's numbers). Without a keys file /metrics is open, like the API.")
+    api_workers: int = Field(d.API_WORKERS, ge=1, description="API processes that `bccmesh "
+                             "serve` runs on its port (`--api-workers`).")
     worker_extra_tasks: str = Field(
         "", description="Comma-separated dotted names of job functions a worker may run besides "
         f"{d.JOB_FUNCTION} (test fixtures, e.g. a job that aborts its work horse).")

@@ -18,6 +18,15 @@ def connect(url: str, *, socket_timeout: float | None = d.REDIS_SOCKET_TIMEOUT_S
                                 socket_connect_timeout=socket_timeout, health_check_interval=30)
 
 
+def connect_async(url: str, *, socket_timeout: float | None = d.REDIS_SOCKET_TIMEOUT_S):
+    """A ``redis.asyncio`` client for the API's reads, so that they never wait on the event
+    loop's thread; same URLs and timeouts as :func:`connect`."""
+    import redis.asyncio
+    return redis.asyncio.Redis.from_url(url, socket_timeout=socket_timeout,
+                                        socket_connect_timeout=socket_timeout,
+                                        health_check_interval=30)
+
+
 def queue(r: redis.Redis, name: str = d.QUEUE_NAME) -> Queue:
     return Queue(name, connection=r, serializer=JSONSerializer)
 

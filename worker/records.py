@@ -127,14 +127,48 @@ def get(r: redis.Redis, job_id: str) -> Optional[JobRecord]:
     return JobRecord.from_hash(h) if h else None
 
 
+async def get_async(r, job_id: str) -> Optional[JobRecord]:
+    """:func:`get` on a ``redis.asyncio`` client (the API's reads): one HGETALL."""
+    h = await r.hgetall(job_key(job_id))
+    return JobRecord.from_hash(h) if h else None
+
+
+# A page of an owner's jobs in one round trip: KEYS[1] the owner's sorted set; ARGV[1], ARGV[2]
+# the rank range, ARGV[3] the job key prefix. Returns {total, id1, hash1, id2, hash2, ...}, a
+# hash as its flat field/value list. The job keys are built in the script (not in KEYS): one
+# Redis holds them all, and the page is only known once the range is read.
+_LIST_PAGE = """
+local ids = redis.call('ZREVRANGE', KEYS[1], ARGV[1], ARGV[2])
+local out = {redis.call('ZCARD', KEYS[1])}
+for _, id in ipairs(ids) do
+  out[#out + 1] = id
+  out[#out + 1] = redis.call('HGETALL', ARGV[3] .. id)
+end
+return out
+"""
+
+
+def _list_page_args(owner: str, offset: int, limit: int) -> tuple:
+    return (_LIST_PAGE, 1, owner_jobs_key(owner), offset, offset + limit - 1, job_key(""))
+
+
+def _list_page(raw: list) -> tuple[list[JobRecord], int]:
+    recs = []
+    for i in range(1, len(raw) - 1, 2):
+        flat = raw[i + 1]
+        if flat:  # a job removed between its index and its record: skipped
+            recs.append(JobRecord.from_hash(dict(zip(flat[::2], flat[1::2]))))
+    return recs, int(raw[0])
+
+
 def list_owner(r: redis.Redis, owner: str, offset: int, limit: int) -> tuple[list[JobRecord], int]:
-    """The owner's jobs, newest first, and the owner's total."""
-    ids = r.zrevrange(owner_jobs_key(owner), offset, offset + limit - 1)
-    p = r.pipeline(transaction=False)
-    for i in ids:
-        p.hgetall(job_key(i.decode() if isinstance(i, bytes) else i))
-    recs = [JobRecord.from_hash(h) for h in p.execute() if h]
-    return recs, int(r.zcard(owner_jobs_key(owner)))
+    """The owner's jobs, newest first, and the owner's total (one round trip)."""
+    return _list_page(r.eval(*_list_page_args(owner, offset, limit)))
+
+
+async def list_owner_async(r, owner: str, offset: int, limit: int) -> tuple[list[JobRecord], int]:
+    """:func:`list_owner` on a ``redis.asyncio`` client."""
+    return _list_page(await r.eval(*_list_page_args(owner, offset, limit)))
 
 
 def count_active(r: redis.Redis, owner: str) -> int:

@@ -13,7 +13,7 @@ from worker import records
 
 from .. import defaults as d
 from .. import jobs, problems
-from ..deps import CurrentOwner, RedisDep, SettingsDep, StorageDep
+from ..deps import AsyncRedisDep, CurrentOwner, RedisDep, SettingsDep, StorageDep
 from ..schemas import SPHERE_SPEC, CsgSubmission, JobList, JobPublic, VolumeSubmission
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
@@ -90,17 +90,21 @@ async def submit_job(request: Request, owner: CurrentOwner, settings: SettingsDe
     return _job_response(rec, storage, 202, {"Location": f"/v1/jobs/{rec.id}"})
 
 
+# The two reads clients poll: on the event loop with the async Redis client, one round trip
+# each, the response built directly (response_model documents it; validating our own dicts
+# again would cost more than the rest of the request).
+
 @router.get("", operation_id="list_jobs", response_model=JobList,
             summary="The caller's jobs, newest first (items without stats: follow links.stats)",
             responses=_err(401, 422, 503))
-def list_jobs(request: Request, owner: CurrentOwner, r: RedisDep, storage: StorageDep,
-              limit: Annotated[int, Query(ge=1, le=d.PAGE_LIMIT_MAX)] = d.PAGE_LIMIT,
-              offset: Annotated[int, Query(ge=0, le=2**31 - 1)] = 0):
-    recs, total = records.list_owner(r, owner, offset, limit)
+async def list_jobs(request: Request, owner: CurrentOwner, ar: AsyncRedisDep,
+                    storage: StorageDep,
+                    limit: Annotated[int, Query(ge=1, le=d.PAGE_LIMIT_MAX)] = d.PAGE_LIMIT,
+                    offset: Annotated[int, Query(ge=0, le=2**31 - 1)] = 0):
+    recs, total = await records.list_owner_async(ar, owner, offset, limit)
     nxt = f"/v1/jobs?limit={limit}&offset={offset + limit}" if offset + limit < total else None
-    return {"items": [jobs.public(x, storage, with_stats=False) for x in recs], "total": total,
-            "limit": limit,
-            "offset": offset, "next": nxt}
+    return JSONResponse({"items": [jobs.public(x, storage, with_stats=False) for x in recs],
+                         "total": total, "limit": limit, "offset": offset, "next": nxt})
 
 
 @router.get("/{job_id}", operation_id="get_job", response_model=JobPublic,
@@ -108,8 +112,13 @@ def list_jobs(request: Request, owner: CurrentOwner, r: RedisDep, storage: Stora
             responses={200: {"headers": {"Retry-After": {"schema": {"type": "integer"},
                                          "description": "while queued or running"}}},
                        **_err(401, 404, 503)})
-def get_job(job_id: str, owner: CurrentOwner, r: RedisDep, storage: StorageDep):
-    return _job_response(_owned(r, job_id, owner), storage)
+async def get_job(job_id: str, owner: CurrentOwner, ar: AsyncRedisDep, storage: StorageDep):
+    rec = await records.get_async(ar, job_id) if len(job_id) == 32 else None
+    if rec is None or rec.owner != owner:
+        raise problems.not_found()
+    if rec.status == records.SUCCEEDED:  # its statistics are read from the job's folder
+        return await anyio.to_thread.run_sync(_job_response, rec, storage)
+    return _job_response(rec, storage)
 
 
 def _succeeded_file(r, storage, job_id: str, owner: str, name: str):
