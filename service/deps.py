@@ -77,6 +77,6 @@ def require_admin(request: Request,
 
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 RedisDep = Annotated[redis.Redis, Depends(get_redis)]
-AsyncRedisDep = Annotated[redis.asyncio.Redis, Depends(get_async_redis)]
 StorageDep = Annotated[Storage, Depends(get_storage)]
 CurrentOwner = Annotated[str, Depends(current_owner)]
+BearerCredentials = Annotated[Optional[HTTPAuthorizationCredentials], Depends(_bearer)]

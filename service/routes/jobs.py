@@ -13,7 +13,8 @@ from worker import records
 
 from .. import defaults as d
 from .. import jobs, problems
-from ..deps import AsyncRedisDep, CurrentOwner, RedisDep, SettingsDep, StorageDep
+from ..deps import (BearerCredentials, CurrentOwner, RedisDep, SettingsDep, StorageDep,
+                    current_owner, get_async_redis)
 from ..schemas import SPHERE_SPEC, CsgSubmission, JobList, JobPublic, VolumeSubmission
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
@@ -92,15 +93,18 @@ async def submit_job(request: Request, owner: CurrentOwner, settings: SettingsDe
 
 # The two reads clients poll: on the event loop with the async Redis client, one round trip
 # each, the response built directly (response_model documents it; validating our own dicts
-# again would cost more than the rest of the request).
+# again would cost more than the rest of the request). Only the bearer credentials are a
+# dependency (they make the OpenAPI security scheme); the owner, the client and the storage are
+# taken by direct calls, since each dependency FastAPI solves costs about a third of the read.
 
 @router.get("", operation_id="list_jobs", response_model=JobList,
             summary="The caller's jobs, newest first (items without stats: follow links.stats)",
             responses=_err(401, 422, 503))
-async def list_jobs(request: Request, owner: CurrentOwner, ar: AsyncRedisDep,
-                    storage: StorageDep,
+async def list_jobs(request: Request, cred: BearerCredentials,
                     limit: Annotated[int, Query(ge=1, le=d.PAGE_LIMIT_MAX)] = d.PAGE_LIMIT,
                     offset: Annotated[int, Query(ge=0, le=2**31 - 1)] = 0):
+    owner = await current_owner(request, cred)
+    ar, storage = await get_async_redis(request), request.app.state.storage
     recs, total = await records.list_owner_async(ar, owner, offset, limit)
     nxt = f"/v1/jobs?limit={limit}&offset={offset + limit}" if offset + limit < total else None
     return JSONResponse({"items": [jobs.public(x, storage, with_stats=False) for x in recs],
@@ -112,7 +116,9 @@ async def list_jobs(request: Request, owner: CurrentOwner, ar: AsyncRedisDep,
             responses={200: {"headers": {"Retry-After": {"schema": {"type": "integer"},
                                          "description": "while queued or running"}}},
                        **_err(401, 404, 503)})
-async def get_job(job_id: str, owner: CurrentOwner, ar: AsyncRedisDep, storage: StorageDep):
+async def get_job(request: Request, job_id: str, cred: BearerCredentials):
+    owner = await current_owner(request, cred)
+    ar, storage = await get_async_redis(request), request.app.state.storage
     rec = await records.get_async(ar, job_id) if len(job_id) == 32 else None
     if rec is None or rec.owner != owner:
         raise problems.not_found()
