@@ -64,13 +64,14 @@ async def current_owner(request: Request,
     return owner
 
 
-def require_admin(request: Request,
-                  cred: Annotated[Optional[HTTPAuthorizationCredentials], Depends(_bearer)]) -> None:
+async def require_admin(request: Request,
+                        cred: Annotated[Optional[HTTPAuthorizationCredentials],
+                                        Depends(_bearer)]) -> None:
     """Numbers about every owner (/metrics) are for the owners in BCCMESH_ADMIN_OWNERS; in open
     mode (no keys file) for everyone, like the API."""
     if request.app.state.keyring.open:
         return
-    owner = current_owner(request, cred)
+    owner = await current_owner(request, cred)
     if owner not in request.app.state.settings.admins:
         raise problems.forbidden("only the owners named in BCCMESH_ADMIN_OWNERS may read this")
 
