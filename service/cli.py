@@ -277,6 +277,10 @@ def submit(args: argparse.Namespace) -> int:
         return 2
     wait = args.wait or args.output is not None
     quiet = args.quiet
+    # the job writes the format to download (its writer's side files come with it), or the
+    # --format asked for; neither: the server's default formats
+    fmt = _format_for(Path(args.output), args.format) if args.output is not None else args.format
+    formats = [fmt] if fmt else None
     try:
         with httpx2.Client(base_url=args.server, headers=headers, timeout=httpx2.Timeout(60.0)) as c:
             if src.suffix.lower() == ".json":
@@ -286,9 +290,12 @@ def submit(args: argparse.Namespace) -> int:
                     print(f"bccmesh submit: {src.name}: not valid JSON: {e.msg} at line "
                           f"{e.lineno}", file=sys.stderr)
                     return 2
-                resp = c.post("/v1/jobs", json={"csg": spec, "options": options})
+                body = {"csg": spec, "options": options}
+                if formats:
+                    body["formats"] = formats
+                resp = c.post("/v1/jobs", json=body)
             else:
-                resp = _upload(c, src, options, quiet)
+                resp = _upload(c, src, options, formats, quiet)
             _check(resp)
             job = resp.json()
             if not quiet:
@@ -304,7 +311,6 @@ def submit(args: argparse.Namespace) -> int:
                 return 1
             if args.output is not None:
                 out = Path(args.output)
-                fmt = _format_for(out, args.format)
                 _download(c, f"/v1/jobs/{job['id']}/mesh", {"format": fmt}, out)
                 for side, path in side_files(fmt, out):
                     _download(c, f"/v1/jobs/{job['id']}/mesh", {"format": side}, path)
@@ -324,7 +330,7 @@ def submit(args: argparse.Namespace) -> int:
         return 2
 
 
-def _upload(c, src: Path, options: dict, quiet: bool):
+def _upload(c, src: Path, options: dict, formats: Optional[list], quiet: bool):
     size = src.stat().st_size
 
     class Reader:
@@ -342,8 +348,11 @@ def _upload(c, src: Path, options: dict, quiet: bool):
             return b
 
     with open(src, "rb") as f:
-        return c.post("/v1/jobs", files={"volume": (src.name, Reader(f), "application/octet-stream"),
-                                          "options": (None, json.dumps(options), "application/json")})
+        parts = {"volume": (src.name, Reader(f), "application/octet-stream"),
+                 "options": (None, json.dumps(options), "application/json")}
+        if formats:
+            parts["formats"] = (None, json.dumps(formats), "application/json")
+        return c.post("/v1/jobs", files=parts)
 
 
 def _wait(c, job: dict, quiet: bool) -> dict:
@@ -386,9 +395,10 @@ def register_submit(subparsers) -> None:
     p.add_argument("--wait", action="store_true", help="wait until the job is finished")
     p.add_argument("-o", "--output", default=None, help="download the mesh here (implies --wait)")
     p.add_argument("--format", choices=list(d.MESH_FILES), default=None,
-                   help="mesh format (default from the output's extension; vtu also downloads "
-                        "the boundary triangles to <OUT>_patches.vtu; foam and xdmf download "
-                        "as a zip)")
+                   help="mesh format the job writes and -o downloads (default from the output's "
+                        "extension; without -o: the server's default formats; vtu also "
+                        "downloads the boundary triangles to <OUT>_patches.vtu; foam and xdmf "
+                        "download as a zip)")
     p.add_argument("--stats", default=None, help="also download the statistics JSON here")
     p.add_argument("--server", default=os.environ.get("BCCMESH_SERVER", f"http://{d.HOST}:{d.PORT}"),
                    help="server URL (default $BCCMESH_SERVER or http://127.0.0.1:8000)")

@@ -123,6 +123,21 @@ def _mesh_files() -> dict[str, tuple[str, str]]:
 
 
 MESH_FILES = _mesh_files()
+#: Download formats of a job whose submission names none: the ones the service wrote before the
+#: solver writers (msh, msh22, vtu with vtu_patches). Writing every format of MESH_FILES takes
+#: many times the meshing, so a job writes only the formats it asks for.
+DEFAULT_MESH_FORMATS = ("msh", "msh22", "vtu")
+
+
+def job_formats(requested=None) -> list[str]:
+    """The download formats a job gets for the ones it asked for (None: DEFAULT_MESH_FORMATS):
+    those and every other download of the same writers (vtu brings vtu_patches, vtu_patches
+    brings vtu), in MESH_FILES order. The requested names must be keys of MESH_FILES."""
+    writers_asked = {MESH_FILES[f][1] for f in (DEFAULT_MESH_FORMATS if requested is None
+                                                 else requested)}
+    return [f for f, (_name, w) in MESH_FILES.items() if w in writers_asked]
+
+
 STATS_FILE = "stats.json"
 #: The bounded 3-D preview extract (mesher.preview) the web page shows.
 PREVIEW_FILE = "preview.bin"

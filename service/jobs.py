@@ -90,6 +90,7 @@ async def _capped_stream(request: Request, cap: int, idle_s: float) -> AsyncIter
 @dataclass
 class Upload:
     options_text: Optional[str]
+    formats_text: Optional[str]    # the `formats` part (a JSON list), if sent
     file_name: Optional[str]       # client's file name
     stored_as: Optional[str]       # file name in the job folder
     size: int
@@ -109,7 +110,7 @@ def _suffix(name: str) -> str:
 class MultipartReader:
     """A streaming multipart parser fed piece by piece (in a worker thread: parsing and disk
     writes stay off the event loop): the ``volume`` part goes to ``input<suffix>`` in the job
-    folder (through a temporary name), the ``options`` part (small) into memory. Each part is
+    folder (through a temporary name), the ``options`` and ``formats`` parts (small) into memory. Each part is
     hashed on its own, so that a retried request with another boundary has the same digest."""
 
     def __init__(self, boundary: bytes, storage: Storage, job_id: str):
@@ -119,6 +120,7 @@ class MultipartReader:
         self.writer: Optional[AtomicWriter] = None
         self.buf: Optional[bytearray] = None
         self.options: Optional[str] = None
+        self.formats: Optional[str] = None
         self.file: Optional[str] = None
         self.stored: Optional[str] = None
         self.size = 0
@@ -162,11 +164,11 @@ class MultipartReader:
             stored = "input" + _suffix(Path(fname).name)
             self.file, self.stored = Path(fname).name, stored
             self.writer = self.storage.writer(self.job_id, stored)
-        elif name == "options":
+        elif name in ("options", "formats"):
             self.buf = bytearray()
         else:
-            raise problems.invalid(f"unknown form part {name!r}; expected volume and options",
-                                   field=name or "multipart")
+            raise problems.invalid(f"unknown form part {name!r}; expected volume, options and "
+                                   "formats", field=name or "multipart")
 
     def _part_data(self, data, start, end):
         piece = data[start:end]
@@ -178,7 +180,8 @@ class MultipartReader:
             self.buf += piece
             if len(self.buf) > d.MAX_OPTIONS_BYTES:
                 raise problems.too_large("MAX_OPTIONS_BYTES", d.MAX_OPTIONS_BYTES,
-                                         f"the options part exceeds {d.MAX_OPTIONS_BYTES} bytes")
+                                         f"the {self.name} part exceeds {d.MAX_OPTIONS_BYTES} "
+                                         "bytes")
 
     def _part_end(self):
         if self.part_sha is not None:
@@ -188,7 +191,8 @@ class MultipartReader:
             self.writer.commit()
             self.writer = None
         elif self.buf is not None:
-            self.options = bytes(self.buf).decode("utf-8", "replace")
+            text = bytes(self.buf).decode("utf-8", "replace")
+            setattr(self, self.name, text)  # options or formats
             self.buf = None
 
     def _end(self):
@@ -215,7 +219,7 @@ class MultipartReader:
         if self.file is None or not self.storage.exists(self.job_id, self.stored):
             raise problems.invalid("a volume upload needs a `volume` file part", field="volume")
         digest = hashlib.sha256(b"\n".join(sorted(self.digests))).hexdigest()
-        return Upload(self.options, self.file, self.stored, self.size, digest)
+        return Upload(self.options, self.formats, self.file, self.stored, self.size, digest)
 
     def abort(self) -> None:
         if self.writer is not None:
@@ -271,6 +275,35 @@ def parse_options(raw) -> MeshOptions:
         return MeshOptions.model_validate(raw)
     except ValidationError as e:
         raise problems.validation_problem(e.errors(include_url=False), prefix="options") from None
+
+
+def parse_formats(raw) -> list[str]:
+    """The download formats a submission asks for (a JSON list of keys of MESH_FILES; None when
+    absent: DEFAULT_MESH_FORMATS), with the other downloads of their writers (``job_formats``).
+    Anything else is a 422 naming ``formats``."""
+    if raw is None:
+        return d.job_formats()
+    known = ", ".join(d.MESH_FILES)
+    if not isinstance(raw, list) or not raw or not all(isinstance(f, str) for f in raw):
+        raise problems.invalid(f"formats: must be a non-empty JSON list of format names such as "
+                               f'["msh", "foam"], of {known}', field="formats")
+    unknown = [f for f in raw if f not in d.MESH_FILES]
+    if unknown:
+        raise problems.invalid(f"formats: unknown format {unknown[0][:40]!r}; the formats are "
+                               f"{known}", field="formats")
+    return d.job_formats(raw)
+
+
+def parse_formats_part(text: Optional[str]) -> list[str]:
+    """The ``formats`` part of an upload: a JSON list, as the JSON body's ``formats``; absent or
+    empty: the default formats."""
+    if text is None or not text.strip():
+        return d.job_formats()
+    try:
+        raw = loads(text, "formats")
+    except problems.Problem:
+        raw = text  # `msh,foam`: refused below with what the part must hold
+    return parse_formats(raw)
 
 
 def parse_csg(spec) -> tuple[list[float], dict]:
@@ -398,18 +431,19 @@ def forget_idempotency(r: redis.Redis, owner: str, key: str) -> None:
 # --- JSON submissions: parsed off the event loop ------------------------------------------------
 
 def csg_from_body(body_path: str, input_path: str,
-                  max_tets: int) -> tuple[MeshOptions, list[float]]:
-    """Reads a JSON submission ``{csg, options}`` from ``body_path``, validates it (the tet
+                  max_tets: int) -> tuple[MeshOptions, list[float], list[str]]:
+    """Reads a JSON submission ``{csg, options, formats}`` from ``body_path``, validates it (the tet
     estimate too, before a large spec is written again) and writes the CSG spec to
     ``input_path``. Runs in a thread, or for large bodies in the helper process (its Problems
     and OSErrors travel back)."""
     doc = loads(Path(body_path).read_bytes(), "body")
     if not isinstance(doc, dict):
-        raise problems.invalid("body: must be a JSON object {csg, options}", field="body")
-    unknown = sorted(set(doc) - {"csg", "options"})
+        raise problems.invalid("body: must be a JSON object {csg, options, formats}",
+                               field="body")
+    unknown = sorted(set(doc) - {"csg", "options", "formats"})
     if unknown:
-        raise problems.invalid(f"{unknown[0]}: is not a known field (expected csg, options)",
-                               field=unknown[0])
+        raise problems.invalid(f"{unknown[0]}: is not a known field (expected csg, options, "
+                               "formats)", field=unknown[0])
     if "csg" not in doc:
         raise problems.invalid("csg: is required (volumes are sent as multipart/form-data)",
                                field="csg")
@@ -420,11 +454,12 @@ def csg_from_body(body_path: str, input_path: str,
                                  f"the options take {n_opts} bytes, over MAX_OPTIONS_BYTES = "
                                  f"{d.MAX_OPTIONS_BYTES}")
     opts = parse_options(raw_opts)
+    formats = parse_formats(doc["formats"]) if "formats" in doc else d.job_formats()
     extent, spec = parse_csg(doc["csg"])
     check_tets(_estimate("csg", extent, opts, None), opts, max_tets)
     with AtomicWriter(Path(input_path)) as w:
         w.write(json.dumps(spec, separators=(",", ":")).encode())
-    return opts, extent
+    return opts, extent, formats
 
 
 _helper: Optional[ProcessPoolExecutor] = None
@@ -489,7 +524,8 @@ async def submit(request: Request, owner: str, settings: Settings, r: redis.Redi
     if ctype not in ("application/json", "multipart/form-data"):
         raise problems.Problem(
             415, "unsupported-media-type", "Unsupported media type",
-            "send application/json ({csg, options}) or multipart/form-data (volume, options)",
+            "send application/json ({csg, options, formats}) or multipart/form-data (volume, "
+            "options, formats)",
             field="content-type")
     boundary = multipart_boundary(request) if ctype == "multipart/form-data" else None
     job_id = new_job_id()
@@ -509,7 +545,8 @@ async def submit(request: Request, owner: str, settings: Settings, r: redis.Redi
             await reserve()
         try:
             await _run(_make_job_dir, storage, job_id)
-            kind, opts, extent, voxel, input_name, input_file, body_sha = await _read_submission(
+            (kind, opts, formats, extent, voxel, input_name, input_file,
+             body_sha) = await _read_submission(
                 request, ctype, boundary, settings, r, storage, owner, job_id, slot)
         except OSError as e:
             raise problems.storage_failed(e) from None
@@ -537,7 +574,7 @@ async def submit(request: Request, owner: str, settings: Settings, r: redis.Redi
         rec = JobRecord(id=job_id, owner=owner, options=stored_opts, input_kind=kind,
                         input_name=input_name, input_file=input_file, estimated_tets=estimate,
                         timeout_s=limits.timeout_for(estimate, settings.job_timeout_s),
-                        body_sha256=body_sha)
+                        body_sha256=body_sha, formats=formats)
         await _run(_record_and_enqueue, r, rec, settings)
         created = True
         return rec, True
@@ -595,8 +632,8 @@ def _end_submission(r: redis.Redis, storage: Storage, owner: str, job_id: str, h
 async def _read_submission(request: Request, ctype: str, boundary: Optional[bytes],
                            settings: Settings, r: redis.Redis, storage: Storage, owner: str,
                            job_id: str, slot: dict):
-    """Streams the body into the job folder and validates it. Returns (kind, options, extent,
-    voxel size, input name, input file, content digest)."""
+    """Streams the body into the job folder and validates it. Returns (kind, options, download
+    formats, extent, voxel size, input name, input file, content digest)."""
     cap, idle = settings.max_upload_bytes, settings.body_idle_timeout_s
     renew_every = d.SLOT_RESERVATION_TTL_S / 4
     last_renew = time.monotonic()
@@ -618,10 +655,10 @@ async def _read_submission(request: Request, ctype: str, boundary: Optional[byte
         except BaseException:
             writer.abort()
             raise
-        opts, extent = await _parse_json_body(body, storage.path(job_id, "input.json"),
-                                              writer.size, settings.max_tets)
+        opts, extent, formats = await _parse_json_body(body, storage.path(job_id, "input.json"),
+                                                       writer.size, settings.max_tets)
         await _run(body.unlink)
-        return "csg", opts, extent, None, "csg.json", "input.json", sha.hexdigest()
+        return "csg", opts, formats, extent, None, "csg.json", "input.json", sha.hexdigest()
 
     reader = MultipartReader(boundary, storage, job_id)
     try:
@@ -632,12 +669,14 @@ async def _read_submission(request: Request, ctype: str, boundary: Optional[byte
     finally:
         reader.abort()
     opts = await _run(parse_options, up.options_text)
+    formats = parse_formats_part(up.formats_text)
     shape = await _run(peek_volume, storage.path(job_id, up.stored_as), opts, settings,
                        up.file_name)
     extent, voxel = limits.volume_extent(shape, opts)
     if not all(x > 0 for x in extent):
         raise problems.invalid("options.crop: the crop leaves no voxel", field="options.crop")
-    return "volume", opts, extent, voxel, up.file_name, up.stored_as, up.content_sha256
+    return ("volume", opts, formats, extent, voxel, up.file_name, up.stored_as,
+            up.content_sha256)
 
 
 def _hash_and_write(sha, writer: AtomicWriter, piece: bytes) -> None:
@@ -684,6 +723,8 @@ def public(rec: JobRecord, storage: Storage, base: str = "", with_stats: bool = 
         "input": {"kind": rec.input_kind, "name": rec.input_name},
         "estimated_tets": rec.estimated_tets, "attempts": rec.attempts,
         "error": rec.error, "stats": stats,
-        "links": {"self": me, "mesh": {f: f"{me}/mesh?format={f}" for f in d.MESH_FILES},
+        "formats": d.job_formats(rec.formats),
+        "links": {"self": me,
+                  "mesh": {f: f"{me}/mesh?format={f}" for f in d.job_formats(rec.formats)},
                   "stats": f"{me}/stats"},
     }

@@ -3,7 +3,7 @@
 RQ's job hashes and results expire on RQ's TTLs; what clients see lives here, kept for the
 retention period:
 
-* ``bccmesh:job:{id}``: hash with the fields of :data:`FIELDS` (strings; JSON for options/error);
+* ``bccmesh:job:{id}``: hash with the fields of :data:`FIELDS` (strings; JSON for options/error/formats);
 * ``bccmesh:owner:{owner}:jobs``: sorted set of the owner's job ids, score = created time;
 * ``bccmesh:owner:{owner}:active``: set of the owner's queued or running jobs (the limit);
 * ``bccmesh:jobs``: sorted set of all job ids by created time (the retention sweep).
@@ -32,7 +32,7 @@ ERROR_CLASSES = ("input", "crash", "timeout", "lost", "canceled", "storage")
 FIELDS = ("id", "owner", "status", "created_at", "started_at", "finished_at", "progress_stage",
           "progress_fraction", "options", "input_kind", "input_name", "input_file", "error",
           "attempts", "worker", "heartbeat_at", "estimated_tets", "timeout_s", "body_sha256",
-          "losses")
+          "losses", "formats")
 
 
 def job_key(job_id: str) -> str:
@@ -82,6 +82,7 @@ class JobRecord:
     timeout_s: int = 0
     body_sha256: Optional[str] = None
     losses: int = 0                    # times its worker vanished (worker.reaper)
+    formats: Optional[list] = None     # download formats to write (None: a record of before)
 
     @property
     def active(self) -> bool:
@@ -93,7 +94,7 @@ class JobRecord:
             v = getattr(self, k)
             if v is None:
                 continue
-            out[k] = json.dumps(v) if k in ("options", "error") else str(v)
+            out[k] = json.dumps(v) if k in ("options", "error", "formats") else str(v)
         return out
 
     @classmethod
@@ -101,7 +102,7 @@ class JobRecord:
         h = {(k.decode() if isinstance(k, bytes) else k): (v.decode() if isinstance(v, bytes) else v)
              for k, v in h.items()}
         kw: dict[str, Any] = {k: h[k] for k in FIELDS if k in h}
-        for k in ("options", "error"):
+        for k in ("options", "error", "formats"):
             if k in kw:
                 kw[k] = json.loads(kw[k])
         kw["progress_fraction"] = float(kw.get("progress_fraction", 0.0))

@@ -74,23 +74,26 @@ def start(r: redis.Redis, job_id: str) -> Optional[records.JobRecord]:
     return records.get(r, job_id) if old is not None else None
 
 
-def mesh_outputs(storage: Storage, job_id: str) -> list:
-    """The job's mesh files (``service.defaults.MESH_FILES``): one output per writer format, to
-    the file listed first for it; a format's other files (vtu's patches) are the ones its writer
-    puts beside that file, which :func:`check_mesh_files` verifies."""
+def mesh_outputs(storage: Storage, job_id: str, formats) -> list:
+    """The job's mesh files: one output per writer of the job's download formats (``formats``,
+    from ``service.defaults.job_formats``: only what the job asked for, as all the writers
+    together take many times the meshing's time on a large mesh), to the file listed first for
+    that writer; a format's other files (vtu's patches) are the ones its writer puts beside that
+    file, which :func:`check_mesh_files` verifies."""
     from mesher.pipeline import MeshOutput
 
     first: dict[str, str] = {}
-    for name, fmt in d.MESH_FILES.values():
+    for f in formats:
+        name, fmt = d.MESH_FILES[f]
         first.setdefault(fmt, name)
     return [MeshOutput(storage.path(job_id, name), fmt) for fmt, name in first.items()]
 
 
-def check_mesh_files(storage: Storage, job_id: str, written) -> None:
-    """Every file MESH_FILES lists was written: a download never finds a file missing because a
-    writer names its side files otherwise than the list says."""
-    missing = [name for name, _ in d.MESH_FILES.values()
-               if storage.path(job_id, name) not in set(written)]
+def check_mesh_files(storage: Storage, job_id: str, formats, written) -> None:
+    """Every file of the job's formats was written: a download never finds a file missing
+    because a writer names its side files otherwise than MESH_FILES says."""
+    missing = [d.MESH_FILES[f][0] for f in formats
+               if storage.path(job_id, d.MESH_FILES[f][0]) not in set(written)]
     if missing:
         raise RuntimeError(f"the writers did not write {', '.join(missing)}")
 
@@ -111,12 +114,13 @@ def run_job(job_id: str) -> dict:
     progress = ProgressForwarder(r, job_id, settings.progress_interval_s)
     try:
         opts = MeshOptions.model_validate(rec.options)
-        outputs = [*mesh_outputs(storage, job_id),  # and the web page's 3-D preview
+        formats = d.job_formats(rec.formats)
+        outputs = [*mesh_outputs(storage, job_id, formats),  # and the web page's 3-D preview
                    PreviewOutput(storage.path(job_id, d.PREVIEW_FILE))]
         run = mesh_file(storage.path(job_id, rec.input_file), outputs, opts,
                         stats_path=storage.path(job_id, d.STATS_FILE), source=rec.input_name,
                         max_voxels=settings.max_voxels, progress=progress)
-        check_mesh_files(storage, job_id, run.files)
+        check_mesh_files(storage, job_id, formats, run.files)
     except mesher.Canceled:
         storage.delete(job_id)
         return {"job": job_id, "status": records.CANCELED}

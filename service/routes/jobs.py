@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import os
-from typing import Annotated, Literal
+from typing import Annotated
 
 import anyio
 from fastapi import APIRouter, Query, Request
@@ -15,7 +15,8 @@ from .. import defaults as d
 from .. import jobs, problems
 from ..deps import (BearerCredentials, CurrentOwner, RedisDep, SettingsDep, StorageDep,
                     current_owner, get_async_redis)
-from ..schemas import SPHERE_SPEC, CsgSubmission, JobList, JobPublic, VolumeSubmission
+from ..schemas import (SPHERE_SPEC, CsgSubmission, JobList, JobPublic, MeshFormat,
+                       VolumeSubmission)
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 
@@ -45,15 +46,18 @@ SUBMIT_BODY = {
             "schema": {"$ref": "#/components/schemas/CsgSubmission"},
             "examples": {"sphere": {"summary": "A CSG sphere in the unit box",
                                     "value": {"csg": SPHERE_SPEC,
-                                              "options": {"h_max": 0.2, "h_min": 0.05}}}}},
+                                              "options": {"h_max": 0.2, "h_min": 0.05},
+                                              "formats": ["msh", "vtu"]}}}},
         "multipart/form-data": {
             "schema": {"$ref": "#/components/schemas/VolumeSubmission"},
             "encoding": {"volume": {"contentType": "application/octet-stream"},
-                         "options": {"contentType": "application/json"}},
+                         "options": {"contentType": "application/json"},
+                         "formats": {"contentType": "application/json"}},
             "examples": {"ct_scan": {"summary": "A grey-value CT scan, pores below 128",
                                      "value": {"volume": "(binary berea_128.tif)",
                                                "options": '{"threshold": 128, "phase": "below", '
-                                                          '"spacing": [1, 1, 1], "h_max": 16}'}}}},
+                                                          '"spacing": [1, 1, 1], "h_max": 16}',
+                                               "formats": '["msh", "foam"]'}}}},
     },
 }
 
@@ -127,8 +131,8 @@ async def get_job(request: Request, job_id: str, cred: BearerCredentials):
     return _job_response(rec, storage)
 
 
-def _succeeded_file(r, storage, job_id: str, owner: str, name: str):
-    rec = _owned(r, job_id, owner)
+def _succeeded_file(r, storage, job_id: str, owner: str, name: str, rec=None):
+    rec = rec or _owned(r, job_id, owner)
     if rec.status != records.SUCCEEDED:
         raise problems.conflict(f"the job is {rec.status}, not succeeded", job_status=rec.status)
     path = storage.path(job_id, name)
@@ -147,8 +151,6 @@ def _file_response(request: Request, path, media_type: str, filename: str | None
     return resp
 
 
-#: the download formats, from their one list
-MeshFormat = Literal[tuple(d.MESH_FILES)]  # type: ignore[valid-type]
 #: the formats of the writers' registry, each with what it is and who reads it
 FORMATS_TEXT = "; ".join(f"{f} = {w.description} ({w.solver})" + (", a zip" if w.bundled else "")
                          for f, w in writers().items()) + "; vtu_patches = the vtu's boundary triangles"
@@ -162,12 +164,22 @@ FORMATS_TEXT = "; ".join(f"{f} = {w.description} ({w.solver})" + (", a zip" if w
                              "description": "The mesh; Range and ETag supported"},
                        206: {"description": "Partial content (Range)"},
                        304: {"description": "Not modified (If-None-Match)"},
-                       **_err(401, 404, 409, 416, 422, 503)})
+                       **_err(401, 409, 416, 422, 503),
+                       404: {"description": "No such job (or not yours), or a format the job did "
+                                            "not ask for at submit", **PROBLEM}})
 def download_mesh(request: Request, job_id: str, owner: CurrentOwner, r: RedisDep,
                   storage: StorageDep,
                   format: Annotated[MeshFormat, Query()] = "msh"):
     name, _fmt = d.MESH_FILES[format]
-    path = _succeeded_file(r, storage, job_id, owner, name)
+    rec = _owned(r, job_id, owner)
+    if format not in d.job_formats(rec.formats):  # never written: waiting would not help
+        raise problems.Problem(
+            404, "format-not-requested", "Format not requested",
+            f"the job did not ask for format {format}; its formats are "
+            f"{', '.join(d.job_formats(rec.formats))}. Name the formats a job writes at submit: "
+            f'"formats": ["{format}"] in the JSON body, or a `formats` part (a JSON list) in '
+            "a volume upload", field="format")
+    path = _succeeded_file(r, storage, job_id, owner, name, rec)
     # <id>.msh, <id>-msh22.msh, <id>.vtu, <id>_patches.vtu, <id>-foam.zip ...: the stored
     # name with the job's id for "mesh"
     media = "application/zip" if name.endswith(".zip") else "application/octet-stream"

@@ -31,6 +31,8 @@ class Me(BaseModel):
     limits: Limits
     volume_formats: list[str] = Field(description="File name endings of volume uploads")
     mesh_formats: list[str] = Field(description="Formats of GET /v1/jobs/{id}/mesh")
+    default_mesh_formats: list[str] = Field(description="The formats a job writes when its "
+                                            "submission names none")
     poll_s: int = Field(description="Seconds between two polls of an unfinished job")
 
 
@@ -55,6 +57,7 @@ def get_me(request: Request, owner: CurrentOwner, settings: SettingsDep):
     return {"owner": owner, "open": request.app.state.keyring.open,
             "limits": {k: getattr(settings, k) for k in Limits.model_fields},
             "volume_formats": list(jobs.VOLUME_SUFFIXES), "mesh_formats": list(d.MESH_FILES),
+            "default_mesh_formats": list(d.DEFAULT_MESH_FORMATS),
             "poll_s": d.RETRY_AFTER_POLL_S}
 
 

@@ -159,6 +159,32 @@ def test_keys_add_prints_a_key_and_stores_its_hash(tmp_path):
     assert r.returncode != 0 and "owner" in r.stderr
 
 
+def test_submit_asks_for_the_format_it_downloads(served, tmp_path):
+    """`-o` with `--format foam` makes the job write foam (a zip of the case) and nothing else of
+    the mesh formats; a volume upload names its format the same way (`-o scan.inp`)."""
+    import zipfile
+
+    url, base, env = served
+    (tmp_path / "sphere.json").write_text(json.dumps(SPHERE))
+    r = _submit(env, url, "sphere.json", "-o", "case.zip", "--format", "foam", "--h-max", "0.25",
+                "--h-min", "0.1", "-q", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    job_id = r.stdout.split()[-1]
+    assert "mesh/constant/polyMesh/faces" in zipfile.ZipFile(tmp_path / "case.zip").namelist()
+    folder = base / "storage" / "jobs" / job_id
+    assert sorted(p.name for p in folder.iterdir()) == ["input.json", "mesh-foam.zip",
+                                                        "preview.bin", "stats.json"]
+    buf = io.BytesIO()
+    np.save(buf, np.pad(np.ones((6, 6, 6), bool), 3))
+    (tmp_path / "cube.npy").write_bytes(buf.getvalue())
+    r = _submit(env, url, "cube.npy", "-o", "scan.inp", "--h-max", "4", "-q", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "scan.inp").read_bytes().startswith(b"*")
+    folder = base / "storage" / "jobs" / r.stdout.split()[-1]
+    assert sorted(p.name for p in folder.iterdir()) == ["input.npy", "mesh.inp", "preview.bin",
+                                                        "stats.json"]
+
+
 def test_submit_vtu_downloads_the_patches_beside_it(served, tmp_path):
     url, _base, env = served
     (tmp_path / "sphere.json").write_text(json.dumps(SPHERE))

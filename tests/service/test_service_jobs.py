@@ -209,18 +209,20 @@ def job_folder_names(stack, job_id: str) -> list[str]:
     return sorted(p.name for p in (stack.storage / "jobs" / job_id).iterdir())
 
 
-def test_every_format_downloads_and_no_temporary_file_is_left(stack, tmp_path):
-    """The job folder holds exactly the listed files (the preview extract too), none under a
-    temporary name, and every format of the job's links downloads, the VTU's boundary
-    triangles (vtu_patches) too."""
+def test_default_formats_download_and_no_other_file_is_written(stack, tmp_path):
+    """A job that names no formats writes the default ones and nothing else: its folder holds
+    exactly msh, msh22, vtu with its boundary triangles, the statistics and the preview extract
+    (no foam, fluent, inp or xdmf; none under a temporary name), and every format of its links
+    downloads, the VTU's boundary triangles (vtu_patches) too."""
     import service.defaults as d
 
     with stack.client("alice") as c:
         job = wait_final(c, c.post("/v1/jobs", json={"csg": SPHERE, "options": SMALL}).json()["id"])
         assert job["status"] == "succeeded", job
-        assert set(job["links"]["mesh"]) == set(d.MESH_FILES) >= {"msh", "msh22", "vtu", "vtu_patches"}
-        expected = sorted(["input.json", d.STATS_FILE, d.PREVIEW_FILE]
-                          + [n for n, _ in d.MESH_FILES.values()])
+        assert list(job["links"]["mesh"]) == job["formats"] == ["msh", "msh22", "vtu",
+                                                                 "vtu_patches"]
+        expected = sorted(["input.json", d.STATS_FILE, d.PREVIEW_FILE, "mesh.msh",
+                           "mesh-msh22.msh", "mesh.vtu", "mesh_patches.vtu"])
         assert job_folder_names(stack, job["id"]) == expected
         stats = job["stats"]
         for fmt, url in job["links"]["mesh"].items():

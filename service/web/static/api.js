@@ -40,10 +40,11 @@ export async function request(method, path, { json, headers = {} } = {}) {
 export async function getJSON(path) { return (await request("GET", path)).json(); }
 
 // Multipart upload with progress (fetch has no upload progress; XMLHttpRequest does).
-export function upload(path, file, optionsJSON, onProgress) {
+export function upload(path, file, optionsJSON, formatsJSON, onProgress) {
   return new Promise((resolve, reject) => {
     const form = new FormData();
     form.append("options", new Blob([optionsJSON], { type: "application/json" }));
+    form.append("formats", new Blob([formatsJSON], { type: "application/json" }));
     form.append("volume", file, file.name);
     const xhr = new XMLHttpRequest();
     xhr.open("POST", path);

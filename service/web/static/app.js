@@ -81,6 +81,7 @@ async function signIn() {
   const L = state.me.limits;
   text($("#formats"), `Formats: ${state.me.volume_formats.join(" ")} · at most ${fmtBytes(L.max_upload_bytes)}, `
     + `${fmtInt(L.max_voxels)} voxels, ${fmtInt(L.max_tets)} tets, ${L.max_active_jobs_per_owner} active jobs`);
+  showMeshFormats();
   refreshJobs();
 }
 
@@ -189,20 +190,38 @@ async function estimate() {
   }
 }
 
+// One box per download format of the service, the default ones ticked: a job writes only what it
+// asks for (every writer costs time). vtu_patches comes with vtu, so it has no box of its own.
+function showMeshFormats() {
+  const el = $("#mesh-formats");
+  el.querySelectorAll("label").forEach((l) => l.remove());
+  for (const f of state.me.mesh_formats.filter((f) => f !== "vtu_patches")) {
+    const l = document.createElement("label"), i = document.createElement("input");
+    i.type = "checkbox"; i.value = f; i.checked = state.me.default_mesh_formats.includes(f);
+    l.append(i, ` ${f} `);
+    el.append(l);
+  }
+}
+
+function meshFormats() {
+  return [...$("#mesh-formats").querySelectorAll("input:checked")].map((i) => i.value);
+}
+
 async function submit() {
   clearErrors();
   const bar = $("#upload"), label = $("#upload-text");
   const options = state.form.value();
+  const formats = meshFormats();
   let job;
   try {
     if (state.tab === "csg") {
       const csg = csgSpec();
       if (!csg) throw new ApiError(422, { title: "Invalid input", detail: "csg: paste or load a CSG spec", field: "csg" });
-      job = await (await request("POST", "/v1/jobs", { json: { csg, options } })).json();
+      job = await (await request("POST", "/v1/jobs", { json: { csg, options, formats } })).json();
     } else {
       if (!state.file) throw new ApiError(422, { title: "Invalid input", detail: "volume: drop or choose a volume file", field: "volume" });
       bar.hidden = false; bar.value = 0;
-      job = await upload("/v1/jobs", state.file, JSON.stringify(options), (done, total) => {
+      job = await upload("/v1/jobs", state.file, JSON.stringify(options), JSON.stringify(formats), (done, total) => {
         bar.value = done / total;
         label.textContent = `uploading ${fmtBytes(done)} of ${fmtBytes(total)}`;
       });
