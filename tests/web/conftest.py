@@ -13,7 +13,7 @@ import pytest
 
 from tests.support.procs import ApiProc, RedisServer, WorkerProc, clean_env, write_keys_file
 
-KEYS = {"alice": "alice-web-key-0123", "bob": "bob-web-key-4567"}
+KEYS = {"alice": "alice-web-key-0123", "bob": "bob-web-key-4567", "carol": "carol-web-key-89"}
 #: Screenshots of each step go here when set (docs/web.md shows them).
 SHOTS = os.environ.get("BCCMESH_WEB_SCREENSHOTS")
 

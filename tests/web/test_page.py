@@ -311,3 +311,42 @@ def test_upload_progress_and_a_refusal_after_upload(web_stack, offline, ct_dir):
     with api(web_stack, "bob") as c:
         assert c.get("/v1/jobs").json()["total"] == 0
     assert ctx.blocked == [] and ctx.errors == []
+
+
+def test_the_page_asks_for_the_formats_ticked(web_stack, offline):
+    """The format boxes start at the service's default; a CSG job with only inp ticked writes
+    inp alone, and the page offers exactly that download."""
+    ctx = offline()
+    page = ctx.page()
+    sign_in(page, web_stack.url, "carol")
+    boxes = page.locator("#mesh-formats input[type=checkbox]")
+    ticked = boxes.evaluate_all("els => els.filter(e => e.checked).map(e => e.value)")
+    assert ticked == ["msh", "msh22", "vtu"]
+    for f in boxes.evaluate_all("els => els.map(e => e.value)"):
+        page.set_checked(f"#mesh-formats input[value={f}]", f == "inp")
+    page.click(".tabs button[data-tab=csg]")
+    page.fill("#csg", json.dumps(SPHERE))
+    page.fill("#opt-h_max", "0.25")
+    page.fill("#opt-h_min", "0.1")
+    page.click("#submit-btn")
+    row = page.locator("#job-table tbody tr[data-id]").first
+    row.wait_for()
+    jid = row.get_attribute("data-id")
+    page.wait_for_selector(f"#job-table tr[data-id='{jid}'][data-status=succeeded]",
+                           timeout=60_000)
+    page.wait_for_selector("#downloads button[data-format]")
+    fmts = page.locator("#downloads button[data-format]").evaluate_all(
+        "els => els.map(e => e.dataset.format)")
+    assert fmts == ["inp"]
+    with api(web_stack, "carol") as c:
+        job = c.get(f"/v1/jobs/{jid}").json()
+    assert job["formats"] == ["inp"]
+    # nothing ticked: the API's refusal is shown beside the boxes, no job is made
+    page.set_checked("#mesh-formats input[value=inp]", False)
+    page.click("#submit-btn")
+    err = page.locator("[data-field-error=formats]")
+    err.wait_for(state="visible")
+    assert "formats" in err.inner_text()
+    with api(web_stack, "carol") as c:
+        assert c.get("/v1/jobs").json()["total"] == 1
+    assert ctx.blocked == [] and ctx.errors == []
