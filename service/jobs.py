@@ -110,8 +110,9 @@ def _suffix(name: str) -> str:
 class MultipartReader:
     """A streaming multipart parser fed piece by piece (in a worker thread: parsing and disk
     writes stay off the event loop): the ``volume`` part goes to ``input<suffix>`` in the job
-    folder (through a temporary name), the ``options`` and ``formats`` parts (small) into memory. Each part is
-    hashed on its own, so that a retried request with another boundary has the same digest."""
+    folder (through a temporary name), the ``options`` and ``formats`` parts (small) into
+    memory. Each part is hashed on its own, so that a retried request with another boundary has
+    the same digest."""
 
     def __init__(self, boundary: bytes, storage: Storage, job_id: str):
         self.storage, self.job_id = storage, job_id
@@ -432,8 +433,8 @@ def forget_idempotency(r: redis.Redis, owner: str, key: str) -> None:
 
 def csg_from_body(body_path: str, input_path: str,
                   max_tets: int) -> tuple[MeshOptions, list[float], list[str]]:
-    """Reads a JSON submission ``{csg, options, formats}`` from ``body_path``, validates it (the tet
-    estimate too, before a large spec is written again) and writes the CSG spec to
+    """Reads a JSON submission ``{csg, options, formats}`` from ``body_path``, validates it (the
+    tet estimate too, before a large spec is written again) and writes the CSG spec to
     ``input_path``. Runs in a thread, or for large bodies in the helper process (its Problems
     and OSErrors travel back)."""
     doc = loads(Path(body_path).read_bytes(), "body")
