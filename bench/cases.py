@@ -5,7 +5,7 @@ that every mesher reads: a volume (``.npy`` or ``.tif``) or a CSG spec (``.json`
 ``case.json`` with what the meshers need to treat it alike (inside rule, target sizes, the
 reference volume the meshes are compared with).
 
-Conventions (DESIGN §3): arrays are [z, y, x]; voxel (i, j, k) is the unit cube at (k, j, i);
+Conventions (docs/design.md §3): arrays are [z, y, x]; voxel (i, j, k) is the unit cube at (k, j, i);
 the box of a volume is the whole array extent. Reference volume of a volume case = the voxel
 fraction of the inside phase times the box volume; of a CSG case = its exact volume.
 """

@@ -17,7 +17,7 @@ from .channel import CHANNEL_PATCH_NAMES, ChannelSetup
 from .errors import Canceled, InputError, LimitError
 from .options import MeshOptions
 
-#: patch ids of the core's boundary triangles (core/base/common.hpp, DESIGN §2 item 6)
+#: patch ids of the core's boundary triangles (core/base/common.hpp, docs/design.md §2 item 6)
 CORE_PATCH_NAMES = {0: "interface", 1: "xmin", 2: "xmax", 3: "ymin", 4: "ymax", 5: "zmin", 6: "zmax"}
 #: region ids of the core: 0 inside the object, 1 outside it (material outside or both)
 INSIDE, OUTSIDE = 0, 1

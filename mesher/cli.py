@@ -1,4 +1,4 @@
-"""The ``bccmesh`` command line (DESIGN §5).
+"""The ``bccmesh`` command line (docs/design.md §5).
 
 ``bccmesh mesh INPUT -o OUT [--format F] [--stats S.json] [options]``: every field of
 ``mesher.options.MeshOptions`` is an option (``h_max`` -> ``--h-max``), generated from the model
@@ -255,7 +255,7 @@ def build_parser(plugins: bool = True) -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_mesh)
 
     p = sub.add_parser("stats", help="statistics JSON of any mesh file",
-                       description="Print the statistics JSON (DESIGN §4) of any mesh file meshio reads.")
+                       description="Print the statistics JSON (docs/design.md §4) of any mesh file meshio reads.")
     p.add_argument("mesh", metavar="MESH")
     p.add_argument("-o", "--output", metavar="S.json", help="write the JSON here instead of stdout")
     p.add_argument("--plot", metavar="PNG", help="write the histograms of q and D (paper Fig. 12-13)")

@@ -1,4 +1,4 @@
-"""The CSG grammar of DESIGN §3 as pydantic v2 models, and its compiler to the flat program that
+"""The CSG grammar of docs/design.md §3 as pydantic v2 models, and its compiler to the flat program that
 the C++ core evaluates per point (``mesher/src/core/indicator/csg.hpp``).
 
 A spec is ``{"box": {"min": [x, y, z], "max": [x, y, z]}, "shape": node}``; every node is an object

@@ -2,7 +2,7 @@
 indicator function evaluated in C++ (paper §1: every input formalism converts into one), a
 natural voxel size, default sizes and an ``info`` dict for the statistics.
 
-* ``CsgDomain(spec)``: a CSG spec (DESIGN §3, ``mesher.csg``).
+* ``CsgDomain(spec)``: a CSG spec (docs/design.md §3, ``mesher.csg``).
 * ``VoxelDomain(array, spacing, origin, rule)``: a voxel volume indexed [z, y, x] with an inside
   rule (``InsideRule``); voxel (i, j, k) is the cube [origin + (k, j, i) s, origin + (k+1, j+1,
   i+1) s], its value sits at the cube centre, trilinear interpolation between centres.
@@ -148,7 +148,7 @@ RuleKind = Literal["bool", "threshold", "interval", "labels", "level_set"]
 
 @dataclass(frozen=True)
 class InsideRule:
-    """Which voxels are the object (DESIGN §3, paper §1 formalisms 1-4).
+    """Which voxels are the object (docs/design.md §3, paper §1 formalisms 1-4).
 
     * ``bool``: inside where the interpolated value >= 0.5 (boolean or 0/1 arrays);
     * ``threshold`` with ``phase='above'`` (inside where v >= threshold) or ``'below'``

@@ -6,7 +6,7 @@ from __future__ import annotations
 class MesherError(Exception):
     """Base of every error the mesher raises on purpose."""
 
-    #: error_class reported by the service (DESIGN §4)
+    #: error_class reported by the service (docs/design.md §4)
     error_class = "input"
 
 

@@ -1,4 +1,4 @@
-"""The one options model of bccmesh (DESIGN §5: the same names on the CLI, in the Python API and
+"""The one options model of bccmesh (docs/design.md §5: the same names on the CLI, in the Python API and
 in the HTTP ``options`` object). Lengths are in the physical units of the input (voxel spacing
 for volumes, the CSG spec's own units). ``None`` means "derive a default from the input".
 
@@ -60,7 +60,7 @@ class MeshOptions(BaseModel):
     smooth_exponent: float = Field(3.0, ge=1, le=10, description="m in P = sum 1/q^m.")
     threads: int = Field(0, ge=0, le=256, description="Threads of the core; 0 = all cores.")
 
-    # --- volume inputs (DESIGN §3) ----------------------------------------------------------
+    # --- volume inputs (docs/design.md §3) ----------------------------------------------------------
     threshold: Optional[Union[float, Literal["otsu"]]] = Field(
         None, description="Grey-value threshold, or 'otsu'. Needs phase.")
     phase: Optional[Literal["above", "below"]] = Field(

@@ -1,4 +1,4 @@
-"""Preprocessing of voxel volumes that CT users need (issue 4 item 3): crop, a Gaussian
+"""Preprocessing of voxel volumes that CT users need: crop, a Gaussian
 pre-filter for noisy grey data, and dropping disconnected inside islands (floating grains, specks
 of noise) that would otherwise become tiny separate mesh parts.
 

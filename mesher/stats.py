@@ -1,4 +1,4 @@
-"""Quality statistics of a mesh: the JSON of DESIGN §4, written beside the mesh by the CLI and
+"""Quality statistics of a mesh: the JSON of docs/design.md §4, written beside the mesh by the CLI and
 served by the HTTP API. Measures are those of tests/tools/meshcheck.py (q = 9 (r/R)^2,
 dihedral angles, diameter D = longest edge), computed in one parallel pass of the core
 (core/metrics/metrics.hpp, mesh_stats) without per-tet arrays.
@@ -56,7 +56,7 @@ def _lerp(a: float, b: float, t: float) -> float:
 
 
 def compute_stats(mesh, options=None, domain_info: dict | None = None) -> dict:
-    """The statistics JSON (DESIGN §4) of a ``mesher.Mesh``. ``options``: the MeshOptions (or
+    """The statistics JSON (docs/design.md §4) of a ``mesher.Mesh``. ``options``: the MeshOptions (or
     dict) the mesh was made with; ``domain_info``: what the input's preprocessing did.
 
     All figures come from one call into the core (``_core.mesh_stats``: one parallel pass over

@@ -24,7 +24,7 @@ SPHERE_SPEC = {"box": {"min": [0, 0, 0], "max": [1, 1, 1]},
 
 
 class CsgSubmission(BaseModel):
-    """A CSG job: the spec (DESIGN §3, `openapi/csg.schema.json`), the mesh options and the mesh
+    """A CSG job: the spec (docs/design.md §3, `openapi/csg.schema.json`), the mesh options and the mesh
     formats to write."""
     model_config = ConfigDict(extra="forbid", json_schema_extra={
         "examples": [{"csg": SPHERE_SPEC, "options": {"h_max": 0.2, "h_min": 0.05}}]})

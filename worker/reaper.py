@@ -1,5 +1,5 @@
 """The reaper: finds jobs whose worker vanished (process killed, machine gone, network cut) and
-either queues them once more or fails them with ``error_class: lost`` (DESIGN §4).
+either queues them once more or fails them with ``error_class: lost`` (docs/design.md §4).
 
 A running job's record carries ``heartbeat_at``, renewed every few seconds by the worker process
 that watches the job's work horse (worker.supervisor). A record that says ``running`` but whose

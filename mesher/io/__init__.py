@@ -1,7 +1,7 @@
 """Reading inputs: voxel volumes in the formats labs use (``mesher.io.readers``, one module per
 format) and CSG specs (``.json``), turned into a meshable ``Domain``.
 
-Safety (issue 4 item 5): every reader parses the header first; the header's voxel count is
+Safety: every reader parses the header first; the header's voxel count is
 checked against ``max_voxels`` and its byte count against the file before any voxel data are
 read or allocated; compressed streams are inflated with a cap; ``.npy``/``.npz`` are never
 unpickled. Every refusal is an :class:`~mesher.errors.InputError` (or ``LimitError``) naming the

@@ -1,4 +1,4 @@
-"""Voxel volumes and their inside rules (DESIGN §3, issue 4 item 2).
+"""Voxel volumes and their inside rules (docs/design.md §3).
 
 A :class:`Volume` is what a reader returns: the array [z, y, x], the voxel ``spacing`` and the
 ``origin`` (both (x, y, z), physical units; the origin is the first voxel's corner), and ``info``

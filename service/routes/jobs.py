@@ -1,4 +1,4 @@
-"""API v1 jobs (DESIGN §4). Routes only orchestrate; the rules live in ``service.jobs``."""
+"""API v1 jobs (docs/design.md §4). Routes only orchestrate; the rules live in ``service.jobs``."""
 from __future__ import annotations
 
 import os
@@ -187,7 +187,7 @@ def download_mesh(request: Request, job_id: str, owner: CurrentOwner, r: RedisDe
 
 
 @router.get("/{job_id}/stats", operation_id="get_stats",
-            summary="The quality statistics JSON (DESIGN §4)",
+            summary="The quality statistics JSON (docs/design.md §4)",
             responses={200: {"content": {"application/json": {}}}, **_err(401, 404, 409, 503)})
 def get_stats(request: Request, job_id: str, owner: CurrentOwner, r: RedisDep, storage: StorageDep):
     path = _succeeded_file(r, storage, job_id, owner, d.STATS_FILE)

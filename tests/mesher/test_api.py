@@ -1,4 +1,4 @@
-"""mesher.generate (issue 5 items 1-2, issue 2 item 7): defaults resolved from the domain,
+"""mesher.generate: defaults resolved from the domain,
 named regions and patches, core errors as mesher.errors, progress and cancelling; a two-phase
 mesh (box minus spheres, material both) whose regions are valid, add up to the box, and share
 the interface (area = the spheres' surface within 1 %) without duplicated nodes."""
@@ -80,7 +80,7 @@ def test_inside_only_names_the_object():
 
 
 def test_unit_box_inside_the_object_has_unit_patches():
-    """Issue 5: patch areas of a box fully inside the object are 1 per face of the unit box."""
+    """Patch areas of a box fully inside the object are 1 per face of the unit box."""
     d = CsgDomain({"box": UNIT, "shape": {"sphere": {"center": [0.5, 0.5, 0.5], "radius": 5}}})
     m = generate(d, {"h_max": 0.25, "h_min": 0.125, "smooth_iterations": 0})
     s = compute_stats(m)

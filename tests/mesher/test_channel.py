@@ -1,4 +1,4 @@
-"""Channel set-up (paper §5, Fig. 11; issue 5 item 3): the sample padded with empty sections
+"""Channel set-up (paper §5, Fig. 11): the sample padded with empty sections
 along the flow axis; patches inlet, outlet, wall, interface. Inlet and outlet areas equal the
 channel's cross-section, the wall its side area, and the volume the sample's fluid volume plus
 the two empty sections."""

@@ -1,4 +1,4 @@
-"""The bccmesh CLI (DESIGN §5, issue 2 items 7-8): every MeshOptions field is an option; `mesh`
+"""The bccmesh CLI (docs/design.md §5): every MeshOptions field is an option; `mesh`
 writes a valid mesh and its statistics; bad input is one line on stderr, exit code 2, never a
 traceback; a progress bar on a terminal, nothing on a pipe."""
 from __future__ import annotations

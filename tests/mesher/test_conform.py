@@ -1,4 +1,4 @@
-"""Boundary conformity (paper §3.3): shifting, splitting by the cases of Fig. 7 (DESIGN §2 item 4),
+"""Boundary conformity (paper §3.3): shifting, splitting by the cases of Fig. 7 (docs/design.md §2 item 4),
 regions, box clipping and patches, on hand-made BCC templates (uniform lattices built here) and
 on single tetrahedra cut by a plane."""
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Voxel indicator: the voxel conventions of DESIGN §3 (centre values, extents, anisotropic
+"""Voxel indicator: the voxel conventions of docs/design.md §3 (centre values, extents, anisotropic
 spacing), trilinear interpolation, every inside rule, conservative box classification, no copy of
 the array, and bad volume input."""
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Inside rules against analytic cases (issue 4 item 2): the voxel fraction under each rule,
+"""Inside rules against analytic cases: the voxel fraction under each rule,
 and the domain's indicator, agree with the exact volume of the shape the voxels sample."""
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """Bad input is refused with a typed, one-line error that names the file and the field, before
-any large allocation (issue 4 item 5). Each refusal runs under tracemalloc (numpy reports its
+any large allocation. Each refusal runs under tracemalloc (numpy reports its
 allocations there) and must stay far below the size the file claims."""
 from __future__ import annotations
 
@@ -295,7 +295,7 @@ def test_cli_one_line_and_nonzero_exit(tmp_path):
     if not exe.exists():
         pytest.skip("the bccmesh script is not installed")
     cases = _bad_inputs(tmp_path)
-    assert len(cases) == 8  # the eight bad inputs of issue 4, each through the real script
+    assert len(cases) == 8  # the eight bad inputs, each through the real script
     procs = [subprocess.Popen([str(exe), "mesh", *args, "-o", str(tmp_path / "out.msh")],
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
              for args, _, _ in cases]  # side by side: each run is mostly interpreter start-up

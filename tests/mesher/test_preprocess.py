@@ -1,4 +1,4 @@
-"""Preprocessing (issue 4 item 3): islands dropped under every inside rule (and made definitely
+"""Preprocessing: islands dropped under every inside rule (and made definitely
 outside for the indicator), crop with the origin shifted, Gaussian pre-filter of noisy grey data;
 what was removed is recorded in info."""
 from __future__ import annotations

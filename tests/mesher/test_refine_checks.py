@@ -10,7 +10,7 @@ import numpy as np
 from scipy.spatial import ConvexHull, cKDTree
 from scipy.spatial import QhullError
 
-# q of a regular BCC tet and of its green children (paper Tables I and II, DESIGN §2).
+# q of a regular BCC tet and of its green children (paper Tables I and II, docs/design.md §2).
 Q_BCC = 0.9
 Q_GREEN = (0.4738, 0.4912, 0.3235, 0.5084, 0.5132)
 Q_TEMPLATE = (Q_BCC,) + Q_GREEN

@@ -1,4 +1,4 @@
-"""Statistics JSON (issue 5 item 4, DESIGN §4): validates against openapi/stats.schema.json;
+"""Statistics JSON (docs/design.md §4): validates against openapi/stats.schema.json;
 its figures equal those tests/tools/meshcheck.py measures on the written file; patch areas
 and volumes are exact on the unit box; `bccmesh stats` reads any mesh file."""
 from __future__ import annotations

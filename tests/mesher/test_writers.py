@@ -1,4 +1,4 @@
-"""Writers (issue 5 item 1): every format round-trips through meshio over the shared synthetic
+"""Writers: every format round-trips through meshio over the shared synthetic
 meshes; Gmsh itself lists our physical groups by name with our element counts; files appear
 atomically; writing needs little memory beyond the mesh's own."""
 from __future__ import annotations
@@ -149,7 +149,7 @@ def _rss_kib(field: str) -> int:
 
 @pytest.mark.parametrize("fmt", ["msh", "msh22", "vtu"])
 def test_writing_needs_less_extra_memory_than_the_mesh(tmp_path, fmt):
-    """Issue 5: writing must not need more than about twice the mesh's own memory. Measured as
+    """Writing must not need more than about twice the mesh's own memory. Measured as
     the rise of this process's peak RSS (reset through /proc/self/clear_refs) while writing a
     2 M-tet mesh, C++ allocations (the quality of vtu) included."""
     m = big_mesh(70)

@@ -87,7 +87,7 @@ def test_requeue_leaves_a_record_that_changed(redis_server):
 
 
 def test_default_settings_detect_a_vanished_worker_within_60_s(monkeypatch):
-    """Issue 7: a job whose worker vanished is noticed within 60 s at the default settings: its
+    """A job whose worker vanished is noticed within 60 s at the default settings: its
     last heartbeat is at most lost_after_s old when the reaper, every reaper_interval_s, looks;
     and a live worker's heartbeat comes often enough never to look lost."""
     from service import defaults

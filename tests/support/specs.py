@@ -1,5 +1,5 @@
 """Inputs shared by the end-to-end tests."""
 
-#: the sphere of DESIGN §3's example in the unit box
+#: the sphere of docs/design.md §3's example in the unit box
 SPHERE = {"box": {"min": [0, 0, 0], "max": [1, 1, 1]},
           "shape": {"sphere": {"center": [0.5, 0.5, 0.5], "radius": 0.3}}}

@@ -1,5 +1,5 @@
 """What every volume reader shares: the header record, the dtype rules and the size checks that
-run between reading a header and reading data (issue 4 item 5: header first, then data).
+run between reading a header and reading data (header first, then data).
 
 A reader never allocates the data array before :func:`check_header` has accepted the header; a
 compressed stream is always read through :func:`read_capped`, which stops at the number of bytes
