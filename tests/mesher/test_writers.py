@@ -4,6 +4,7 @@ atomically; writing needs little memory beyond the mesh's own."""
 from __future__ import annotations
 
 import os
+import signal
 
 import meshio
 import numpy as np
@@ -160,3 +161,15 @@ def test_writing_needs_less_extra_memory_than_the_mesh(tmp_path, fmt):
     write_mesh(m, tmp_path / FORMATS[fmt], fmt)
     extra = (_rss_kib("VmHWM") - before) * 1024
     assert extra < 1.0 * m.nbytes(), (extra, m.nbytes())
+
+
+def test_reading_with_gmsh_leaves_sigpipe_ignored(tmp_path, two_phase):
+    """Gmsh's initialize sets SIGPIPE back to its default action; the reading helper ignores it
+    again, as Python does, so that a later test whose server closes a socket mid-request gets
+    BrokenPipeError instead of ending the test process without a word."""
+    path = tmp_path / "box.msh"
+    write_mesh(two_phase, path)
+    gmsh_physical_groups(path)
+    ignored = int(next(line for line in open("/proc/self/status")
+                       if line.startswith("SigIgn")).split()[1], 16)
+    assert ignored >> (signal.SIGPIPE - 1) & 1

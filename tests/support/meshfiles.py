@@ -3,6 +3,7 @@ their element counts) and tests/tools/meshcheck.py (the figures our statistics m
 from __future__ import annotations
 
 import importlib.util
+import signal
 
 import pytest
 
@@ -43,6 +44,10 @@ def gmsh_physical_groups(path) -> tuple[dict[tuple[int, str], int], object, obje
     import gmsh
 
     gmsh.initialize(["-noenv"], readConfigFiles=False)
+    # Gmsh's initialize sets SIGPIPE back to its default action (end the process); Python
+    # ignores it, so that a write to a closed socket raises instead. Without this, a later test
+    # whose server hangs up mid-request would end the whole test run without a word.
+    signal.signal(signal.SIGPIPE, signal.SIG_IGN)
     try:
         gmsh.option.setNumber("General.Terminal", 0)
         gmsh.open(str(path))
