@@ -232,3 +232,163 @@ def bcc_template(lo, hi, a, rotated=False):
     neg = v < 0
     tets[neg] = tets[neg][:, [0, 1, 3, 2]]
     return np.ascontiguousarray(pts), np.ascontiguousarray(tets), np.zeros(len(pts), np.uint8)
+
+
+# --- topology and box fidelity: the guarantees every mesh must keep, whatever its input --------
+
+def _as_arrays(mesh):
+    """points, tets, region, faces, face_patch of a ``mesher.Mesh`` or a core result dict."""
+    get = (lambda k: mesh[k]) if isinstance(mesh, dict) else (lambda k: getattr(mesh, k))
+    return (np.asarray(get("points")), np.asarray(get("tets")), np.asarray(get("region")),
+            np.asarray(get("faces")), np.asarray(get("face_patch")))
+
+
+def _components(n, a, b):
+    """Connected components of the graph on n nodes with edges (a[i], b[i]): labels (n,)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    g = coo_matrix((np.ones(len(a), np.int8), (a, b)), shape=(n, n))
+    return connected_components(g, directed=False)[1]
+
+
+def _same_region_face_pairs(tets, region):
+    """(t1, f1, t2, f2): the pairs of tets of one region sharing a face, f: the local index of
+    the vertex opposite that face."""
+    allf = np.sort(tets[:, FACES].reshape(-1, 3), axis=1).astype(np.int64)
+    keys = (allf[:, 0] << 42) | (allf[:, 1] << 21) | allf[:, 2]
+    order = np.argsort(keys, kind="stable")
+    ks = keys[order]
+    dup = np.nonzero(ks[1:] == ks[:-1])[0]
+    i, j = order[dup], order[dup + 1]
+    t1, t2 = i // 4, j // 4
+    keep = region[t1] == region[t2]
+    return t1[keep], i[keep] % 4, t2[keep], j[keep] % 4
+
+
+def _fans(tets, region, simplices, pairs=None):
+    """Per simplex kind (vertices: simplices = [[0],[1],[2],[3]]; edges: the six vertex pairs of
+    a tet): the number of face-connected fans of same-region tets around every vertex / edge.
+    Returns (keys of the simplices with more than one fan, their fan counts)."""
+    tets = np.asarray(tets, np.int64)
+    m = len(tets)
+    k = len(simplices)
+    table = np.zeros(4 ** len(simplices[0]), np.int64)   # sorted local vertices -> simplex
+    for idx, s in enumerate(simplices):
+        table[int(np.dot(s, 4 ** np.arange(len(s) - 1, -1, -1)))] = idx
+    t1, f1, t2, f2 = pairs if pairs is not None else _same_region_face_pairs(tets, region)
+    # a corner (tet, local simplex) is joined to its neighbour across a shared face when the face
+    # contains the simplex, i.e. the simplex avoids the vertex opposite the face
+    a_list, b_list = [], []
+    for s_idx, s in enumerate(simplices):
+        for opp in range(4):
+            if opp in s:
+                continue
+            sel = f1 == opp
+            if not sel.any():
+                continue
+            ta, tb, fb = t1[sel], t2[sel], f2[sel]
+            verts = tets[ta][:, list(s)]
+            # the same simplex in the neighbour: find the local indices of its vertices there
+            nb = tets[tb]
+            pos = np.stack([np.argmax(nb == verts[:, c:c + 1], axis=1) for c in range(len(s))], axis=1)
+            pos.sort(axis=1)
+            idx = table[pos @ (4 ** np.arange(pos.shape[1] - 1, -1, -1))]
+            a_list.append(ta * k + s_idx)
+            b_list.append(tb * k + idx)
+    a = np.concatenate(a_list) if a_list else np.zeros(0, np.int64)
+    b = np.concatenate(b_list) if b_list else np.zeros(0, np.int64)
+    lab = _components(m * k, a, b)
+    verts = tets[:, np.array(simplices)]            # (m, k, len(s))
+    verts = np.sort(verts, axis=2).reshape(m * k, -1)
+    key = verts[:, 0] if verts.shape[1] == 1 else (verts[:, 0] << 32) | verts[:, 1]
+    key = key * 2 + np.repeat(region.astype(np.int64), k)  # per region
+    order = np.lexsort((lab, key))
+    key, lab = key[order], lab[order]
+    new_pair = np.ones(len(key), bool)
+    new_pair[1:] = (key[1:] != key[:-1]) | (lab[1:] != lab[:-1])
+    uk, cnt = np.unique(key[new_pair], return_counts=True)
+    return uk[cnt > 1] // 2, cnt[cnt > 1]
+
+
+VERTEX_SIMPLICES = [[0], [1], [2], [3]]
+EDGE_SIMPLICES = [[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]]
+
+
+def nonmanifold_vertices(mesh, pairs=None):
+    """Node ids around which the tets of one region form more than one face-connected fan (two
+    pieces of a region touching at a node)."""
+    _, tets, region, _, _ = _as_arrays(mesh)
+    keys, _ = _fans(tets, region, VERTEX_SIMPLICES, pairs)
+    return np.unique(keys)
+
+
+def nonmanifold_edges(mesh, pairs=None):
+    """(a, b) node pairs around which the tets of one region are not one face-connected ring or
+    fan (two pieces of a region touching along an edge)."""
+    _, tets, region, _, _ = _as_arrays(mesh)
+    keys, _ = _fans(tets, region, EDGE_SIMPLICES, pairs)
+    keys = np.unique(keys)
+    return np.stack([keys >> 32, keys & 0xffffffff], axis=1)
+
+
+def region_pieces(mesh, pairs=None):
+    """{region: (tets, volume) of each of its face-connected pieces, largest first}."""
+    pts, tets, region, _, _ = _as_arrays(mesh)
+    if pairs is None:
+        pairs = _same_region_face_pairs(np.asarray(tets, np.int64), region)
+    t1, _, t2, _ = pairs
+    lab = _components(len(tets), t1, t2)
+    vol = tet_volumes(pts, tets)
+    out = {}
+    for r in np.unique(region):
+        sel = region == r
+        n = np.bincount(lab[sel])
+        v = np.bincount(lab[sel], weights=vol[sel])
+        keep = n > 0
+        out[int(r)] = sorted(zip(n[keep].tolist(), v[keep].tolist()), reverse=True)
+    return out
+
+
+def box_violations(mesh, box):
+    """Box fidelity of a mesh of (object ∩ box): {"outside": nodes outside the box, "max_out": by
+    how far, "off_plane": box-patch nodes not bitwise on their plane, "off_edge": nodes on two
+    box patches of different axes not bitwise on both planes}."""
+    pts, _, _, faces, fpatch = _as_arrays(mesh)
+    lo, hi = np.asarray(box[0], float), np.asarray(box[1], float)
+    out = np.maximum(lo - pts, 0).max(axis=1)
+    out = np.maximum(out, np.maximum(pts - hi, 0).max(axis=1))
+    planes = [(0, lo[0]), (0, hi[0]), (1, lo[1]), (1, hi[1]), (2, lo[2]), (2, hi[2])]
+    on = np.zeros((len(pts), 6), bool)
+    off_plane = 0
+    for k, (ax, c) in enumerate(planes):
+        nodes = np.unique(faces[fpatch == k + 1])
+        on[nodes, k] = True
+        off_plane += int(np.count_nonzero(pts[nodes, ax] != c))
+    axes_hit = (on[:, 0::2] | on[:, 1::2])
+    edge_nodes = np.nonzero(axes_hit.sum(axis=1) >= 2)[0]
+    off_edge = 0
+    for n in edge_nodes:
+        for k in np.nonzero(on[n])[0]:
+            ax, c = planes[k]
+            if pts[n, ax] != c:
+                off_edge += 1
+                break
+    return {"outside": int(np.count_nonzero(out > 0)), "max_out": float(out.max(initial=0.0)),
+            "off_plane": off_plane, "off_edge": off_edge}
+
+
+def guarantee_report(mesh, box):
+    """Every guarantee measured at once (for messages and the record of failures)."""
+    pts, tets, region, _, _ = _as_arrays(mesh)
+    mesh_d = mesh if isinstance(mesh, dict) else {k: getattr(mesh, k) for k in
+                                                  ("points", "tets", "region", "faces",
+                                                   "face_patch", "face_region")}
+    q = quality_summary(mesh_d)
+    pairs = _same_region_face_pairs(np.asarray(tets, np.int64), region)
+    pieces = region_pieces(mesh, pairs)
+    return {**q, **box_violations(mesh, box),
+            "nonmanifold_vertices": int(len(nonmanifold_vertices(mesh, pairs))),
+            "nonmanifold_edges": int(len(nonmanifold_edges(mesh, pairs))),
+            "pieces": {r: len(s) for r, s in pieces.items()},
+            "smallest_piece": min((s[-1] for s in pieces.values()), default=(0, 0.0))}

@@ -1,0 +1,106 @@
+"""Real scans that no tuning used (tests/data/ct and tests/data/mri, READMEs there): each phase,
+at the default options and at h_min = 2 voxels, keeps each guarantee of ``guarantees.py``.
+The CT scans are meshed as 32³ centre crops (whole scans take minutes with these checks); the
+two MRI volumes whole (a flipped, and an oblique affine with anisotropic voxels). Each mesh is
+made and measured once; every guarantee is its own test. KNOWN_BROKEN lists, with the figures
+measured, the (scan, guarantee) pairs that do not hold yet: they are strict expected failures,
+so one that starts to hold fails until it is taken off the list."""
+from __future__ import annotations
+
+import functools
+
+import pytest
+
+import mesher
+from mesher.io import load_domain
+
+from .guarantees import DIHEDRAL_FLOOR_VOXEL, GROUPS, broken, measure
+
+CROP = 32
+
+
+def centre_crop(shape_zyx):
+    return tuple(v for n in shape_zyx for v in ((n - CROP) // 2, (n - CROP) // 2 + CROP))
+
+
+SCANS = {
+    "berea": ("ct/berea_128.tif", {"threshold": 127, "crop": centre_crop((128,) * 3)}),
+    "ketton": ("ct/ketton_128x128x128_uint8.raw",
+               {"threshold": 127, "shape": (128, 128, 128), "dtype": "uint8",
+                "crop": centre_crop((128,) * 3)}),
+    "fiberform": ("ct/fiberform_100.tif", {"threshold": "otsu", "spacing": (1.3, 1.3, 1.3),
+                                           "crop": centre_crop((100,) * 3)}),
+    "soil": ("ct/soil_100x128x128.npy", {"threshold": "otsu", "spacing": (1.0, 1.0, 1.5),
+                                         "crop": centre_crop((100, 128, 128))}),
+    "anatomical": ("mri/anatomical.nii", {"threshold": "otsu"}),
+    "aniso_vox": ("mri/aniso_vox.nii.gz", {"threshold": "otsu"}),
+}
+CASES = [(name, phase, h) for name in SCANS for phase in ("below", "above") for h in (None, 2.0)]
+
+KNOWN_BROKEN: dict[tuple, str] = {
+    ("berea-below-default", "mean_q"): "mean_q 0.733",
+    ("berea-above-default", "mean_q"): "mean_q 0.730",
+    ("ketton-below-default", "mean_q"): "mean_q 0.730",
+    ("ketton-above-default", "manifold"): "nonmanifold_vertices 1",
+    ("ketton-above-default", "mean_q"): "mean_q 0.731",
+    ("ketton-above-h_min_2", "manifold"): "nonmanifold_vertices 3",
+    ("fiberform-below-h_min_2", "mean_q"): "mean_q 0.742",
+    ("soil-below-h_min_2", "mean_q"): "mean_q 0.729",
+    ("soil-above-default", "manifold"): "nonmanifold_vertices 1",
+    ("soil-above-h_min_2", "mean_q"): "mean_q 0.741",
+    ("anatomical-below-default", "box"): "outside (1, 0.052)",
+    ("anatomical-below-default", "manifold"): "nonmanifold_vertices 49",
+    ("anatomical-below-default", "min_dihedral"): "min_dihedral 1.570",
+    ("anatomical-below-default", "mean_q"): "mean_q 0.748",
+    ("anatomical-below-h_min_2", "manifold"): "nonmanifold_vertices 33",
+    ("anatomical-below-h_min_2", "mean_q"): "mean_q 0.654",
+    ("anatomical-above-default", "box"): "outside (4, 0.225)",
+    ("anatomical-above-default", "manifold"): "nonmanifold_vertices 59",
+    ("anatomical-above-default", "pieces"): "small_piece ((1, 0.694), 1.0)",
+    ("anatomical-above-default", "min_dihedral"): "min_dihedral 0.933",
+    ("anatomical-above-h_min_2", "box"): "outside (1, 0.349)",
+    ("anatomical-above-h_min_2", "manifold"): "nonmanifold_vertices 26",
+    ("anatomical-above-h_min_2", "mean_q"): "mean_q 0.732",
+    ("aniso_vox-below-default", "box"): "outside (1, 0.063)",
+    ("aniso_vox-below-default", "manifold"): "nonmanifold_vertices 43",
+    ("aniso_vox-below-default", "pieces"): "small_piece ((1, 6.041), 10.0)",
+    ("aniso_vox-below-h_min_2", "manifold"): "nonmanifold_vertices 15",
+    ("aniso_vox-below-h_min_2", "mean_q"): "mean_q 0.743",
+    ("aniso_vox-above-default", "manifold"): "nonmanifold_vertices 62",
+    ("aniso_vox-above-default", "pieces"): "small_piece ((1, 5.055), 10.0)",
+    ("aniso_vox-above-h_min_2", "manifold"): "nonmanifold_vertices 26",
+}
+
+
+@functools.lru_cache(maxsize=None)
+def scan_broken(name, phase, h_min_voxels):
+    from tests.conftest import DATA_DIR
+
+    path, opts = SCANS[name]
+    opts = {**opts, "phase": phase, "threads": 1}
+    domain = load_domain(DATA_DIR / path, opts)
+    voxel = domain.voxel_size
+    if h_min_voxels:
+        opts["h_min"] = h_min_voxels * voxel
+    mesh = mesher.generate(domain, opts)
+    h_surface = opts.get("h_min", voxel)
+    r = measure(mesh, domain.box, domain.indicator(), h_surface, "inside")
+    voxel_volume = 1.0
+    for s in domain.spacing:
+        voxel_volume *= s
+    return broken(r, DIHEDRAL_FLOOR_VOXEL, min_piece_volume=voxel_volume / 8)
+
+
+def _id(case):
+    name, phase, h = case
+    return f"{name}-{phase}-{'h_min_2' if h else 'default'}"
+
+
+@pytest.mark.parametrize("group", list(GROUPS))
+@pytest.mark.parametrize("case", CASES, ids=_id)
+def test_real_scan_mesh_keeps_the_guarantee(case, group, request):
+    reason = KNOWN_BROKEN.get((_id(case), group))
+    if reason:
+        request.applymarker(pytest.mark.xfail(reason=reason, strict=True))
+    bad = {k: v for k, v in scan_broken(*case).items() if k in GROUPS[group]}
+    assert not bad, f"{_id(case)}: {bad}"
