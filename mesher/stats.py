@@ -35,6 +35,49 @@ def _box_volume(mesh) -> float:
     return 0.0
 
 
+def region_pieces(mesh) -> dict[int, dict]:
+    """The face-connected pieces of each region: {region id: {"count", "smallest_tets",
+    "smallest_volume"}}. Two tets of a region are in one piece when a chain of tets of that
+    region, each sharing a face with the next, joins them; pieces that touch only at a node or
+    along an edge are separate (a solver sees them as separate bodies)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    tets = np.asarray(mesh.tets, dtype=np.int64)
+    region = np.asarray(mesh.region)
+    m = len(tets)
+    if m == 0:
+        return {}
+    faces = np.sort(tets[:, [[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]]].reshape(-1, 3), axis=1)
+    if len(mesh.points) < (1 << 21):  # three ids in one 64-bit key
+        order = np.argsort((faces[:, 0] << 42) | (faces[:, 1] << 21) | faces[:, 2], kind="stable")
+    else:
+        order = np.lexsort((faces[:, 2], faces[:, 1], faces[:, 0]))
+    fs = faces[order]
+    same = np.nonzero(np.all(fs[1:] == fs[:-1], axis=1))[0]
+    a, b = order[same] // 4, order[same + 1] // 4
+    del faces, fs, order
+    keep = region[a] == region[b]
+    a, b = a[keep], b[keep]
+    graph = coo_matrix((np.ones(len(a), np.int8), (a, b)), shape=(m, m))
+    label = connected_components(graph, directed=False)[1]
+    p = mesh.points
+    t = tets
+    vol = np.einsum("ij,ij->i", np.cross(p[t[:, 1]] - p[t[:, 0]], p[t[:, 2]] - p[t[:, 0]]),
+                    p[t[:, 3]] - p[t[:, 0]]) / 6.0
+    out = {}
+    for r in np.unique(region):
+        sel = region == r
+        n = np.bincount(label[sel])
+        v = np.bincount(label[sel], weights=vol[sel])
+        present = n > 0
+        n, v = n[present], v[present]
+        k = int(np.argmin(n))
+        out[int(r)] = {"count": int(len(n)), "smallest_tets": int(n[k]),
+                       "smallest_volume": float(v[k])}
+    return out
+
+
 def peak_memory_bytes() -> int:
     """Peak resident set size of this process (ru_maxrss: KiB on Linux, bytes on macOS)."""
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
@@ -95,6 +138,7 @@ def compute_stats(mesh, options=None, domain_info: dict | None = None) -> dict:
     box_vol = _box_volume(mesh)
     frac = (lambda v: float(v / box_vol) if box_vol > 0 else None)
 
+    pieces = region_pieces(mesh)
     regions = {}
     for rid, name in sorted(mesh.region_names.items()):
         g = m["regions"].get(int(rid))
@@ -103,7 +147,8 @@ def compute_stats(mesh, options=None, domain_info: dict | None = None) -> dict:
         rv = float(g["volume"])
         regions[name] = {"id": int(rid), "n_tets": int(g["n_tets"]), "volume": rv,
                          "volume_fraction": frac(rv), "mean_q": float(g["q_sum"] / g["n_tets"]),
-                         "mean_diameter": float(g["diameter_sum"] / g["n_tets"])}
+                         "mean_diameter": float(g["diameter_sum"] / g["n_tets"]),
+                         "pieces": pieces[int(rid)]}
 
     patches = {}
     for pid, name in sorted(mesh.patch_names.items()):

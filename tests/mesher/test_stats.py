@@ -187,3 +187,24 @@ def test_core_rejects_bad_node_ids(distorted):
     bad_faces[0, 0] = -1
     with pytest.raises(_core.CoreInputError, match="faces: a node id"):
         _core.mesh_stats(m.points, m.tets, m.region, bad_faces, m.face_patch, [0.0, 1.0])
+
+
+def test_pieces_per_region_count_face_connected_pieces():
+    """Two disjoint balls and the fluid around them (material both): the solid region is two
+    pieces, the fluid one; the smallest solid piece is the smaller ball (its tets and volume)."""
+    import mesher
+    from mesher.domain import CsgDomain
+
+    spec = {"box": {"min": [0, 0, 0], "max": [1, 1, 1]},
+            "shape": {"union": [{"sphere": {"center": [0.3, 0.5, 0.5], "radius": 0.2}},
+                                {"sphere": {"center": [0.75, 0.5, 0.5], "radius": 0.1}}]}}
+    mesh = mesher.generate(CsgDomain(spec), {"material": "both", "threads": 1})
+    s = compute_stats(mesh)
+    _validate(s)
+    solid, fluid = s["regions"]["solid"]["pieces"], s["regions"]["fluid"]["pieces"]
+    assert solid["count"] == 2 and fluid["count"] == 1
+    small = mesh.region == 0
+    small &= mesh.points[mesh.tets[:, 0], 0] > 0.55
+    assert solid["smallest_tets"] == int(small.sum())
+    assert solid["smallest_volume"] == pytest.approx(4 / 3 * np.pi * 0.1 ** 3, rel=0.03)
+    assert fluid["smallest_tets"] == int((mesh.region == 1).sum())
