@@ -179,6 +179,9 @@ def generate(domain, options: MeshOptions | dict | None = None,
                 faces=raw["faces"], face_patch=raw["face_patch"], face_region=raw["face_region"],
                 patch_names=dict(CORE_PATCH_NAMES), region_names=region_names,
                 timings_s=timings, info=info)
+    if options.keep_largest:  # one piece per region, whatever the lattice made of thin joins
+        from .pieces import keep_largest_pieces
+        info["pieces_removed"] = keep_largest_pieces(mesh)
     if channel is not None:
         channel.rename_patches(mesh)
         channel.check_faces(mesh)

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError
+from .pieces import region_pieces
 
 Q_BINS = 20          # q histogram over [0, 1]
 DIHEDRAL_BINS = 36   # 5-degree bins over [0, 180]
@@ -33,49 +34,6 @@ def _box_volume(mesh) -> float:
     if len(mesh.points):
         return float(np.prod(mesh.points.max(axis=0) - mesh.points.min(axis=0)))
     return 0.0
-
-
-def region_pieces(mesh) -> dict[int, dict]:
-    """The face-connected pieces of each region: {region id: {"count", "smallest_tets",
-    "smallest_volume"}}. Two tets of a region are in one piece when a chain of tets of that
-    region, each sharing a face with the next, joins them; pieces that touch only at a node or
-    along an edge are separate (a solver sees them as separate bodies)."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
-    tets = np.asarray(mesh.tets, dtype=np.int64)
-    region = np.asarray(mesh.region)
-    m = len(tets)
-    if m == 0:
-        return {}
-    faces = np.sort(tets[:, [[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]]].reshape(-1, 3), axis=1)
-    if len(mesh.points) < (1 << 21):  # three ids in one 64-bit key
-        order = np.argsort((faces[:, 0] << 42) | (faces[:, 1] << 21) | faces[:, 2], kind="stable")
-    else:
-        order = np.lexsort((faces[:, 2], faces[:, 1], faces[:, 0]))
-    fs = faces[order]
-    same = np.nonzero(np.all(fs[1:] == fs[:-1], axis=1))[0]
-    a, b = order[same] // 4, order[same + 1] // 4
-    del faces, fs, order
-    keep = region[a] == region[b]
-    a, b = a[keep], b[keep]
-    graph = coo_matrix((np.ones(len(a), np.int8), (a, b)), shape=(m, m))
-    label = connected_components(graph, directed=False)[1]
-    p = mesh.points
-    t = tets
-    vol = np.einsum("ij,ij->i", np.cross(p[t[:, 1]] - p[t[:, 0]], p[t[:, 2]] - p[t[:, 0]]),
-                    p[t[:, 3]] - p[t[:, 0]]) / 6.0
-    out = {}
-    for r in np.unique(region):
-        sel = region == r
-        n = np.bincount(label[sel])
-        v = np.bincount(label[sel], weights=vol[sel])
-        present = n > 0
-        n, v = n[present], v[present]
-        k = int(np.argmin(n))
-        out[int(r)] = {"count": int(len(n)), "smallest_tets": int(n[k]),
-                       "smallest_volume": float(v[k])}
-    return out
 
 
 def peak_memory_bytes() -> int:

@@ -208,3 +208,27 @@ def test_pieces_per_region_count_face_connected_pieces():
     assert solid["smallest_tets"] == int(small.sum())
     assert solid["smallest_volume"] == pytest.approx(4 / 3 * np.pi * 0.1 ** 3, rel=0.03)
     assert fluid["smallest_tets"] == int((mesh.region == 1).sum())
+
+
+def test_keep_largest_leaves_one_piece_per_region():
+    """keep_largest on the mesh: the small ball goes (material inside), or joins the fluid
+    (material both: the box stays filled, the fluid one piece, the mesh valid)."""
+    import mesher
+    from mesher.domain import CsgDomain
+    from meshcheck_helpers import check_mesh, mesh_volume
+
+    spec = {"box": {"min": [0, 0, 0], "max": [1, 1, 1]},
+            "shape": {"union": [{"sphere": {"center": [0.3, 0.5, 0.5], "radius": 0.2}},
+                                {"sphere": {"center": [0.75, 0.5, 0.5], "radius": 0.1}}]}}
+    for material in ("inside", "both"):
+        mesh = mesher.generate(CsgDomain(spec), {"material": material, "keep_largest": True,
+                                                 "threads": 1})
+        s = compute_stats(mesh)
+        assert all(r["pieces"]["count"] == 1 for r in s["regions"].values())
+        d = {k: getattr(mesh, k) for k in ("points", "tets", "region", "faces", "face_patch",
+                                           "face_region")}
+        check_mesh(d, box=((0, 0, 0), (1, 1, 1)))
+        assert mesh_volume(d, 0) == pytest.approx(4 / 3 * np.pi * 0.2 ** 3, rel=0.01)
+        assert mesh.info["pieces_removed"][0] == 1
+        if material == "both":
+            assert mesh_volume(d) == pytest.approx(1.0, abs=1e-9)

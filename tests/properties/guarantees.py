@@ -75,7 +75,8 @@ GROUPS = {
     "valid": ("valid",),
     "box": ("outside", "off_plane", "off_edge"),
     "manifold": ("nonmanifold_vertices", "nonmanifold_edges"),
-    "pieces": ("pieces", "small_piece"),
+    "one_piece": ("pieces",),
+    "small_pieces": ("small_piece",),
     "volume": ("volume",),
     "min_dihedral": ("min_dihedral",),
     "mean_q": ("mean_q",),
@@ -84,7 +85,7 @@ GROUPS = {
 
 def broken(r: dict, dihedral_floor: float, *, one_piece: bool = False,
            min_piece_volume: float = 0.0, group: str | None = None) -> dict:
-    """The guarantees a measurement breaks: {name: figure}. one_piece: region 0 must be one
+    """The guarantees a measurement breaks: {name: figure}. one_piece: every region must be one
     face-connected piece (keep_largest); min_piece_volume: the smallest piece any region may
     keep; group: only the guarantees of that GROUPS entry."""
     bad = _broken(r, dihedral_floor, one_piece, min_piece_volume)
@@ -100,7 +101,7 @@ def _broken(r, dihedral_floor, one_piece, min_piece_volume):
     for k in ("outside", "off_plane", "off_edge", "nonmanifold_vertices", "nonmanifold_edges"):
         if r[k]:
             bad[k] = r[k] if k != "outside" else (r[k], r["max_out"])
-    if one_piece and r["pieces"].get(0, 0) != 1:
+    if one_piece and any(n != 1 for n in r["pieces"].values()):
         bad["pieces"] = r["pieces"]
     if r["smallest_piece"][1] < min_piece_volume:
         bad["small_piece"] = (r["smallest_piece"], min_piece_volume)

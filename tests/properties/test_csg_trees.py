@@ -179,7 +179,7 @@ def with_regressions(f):
     return f
 
 
-HOLDING = ["box", "pieces", "volume"]
+HOLDING = ["box", "one_piece", "small_pieces", "volume"]
 NOT_YET = {
     "manifold": "non-manifold vertices remain where two pieces of a region touch at a node",
     "valid": "the interface of material both is not closed on some tori cut by the box",

@@ -75,7 +75,7 @@ def _broken_of(case_json):
         case[k] = tuple(case[k])
     mesh, domain, h_surface = mesh_case(case)
     r = measure(mesh, domain.box, domain.indicator(), h_surface, case["material"])
-    one_piece = case["keep_largest"] and case["material"] == "inside"
+    one_piece = case["keep_largest"]
     return broken(r, DIHEDRAL_FLOOR_VOXEL, one_piece=one_piece,
                   min_piece_volume=float(np.prod(case["spacing"])) / 8)
 
@@ -93,6 +93,11 @@ def broken_in_group(case, group):
 # Cases generated here that broke a guarantee on the mesher as first tested (what broke, by how
 # much, in the comment); they are tried first on every run.
 REGRESSIONS = [
+    # keep_largest, material both: region 1 in 19 pieces (18 of a few tets); 28 non-manifold
+    # vertices; mean q 0.706
+    dict(shape=(26, 25, 26), corr=1.0, porosity=0.7378506651757999, seed=149,
+         spacing=(1.0, 1.0, 1.0), origin=(-3.25, 10.5, 0.125), grey=False, keep_largest=True,
+         orientation="aligned", material="both", h_min_voxels=None),
     # smoothing moved 3 interface nodes out of the box (y faces of the rotated lattice), the
     # farthest by 0.756 voxel; 35 non-manifold vertices; min dihedral 0.32°; mean q 0.637
     dict(shape=(30, 30, 19), corr=1.0, porosity=0.437001017395374, seed=298,
@@ -116,12 +121,12 @@ def with_regressions(f):
     return f
 
 
-HOLDING = ["valid", "box"]
+HOLDING = ["valid", "box", "one_piece"]
 NOT_YET = {
     "volume": "at h_min = 2 voxels, pores of about one voxel are not resolved: the volume is "
               "off by up to 1.6 times the tolerance",
     "manifold": "non-manifold vertices remain where two pieces of a phase touch at a node",
-    "pieces": "pieces below an eighth of a voxel and extra pieces under keep_largest remain",
+    "small_pieces": "pieces below an eighth of a voxel remain (without keep_largest)",
     "min_dihedral": "the 5° floor is not met at every box face and edge",
     "mean_q": "mean q is below 0.75 on surface-dominated volumes (correlation length ~1 voxel)",
 }

@@ -1,0 +1,136 @@
+"""Face-connected pieces of a mesh's regions: two tets of a region are in one piece when a chain
+of tets of that region, each sharing a face with the next, joins them (pieces that touch only at
+a node or along an edge are apart: a solver sees separate bodies there). The statistics report
+them per region; ``keep_largest`` keeps the largest piece of each region of the mesh."""
+from __future__ import annotations
+
+import numpy as np
+
+#: the faces of a positively oriented tet, outward, opposite vertex 0, 1, 2, 3
+TET_FACES = np.array([[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]])
+
+
+def _sorted_face_order(faces: np.ndarray, n_points: int) -> np.ndarray:
+    s = np.sort(faces, axis=1).astype(np.int64)
+    if n_points < (1 << 21):  # three ids in one 64-bit key
+        return np.argsort((s[:, 0] << 42) | (s[:, 1] << 21) | s[:, 2], kind="stable"), s
+    return np.lexsort((s[:, 2], s[:, 1], s[:, 0])), s
+
+
+def piece_labels(tets: np.ndarray, region: np.ndarray, n_points: int) -> np.ndarray:
+    """A piece label per tet (labels are shared by no two regions)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    m = len(tets)
+    faces = np.asarray(tets)[:, TET_FACES].reshape(-1, 3)
+    order, s = _sorted_face_order(faces, n_points)
+    fs = s[order]
+    same = np.nonzero(np.all(fs[1:] == fs[:-1], axis=1))[0]
+    a, b = order[same] // 4, order[same + 1] // 4
+    keep = region[a] == region[b]
+    graph = coo_matrix((np.ones(int(keep.sum()), np.int8), (a[keep], b[keep])), shape=(m, m))
+    return connected_components(graph, directed=False)[1]
+
+
+def tet_volumes(points: np.ndarray, tets: np.ndarray) -> np.ndarray:
+    p = points
+    return np.einsum("ij,ij->i", np.cross(p[tets[:, 1]] - p[tets[:, 0]], p[tets[:, 2]] - p[tets[:, 0]]),
+                     p[tets[:, 3]] - p[tets[:, 0]]) / 6.0
+
+
+def region_pieces(mesh) -> dict[int, dict]:
+    """{region id: {"count", "smallest_tets", "smallest_volume"}} of a ``mesher.Mesh``."""
+    if len(mesh.tets) == 0:
+        return {}
+    label = piece_labels(mesh.tets, mesh.region, len(mesh.points))
+    vol = tet_volumes(mesh.points, mesh.tets)
+    out = {}
+    for r in np.unique(mesh.region):
+        sel = mesh.region == r
+        n = np.bincount(label[sel])
+        v = np.bincount(label[sel], weights=vol[sel])
+        present = n > 0
+        n, v = n[present], v[present]
+        k = int(np.argmin(n))
+        out[int(r)] = {"count": int(len(n)), "smallest_tets": int(n[k]),
+                       "smallest_volume": float(v[k])}
+    return out
+
+
+def _largest_only(label: np.ndarray, vol: np.ndarray, sel: np.ndarray) -> tuple[np.ndarray, int]:
+    """The tets of `sel` outside its largest piece (by volume), and how many pieces that is."""
+    lab = label[sel]
+    v = np.bincount(lab, weights=vol[sel])
+    present = np.bincount(lab) > 0
+    largest = int(np.argmax(np.where(present, v, -np.inf)))
+    out = np.zeros(len(label), bool)
+    out[np.nonzero(sel)[0][lab != largest]] = True
+    return out, int(present.sum()) - 1
+
+
+def boundary_faces(points, tets, region, box):
+    """The core's boundary triangles of a mesh (core/conform, extract_faces): faces of one tet,
+    with the patch of the box plane all three nodes lie on, else the interface; faces between
+    the two regions once, from region 0; outward for their region. Returns faces, face_patch,
+    face_region."""
+    allf = tets[:, TET_FACES].reshape(-1, 3)
+    order, s = _sorted_face_order(allf, len(points))
+    fs = s[order]
+    start = np.ones(len(fs), bool)
+    start[1:] = np.any(fs[1:] != fs[:-1], axis=1)
+    count = np.diff(np.append(np.nonzero(start)[0], len(fs)))
+    first = order[start]
+    once = first[count == 1]
+    two_a, two_b = first[count == 2], order[np.nonzero(start)[0][count == 2] + 1]
+    ra, rb = region[two_a // 4], region[two_b // 4]
+    diff = ra != rb
+    from0 = np.where(ra[diff] == 0, two_a[diff], two_b[diff])
+    pick = np.concatenate([once, from0])
+    faces = allf[pick]
+    patch = np.zeros(len(pick), np.int8)
+    lo, hi = (np.asarray(c, float) for c in box)
+    on_box = np.concatenate([np.ones(len(once), bool), np.zeros(len(from0), bool)])
+    for k, (ax, c) in enumerate([(0, lo[0]), (0, hi[0]), (1, lo[1]), (1, hi[1]), (2, lo[2]), (2, hi[2])]):
+        hit = on_box & (patch == 0) & np.all(points[faces][:, :, ax] == c, axis=1)
+        patch[hit] = k + 1
+    return (np.ascontiguousarray(faces, dtype=np.int32), patch,
+            np.ascontiguousarray(region[pick // 4], dtype=np.int8))
+
+
+def keep_largest_pieces(mesh) -> dict:
+    """One piece per region, in place: with one region, its other pieces are removed (and the
+    nodes only they used); with two (material both), the object's other pieces join the
+    complement, then the complement's other pieces (cavities) join the object, so that the box
+    stays filled. Returns {region id: pieces removed or joined to the other region}."""
+    pts, tets = mesh.points, mesh.tets
+    region = mesh.region.copy()
+    vol = tet_volumes(pts, tets)
+    regions = [int(r) for r in np.unique(region)]
+    changed = {}
+    if len(regions) == 1:
+        drop, changed[regions[0]] = _largest_only(piece_labels(tets, region, len(pts)), vol,
+                                                  np.ones(len(tets), bool))
+        keep = ~drop
+    else:
+        keep = np.ones(len(tets), bool)
+        for r in regions:
+            move, changed[r] = _largest_only(piece_labels(tets, region, len(pts)), vol, region == r)
+            region[move] = regions[1] if r == regions[0] else regions[0]
+    if not any(changed.values()):
+        return changed
+    tets, region = tets[keep], region[keep]
+    used = np.zeros(len(pts), bool)
+    used[tets.ravel()] = True
+    remap = (np.cumsum(used) - 1).astype(np.int32)
+    mesh.points = np.ascontiguousarray(pts[used])
+    mesh.tets = np.ascontiguousarray(remap[tets])
+    mesh.region = np.ascontiguousarray(region)
+    box = (mesh.info or {}).get("box")
+    if box is None:
+        box = (mesh.points.min(axis=0), mesh.points.max(axis=0))
+    else:
+        box = (box["min"], box["max"])
+    mesh.faces, mesh.face_patch, mesh.face_region = boundary_faces(mesh.points, mesh.tets,
+                                                                   mesh.region, box)
+    return changed
