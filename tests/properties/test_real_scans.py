@@ -79,6 +79,9 @@ def scan_broken(name, phase, h_min_voxels):
     path, opts = SCANS[name]
     opts = {**opts, "phase": phase, "threads": 1}
     domain = load_domain(DATA_DIR / path, opts)
+    # measured where the core meshes, in the box of voxel space: the map into the file's world
+    # space (a rotation, a flip) keeps qualities and angles and is tested on its own
+    domain.world = None
     voxel = domain.voxel_size
     if h_min_voxels:
         opts["h_min"] = h_min_voxels * voxel

@@ -84,6 +84,8 @@ void write_info(const Counters& cnt, bool box_clear, TetMesh& out) {
   out.info["degenerate_pieces"] = cnt.degenerate;
   out.info["pinches_split"] = cnt.pinches;
   out.info["pinches_left"] = cnt.pinches_left;
+  out.info["vertices_unpinned"] = cnt.vertices_unpinned;
+  out.info["pinched_vertices_left"] = cnt.pinched_vertices_left;
   out.info["box_clear"] = box_clear ? 1.0 : 0.0;
 }
 

@@ -120,6 +120,154 @@ void off_surface_point(const Work& w, const Indicator& obj, int32_t a, int32_t b
   for (double t : {0.25, 0.75}) consider(pa + t * (pb - pa));
 }
 
+// Vertices where the surface pinches: a node on the surface around which the boundary
+// triangles of one region do not form one cycle (two pieces of the region, or of the other one,
+// touch at the node; the edge search cannot see it, as no edge is in more than two boundary
+// triangles). Only the nodes in `zone`, from the faces of the tets touching it (which hold every
+// face through such a node, with both its tets).
+std::vector<int32_t> pinched_vertices(const Work& w, int threads, const std::vector<uint8_t>& zone) {
+  const std::vector<int32_t> near = gather<int32_t>(w.nt(), threads, [&](std::size_t b, std::size_t e,
+                                                                         std::vector<int32_t>& local) {
+    for (std::size_t t = b; t < e; ++t) {
+      const int32_t* v = &w.T[4 * t];
+      if (zone[v[0]] | zone[v[1]] | zone[v[2]] | zone[v[3]]) local.push_back(int32_t(t));
+    }
+  });
+  TetMesh tmp;
+  extract_faces(w, tmp, threads, &near);
+  // (vertex, region, the link edge opposite it) of every boundary triangle of each region at a
+  // zone vertex; the interface bounds both regions
+  struct Link {
+    int32_t v, a, b;
+    int32_t r;
+  };
+  const std::size_t nf = tmp.face_patch.size();
+  auto links = gather_lists<Link>(nf, threads, [&](std::size_t b, std::size_t e, std::vector<Link>& local) {
+    for (std::size_t f = b; f < e; ++f) {
+      const int fr = tmp.face_region[f];
+      const bool both = fr == 0 && tmp.face_patch[f] == PATCH_INTERFACE;
+      const int32_t* x = &tmp.faces[3 * f];
+      for (int j = 0; j < 3; ++j) {
+        if (!zone[x[j]]) continue;
+        local.push_back({x[j], x[(j + 1) % 3], x[(j + 2) % 3], fr});
+        if (both) local.push_back({x[j], x[(j + 1) % 3], x[(j + 2) % 3], 1});
+      }
+    }
+  });
+  std::vector<std::vector<int32_t>> part(std::size_t(thread_count(threads)));
+  const std::size_t nr = by_node(std::move(links), w.nn(), threads, [](const Link& l) { return l.v; },
+                                 [&](std::size_t r, std::size_t lo, std::size_t hi, Link* k, const std::vector<int64_t>& end) {
+    std::vector<int32_t> ids, parent;
+    auto find = [&](int32_t i) {
+      while (parent[std::size_t(i)] != i) i = parent[std::size_t(i)] = parent[std::size_t(parent[std::size_t(i)])];
+      return i;
+    };
+    for (std::size_t v = lo, b = 0; v < hi; ++v) {
+      const std::size_t e = std::size_t(end[v - lo]);
+      bool pinched = false;
+      for (int reg = 0; reg < 2 && !pinched && e - b >= 6; ++reg) {
+        // the link of v in region reg's boundary: one cycle where v is manifold
+        ids.clear();
+        for (std::size_t i = b; i < e; ++i)
+          if (k[i].r == reg) { ids.push_back(k[i].a); ids.push_back(k[i].b); }
+        if (ids.size() < 12) continue;  // two cycles need six link edges
+        std::sort(ids.begin(), ids.end());
+        ids.erase(std::unique(ids.begin(), ids.end()), ids.end());
+        parent.resize(ids.size());
+        for (std::size_t i = 0; i < ids.size(); ++i) parent[i] = int32_t(i);
+        auto at = [&](int32_t n) { return int32_t(std::lower_bound(ids.begin(), ids.end(), n) - ids.begin()); };
+        std::size_t comps = ids.size();
+        for (std::size_t i = b; i < e; ++i) {
+          if (k[i].r != reg) continue;
+          const int32_t x = find(at(k[i].a)), y = find(at(k[i].b));
+          if (x != y) { parent[std::size_t(x)] = y; --comps; }
+        }
+        pinched = comps > 1;
+      }
+      if (pinched) part[r].push_back(int32_t(v));
+      b = e;
+    }
+  });
+  part.resize(nr);
+  return concat(std::move(part));
+}
+
+// A pinched vertex is moved off the surface, like the midpoint of a pinched edge
+// (off_surface_point): to a point a third of the way towards the centroid of one of its tets (on
+// the box faces it lies on), the candidate clear of the surface whose star has the best minimum
+// quality, and pinned there with the indicator's value; the clip by the object then cuts its
+// tets again, so that the node belongs to the region the input has there. Nodes on three box
+// faces, and nodes whose tets another vertex of the round claims, wait. Returns the number of
+// nodes moved; `changed` receives their tets.
+std::size_t unpin_vertices(Work& w, const std::vector<int32_t>& vertices, const Indicator& obj, int threads,
+                           std::vector<int32_t>& changed) {
+  std::vector<uint8_t> mark(w.nn(), 0);
+  for (int32_t v : vertices) mark[std::size_t(v)] = 1;
+  using StarEntry = std::pair<uint64_t, int32_t>;  // (vertex, tet), as the rings of split_edges_at_midpoints
+  std::vector<StarEntry> star = gather<StarEntry>(w.nt(), threads, [&](std::size_t b, std::size_t e,
+                                                                       std::vector<StarEntry>& local) {
+    for (std::size_t t = b; t < e; ++t) {
+      const int32_t* v = &w.T[4 * t];
+      for (int j = 0; j < 4; ++j)
+        if (mark[std::size_t(v[j])]) local.push_back({uint64_t(v[j]), int32_t(t)});
+    }
+  });
+  std::sort(star.begin(), star.end());
+  std::vector<uint8_t> claimed(w.nt(), 0);
+  std::size_t done = 0;
+  for (std::size_t i = 0; i < star.size();) {
+    std::size_t j = i;
+    while (j < star.size() && star[j].first == star[i].first) ++j;
+    bool free = true;
+    for (std::size_t k = i; k < j; ++k) free &= !claimed[std::size_t(star[k].second)];
+    const int32_t a = int32_t(star[i].first);
+    const uint8_t box = w.flag[std::size_t(a)] & NODE_BOX_BITS;
+    if (free && __builtin_popcount(box) < 3) {
+      const Vec3 x = w.p(a);
+      // the star with a at p: its smallest quality (0 when a tet would invert)
+      auto star_quality = [&](const Vec3& p) {
+        double qmin = 1e300;
+        for (std::size_t k = i; k < j; ++k) {
+          const int32_t* v = &w.T[4 * std::size_t(star[k].second)];
+          Vec3 q[4];
+          for (int c = 0; c < 4; ++c) q[c] = v[c] == a ? p : w.p(v[c]);
+          qmin = std::min(qmin, tet_quality(q[0], q[1], q[2], q[3]));
+          if (qmin <= 0) return 0.0;
+        }
+        return qmin;
+      };
+      // candidates a third of the way towards each star tet's centroid, on the box faces the
+      // node lies on; the one clear of the surface with the best star
+      double best_q = 0, best_val = 0;
+      Vec3 best = x;
+      for (std::size_t k = i; k < j; ++k) {
+        const int32_t* v = &w.T[4 * std::size_t(star[k].second)];
+        Vec3 p = x + (1.0 / 3.0) * (0.25 * (w.p(v[0]) + w.p(v[1]) + w.p(v[2]) + w.p(v[3])) - x);
+        for (int f = 0; f < 6; ++f)
+          if (box & (1u << f)) p[f / 2] = x[f / 2];
+        const double val = obj.value(p);
+        if (val == 0 || near_surface(w, &star[i], &star[j], val)) continue;
+        const double q = star_quality(p);
+        if (q > best_q) { best_q = q; best = p; best_val = val; }
+      }
+      if (best_q > 0) {
+        w.P[3 * std::size_t(a)] = best.x;
+        w.P[3 * std::size_t(a) + 1] = best.y;
+        w.P[3 * std::size_t(a) + 2] = best.z;
+        w.val[std::size_t(a)] = best_val;
+        w.flag[std::size_t(a)] = uint8_t((w.flag[std::size_t(a)] & ~NODE_SURFACE) | NODE_PINNED);
+        for (std::size_t k = i; k < j; ++k) {
+          claimed[std::size_t(star[k].second)] = 1;
+          changed.push_back(star[k].second);
+        }
+        ++done;
+      }
+    }
+    i = j;
+  }
+  return done;
+}
+
 }  // namespace
 
 std::size_t split_edges_at_midpoints(Work& w, const std::vector<uint64_t>& edges, const Indicator& obj,
@@ -202,18 +350,43 @@ void repair_pinches(Work& w, Counters& cnt, const Indicator& obj, const MeshOpti
   // (pinches_left). A round's splits can pinch a neighbouring edge; the rounds converge quickly
   // once no split node lands on the surface (off_surface_point), the cap only guards against a
   // repair that would not.
+  // Pinched vertices are searched once no edge is pinched, among the nodes any round touched
+  // since the last vertex search (at first: every surface node), and moved off the surface
+  // (unpin_vertices); a round that can move none of those found ends the repair with them left
+  // (pinched_vertices_left).
   constexpr int MAX_PINCH_ROUNDS = 16;
+  std::vector<uint8_t> vzone(w.nn());
+  parallel_for(w.nn(), threads, [&](std::size_t b, std::size_t e) {
+    for (std::size_t i = b; i < e; ++i) vzone[i] = touched[i] || w.val[i] == 0;
+  }, 1 << 16);
   for (int round = 0;; ++round) {
     // (before the first round, touched = the surface nodes and every pinched edge has both ends
     // there)
     const std::vector<uint64_t> bad = pinched_edges(w, threads, &touched, round == 0);
-    if (bad.empty()) break;
+    std::vector<int32_t> bad_v;
+    if (bad.empty() || round == MAX_PINCH_ROUNDS) {
+      vzone.resize(w.nn(), 1);
+      bad_v = pinched_vertices(w, threads, vzone);
+      vzone.assign(w.nn(), 0);
+    }
+    if (bad.empty() && bad_v.empty()) break;
     if (round == MAX_PINCH_ROUNDS) {
       cnt.pinches_left = double(bad.size());
+      cnt.pinched_vertices_left = double(bad_v.size());
       break;
     }
     const std::size_t p1 = w.nt(), p0 = p1 - pieces;
-    cnt.pinches += double(split_edges_at_midpoints(w, bad, obj, threads, changed));
+    if (!bad.empty()) {
+      cnt.pinches += double(split_edges_at_midpoints(w, bad, obj, threads, changed));
+    } else {
+      changed.clear();
+      const std::size_t moved = unpin_vertices(w, bad_v, obj, threads, changed);
+      cnt.vertices_unpinned += double(moved);
+      if (moved == 0) {
+        cnt.pinched_vertices_left = double(bad_v.size());
+        break;
+      }
+    }
     // Re-clip only where it can change anything. Before the split nothing crosses, so the
     // crossing tets are among the changed ones; their nodes (zone) hold every shift candidate,
     // and the tets touching the zone every candidate's tets. Elsewhere a tet keeps its region,
@@ -237,11 +410,14 @@ void repair_pinches(Work& w, Counters& cnt, const Indicator& obj, const MeshOpti
     pieces = w.nt() - again.pieces_begin();
     zone.resize(w.nn(), 1);  // the clip's new nodes
     for (uint64_t k : bad) { zone[k >> 32] = 1; zone[k & 0xffffffffu] = 1; }
+    for (int32_t v : bad_v) zone[std::size_t(v)] = 1;
     for (int32_t t : again.relabelled())
       for (int j = 0; j < 4; ++j) zone[w.T[4 * std::size_t(t) + j]] = 1;
     for (std::size_t t = again.pieces_begin(); t < w.nt(); ++t)
       for (int j = 0; j < 4; ++j) zone[w.T[4 * t + j]] = 1;
     touched = std::move(zone);
+    vzone.resize(w.nn(), 0);
+    for (std::size_t i = 0; i < touched.size(); ++i) vzone[i] |= touched[i];
     compact_gone(w, threads);
   }
 }

@@ -45,6 +45,7 @@ struct Work {
 struct Counters {
   double shifted = 0, shifted_over_split = 0, forced = 0, split = 0, steiner = 0, centre = 0;
   double crossing = 0, pieces = 0, degenerate = 0, pinches = 0, pinches_left = 0;
+  double vertices_unpinned = 0, pinched_vertices_left = 0;
 };
 
 // What the clip is clipped by: a box plane (axis, value, side) or the object's indicator.

@@ -221,6 +221,7 @@ int Smoother::relax(int32_t a, int steps, int32_t now, bool rescue, Scratch& sc)
           if (bt >= CHORD_TRIALS) break;
         }
       }
+      if (!in_box(y)) continue;
       // the paper's rule (P decreases, min q kept) and the sum of q kept; in rescue sweeps over
       // nodes of slivers, the local min must rise instead
       double F1 = -1, q1, s1;

@@ -164,6 +164,7 @@ void smooth(TetMesh& mesh, const Indicator& obj, const Box& box, const MeshOptio
   progress("smooth", 0.0);
 
   s.cons = node_constraints(mesh, box);
+  s.box = box;
   const std::size_t nf = mesh.face_patch.size();
   std::vector<int32_t> aid;
   find_active_nodes(mesh, s.cons, threads, s.act, aid);

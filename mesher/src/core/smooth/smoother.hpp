@@ -68,6 +68,14 @@ struct Smoother {
   std::vector<int32_t> rescue_idle_at;  // the same in the rescue sweeps (which accept otherwise)
   std::vector<double> step0;          // per active node: length of the next first trial step
   std::vector<float> qlast;           // per active node: worst q of its star at its last visit
+  // The box: no node leaves it. A node on the interface near a box face may have no tet face on
+  // that face to stop it (its star is open on the interface side), so the trials are held to it.
+  Box box{};
+
+  bool in_box(const Vec3& y) const {
+    return y.x >= box.lo.x && y.x <= box.hi.x && y.y >= box.lo.y && y.y <= box.hi.y &&
+           y.z >= box.lo.z && y.z <= box.hi.z;
+  }
 
   Vec3 p(int32_t i) const { return {m.points[3 * i], m.points[3 * i + 1], m.points[3 * i + 2]}; }
 
