@@ -49,12 +49,14 @@ CASES = {
     "blob16": blob16,
 }
 REFERENCE = {  # case: (tets, hash), the same on 1 and 2 threads
-    "pack125": (159909, "670763dc7f7ae7c5"),
+    # the pinch repair moves the nodes where the surface pinches off it (716 on the pack, where
+    # spheres come within a tet of each other; 4 on Berea): these two meshes changed with it
+    "pack125": (165184, "7a1c1b2c9fdebc6b"),
     "sphere_both": (125504, "e94ac30cad7051a4"),
     "torus_out": (82336, "4b212327b55b31ec"),
     "boxcut_rot": (238398, "c0fb0986323c69f8"),
     "rough": (7720, "0bd6ed7e050ee464"),
-    "berea48_both": (650785, "d96791805e6afaa7"),
+    "berea48_both": (650847, "dc012beff0cd69a4"),
     "blob16": (4472, "baa3f7f9653f22c6"),
 }
 
