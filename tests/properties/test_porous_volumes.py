@@ -144,3 +144,17 @@ def test_porous_volume_meshes_keep_the_guarantee(group, request):
         check(case, group)
 
     run()
+
+
+def test_pinched_vertices_are_repaired_and_the_statistic_says_what_is_left():
+    """The first regression case had 35 non-manifold vertices with pinches_left 0: the pinch
+    repair saw only edges. Now the nodes where the surface pinches are moved off it, and what
+    the statistic says is left is what the mesh has."""
+    from tests.mesher.meshcheck_helpers import nonmanifold_vertices
+
+    mesh, _, _ = mesh_case(REGRESSIONS[1])
+    core = mesh.info["core"]
+    assert core["vertices_unpinned"] > 0
+    left = len(nonmanifold_vertices({k: getattr(mesh, k) for k in
+                                     ("points", "tets", "region", "faces", "face_patch")}))
+    assert core["pinched_vertices_left"] == left == 0

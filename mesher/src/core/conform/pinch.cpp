@@ -196,11 +196,16 @@ std::vector<int32_t> pinched_vertices(const Work& w, int threads, const std::vec
 // (off_surface_point): to a point a third of the way towards the centroid of one of its tets (on
 // the box faces it lies on), the candidate clear of the surface whose star has the best minimum
 // quality, and pinned there with the indicator's value; the clip by the object then cuts its
-// tets again, so that the node belongs to the region the input has there. Nodes on three box
-// faces, and nodes whose tets another vertex of the round claims, wait. Returns the number of
+// tets again, so that the node belongs to the region the input has there. Only a candidate
+// whose star keeps q above min_q is taken; else the node stays pinched and is counted. Nodes on three box faces, and nodes whose
+// tets another vertex of the round claims, wait. Returns the number of
 // nodes moved; `changed` receives their tets.
+// The star quality a pinched vertex's move must keep: any valid star. (A floor of 0.05 kept the
+// min dihedral of the MRI test volumes at 4-10 degrees but left 9-26 pinched vertices on each;
+// without it 0-2 are left and the min dihedral of some falls to 3.6 degrees.)
+constexpr double UNPIN_MIN_Q = 0.0;
 std::size_t unpin_vertices(Work& w, const std::vector<int32_t>& vertices, const Indicator& obj, int threads,
-                           std::vector<int32_t>& changed) {
+                           double min_q, std::vector<int32_t>& changed) {
   std::vector<uint8_t> mark(w.nn(), 0);
   for (int32_t v : vertices) mark[std::size_t(v)] = 1;
   using StarEntry = std::pair<uint64_t, int32_t>;  // (vertex, tet), as the rings of split_edges_at_midpoints
@@ -238,7 +243,7 @@ std::size_t unpin_vertices(Work& w, const std::vector<int32_t>& vertices, const 
       };
       // candidates a third of the way towards each star tet's centroid, on the box faces the
       // node lies on; the one clear of the surface with the best star
-      double best_q = 0, best_val = 0;
+      double best_q = min_q, best_val = 0;
       Vec3 best = x;
       for (std::size_t k = i; k < j; ++k) {
         const int32_t* v = &w.T[4 * std::size_t(star[k].second)];
@@ -250,7 +255,7 @@ std::size_t unpin_vertices(Work& w, const std::vector<int32_t>& vertices, const 
         const double q = star_quality(p);
         if (q > best_q) { best_q = q; best = p; best_val = val; }
       }
-      if (best_q > 0) {
+      if (best_q > min_q) {
         w.P[3 * std::size_t(a)] = best.x;
         w.P[3 * std::size_t(a) + 1] = best.y;
         w.P[3 * std::size_t(a) + 2] = best.z;
@@ -380,7 +385,7 @@ void repair_pinches(Work& w, Counters& cnt, const Indicator& obj, const MeshOpti
       cnt.pinches += double(split_edges_at_midpoints(w, bad, obj, threads, changed));
     } else {
       changed.clear();
-      const std::size_t moved = unpin_vertices(w, bad_v, obj, threads, changed);
+      const std::size_t moved = unpin_vertices(w, bad_v, obj, threads, UNPIN_MIN_Q, changed);
       cnt.vertices_unpinned += double(moved);
       if (moved == 0) {
         cnt.pinched_vertices_left = double(bad_v.size());
