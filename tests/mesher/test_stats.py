@@ -201,7 +201,8 @@ def test_pieces_per_region_count_face_connected_pieces():
     mesh = mesher.generate(CsgDomain(spec), {"material": "both", "threads": 1})
     s = compute_stats(mesh)
     _validate(s)
-    solid, fluid = s["regions"]["solid"]["pieces"], s["regions"]["fluid"]["pieces"]
+    by_id = {r["id"]: r for r in s["regions"].values()}
+    solid, fluid = by_id[0]["pieces"], by_id[1]["pieces"]
     assert solid["count"] == 2 and fluid["count"] == 1
     small = mesh.region == 0
     small &= mesh.points[mesh.tets[:, 0], 0] > 0.55
