@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError
+from .pieces import region_pieces
 
 Q_BINS = 20          # q histogram over [0, 1]
 DIHEDRAL_BINS = 36   # 5-degree bins over [0, 180]
@@ -95,6 +96,7 @@ def compute_stats(mesh, options=None, domain_info: dict | None = None) -> dict:
     box_vol = _box_volume(mesh)
     frac = (lambda v: float(v / box_vol) if box_vol > 0 else None)
 
+    pieces = region_pieces(mesh)
     regions = {}
     for rid, name in sorted(mesh.region_names.items()):
         g = m["regions"].get(int(rid))
@@ -103,7 +105,8 @@ def compute_stats(mesh, options=None, domain_info: dict | None = None) -> dict:
         rv = float(g["volume"])
         regions[name] = {"id": int(rid), "n_tets": int(g["n_tets"]), "volume": rv,
                          "volume_fraction": frac(rv), "mean_q": float(g["q_sum"] / g["n_tets"]),
-                         "mean_diameter": float(g["diameter_sum"] / g["n_tets"])}
+                         "mean_diameter": float(g["diameter_sum"] / g["n_tets"]),
+                         "pieces": pieces[int(rid)]}
 
     patches = {}
     for pid, name in sorted(mesh.patch_names.items()):

@@ -187,3 +187,49 @@ def test_core_rejects_bad_node_ids(distorted):
     bad_faces[0, 0] = -1
     with pytest.raises(_core.CoreInputError, match="faces: a node id"):
         _core.mesh_stats(m.points, m.tets, m.region, bad_faces, m.face_patch, [0.0, 1.0])
+
+
+def test_pieces_per_region_count_face_connected_pieces():
+    """Two disjoint balls and the fluid around them (material both): the solid region is two
+    pieces, the fluid one; the smallest solid piece is the smaller ball (its tets and volume)."""
+    import mesher
+    from mesher.domain import CsgDomain
+
+    spec = {"box": {"min": [0, 0, 0], "max": [1, 1, 1]},
+            "shape": {"union": [{"sphere": {"center": [0.3, 0.5, 0.5], "radius": 0.2}},
+                                {"sphere": {"center": [0.75, 0.5, 0.5], "radius": 0.1}}]}}
+    mesh = mesher.generate(CsgDomain(spec), {"material": "both", "threads": 1})
+    s = compute_stats(mesh)
+    _validate(s)
+    by_id = {r["id"]: r for r in s["regions"].values()}
+    solid, fluid = by_id[0]["pieces"], by_id[1]["pieces"]
+    assert solid["count"] == 2 and fluid["count"] == 1
+    small = mesh.region == 0
+    small &= mesh.points[mesh.tets[:, 0], 0] > 0.55
+    assert solid["smallest_tets"] == int(small.sum())
+    assert solid["smallest_volume"] == pytest.approx(4 / 3 * np.pi * 0.1 ** 3, rel=0.03)
+    assert fluid["smallest_tets"] == int((mesh.region == 1).sum())
+
+
+def test_keep_largest_leaves_one_piece_per_region():
+    """keep_largest on the mesh: the small ball goes (material inside), or joins the fluid
+    (material both: the box stays filled, the fluid one piece, the mesh valid)."""
+    import mesher
+    from mesher.domain import CsgDomain
+    from meshcheck_helpers import check_mesh, mesh_volume
+
+    spec = {"box": {"min": [0, 0, 0], "max": [1, 1, 1]},
+            "shape": {"union": [{"sphere": {"center": [0.3, 0.5, 0.5], "radius": 0.2}},
+                                {"sphere": {"center": [0.75, 0.5, 0.5], "radius": 0.1}}]}}
+    for material in ("inside", "both"):
+        mesh = mesher.generate(CsgDomain(spec), {"material": material, "keep_largest": True,
+                                                 "threads": 1})
+        s = compute_stats(mesh)
+        assert all(r["pieces"]["count"] == 1 for r in s["regions"].values())
+        d = {k: getattr(mesh, k) for k in ("points", "tets", "region", "faces", "face_patch",
+                                           "face_region")}
+        check_mesh(d, box=((0, 0, 0), (1, 1, 1)))
+        assert mesh_volume(d, 0) == pytest.approx(4 / 3 * np.pi * 0.2 ** 3, rel=0.01)
+        assert mesh.info["pieces_removed"][0] == 1
+        if material == "both":
+            assert mesh_volume(d) == pytest.approx(1.0, abs=1e-9)
