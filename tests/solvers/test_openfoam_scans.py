@@ -28,17 +28,13 @@ CROP = {"berea_128.tif": [32, 96, 32, 96, 32, 96],
         "fiberform_100.tif": [18, 82, 18, 82, 18, 82],
         "soil_100x128x128.npy": [18, 82, 32, 96, 32, 96]}
 SIZINGS = {"default": {}, "h_min_2": {"h_min": 2}}
-#: what checkMesh said on these meshes when the test was written (cases not listed passed):
-#: "Mesh OK" on all eight, but the mesh of the kept voxel component falls apart into several
-#: regions where pores touch along a voxel edge or corner, and one Ketton face is steeper than
-#: 70°; the core's handling of such pinches decides these
+#: what checkMesh says on these meshes where it does not pass (cases not listed pass): "Mesh
+#: OK", one region (keep_largest leaves one piece of the mesh since the core's pinch repair and
+#: the pieces pass), but one Ketton face steeper than 70°; the core's quality near such pinches
+#: decides it
 KNOWN = {
-    ("berea_128.tif", "h_min_2"): "Mesh OK, but 3 regions (non-orthogonality max 57.7°)",
     ("ketton_128x128x128_uint8.raw", "default"): "Mesh OK, 1 region, but non-orthogonality "
                                                  "max 76.3° (over 70°)",
-    ("ketton_128x128x128_uint8.raw", "h_min_2"): "Mesh OK, but 3 regions (max 57.8°)",
-    ("soil_100x128x128.npy", "default"): "Mesh OK, but 2 regions (max 61.3°)",
-    ("soil_100x128x128.npy", "h_min_2"): "Mesh OK, but 2 regions (max 62.6°)",
 }
 
 
