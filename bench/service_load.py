@@ -37,6 +37,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from service.auth import hash_key  # noqa: E402
+from service.cli import start_private_redis  # noqa: E402
 from worker import records  # noqa: E402
 
 OWNER = "bench"
@@ -47,24 +48,6 @@ def free_port() -> int:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
 
-
-def start_redis(folder: Path) -> tuple[subprocess.Popen, str]:
-    port = free_port()
-    proc = subprocess.Popen(
-        [shutil.which("redis-server") or "redis-server", "--port", str(port), "--bind",
-         "127.0.0.1", "--dir", str(folder), "--appendonly", "yes", "--appendfsync", "everysec",
-         "--save", "", "--daemonize", "no", "--logfile", str(folder / "redis.log")],
-        stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    url = f"redis://127.0.0.1:{port}/0"
-    deadline = time.monotonic() + 15
-    while True:
-        try:
-            redis.Redis.from_url(url, socket_timeout=1).ping()
-            return proc, url
-        except redis.exceptions.RedisError:
-            if proc.poll() is not None or time.monotonic() > deadline:
-                raise SystemExit("service_load: redis-server did not start")
-            time.sleep(0.05)
 
 
 def seed(conn: redis.Redis, n: int) -> str:
@@ -174,7 +157,7 @@ def main(argv=None) -> int:
     keys_file.write_text(f"{OWNER}:{hash_key(key)}\n")
     (work / "storage" / "jobs").mkdir(parents=True)
     runs = []
-    redis_proc, redis_url = start_redis(work)
+    redis_proc, redis_url = start_private_redis(work)  # as `bccmesh serve` starts it
     try:
         conn = redis.Redis.from_url(redis_url)
         job = seed(conn, args.jobs)
