@@ -3,7 +3,7 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 PIP    := $(PY) -m pip
 BUILD_REQS := scikit-build-core==0.11.6 nanobind==2.9.2
-CORE_SOURCES := $(shell find mesher/src -name '*.cpp' -o -name '*.hpp') CMakeLists.txt pyproject.toml
+CORE_SOURCES := $(shell find mesher/src -name '*.cpp' -o -name '*.hpp') mesher/option_table.py CMakeLists.txt pyproject.toml
 STAMP  := $(VENV)/.bccmesh-installed
 
 .PHONY: venv build test up bench openapi lock clean

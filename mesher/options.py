@@ -2,64 +2,56 @@
 in the HTTP ``options`` object). Lengths are in the physical units of the input (voxel spacing
 for volumes, the CSG spec's own units). ``None`` means "derive a default from the input".
 
+The options of the C++ core are declared once, in ``mesher.option_table`` (name, type, default,
+bounds, help), which also generates the core's side at build time; this module builds their
+fields from it and declares the options that only Python reads (the inside rule, the readers,
+the channel, the writers). ``validate_options`` is the one validation every entry point calls.
+
 The model is pure Python (pydantic) so that the service can validate options without the core.
 """
 from __future__ import annotations
 
-from typing import Annotated, Literal, Optional, Union
+from typing import Annotated, Any, Literal, Optional, Union
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_validator
+from pydantic import (BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, create_model,
+                      field_validator, model_validator)
 
-PositiveLength = Field(default=None, gt=0)
+from .errors import InputError
+from .option_table import CORE_OPTIONS, CoreOption, core_names
 
 #: A region name every output format carries unchanged (Gmsh physical names, Abaqus ELSETs,
 #: OpenFOAM and Fluent zones, XDMF attributes): no spaces, quotes or commas.
 RegionName = Annotated[str, Field(pattern=r"^[A-Za-z][A-Za-z0-9_-]{0,63}$")]
 
 
-class MeshOptions(BaseModel):
+def _core_field(o: CoreOption) -> tuple[Any, Any]:
+    """The pydantic field of one row of the core's option table."""
+    if o.kind == "choice":
+        tp: Any = Literal[o.choices]
+    else:
+        tp = float if o.kind == "real" else int
+    if o.default is None:
+        tp = Optional[tp]
+    bounds = {k: getattr(o, k) for k in ("gt", "ge", "lt", "le") if getattr(o, k) is not None}
+    return tp, Field(o.default, description=o.help, **bounds)
+
+
+#: The fields of the core's options (mesher/option_table.py), the base of MeshOptions.
+CoreOptions = create_model("CoreOptions", __config__=ConfigDict(extra="forbid"),
+                           **{o.name: _core_field(o) for o in CORE_OPTIONS})
+
+
+class MeshOptions(CoreOptions):
     """Every option of a meshing run. Unknown names are refused (so a typo is a clear error)."""
 
     model_config = ConfigDict(extra="forbid", frozen=False)
 
-    # --- sizing (paper §3.2, §4) -----------------------------------------------------------
-    h_max: Optional[float] = Field(
-        None, gt=0, description="Edge a of the initial BCC cell = largest tet diameter. "
-        "Default: 8 voxels for volumes, 1/8 of the box's largest extent for CSG.")
-    h_min: Optional[float] = Field(
-        None, gt=0, description="Smallest tet diameter refinement may reach. "
-        "Default: 1 voxel for volumes, h_max/8 for CSG.")
-    h_surface: Optional[float] = Field(
-        None, gt=0, description="Target diameter of surface-crossing tets. Default: h_min.")
-    grading: float = Field(
-        1.0, gt=0, description="How fast the target diameter grows with distance d from the "
-        "surface: h(d) = h_surface + grading * d (the 2:1 rule bounds it further).")
-    roughness: Optional[float] = Field(
-        None, gt=0, description="Refine a surface tet while its local surface roughness sigma "
-        "exceeds roughness * its diameter (paper §4). Off by default.")
-    roughness_voxel: Optional[float] = Field(
-        None, gt=0, description="Voxel size v of the roughness sample. Default: the scan's "
-        "voxel size, h_min/4 for CSG.")
-
-    # --- lattice, conformity, smoothing (paper §3.1, §3.3, §3.4) ----------------------------
-    orientation: Literal["aligned", "rotated"] = Field(
-        "aligned", description="BCC lattice parallel to the box, or turned 45 degrees about y "
-        "so that only the two y faces need splitting (paper §3.1).")
-    material: Literal["inside", "outside", "both"] = Field(
-        "inside", description="Keep the object, its complement in the box, or both as two "
-        "regions sharing the interface.")
+    # --- regions (the core's fields, sizing, lattice, conformity, smoothing and the max_tets
+    # limit, are CoreOptions' from mesher/option_table.py) ------------------------------------
     region_names: Optional[tuple[RegionName, RegionName]] = Field(
         None, description="Names of the two regions in every output file and in the "
         "statistics: the object (where the inside rule holds), then its complement. "
         "Default: inside, outside. 1 to 64 letters, digits, _ or -, starting with a letter.")
-    shift_quality: float = Field(
-        0.2, gt=0, lt=0.9, description="Pass 1 shifts a node onto the surface only if no "
-        "incident tet falls below this q, or below half of it where splitting would leave the "
-        "node's tets more than twice as bad (above 0: q = 0 is a flat or inverted tet).")
-    smooth_iterations: int = Field(4, ge=0, le=100, description="Smoothing sweeps (0 = none).")
-    smooth_exponent: float = Field(3.0, ge=1, le=10, description="m in P = sum 1/q^m.")
-    threads: int = Field(0, ge=0, le=256, description="Threads of the core; 0 = all cores.")
-
     # --- volume inputs (docs/design.md §3) ----------------------------------------------------------
     threshold: Optional[Union[float, Literal["otsu"]]] = Field(
         None, description="Grey-value threshold, or 'otsu'. Needs phase.")
@@ -111,9 +103,6 @@ class MeshOptions(BaseModel):
         "xmin=symmetry,ymax=wall. Default: inlet, outlet and box faces patch; wall and "
         "interface wall.")
 
-    # --- limits -----------------------------------------------------------------------------
-    max_tets: Optional[int] = Field(None, ge=1, description="Refuse when the estimate exceeds this.")
-
     @field_validator("fluid")
     @classmethod
     def _fluid_is_meshed(cls, fluid, info: ValidationInfo):
@@ -160,9 +149,31 @@ class MeshOptions(BaseModel):
         return self
 
     def core_dict(self) -> dict:
-        """The subset the C++ core takes (mesher/src/core/base/options.hpp), with defaults resolved
-        by the caller beforehand."""
-        keys = ("h_max", "h_min", "h_surface", "grading", "orientation", "smooth_iterations",
-                "smooth_exponent", "shift_quality", "roughness", "roughness_voxel", "material",
-                "max_tets", "threads")
-        return {k: getattr(self, k) for k in keys}
+        """The subset the C++ core takes (the rows of mesher/option_table.py), with the sizes
+        resolved by the caller beforehand (``mesher.api.resolve_options``)."""
+        return {k: getattr(self, k) for k in core_names()}
+
+
+def validate_options(raw: "MeshOptions | dict | None") -> MeshOptions:
+    """The one validation of options, for every entry point (API, readers, CLI, service).
+    Raises OptionsError naming the first wrong field; its ``errors`` keep pydantic's list."""
+    if raw is None:
+        return MeshOptions()
+    if isinstance(raw, MeshOptions):
+        return raw
+    try:
+        return MeshOptions.model_validate(raw)
+    except ValidationError as exc:
+        raise OptionsError(exc.errors(include_url=False)) from None
+
+
+class OptionsError(InputError):
+    """Options the model refuses. ``field`` is the first error's dotted location (None for a
+    rule between fields), ``errors`` pydantic's list of every error."""
+
+    def __init__(self, errors: list[dict]):
+        self.errors = errors
+        first = errors[0] if errors else {}
+        loc = ".".join(str(x) for x in first.get("loc", ())) or None
+        super().__init__(str(first.get("msg", "invalid")).removeprefix("Value error, "),
+                         field=loc, source="options")

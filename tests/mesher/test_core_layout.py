@@ -16,7 +16,7 @@ PRODUCTION = {"BOX_INSIDE", "BOX_MIXED", "BOX_OUTSIDE", "BOX_UNKNOWN", "CoreCanc
               "CoreLimitError", "CsgIndicator", "Indicator", "VoxelIndicator", "generate", "mesh_stats",
               "tet_qualities"}
 TESTING = {"PlaneIndicator", "SphereIndicator", "SpheresIndicator", "build_template", "conform_template",
-           "roughness", "tet_metrics", "tet_quality"}
+           "roughness", "tet_metrics", "tet_quality", "option_table"}
 
 
 def public(module):
@@ -45,7 +45,8 @@ def test_test_module_errors_are_the_core_errors():
         _core_testing.PlaneIndicator([0, 0, 0], [0, 0, 0])
     ball = _core_testing.SphereIndicator([0.5, 0.5, 0.5], 0.3)
     with pytest.raises(_core.CoreLimitError, match="max_tets"):
-        _core_testing.build_template(ball, [0, 0, 0], [1, 1, 1], {"h_max": 0.25, "max_tets": 10})
+        _core_testing.build_template(ball, [0, 0, 0], [1, 1, 1], {"h_max": 0.25, "h_min": 0.1,
+                                                                   "max_tets": 10})
 
 
 def core_sources():
