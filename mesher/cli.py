@@ -22,7 +22,8 @@ import typing
 import warnings
 from pathlib import Path
 
-from .errors import Canceled, InputError, MesherError
+from .errors import Canceled, InputError, LimitError, MesherError
+from . import options as options_model
 from .options import MeshOptions
 
 PROG = "bccmesh"
@@ -118,16 +119,13 @@ def options_from_args(args: argparse.Namespace) -> MeshOptions:
 
 
 def validate_options(given: dict) -> MeshOptions:
-    from pydantic import ValidationError
-
+    """``mesher.options.validate_options``, its error naming the command-line flag."""
     try:
-        return MeshOptions.model_validate(given)
-    except ValidationError as exc:
-        err = exc.errors()[0]
-        loc = [str(x) for x in err.get("loc", ()) if not str(x).isdigit()]
+        return options_model.validate_options(given)
+    except options_model.OptionsError as exc:
+        loc = [str(x) for x in exc.errors[0].get("loc", ()) if not str(x).isdigit()]
         field = "--" + loc[0].replace("_", "-") if loc else None
-        msg = err.get("msg", "invalid").removeprefix("Value error, ")
-        raise InputError(msg, field=field, source="options") from None
+        raise InputError(exc.detail, field=field, source="options") from None
 
 
 # --- progress ----------------------------------------------------------------------------
@@ -314,7 +312,11 @@ def main(argv: list[str] | None = None) -> int:
             parser.print_help(sys.stderr)
             return EXIT_INPUT
         return int(args.func(args) or 0)
-    except InputError as exc:  # LimitError included
+    except LimitError as exc:  # the limit by the name the user sets or meets it
+        if debug:
+            raise
+        return _fail(f"{exc} (limit {exc.limit})", EXIT_INPUT)
+    except InputError as exc:
         if debug:
             raise
         return _fail(str(exc), EXIT_INPUT)

@@ -24,12 +24,11 @@ from typing import AsyncIterator, Optional
 
 import anyio
 import redis
-from pydantic import ValidationError
 from python_multipart.multipart import MultipartParser, parse_options_header
 from starlette.requests import ClientDisconnect, Request
 
 from mesher.errors import InputError, LimitError
-from mesher.options import MeshOptions
+from mesher.options import MeshOptions, OptionsError, validate_options
 from worker import queue as rq_queue
 from worker import records
 from worker.records import JobRecord
@@ -273,9 +272,9 @@ def parse_options(raw) -> MeshOptions:
     if not isinstance(raw, dict):
         raise problems.invalid("options: must be a JSON object", field="options")
     try:
-        return MeshOptions.model_validate(raw)
-    except ValidationError as e:
-        raise problems.validation_problem(e.errors(include_url=False), prefix="options") from None
+        return validate_options(raw)
+    except OptionsError as e:
+        raise problems.validation_problem(e.errors, prefix="options") from None
 
 
 def parse_formats(raw) -> list[str]:

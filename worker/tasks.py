@@ -107,13 +107,13 @@ def run_job(job_id: str) -> dict:
         return {"job": job_id, "status": records.status(r, job_id) or "missing"}
 
     import mesher
-    from mesher.options import MeshOptions
+    from mesher.options import validate_options
     from mesher.pipeline import mesh_file
     from mesher.preview import PreviewOutput
 
     progress = ProgressForwarder(r, job_id, settings.progress_interval_s)
     try:
-        opts = MeshOptions.model_validate(rec.options)
+        opts = validate_options(rec.options)
         formats = d.job_formats(rec.formats)
         outputs = [*mesh_outputs(storage, job_id, formats),  # and the web page's 3-D preview
                    PreviewOutput(storage.path(job_id, d.PREVIEW_FILE))]

@@ -15,10 +15,9 @@ from pathlib import Path
 from typing import Optional
 
 import numpy as np
-from pydantic import ValidationError
 
 from ..errors import InputError, LimitError, MesherError
-from ..options import MeshOptions
+from ..options import MeshOptions, validate_options
 from .readers import ReadContext, reader_for
 from .readers._base import check_data_size, check_header
 from .volume import Volume, check_rule_applies, choose_rule, rule_mask
@@ -34,26 +33,13 @@ DEFAULT_MAX_VOXELS = 1 << 28
 MAX_CSG_BYTES = 128 << 20
 
 
-def _options(options) -> MeshOptions:
-    if options is None:
-        return MeshOptions()
-    if isinstance(options, MeshOptions):
-        return options
-    try:
-        return MeshOptions.model_validate(options)
-    except ValidationError as e:
-        err = e.errors(include_url=False)[0]
-        field = ".".join(str(p) for p in err.get("loc", ())) or "options"
-        raise InputError(err.get("msg", "invalid"), field=field) from None
-
-
 def _context(path, options, max_voxels, source=None) -> tuple[Path, ReadContext]:
     path = Path(path)
     source = source or path.name
     if not path.is_file():
         raise InputError("no such file", field="path", source=source)
     mv = DEFAULT_MAX_VOXELS if max_voxels is None else int(max_voxels)
-    return path, ReadContext(_options(options), source, mv)
+    return path, ReadContext(validate_options(options), source, mv)
 
 
 def _guarded(fn, reader, ctx: ReadContext, part: str):
@@ -168,7 +154,7 @@ def volume_domain(vol: Volume, options=None, *, source: Optional[str] = None, ow
     With ``own`` the volume's array may be changed in place."""
     from ..preprocess import preprocess
 
-    o = _options(options)
+    o = validate_options(options)
     source = source or vol.info.get("source")
     vol, rule, mask = preprocess(vol, o, source, own=own)
     del mask
@@ -213,7 +199,7 @@ def load_domain(path, options=None, *, max_voxels: Optional[int] = None,
     read by :func:`read_volume` with its inside rule and preprocessing applied. ``source``: the
     file's name in errors and ``info`` (the service passes the name it was uploaded as)."""
     p = Path(path)
-    o = _options(options)
+    o = validate_options(options)
     source = source or p.name
     if p.name.lower().endswith(".json"):
         if not p.is_file():

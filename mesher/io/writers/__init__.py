@@ -63,20 +63,13 @@ def register_writer(name: str, extensions: tuple[str, ...], write: Callable, des
 def writer_options(mesh, options=None, check_patches: bool = False) -> dict:
     """The output fields of the options (``ascii``, ``patch_types``): from ``options`` (a
     MeshOptions or a dict), else from the options the mesh was generated with, else defaults."""
-    from ...options import MeshOptions
+    from ...options import MeshOptions, validate_options
 
     if options is None:
         options = (getattr(mesh, "info", None) or {}).get("resolved_options") or {}
     if isinstance(options, dict):
-        from pydantic import ValidationError
-
-        try:
-            options = MeshOptions.model_validate({k: v for k, v in options.items()
-                                                  if k in MeshOptions.model_fields})
-        except ValidationError as e:
-            err = e.errors(include_url=False)[0]
-            field = ".".join(str(x) for x in err.get("loc", ())) or "options"
-            raise InputError(err.get("msg", "invalid"), field=field) from None
+        options = validate_options({k: v for k, v in options.items()
+                                    if k in MeshOptions.model_fields})
     types = dict(options.patch_types or {})
     unknown = sorted(set(types) - set((getattr(mesh, "patch_names", None) or {}).values()))
     if check_patches and unknown:  # a typo would silently keep the default type

@@ -13,7 +13,20 @@ namespace nb = nanobind;
 NB_MODULE(_core, m) {
   m.doc() = "bccmesh C++ core (private; use the mesher package)";
   nb::exception<bcc::InputError>(m, "CoreInputError", PyExc_ValueError);
-  nb::exception<bcc::LimitError>(m, "CoreLimitError", PyExc_ValueError);
+  // CoreLimitError carries the limit's name and value (mesher.api passes them on to LimitError).
+  // The type lives as long as the process (a static nb::object would be released after Python ends).
+  static PyObject* limit_error = PyErr_NewException("mesher._core.CoreLimitError", PyExc_ValueError, nullptr);
+  m.attr("CoreLimitError") = nb::handle(limit_error);
+  nb::register_exception_translator([](const std::exception_ptr& p, void*) {
+    try {
+      std::rethrow_exception(p);
+    } catch (const bcc::LimitError& e) {
+      nb::object exc = nb::handle(limit_error)(nb::str(e.what()));
+      exc.attr("limit") = nb::str(e.limit.c_str());
+      exc.attr("value") = e.value;
+      PyErr_SetObject(limit_error, exc.ptr());
+    }
+  });
   nb::exception<bcc::Cancelled>(m, "CoreCancelled", PyExc_RuntimeError);
 
   // The base of every indicator, bound here so that the parts may derive from it in any order.

@@ -51,8 +51,14 @@ enum Patch : int8_t {
 struct InputError : std::runtime_error {        // the input or options cannot be meshed
   using std::runtime_error::runtime_error;
 };
-struct LimitError : std::runtime_error {        // a size limit (e.g. max_tets) would be exceeded
-  using std::runtime_error::runtime_error;
+// A size limit would be exceeded. ``limit`` names it as the user meets it (an option such as
+// max_tets, or a fixed bound of the core such as max_levels) and ``value`` is its value; both
+// travel through the binding to mesher.LimitError, the CLI message and the HTTP problem.
+struct LimitError : std::runtime_error {
+  LimitError(const std::string& message, std::string limit_name, double limit_value)
+      : std::runtime_error(message), limit(std::move(limit_name)), value(limit_value) {}
+  std::string limit;
+  double value;
 };
 struct Cancelled : std::runtime_error {         // the progress callback asked to stop
   using std::runtime_error::runtime_error;

@@ -19,7 +19,7 @@ int64_t floor_even(double x) {
 LatticeFrame::LatticeFrame(const Box& box, double a, int levels, Orientation orientation)
     : box_(box), a_(a), n_(levels), orient_(orientation) {
   if (!(a > 0)) throw InputError("h_max (the lattice cell edge a) must be positive");
-  if (levels < 0 || levels > 18) throw LimitError("too many refinement levels: " + std::to_string(levels));
+  if (levels < 0 || levels > 18) throw LimitError("too many refinement levels: " + std::to_string(levels), "max_levels", 18);
   u_ = a / double(int64_t(1) << (n_ + 1));
   const Vec3 L = box.extent();
   if (!(L.x > 0 && L.y > 0 && L.z > 0)) throw InputError("the domain box is empty");
@@ -51,7 +51,8 @@ LatticeFrame::LatticeFrame(const Box& box, double a, int levels, Orientation ori
   const int64_t top = (hi_all + 4) * S + off_;
   if (top >= (int64_t(1) << kCoordBits))
     throw LimitError("the box is too large for h_min: " + std::to_string(top) +
-                     " lattice units per axis exceed the key range 2^20; raise h_min or h_max");
+                     " lattice units per axis exceed the key range 2^20; raise h_min or h_max",
+                     "lattice_key_range", double(int64_t(1) << kCoordBits));
 
   // Box faces and whether each is a plane of the finest lattice.
   for (int f = 0; f < 6; ++f) {

@@ -53,7 +53,8 @@ void Refiner::red_refine(const std::vector<uint32_t>& R, int l) {
   if (max_tets_ > 0 && int64_t(grow) > max_tets_)
     throw LimitError("the template mesh would have more than " + std::to_string(grow) + " tets at level " +
                      std::to_string(l) + ", more than max_tets = " + std::to_string(max_tets_) +
-                     "; raise h_min or h_surface, or max_tets");
+                     "; raise h_min or h_surface, or max_tets",
+                     "max_tets", double(max_tets_));
   // Grow the tet arrays rarely and far ahead (capacity never written is never resident), so the
   // rules' red refinements append without copying the arrays each round.
   if (T_.capacity() < grow + grow / 8) {

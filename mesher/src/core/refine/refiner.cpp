@@ -83,7 +83,7 @@ TemplateMesh Refiner::run() {
   std::vector<KeyTet> init = frame_.initial_tets();
   if (max_tets_ > 0 && int64_t(init.size()) > max_tets_)
     throw LimitError("the initial lattice has " + std::to_string(init.size()) + " tets, more than max_tets = " +
-                     std::to_string(max_tets_) + "; raise h_max");
+                     std::to_string(max_tets_) + "; raise h_max", "max_tets", double(max_tets_));
   {
     int64_t ext[3];
     for (int d = 0; d < 3; ++d) ext[d] = frame_.raw_extent(d);

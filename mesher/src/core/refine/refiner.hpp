@@ -48,7 +48,7 @@ class Refiner {
     const auto r = V_.insert(key, uint32_t(nkey_.size()));
     if (r.second) {
       if (nkey_.size() >= std::size_t(std::numeric_limits<int32_t>::max()))
-        throw LimitError("the template mesh exceeds 2^31 nodes");
+        throw LimitError("the template mesh exceeds 2^31 nodes", "max_nodes", double(int64_t(1) << 31));
       nkey_.push_back(key);
     }
     return r.first;
@@ -106,7 +106,8 @@ class Refiner {
   void check_limit() const {
     if (max_tets_ > 0 && int64_t(T_.size()) > max_tets_)
       throw LimitError("the template mesh has " + std::to_string(T_.size()) + " tets, more than max_tets = " +
-                       std::to_string(max_tets_) + "; raise h_min or h_surface, or max_tets");
+                       std::to_string(max_tets_) + "; raise h_min or h_surface, or max_tets",
+                       "max_tets", double(max_tets_));
   }
   void report(int l, double f) const {
     const int n = std::max(1, frame_.levels());
