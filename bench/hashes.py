@@ -44,7 +44,8 @@ CASES = {
     "boxcut_rot": lambda **o: gen(csg({"sphere": {"center": [0.5, 0.5, 0.45], "radius": 0.6}}),
                               h_max=0.2, h_min=0.03, material="both", orientation="rotated", **o),
     "rough": lambda **o: gen(csg({"torus": {"center": [0.5, 0.5, 0.5], "axis": [1, 0, 1], "major": 0.3,
-                                            "minor": 0.12}}), h_max=0.25, h_min=0.02, h_surface=0.08, roughness=0.02, **o),
+                                            "minor": 0.12}}), h_max=0.25, h_min=0.02, h_surface=0.08, roughness=0.02,
+                                       roughness_voxel=0.02 / 4, **o),  # CSG: h_min/4 (mesher/sizing.py)
     "berea48_both": lambda **o: berea(h_min=1.0, h_surface=1.0, h_max=8.0, material="both", **o),
     "blob16": blob16,
 }

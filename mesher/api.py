@@ -15,7 +15,8 @@ import numpy as np
 
 from .channel import CHANNEL_PATCH_NAMES, ChannelSetup
 from .errors import Canceled, InputError, LimitError
-from .options import MeshOptions
+from .options import MeshOptions, validate_options
+from .sizing import resolve_sizes
 
 #: patch ids of the core's boundary triangles (core/base/common.hpp, docs/design.md §2 item 6)
 CORE_PATCH_NAMES = {0: "interface", 1: "xmin", 2: "xmax", 3: "ymin", 4: "ymax", 5: "zmin", 6: "zmax"}
@@ -74,38 +75,15 @@ class Mesh:
 
 
 def resolve_options(domain, options: MeshOptions | dict | None) -> MeshOptions:
-    """Fill the "derive from the input" defaults (None) of the sizing options from the domain."""
-    if options is None:
-        options = MeshOptions()
-    elif isinstance(options, dict):
-        try:
-            options = MeshOptions.model_validate(options)
-        except Exception as exc:  # pydantic.ValidationError, reported as one line
-            raise _options_error(exc) from None
-    h_max, h_min = options.h_max, options.h_min
+    """Fill the "derive from the input" defaults (None) of the sizing options from the domain
+    (``mesher.sizing``, which the service's estimate shares)."""
+    options = validate_options(options)
+    lo, hi = domain.box
+    extent = [float(h) - float(l) for l, h in zip(lo, hi)]
     voxel = getattr(domain, "voxel_size", None)
-    if h_max is None or h_min is None:
-        d_max, d_min = (float(x) for x in domain.default_sizes())
-        if h_max is None:
-            h_max = d_max
-        if h_min is None:
-            # volumes: one voxel; CSG: the same fraction of h_max as the domain's defaults (1/8)
-            h_min = min(d_min, h_max) if voxel else h_max * (d_min / d_max)
-    h_surface = options.h_surface if options.h_surface is not None else h_min
-    roughness_voxel = options.roughness_voxel
-    if roughness_voxel is None:
-        roughness_voxel = float(voxel) if voxel else h_min / 4.0
-    return options.model_copy(update=dict(h_max=h_max, h_min=h_min, h_surface=h_surface,
-                                          roughness_voxel=roughness_voxel))
-
-
-def _options_error(exc: Exception) -> InputError:
-    errors = getattr(exc, "errors", None)
-    if callable(errors):
-        first = errors()[0]
-        loc = ".".join(str(x) for x in first.get("loc", ())) or None
-        return InputError(first.get("msg", str(exc)), field=loc, source="options")
-    return InputError(str(exc), source="options")
+    sizes = resolve_sizes(extent, voxel, h_max=options.h_max, h_min=options.h_min,
+                          h_surface=options.h_surface, roughness_voxel=options.roughness_voxel)
+    return options.model_copy(update=sizes)
 
 
 def region_names_for(options: MeshOptions) -> dict[int, str]:
@@ -156,8 +134,9 @@ def generate(domain, options: MeshOptions | dict | None = None,
         raw = _core.generate(indicator, lo, hi, options.core_dict(), _wrap_progress(progress))
     except _core.CoreCancelled as exc:
         raise Canceled(str(exc) or "canceled") from None
-    except _core.CoreLimitError as exc:
-        raise LimitError(str(exc), limit="max_tets", value=options.max_tets or 0) from None
+    except _core.CoreLimitError as exc:  # names its limit (mesher/src/core/base/common.hpp)
+        value = exc.value if exc.value != int(exc.value) else int(exc.value)
+        raise LimitError(str(exc), limit=exc.limit, value=value) from None
     except _core.CoreInputError as exc:
         raise InputError(str(exc)) from None
     except MemoryError:

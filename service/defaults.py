@@ -67,11 +67,6 @@ SURFACE_TETS_PER_AREA = 32
 #: (porous scans have far more surface than their box).
 SURFACE_FACTOR_CSG = 1.0
 SURFACE_FACTOR_VOLUME = 4.0
-#: Default sizes when the options leave them open (same rules as the mesher's domains).
-DEFAULT_H_MAX_VOXELS = 8.0
-DEFAULT_H_MIN_VOXELS = 1.0
-DEFAULT_H_MAX_BOX_FRACTION = 1.0 / 8.0
-DEFAULT_H_MIN_OVER_H_MAX = 1.0 / 8.0
 
 # --- HTTP --------------------------------------------------------------------------------------
 #: Retry-After (s) on an unfinished job's GET.

@@ -14,6 +14,7 @@ from typing import Optional, Sequence
 import redis
 
 from mesher.options import MeshOptions
+from mesher.sizing import resolve_sizes
 from worker import records
 
 from . import defaults as d
@@ -21,14 +22,6 @@ from . import defaults as d
 
 #: Estimates are clipped here (absurd sizes must not overflow).
 ESTIMATE_CAP = 10 ** 18
-
-
-def default_sizes(extent: Sequence[float], voxel: Optional[float]) -> tuple[float, float]:
-    """(h_max, h_min) when the options leave them open (the mesher domains' rules)."""
-    if voxel is not None:
-        return d.DEFAULT_H_MAX_VOXELS * voxel, d.DEFAULT_H_MIN_VOXELS * voxel
-    h_max = max(extent) * d.DEFAULT_H_MAX_BOX_FRACTION
-    return h_max, h_max * d.DEFAULT_H_MIN_OVER_H_MAX
 
 
 def padded_extent(extent: Sequence[float], opts: MeshOptions) -> list[float]:
@@ -42,11 +35,12 @@ def padded_extent(extent: Sequence[float], opts: MeshOptions) -> list[float]:
 
 def estimate_tets(extent: Sequence[float], opts: MeshOptions, *, voxel: Optional[float],
                   surface_factor: float) -> int:
+    # the sizes the mesher will give the core: defaults from the sample's box, before padding
+    sizes = resolve_sizes(extent, voxel, h_max=opts.h_max, h_min=opts.h_min,
+                          h_surface=opts.h_surface)
+    h_max, h_min = sizes["h_max"], sizes["h_min"]
+    h_s = max(sizes["h_surface"], h_min)  # the core refines no surface tet below h_min
     ext = padded_extent(extent, opts)
-    h_max_def, h_min_def = default_sizes(ext, voxel)
-    h_max = opts.h_max or h_max_def
-    h_min = opts.h_min or min(h_min_def, h_max)
-    h_s = max(opts.h_surface or h_min, h_min)
     volume = ext[0] * ext[1] * ext[2]
     box_area = 2 * (ext[0] * ext[1] + ext[1] * ext[2] + ext[0] * ext[2])
     try:

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from mesher import _core, _core_testing
+from mesher.sizing import resolve_sizes
 from test_refine_checks import (Q_BCC, Q_GREEN, Q_TEMPLATE, check_conforming, diameters,
                                 edge_diameter_ratio, edge_level_spread, quality, volume_in_box,
                                 volumes)
@@ -182,9 +183,17 @@ def test_options_errors():
         _core_testing.build_template(ind, *box, dict(h_max="big"))
     with pytest.raises(ValueError, match="empty"):
         _core_testing.build_template(ind, [0, 0, 0], [1, 0, 1], dict(h_max=0.25))
-    # None = unset: defaults (h_max = box/8, h_min = h_max/8 for an indicator without voxels)
-    m = _core_testing.build_template(ind, *box, dict(h_max=None, h_min=None, h_surface=None,
-                                             roughness=None, max_tets=None, material="both"))
+    # None = unset; the core takes the sizes resolved (mesher.sizing owns their defaults)
+    with pytest.raises(ValueError, match="h_max is not set"):
+        _core_testing.build_template(ind, *box, dict(h_max=None, h_min=None, h_surface=None,
+                                                     roughness=None, max_tets=None))
+    with pytest.raises(ValueError, match="h_min is not set"):
+        _core_testing.build_template(ind, *box, dict(h_max=0.125, h_min=None))
+    with pytest.raises(ValueError, match="roughness_voxel is not set"):
+        _core_testing.build_template(ind, *box, dict(h_max=0.125, h_min=1 / 64, roughness=0.1))
+    sizes = resolve_sizes([1, 1, 1], None, h_max=None, h_min=None)
+    m = _core_testing.build_template(ind, *box, dict(sizes, roughness=None, max_tets=None,
+                                                     material="both"))
     assert m["a"] == pytest.approx(1 / 8) and m["levels"] == 3
 
 

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from mesher import _core_testing
+from mesher.sizing import resolve_sizes
 from test_refine_checks import check_conforming, diameters, edge_level_spread, quality
 
 # A regular BCC tet centred at 0 with diameter 1 (long edges of length 1).
@@ -88,8 +89,10 @@ def test_roughness_refines_where_sigma_is_large_on_a_ct_crop(berea32):
     base = dict(h_max=8, h_min=2, h_surface=4, threads=2)
     A = _core_testing.build_template(ind, lo, hi, base)
     rough = 0.07
-    B = _core_testing.build_template(ind, lo, hi, dict(base, roughness=rough))
-    assert B["info"]["roughness_voxel"] == 1.0  # the scan's own voxel
+    # the sample's voxel is the scan's own voxel (mesher.sizing resolves it, the core takes it)
+    voxel = resolve_sizes(np.subtract(hi, lo), berea32.voxel_size, h_max=8, h_min=2)["roughness_voxel"]
+    B = _core_testing.build_template(ind, lo, hi, dict(base, roughness=rough, roughness_voxel=voxel))
+    assert B["info"]["roughness_voxel"] == 1.0
     assert len(B["tets"]) > 1.3 * len(A["tets"])
     PB, TB = B["points"], B["tets"]
     check_conforming(PB, TB)

@@ -17,14 +17,16 @@ Sizing resolve_sizing(const MeshOptions& opt, const Indicator& obj, const Box& b
     throw InputError(std::string(name) + " = " + std::to_string(v) + ": " + need);
   };
   Sizing s;
-  const double voxel = obj.voxel_size();
   const Vec3 L = box.extent();
   if (!(L.x > 0 && L.y > 0 && L.z > 0)) throw InputError("the domain box is empty (box_hi must exceed box_lo)");
-  const double lmax = std::max(L.x, std::max(L.y, L.z));
+  // The defaults of h_max and h_min are the mesher's (mesher/sizing.py), which the service's
+  // estimate shares without the core: the core takes them resolved.
+  if (opt.h_max == 0) throw InputError("h_max is not set (mesher.sizing derives it from the input)");
   if (opt.h_max < 0 || !std::isfinite(opt.h_max)) bad("h_max", opt.h_max, "must be positive");
-  s.h_max = opt.h_max > 0 ? opt.h_max : (voxel > 0 ? 8 * voxel : lmax / 8);
+  s.h_max = opt.h_max;
+  if (opt.h_min == 0) throw InputError("h_min is not set (mesher.sizing derives it from the input)");
   if (opt.h_min < 0 || !std::isfinite(opt.h_min)) bad("h_min", opt.h_min, "must be positive");
-  s.h_min = opt.h_min > 0 ? opt.h_min : (voxel > 0 ? std::min(voxel, s.h_max) : s.h_max / 8);
+  s.h_min = opt.h_min;
   if (s.h_min > s.h_max * (1 + Sizing::kTol)) bad("h_min", s.h_min, "must not exceed h_max");
   if (opt.h_surface < 0 || !std::isfinite(opt.h_surface)) bad("h_surface", opt.h_surface, "must be positive");
   s.h_surface = opt.h_surface > 0 ? std::max(opt.h_surface, s.h_min) : s.h_min;
@@ -34,7 +36,9 @@ Sizing resolve_sizing(const MeshOptions& opt, const Indicator& obj, const Box& b
   s.roughness = opt.roughness;
   if (opt.roughness_voxel < 0 || !std::isfinite(opt.roughness_voxel))
     bad("roughness_voxel", opt.roughness_voxel, "must be positive");
-  s.roughness_voxel = opt.roughness_voxel > 0 ? opt.roughness_voxel : (voxel > 0 ? voxel : s.h_min / 4);
+  if (opt.roughness > 0 && opt.roughness_voxel == 0)
+    throw InputError("roughness_voxel is not set (mesher.sizing derives it from the input)");
+  s.roughness_voxel = opt.roughness_voxel;
   return s;
 }
 

@@ -37,8 +37,9 @@ struct Sizing {
   int levels(double a) const;
 };
 
-// Resolves defaults (DESIGN: h_max 8 voxels or box/8, h_min 1 voxel or h_max/8, h_surface h_min,
-// roughness voxel = the input's voxel or h_min/4) and validates; InputError names the option.
+// Validates the sizes, which the mesher resolved from the input (mesher/sizing.py: h_max,
+// h_min and, with roughness on, roughness_voxel must be set); h_surface 0 or below h_min is
+// h_min. InputError names the option.
 Sizing resolve_sizing(const MeshOptions& opt, const Indicator& obj, const Box& box);
 
 // Shortest paths along tet edges: dist holds 0 at the sources and +inf elsewhere on entry;
