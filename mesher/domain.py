@@ -13,6 +13,7 @@ the file's world space.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, Literal, Optional, Sequence, Union
 
@@ -20,6 +21,7 @@ import numpy as np
 
 from .csg import CsgSpec, compile_spec, parse_spec
 from .errors import InputError
+from .sizing import default_sizes
 
 Triple = tuple[float, float, float]
 
@@ -73,10 +75,9 @@ class CsgDomain:
         return self._indicator
 
     def default_sizes(self) -> tuple[float, float]:
-        """(h_max, h_min): 1/8 of the box's largest extent, and h_max / 8."""
+        """(h_max, h_min): 1/8 of the box's largest extent, and h_max / 8 (mesher.sizing)."""
         lo, hi = self.box
-        h_max = max(h - l for l, h in zip(lo, hi)) / 8.0
-        return h_max, h_max / 8.0
+        return default_sizes([h - l for l, h in zip(lo, hi)], None)
 
     def with_box(self, lo: Sequence[float], hi: Sequence[float], fill: Any = None) -> "CsgDomain":
         """The same shape in another box (``fill`` is ignored: outside the shape is outside)."""
@@ -193,6 +194,72 @@ class InsideRule:
         return d
 
 
+def resolve_inside_rule(array: np.ndarray, rule: InsideRule,
+                        info: Optional[dict] = None) -> InsideRule:
+    """The one resolver of inside rules, for the file readers (``mesher.io.volume.choose_rule``)
+    and for ``VoxelDomain``: checks the rule, turns ``threshold='otsu'`` into a number and moves
+    threshold and interval bounds on integer data to the half-integer that classifies every voxel
+    the same way (the surface then never passes through a voxel centre; the voxel fraction is
+    unchanged). Idempotent, so a resolved rule passes through unchanged. Records Otsu's value as
+    ``info['threshold_otsu']``.
+
+    Otsu's threshold t splits the voxels into his two classes, v <= t and v > t (scikit-image's
+    ``threshold_otsu``): phase ``below`` is the first, ``above`` the second."""
+    info = info if info is not None else {}
+    integer = np.dtype(array.dtype).kind in "iu"
+    k = rule.kind
+    if k in ("bool", "level_set"):
+        return InsideRule(k)
+    if k == "threshold":
+        t, phase = rule.threshold, rule.phase
+        if t is None:
+            raise InputError("the threshold rule needs a threshold", field="threshold")
+        if phase not in ("above", "below"):
+            raise InputError("the threshold rule needs phase 'above' or 'below'", field="phase")
+        otsu = isinstance(t, str)
+        if otsu:
+            if t != "otsu":
+                raise InputError(f"must be a number or 'otsu', got {t!r}", field="threshold")
+            t = otsu_threshold(array)
+            info["threshold_otsu"] = t
+        t = float(t)
+        if not np.isfinite(t):
+            raise InputError("must be finite", field="threshold")
+        if integer:  # the half-integer between the last voxel value out and the first in
+            t = math.floor(t) + 0.5 if phase == "below" or otsu else math.ceil(t) - 0.5
+        elif otsu and phase == "above":  # v > t as v >= the next double
+            t = float(np.nextafter(t, np.inf))
+        return InsideRule("threshold", threshold=t, phase=phase)
+    if k == "interval":
+        if rule.lo is None or rule.hi is None:
+            raise InputError("the interval rule needs lo and hi", field="interval")
+        lo, hi = float(rule.lo), float(rule.hi)
+        if not (np.isfinite(lo) and np.isfinite(hi)) or lo > hi:
+            raise InputError(f"needs finite lo <= hi, got {rule.lo} .. {rule.hi}",
+                             field="interval")
+        if integer:
+            lo, hi = math.ceil(lo) - 0.5, math.floor(hi) + 0.5
+            if lo > hi:
+                raise InputError(f"no integer lies in the interval ({rule.lo}, {rule.hi})",
+                                 field="interval")
+        return InsideRule("interval", lo=lo, hi=hi)
+    if k == "labels":
+        if not rule.labels:
+            raise InputError("give at least one label", field="labels")
+        return InsideRule("labels", labels=tuple(float(x) for x in sorted(set(rule.labels))))
+    raise InputError(f"unknown inside rule {k!r}", field="rule")
+
+
+def otsu_threshold(a: np.ndarray) -> float:
+    """Otsu's threshold of the voxel values (scikit-image)."""
+    from skimage.filters import threshold_otsu
+
+    if a.min() == a.max():
+        raise InputError("Otsu's threshold needs at least two grey values (the volume is "
+                         f"constant {a.min()})", field="threshold")
+    return float(threshold_otsu(a))
+
+
 _SUPPORTED = {np.dtype(t) for t in ("uint8", "int8", "uint16", "int16", "uint32", "int32",
                                      "uint64", "int64", "float32", "float64")}
 
@@ -266,45 +333,9 @@ class VoxelDomain:
             self.info["world"] = world.describe()
         self._indicator = self._build()
 
-    # -- rule ---------------------------------------------------------------------------------
+    # -- rule ----------------------------------------------------------------------------------
     def _resolve(self, rule: InsideRule) -> InsideRule:
-        k = rule.kind
-        if k == "bool":
-            return rule
-        if k == "threshold":
-            t = rule.threshold
-            if t is None:
-                raise InputError("the threshold rule needs a threshold", field="threshold")
-            if rule.phase not in ("above", "below"):
-                raise InputError("the threshold rule needs phase 'above' or 'below'", field="phase")
-            if isinstance(t, str):
-                if t != "otsu":
-                    raise InputError(f"must be a number or 'otsu', got {t!r}", field="threshold")
-                from skimage.filters import threshold_otsu
-                if np.ptp(self.array) == 0:
-                    raise InputError("Otsu's threshold needs at least two grey values",
-                                     field="threshold")
-                t = float(threshold_otsu(self.array))
-                self._rule_info["otsu_threshold"] = t
-                if rule.phase == "above":  # Otsu's foreground is v > t, and 'above' means v >= t
-                    t = float(np.nextafter(t, np.inf))
-            if not np.isfinite(float(t)):
-                raise InputError("must be finite", field="threshold")
-            return InsideRule("threshold", threshold=float(t), phase=rule.phase)
-        if k == "interval":
-            if rule.lo is None or rule.hi is None:
-                raise InputError("the interval rule needs lo and hi", field="interval")
-            if not (np.isfinite(rule.lo) and np.isfinite(rule.hi)) or rule.lo > rule.hi:
-                raise InputError(f"needs finite lo <= hi, got {rule.lo} .. {rule.hi}",
-                                 field="interval")
-            return InsideRule("interval", lo=float(rule.lo), hi=float(rule.hi))
-        if k == "labels":
-            if not rule.labels:
-                raise InputError("give at least one label", field="labels")
-            return InsideRule("labels", labels=tuple(float(x) for x in rule.labels))
-        if k == "level_set":
-            return rule
-        raise InputError(f"unknown inside rule {k!r}", field="rule")
+        return resolve_inside_rule(self.array, rule, self._rule_info)
 
     def _build(self):
         from . import _core
@@ -345,8 +376,10 @@ class VoxelDomain:
         return self._indicator
 
     def default_sizes(self) -> tuple[float, float]:
-        """(h_max, h_min) = (8 voxels, 1 voxel), with the smallest spacing as the voxel."""
-        return 8.0 * self.voxel_size, self.voxel_size
+        """(h_max, h_min) = (8 voxels, 1 voxel), with the smallest spacing as the voxel
+        (mesher.sizing)."""
+        lo, hi = self.box
+        return default_sizes([h - l for l, h in zip(lo, hi)], self.voxel_size)
 
     def inside_voxels(self) -> np.ndarray:
         """Boolean [z, y, x]: the voxels whose centre value is inside under the rule."""

@@ -7,12 +7,11 @@ A :class:`Volume` is what a reader returns: the array [z, y, x], the voxel ``spa
 An inside rule says which voxel values are inside (paper §1's formalisms): ``bool`` (True
 inside), ``threshold`` (value >= t with phase above, <= t with phase below; t may be Otsu's),
 ``interval`` (lo <= value <= hi), ``labels`` (value in a set; nearest voxel) and ``level_set``
-(value <= 0). :func:`choose_rule` picks and parametrises it from the options; :func:`rule_mask`
+(value <= 0). :func:`choose_rule` picks it from the options and has it parametrised by the one
+resolver, ``mesher.domain.resolve_inside_rule`` (Otsu's threshold, and on integer data the
+half-integer bounds: ``<= 127`` is ``<= 127.5``, so that the interpolated surface never passes
+exactly through a voxel centre and the voxel fraction is unchanged); :func:`rule_mask`
 evaluates it per voxel (the voxel fraction the mesh must reproduce).
-
-On integer data a threshold or interval bound is moved to the half-integer that classifies every
-voxel the same way (``<= 127`` is ``<= 127.5`` on integers): the interpolated surface then never
-passes exactly through a voxel centre, and the voxel fraction is unchanged.
 """
 from __future__ import annotations
 
@@ -69,22 +68,13 @@ def check_finite(a: np.ndarray, options, source: str | None = None) -> None:
                              source=source)
 
 
-def otsu_threshold(a: np.ndarray) -> float:
-    from skimage.filters import threshold_otsu
-
-    if a.min() == a.max():
-        raise InputError("Otsu's threshold needs at least two grey values (the volume is "
-                         f"constant {a.min()})", field="threshold")
-    return float(threshold_otsu(a))
-
-
 def check_rule_applies(dtype, options, source: str | None = None) -> None:
     """Refuse options whose inside rule cannot apply to voxels of ``dtype``: a numeric volume
     without a rule, a threshold on a boolean one, labels on reals. Needs the dtype only, so the
     service runs it on the upload's header before queuing (``options``: MeshOptions or dict)."""
-    from ..options import MeshOptions
+    from ..options import validate_options
 
-    o = options if isinstance(options, MeshOptions) else MeshOptions.model_validate(options or {})
+    o = validate_options(options)
     kind = np.dtype(dtype).kind
     if kind == "b":
         if o.threshold is not None or o.interval is not None or o.level_set:
@@ -106,36 +96,23 @@ def check_rule_applies(dtype, options, source: str | None = None) -> None:
 def choose_rule(a: np.ndarray, options, info: Optional[dict] = None,
                 source: str | None = None) -> dict:
     """The inside rule for array ``a`` under ``options`` (a MeshOptions), as the keyword
-    arguments of ``mesher.domain.InsideRule``. Records the choice in ``info``."""
+    arguments of ``mesher.domain.InsideRule``, resolved by the one resolver
+    (``mesher.domain.resolve_inside_rule``). Records the choice in ``info``."""
+    from ..domain import InsideRule, resolve_inside_rule
+
     o = options
     info = info if info is not None else {}
-    integer = a.dtype.kind in "iu"
     check_rule_applies(a.dtype, o, source)
-    if a.dtype.kind == "b":
-        rule = {"kind": "bool"}
-    elif o.threshold is not None:
-        t = o.threshold
-        if t == "otsu":
-            t = otsu_threshold(a)
-            info["threshold_otsu"] = t
-        t = float(t)
-        eff = t
-        if integer:
-            eff = math.floor(t) + 0.5 if o.phase == "below" else math.ceil(t) - 0.5
-        rule = {"kind": "threshold", "threshold": eff, "phase": o.phase}
-        info["threshold"] = t
-    elif o.interval is not None:
-        lo, hi = (float(v) for v in o.interval)
-        if integer:
-            lo, hi = math.ceil(lo) - 0.5, math.floor(hi) + 0.5
-            if lo > hi:
-                raise InputError(f"no integer lies in the interval {tuple(o.interval)}",
-                                 field="interval", source=source)
-        rule = {"kind": "interval", "lo": lo, "hi": hi}
-    elif o.labels is not None:
-        rule = {"kind": "labels", "labels": sorted({int(v) for v in o.labels})}
-    else:  # level_set: check_rule_applies refused every other case
-        rule = {"kind": "level_set"}
+    named = InsideRule("bool") if a.dtype.kind == "b" else InsideRule.from_options(o)
+    try:
+        resolved = resolve_inside_rule(a, named, info)
+    except InputError as e:
+        raise InputError(e.detail, field=e.field, source=source) from None
+    if named.kind == "threshold":
+        info["threshold"] = float(info.get("threshold_otsu", named.threshold))
+    rule = {k: v for k, v in resolved.describe().items() if v is not None}
+    if rule["kind"] == "labels":
+        rule["labels"] = [int(v) for v in rule["labels"]]
     check_finite(a, o, source)
     info["inside_rule"] = rule["kind"]
     if rule["kind"] != "bool":

@@ -154,7 +154,7 @@ def test_otsu_threshold_is_resolved_and_reported():
     a = np.where(np.arange(10) >= 5, 200, 20)[None, None, :] + noise
     a = a.astype(np.uint8)
     d = VoxelDomain(a, rule=InsideRule("threshold", threshold="otsu", phase="above"))
-    assert 20 <= d.info["otsu_threshold"] < 195
+    assert 20 <= d.info["threshold_otsu"] < 195
     assert d.voxel_fraction() == 0.5
     d = VoxelDomain(a, rule=InsideRule("threshold", threshold="otsu", phase="below"))
     assert d.voxel_fraction() == 0.5
