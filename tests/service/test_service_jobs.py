@@ -176,6 +176,27 @@ def test_failed_jobs_carry_an_input_problem(stack):
         assert c.get(f"/v1/jobs/{job['id']}").status_code == 404
 
 
+def test_a_core_limit_keeps_its_name_in_the_problem(stack):
+    """Limits the estimate lets through but the core meets: the job's problem names the core's
+    limit (tests/mesher/test_limit_names.py has the same cases on the library and the CLI)."""
+    bar = {"box": {"min": [0, 0, 0], "max": [1000, 1, 1]},
+           "shape": {"sphere": {"center": [500, 0.5, 0.5], "radius": 0.3}}}
+    cases = {"max_levels": (SPHERE, {"h_max": 0.25, "h_min": 1e-7, "h_surface": 0.25,
+                                     "roughness": 1.0}, 18),
+             "lattice_key_range": (bar, {"h_max": 1.0, "h_min": 1 / 1024, "h_surface": 1.0,
+                                         "roughness": 1.0}, 1 << 20)}
+    with stack.client("alice") as c:
+        for limit, (csg, options, value) in cases.items():
+            r = c.post("/v1/jobs", json={"csg": csg, "options": options})
+            assert r.status_code == 202, r.text
+            job = wait_final(c, r.json()["id"])
+            assert job["status"] == "failed", job
+            err = job["error"]
+            assert err["status"] == 413 and err["error_class"] == "input", err
+            assert (err["limit"], err["value"]) == (limit, value), err
+            assert c.delete(f"/v1/jobs/{job['id']}").status_code == 204
+
+
 def test_readyz_checks_redis_and_storage(stack):
     import httpx2
     r = httpx2.get(f"{stack.url}/readyz")
