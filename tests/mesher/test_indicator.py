@@ -93,9 +93,10 @@ def test_array_is_shared_not_copied():
     a = np.zeros((4, 4, 4), np.uint16)
     d = VoxelDomain(a, rule=InsideRule("threshold", threshold=10, phase="above"))
     p = rows([[1.5, 1.5, 1.5]])
-    assert d.indicator().values(p)[0] == 10.0
+    # v >= 10 on integers is v >= 9.5 (resolve_inside_rule): the indicator is 9.5 - v
+    assert d.rule.threshold == 9.5 and d.indicator().values(p)[0] == 9.5
     a[1, 1, 1] = 30  # the indicator reads the caller's array
-    assert d.indicator().values(p)[0] == -20.0
+    assert d.indicator().values(p)[0] == -20.5
     # read-only and memory-mapped arrays are read in place
     ro = np.arange(64, dtype=np.int16).reshape(4, 4, 4)
     ro.flags.writeable = False
@@ -116,10 +117,12 @@ def test_every_inside_rule_at_voxel_centres():
     a = smooth_noise((12, 13, 14), seed=3)
     c = rows(centres(a.shape))
     v = a.astype(float).ravel()
+    # on integer data the bounds move to the half-integers that classify every voxel the same
+    # way (resolve_inside_rule): v >= 120 is v >= 119.5, v <= 120 is v <= 120.5
     cases = [
-        (InsideRule("threshold", threshold=120, phase="above"), v >= 120, 120 - v),
-        (InsideRule("threshold", threshold=120, phase="below"), v <= 120, v - 120),
-        (InsideRule("interval", lo=80, hi=160), (v >= 80) & (v <= 160), np.maximum(80 - v, v - 160)),
+        (InsideRule("threshold", threshold=120, phase="above"), v >= 120, 119.5 - v),
+        (InsideRule("threshold", threshold=120, phase="below"), v <= 120, v - 120.5),
+        (InsideRule("interval", lo=80, hi=160), (v >= 80) & (v <= 160), np.maximum(79.5 - v, v - 160.5)),
         (InsideRule("level_set"), v <= 0, v),
     ]
     for rule, inside, value in cases:
