@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal, Optional, Union
 
-from pydantic import (BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, create_model,
+from pydantic import (ConfigDict, Field, ValidationError, ValidationInfo, create_model,
                       field_validator, model_validator)
 
 from .errors import InputError
