@@ -109,7 +109,8 @@ def choose_rule(a: np.ndarray, options, info: Optional[dict] = None,
     except InputError as e:
         raise InputError(e.detail, field=e.field, source=source) from None
     if named.kind == "threshold":
-        info["threshold"] = float(info.get("threshold_otsu", named.threshold))
+        otsu = named.threshold == "otsu"
+        info["threshold"] = float(info["threshold_otsu"] if otsu else named.threshold)
     rule = {k: v for k, v in resolved.describe().items() if v is not None}
     if rule["kind"] == "labels":
         rule["labels"] = [int(v) for v in rule["labels"]]
