@@ -144,6 +144,26 @@ def test_tet_estimate_follows_the_sizes():
     assert limits.timeout_for(10 ** 12, 3600) == 3600
 
 
+def test_tet_estimate_assumes_the_sizes_the_mesher_resolves():
+    """The estimate's defaults are mesher.sizing's, the ones mesher.api gives the core: an
+    estimate with sizes left open equals one with the sizes the mesher resolves spelled out."""
+    import numpy as np
+
+    from mesher.api import resolve_options
+    from mesher.domain import CsgDomain, VoxelDomain
+
+    csg = CsgDomain({"box": {"min": [0, 0, 0], "max": [2, 1, 1]},
+                     "shape": {"sphere": {"center": [1, 0.5, 0.5], "radius": 0.4}}})
+    vol = VoxelDomain(np.zeros((8, 10, 12), bool), spacing=(0.5, 0.25, 1.0))
+    for domain, extent, voxel in ((csg, [2, 1, 1], None), (vol, [6, 2.5, 8], 0.25)):
+        for given in ({}, {"h_max": 0.3}, {"h_min": 0.2}, {"h_max": 0.5, "h_surface": 0.3}):
+            resolved = resolve_options(domain, given)
+            spelled = MeshOptions(h_max=resolved.h_max, h_min=resolved.h_min,
+                                  h_surface=resolved.h_surface)
+            assert (limits.estimate_tets(extent, MeshOptions(**given), voxel=voxel, surface_factor=1)
+                    == limits.estimate_tets(extent, spelled, voxel=voxel, surface_factor=1)), given
+
+
 def test_storage_writes_through_a_temporary_name(tmp_path):
     st = Storage(tmp_path)
     st.ensure()
