@@ -119,3 +119,46 @@ def test_load_domain_from_a_file(tmp_path):
     assert dom.info["source"] == "sdf.npy" and dom.info["format"] == "npy"
     assert dom.info["voxel_fraction"] == pytest.approx(4 / 3 * math.pi * 216 / (N * S[0]) ** 3,
                                                        rel=0.01)
+
+
+GREY_RULES = [{"threshold": "otsu", "phase": "above"}, {"threshold": "otsu", "phase": "below"},
+              {"threshold": 120, "phase": "above"}, {"threshold": 120.25, "phase": "below"},
+              {"interval": (80, 160.5)}]
+
+
+@pytest.mark.parametrize("dtype, options", [(d, o) for d in (np.uint8, np.float32) for o in GREY_RULES]
+                         + [(np.uint8, {"labels": [60, 180, 60]})])
+def test_files_and_domains_resolve_a_rule_alike(dtype, options):
+    """One resolver (mesher.domain.resolve_inside_rule): the readers' choose_rule and a
+    VoxelDomain given the same rule end with the same rule and the same inside voxels."""
+    from mesher.domain import InsideRule, VoxelDomain
+
+    rng = np.random.default_rng(5)
+    grey = np.where(radius_field() <= 8.0, 60, 180)
+    if "labels" not in options:
+        grey = np.clip(grey + rng.normal(0, 20, grey.shape).round(), 0, 255)
+    a = grey.astype(dtype)
+    o = MeshOptions(**options)
+    info = {}
+    rule = choose_rule(a, o, info)
+    dom = VoxelDomain(a, S, rule=InsideRule.from_options(o))
+    assert dom.rule.describe() == InsideRule(**rule).describe()
+    assert np.array_equal(dom.inside_voxels(), rule_mask(a, rule))
+    if options.get("threshold") == "otsu":
+        assert dom.info["threshold_otsu"] == info["threshold_otsu"]
+
+
+@pytest.mark.parametrize("dtype", [np.uint8, np.float32])
+def test_otsu_phases_are_his_two_classes(dtype):
+    """below is v <= t, above is v > t: every voxel is in exactly one, the ones at t below."""
+    rng = np.random.default_rng(6)
+    grey = np.clip(np.where(radius_field() <= 8.0, 60, 180) + rng.normal(0, 20, (N, N, N)).round(),
+                   0, 255).astype(dtype)
+    info = {}
+    above = rule_mask(grey, choose_rule(grey, MeshOptions(threshold="otsu", phase="above"), info))
+    below = rule_mask(grey, choose_rule(grey, MeshOptions(threshold="otsu", phase="below")))
+    t = info["threshold_otsu"]
+    if dtype == np.uint8:  # integer data: Otsu's t is a grey value, the tie this is about
+        assert np.count_nonzero(grey == t) > 0
+    assert np.array_equal(above, ~below)
+    assert np.array_equal(below, grey <= t)
