@@ -29,7 +29,7 @@ Sizing resolve_sizing(const MeshOptions& opt, const Indicator& obj, const Box& b
   s.h_min = opt.h_min;
   if (s.h_min > s.h_max * (1 + Sizing::kTol)) bad("h_min", s.h_min, "must not exceed h_max");
   if (opt.h_surface < 0 || !std::isfinite(opt.h_surface)) bad("h_surface", opt.h_surface, "must be positive");
-  s.h_surface = opt.h_surface > 0 ? std::max(opt.h_surface, s.h_min) : s.h_min;
+  s.h_surface = std::max(opt.h_surface, s.h_min);  // no surface tet below h_min (0: unset, h_min)
   if (opt.grading < 0 || !std::isfinite(opt.grading)) bad("grading", opt.grading, "must be >= 0");
   s.grading = opt.grading;
   if (opt.roughness < 0 || !std::isfinite(opt.roughness)) bad("roughness", opt.roughness, "must be >= 0 (0 = off)");
