@@ -116,7 +116,7 @@ def mesh_file(input_path, outputs: Sequence[Output], options: MeshOptions | dict
 
 def write_json(path: Path, data: dict) -> None:
     """Strict JSON (no NaN/Infinity: what every client parses), through a temporary name."""
-    from .io.writers import atomic_path
+    from .atomic import atomic_path
 
     with atomic_path(path) as tmp:
         tmp.write_text(json.dumps(finite(data), indent=1, allow_nan=False) + "\n")

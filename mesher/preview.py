@@ -208,7 +208,7 @@ class PreviewOutput:
         self.path, self.budget_bytes = Path(path), budget_bytes
 
     def write(self, mesh, progress=None) -> list[Path]:
-        from .io.writers import atomic_path
+        from .atomic import atomic_path
 
         data = extract(mesh, self.budget_bytes)
         with atomic_path(self.path) as tmp:

@@ -359,7 +359,7 @@ def plot_histograms(stats: dict, path: str | Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .io.writers import atomic_path
+    from .atomic import atomic_path
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     for ax, key, label in ((axes[0], "quality", "quality q"), (axes[1], "diameter", "diameter D")):

@@ -376,15 +376,15 @@ def _wait(c, job: dict, quiet: bool) -> dict:
 
 
 def _download(c, url: str, params: dict, out: Path) -> None:
-    tmp = out.with_name(f".{out.name}.part")
+    from mesher.atomic import AtomicWriter
+
     with c.stream("GET", url, params=params) as resp:
         if resp.status_code != 200:
             resp.read()
             _check(resp, ok=(200,))
-        with open(tmp, "wb") as f:
+        with AtomicWriter(out) as f:
             for chunk in resp.iter_bytes(d.UPLOAD_CHUNK_BYTES):
                 f.write(chunk)
-    os.replace(tmp, out)
 
 
 def register_submit(subparsers) -> None:

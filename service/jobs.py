@@ -36,7 +36,9 @@ from worker.records import JobRecord
 from . import defaults as d
 from . import limits, problems
 from .settings import Settings
-from .storage import AtomicWriter, Storage, new_job_id
+from mesher.atomic import AtomicWriter
+
+from .storage import Storage, new_job_id
 
 log = logging.getLogger("bccmesh.service")
 

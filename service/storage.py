@@ -1,7 +1,8 @@
 """Job storage: one folder per job, ``{STORAGE_DIR}/jobs/{id}/``, shared by API and workers.
 
-Every file is written to a temporary name in the same folder and renamed, so a reader never
-sees a half-written file. Uploads are streamed through :class:`AtomicWriter` chunk by chunk.
+Every file is written through ``mesher.atomic`` (a temporary sibling renamed into place), so a
+reader never sees a half-written file. Uploads are streamed through its ``AtomicWriter`` chunk by
+chunk.
 """
 from __future__ import annotations
 
@@ -13,8 +14,9 @@ import uuid
 from pathlib import Path
 from typing import Optional
 
+from mesher.atomic import AtomicWriter
+
 JOB_ID = re.compile(r"^[0-9a-f]{32}$")
-TMP_PREFIX = ".tmp-"
 
 #: Errors of a storage that cannot take more files, whatever the request: a 507 at submit, error
 #: class ``storage`` for a job whose output does not fit.
@@ -45,41 +47,6 @@ def storage_trouble(err: OSError, folder: Optional[Path] = None) -> Optional[str
 
 def new_job_id() -> str:
     return uuid.uuid4().hex
-
-
-class AtomicWriter:
-    """File-like writer to ``path`` through a temporary sibling; :meth:`commit` renames it into
-    place, :meth:`abort` (or leaving the ``with`` block by an exception) removes it."""
-
-    def __init__(self, path: Path):
-        self.path = Path(path)
-        self.tmp = self.path.with_name(f"{TMP_PREFIX}{uuid.uuid4().hex[:8]}-{self.path.name}")
-        self._f = open(self.tmp, "xb")
-        self.size = 0
-
-    def write(self, data: bytes) -> int:
-        self._f.write(data)
-        self.size += len(data)
-        return len(data)
-
-    def commit(self) -> Path:
-        self._f.flush()
-        os.fsync(self._f.fileno())
-        self._f.close()
-        os.replace(self.tmp, self.path)
-        return self.path
-
-    def abort(self) -> None:
-        if not self._f.closed:
-            self._f.close()
-        self.tmp.unlink(missing_ok=True)
-
-    def __enter__(self) -> "AtomicWriter":
-        return self
-
-    def __exit__(self, exc_type, exc, tb) -> None:
-        if exc_type is not None or not self._f.closed:
-            self.abort() if exc_type is not None else self.commit()
 
 
 class Storage:

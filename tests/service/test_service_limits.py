@@ -109,7 +109,7 @@ def test_declared_length_over_cap_is_413_before_the_body_is_sent(idle, kind):
             pass
     assert reply.startswith(b"HTTP/1.1 413"), reply[:200]
     assert b"application/problem+json" in reply
-    assert [p for p in (idle.storage / "jobs").rglob("*") if p.name.startswith(".tmp-")] == []
+    assert [p for p in (idle.storage / "jobs").rglob("*") if p.name.endswith(".tmp")] == []
 
 
 def test_chunked_upload_over_cap_is_refused_before_the_end(idle):
@@ -159,7 +159,7 @@ def test_chunked_upload_over_cap_is_refused_before_the_end(idle):
     sent = pulled["bytes"]
     assert sent < total // 4, f"the client could send {sent} of {total} bytes"
     leftovers = [p for p in (idle.storage / "jobs").rglob("*") if "big.raw" in p.name
-                 or p.name.startswith(".tmp-")]
+                 or p.name.endswith(".tmp")]
     assert leftovers == []
 
 

@@ -16,12 +16,12 @@ from __future__ import annotations
 
 import os
 import tempfile
-from contextlib import contextmanager
 from contextvars import ContextVar
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
+from ...atomic import atomic_path
 from ...errors import InputError
 
 
@@ -165,47 +165,6 @@ class WriteProgress:
         if self._report is not None and f - self._said >= self.step:
             self._said = f
             self._report(f)
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-@contextmanager
-def atomic_path(path: Path):
-    """Yields a temporary path in the target's folder; renames it to ``path`` on success."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        yield Path(tmp)
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-
-
-@contextmanager
-def atomic_dir(parent: Path):
-    """Yields a temporary folder in ``parent`` for writers whose files refer to each other by
-    name (XDMF + HDF5): write the final names there; each is renamed into ``parent`` on success."""
-    parent = Path(parent)
-    tmp = Path(tempfile.mkdtemp(prefix=".bccmesh-", dir=parent))
-    try:
-        yield tmp
-        for f in sorted(tmp.iterdir(), key=lambda f: f.suffix in (".xdmf", ".xmf")):
-            os.chmod(f, 0o666 & ~_umask())
-            os.replace(f, parent / f.name)  # the file that refers to the others goes last
-    finally:
-        for f in tmp.iterdir():
-            f.unlink()
-        tmp.rmdir()
 
 
 def _register_all() -> None:

@@ -8,7 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from . import atomic_path, register_writer
+from ...atomic import atomic_path
+from . import register_writer
 
 SLICE = 1 << 16  # rows per formatted slice
 PER_LINE = 16    # Abaqus: at most 16 entries on a data line of a set

@@ -16,7 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from . import atomic_path, register_writer, writer_options
+from ...atomic import atomic_path
+from . import register_writer, writer_options
 from ._cellfaces import cell_faces
 
 SLICE = 1 << 16

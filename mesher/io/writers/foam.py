@@ -19,7 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from . import _umask, atomic_path, register_writer, writer_options
+from ...atomic import atomic_path, umask
+from . import register_writer, writer_options
 from ._cellfaces import CellFaces, cell_faces
 
 SLICE = 1 << 16
@@ -153,7 +154,7 @@ def write(mesh, path: Path, options=None) -> list[Path]:
     tmp = Path(tempfile.mkdtemp(prefix=".polyMesh.", dir=constant))
     try:
         files = _write_poly(cf, tmp, binary=not o["ascii"], patch_types=o["patch_types"])
-        mode = 0o777 & ~_umask()
+        mode = 0o777 & ~umask()
         os.chmod(tmp, mode)
         for p in files:
             os.chmod(p, mode & 0o666)

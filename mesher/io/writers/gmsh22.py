@@ -8,7 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from . import atomic_path, register_writer, writer_options
+from ...atomic import atomic_path
+from . import register_writer, writer_options
 from ._gmsh_common import (TETRAHEDRON, TRIANGLE, ascii_rows, check_names, connectivity_chunks,
                            groups, physical_names_block)
 

@@ -16,7 +16,8 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
-from . import WriteProgress, atomic_path, register_writer
+from ...atomic import atomic_path
+from . import WriteProgress, register_writer
 
 BLOCK = 1 << 16  # bytes per compressed block (VTK's header lists every block's size)
 LEVEL = 1        # zlib level: most of the size gain of level 6 at a fraction of the time

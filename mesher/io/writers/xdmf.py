@@ -14,7 +14,8 @@ from xml.sax.saxutils import escape, quoteattr
 
 import numpy as np
 
-from . import atomic_dir, register_writer
+from ...atomic import atomic_dir
+from . import register_writer
 
 #: the tag grids share the mesh's geometry; each names its own topology (dolfinx reads a tag
 #: grid's Topology element itself, not through an XInclude), the same HDF5 data for cell_tags
