@@ -5,7 +5,7 @@
 
 For each number of API processes it starts a private redis-server and `bccmesh serve --workers 0
 --api-workers N` on free ports, stores ``--jobs`` job records of one owner (as the API does,
-worker.records), and runs locust headless (`bench/locustfile_status.py`, ``--users`` clients
+jobs.records), and runs locust headless (`bench/locustfile_status.py`, ``--users`` clients
 without think time) once per kind of read. It reports requests per second, p50 and p99 latency
 (locust's figures), failures, the Redis commands per request (``INFO commandstats`` before and
 after) and the API processes' CPU time per request (which the machine's other load does not
@@ -38,7 +38,7 @@ sys.path.insert(0, str(ROOT))
 
 from service.auth import hash_key  # noqa: E402
 from service.cli import start_private_redis  # noqa: E402
-from worker import records  # noqa: E402
+from jobs import records  # noqa: E402
 
 OWNER = "bench"
 

@@ -18,7 +18,7 @@ from pydantic.json_schema import models_json_schema
 
 import mesher
 
-from worker import queue as rq_queue
+from jobs import queue as rq_queue
 
 from . import problems, web
 from .auth import KeyRing
@@ -26,8 +26,8 @@ from . import jobs
 from .routes import health
 from .routes import jobs as job_routes
 from .schemas import CsgSubmission, VolumeSubmission
-from .settings import Settings
-from .storage import Storage
+from jobs.settings import Settings
+from jobs.storage import Storage
 
 API_VERSION = "1.0.0"
 DESCRIPTION = (

@@ -22,7 +22,7 @@ import typing
 from pathlib import Path
 from typing import Optional
 
-from . import defaults as d
+from jobs import defaults as d
 
 # --- serve ---------------------------------------------------------------------------------------
 
@@ -86,7 +86,7 @@ def _stop(procs: list[subprocess.Popen], sig=signal.SIGTERM, grace: float = 10.0
 def serve(args: argparse.Namespace) -> int:
     import uvicorn
 
-    from .settings import Settings
+    from jobs.settings import Settings
     settings = Settings()
     storage = Path(settings.storage_dir)
     (storage / "jobs").mkdir(parents=True, exist_ok=True)

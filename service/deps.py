@@ -9,13 +9,13 @@ import redis.asyncio
 from fastapi import Depends, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
-from worker import queue as rq_queue
+from jobs import queue as rq_queue
 
-from . import defaults as d
+from jobs import defaults as d
 from . import problems
 from .auth import KeyRing
-from .settings import Settings
-from .storage import Storage
+from jobs.settings import Settings
+from jobs.storage import Storage
 
 _bearer = HTTPBearer(auto_error=False, description="API key: `Authorization: Bearer KEY`")
 

@@ -126,7 +126,7 @@ class SettingsBoundedH11Protocol(BoundedH11Protocol):
 
     @property
     def header_timeout_s(self) -> float:  # type: ignore[override]
-        from .settings import get_settings
+        from jobs.settings import get_settings
         return get_settings().header_timeout_s
 
 

@@ -29,16 +29,16 @@ from starlette.requests import ClientDisconnect, Request
 
 from mesher.errors import InputError, LimitError
 from mesher.options import MeshOptions, OptionsError, validate_options
-from worker import queue as rq_queue
-from worker import records
-from worker.records import JobRecord
+from jobs import queue as rq_queue
+from jobs import records
+from jobs.records import JobRecord
 
-from . import defaults as d
+from jobs import defaults as d
 from . import limits, problems
-from .settings import Settings
+from jobs.settings import Settings
 from mesher.atomic import AtomicWriter
 
-from .storage import Storage, new_job_id
+from jobs.storage import Storage, new_job_id
 
 log = logging.getLogger("bccmesh.service")
 

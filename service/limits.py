@@ -15,9 +15,9 @@ import redis
 
 from mesher.options import MeshOptions
 from mesher.sizing import resolve_sizes
-from worker import records
+from jobs import records
 
-from . import defaults as d
+from jobs import defaults as d
 
 
 #: Estimates are clipped here (absurd sizes must not overflow).

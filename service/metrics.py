@@ -1,7 +1,7 @@
 """Prometheus metrics of the service at ``GET /metrics``: HTTP requests by route template and
 status (counted in this API process), and, read from Redis at each scrape so that every API
 replica tells the same story: queue length, jobs by state, workers, and how jobs ended, how long
-they ran and how large their meshes were (added by the workers, worker.jobmetrics).
+they ran and how large their meshes were (added by the workers, jobs.metrics).
 
     app.add_middleware(metrics.MetricsMiddleware)
     app.include_router(metrics.router_for(get_redis))    # get_redis() -> redis.Redis
@@ -22,7 +22,7 @@ from prometheus_client import generate_latest
 from prometheus_client.core import (CounterMetricFamily, GaugeMetricFamily,
                                     HistogramMetricFamily)
 
-from worker import jobmetrics
+from jobs import metrics as jobmetrics
 
 from .deps import require_admin
 
@@ -155,10 +155,10 @@ def router_for(get_redis: Callable[[], redis.Redis]) -> APIRouter:
 
 def _start_reaper(app) -> None:
     """The API sweeps for jobs of vanished workers too, so that none stays running when no
-    worker is left (worker.reaper; a Redis lock keeps it to one sweeper at a time)."""
+    worker is left (jobs.reaper; a Redis lock keeps it to one sweeper at a time)."""
     from contextlib import asynccontextmanager
 
-    from worker.reaper import ReaperThread
+    from jobs.reaper import ReaperThread
     from worker.supervisor import OpsSettings, connect
 
     settings = app.state.settings

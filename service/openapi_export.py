@@ -8,7 +8,7 @@ import sys
 
 def spec() -> dict:
     from .app import create_app
-    from .settings import Settings
+    from jobs.settings import Settings
     # the document does not depend on the deployment: no Redis, no keys file needed
     return create_app(Settings(redis_url=None, api_keys_file=None,
                                storage_dir="/nonexistent-bccmesh-openapi")).openapi()

@@ -18,8 +18,8 @@ from pydantic import BaseModel, ConfigDict
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.routing import Match
 
-from . import defaults as d
-from .storage import storage_trouble
+from jobs import defaults as d
+from jobs.storage import storage_trouble
 
 MEDIA_TYPE = "application/problem+json"
 TYPE_BASE = "https://bccmesh.example/problems/"

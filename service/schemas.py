@@ -7,7 +7,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from mesher.options import MeshOptions
 
-from .defaults import DEFAULT_MESH_FORMATS, MESH_FILES
+from jobs.defaults import DEFAULT_MESH_FORMATS, MESH_FILES
 
 #: the download formats, from their one list
 MeshFormat = Literal[tuple(MESH_FILES)]  # type: ignore[valid-type]

@@ -21,11 +21,11 @@ from rq import Worker, worker_registration
 from rq.serializers import JSONSerializer
 from rq.timeouts import JobTimeoutException
 
-from service.settings import Settings, get_settings
-from service.storage import Storage
+from jobs.settings import Settings, get_settings
+from jobs.storage import Storage
 
-from . import records
-from .queue import connect
+from jobs import records
+from jobs.queue import connect
 
 log = logging.getLogger("bccmesh.worker")
 

@@ -8,9 +8,9 @@ import time
 
 import redis
 
-from service.storage import Storage
+from jobs.storage import Storage
 
-from . import records
+from jobs import records
 
 
 def sweep(r: redis.Redis, storage: Storage, retention_hours: float) -> int:
@@ -27,7 +27,7 @@ def sweep(r: redis.Redis, storage: Storage, retention_hours: float) -> int:
                                owner=rec.owner, finished_at=records.now_iso(),
                                error=records.problem("canceled", "Expired",
                                                      "the job outlived the retention period", 410))
-            from .queue import stop
+            from jobs.queue import stop
             stop(r, job_id)
         storage.delete(job_id)
         records.delete(r, job_id, rec.owner)

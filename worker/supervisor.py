@@ -4,7 +4,7 @@
   ``error_class: crash``; one killed for running over its time limit with ``timeout``; the worker
   goes on with the next job;
 * while a job runs, the worker renews the record's ``heartbeat_at`` every ``heartbeat_s``: the
-  reaper (worker.reaper) recognises a vanished worker by the silence. The horse dies with its
+  reaper (jobs.reaper) recognises a vanished worker by the silence. The horse dies with its
   worker (``PR_SET_PDEATHSIG``), so a requeued job never runs twice at once;
 * SIGTERM: the worker stops taking jobs and lets the running one finish within
   ``shutdown_grace_s``; after that (or at a second SIGTERM) it stops the horse and puts the job
@@ -29,10 +29,12 @@ from rq import Queue, Worker
 from rq.serializers import JSONSerializer
 from rq.exceptions import StopRequested
 
-from service.settings import Settings, get_settings
-from worker import jobmetrics, logs, records
+from jobs.settings import Settings, get_settings
+from jobs import metrics as jobmetrics
+from jobs import records
+from worker import logs
 from worker.cli import BccWorker, NameTaken
-from worker.reaper import (DEFAULT_INTERVAL_S, DEFAULT_LOST_AFTER_S, JOB_FUNC, ReaperThread,
+from jobs.reaper import (DEFAULT_INTERVAL_S, DEFAULT_LOST_AFTER_S, JOB_FUNC, ReaperThread,
                            requeue)
 
 log = logging.getLogger("bccmesh.worker")
@@ -255,7 +257,7 @@ class ResilientWorker(BccWorker):
 @dataclass
 class OpsSettings:
     """Fault-tolerance settings of a worker, environment ``BCCMESH_...`` (the rest, Redis URL,
-    queue, heartbeat interval, limits, comes from service.settings)."""
+    queue, heartbeat interval, limits, comes from jobs.settings)."""
 
     lost_after_s: float = DEFAULT_LOST_AFTER_S
     reaper_interval_s: float = DEFAULT_INTERVAL_S

@@ -13,13 +13,13 @@ from typing import Optional
 
 import redis
 
-from service import defaults as d
-from service.settings import Settings, get_settings
-from service.storage import Storage, storage_trouble
+from jobs import defaults as d
+from jobs.settings import Settings, get_settings
+from jobs.storage import Storage, storage_trouble
 
 from mesher.pipeline import READING
 
-from . import records
+from jobs import records
 
 log = logging.getLogger("bccmesh.worker")
 
@@ -32,7 +32,7 @@ def _connection(settings: Settings) -> redis.Redis:
             return job.connection
     except Exception:
         pass
-    from .queue import connect
+    from jobs.queue import connect
     return connect(settings.redis_url, socket_timeout=None)
 
 
@@ -76,7 +76,7 @@ def start(r: redis.Redis, job_id: str) -> Optional[records.JobRecord]:
 
 def mesh_outputs(storage: Storage, job_id: str, formats) -> list:
     """The job's mesh files: one output per writer of the job's download formats (``formats``,
-    from ``service.defaults.job_formats``: only what the job asked for, as all the writers
+    from ``jobs.defaults.job_formats``: only what the job asked for, as all the writers
     together take many times the meshing's time on a large mesh), to the file listed first for
     that writer; a format's other files (vtu's patches) are the ones its writer puts beside that
     file, which :func:`check_mesh_files` verifies."""

@@ -5,7 +5,7 @@ import anyio
 from fastapi import APIRouter, Request
 from fastapi.responses import JSONResponse
 
-from .. import defaults as d
+from jobs import defaults as d
 from .. import problems
 from ..deps import RedisDep, StorageDep
 from ..schemas import Health

@@ -9,9 +9,9 @@ from fastapi import APIRouter, Query, Request
 from fastapi.responses import FileResponse, JSONResponse, Response
 
 from mesher.io.writers import writers
-from worker import records
+from jobs import records
 
-from .. import defaults as d
+from jobs import defaults as d
 from .. import jobs, problems
 from ..deps import (BearerCredentials, CurrentOwner, RedisDep, SettingsDep, StorageDep,
                     current_owner, get_async_redis)

@@ -8,7 +8,7 @@ from typing import Any, Optional
 from fastapi import APIRouter, Request
 from pydantic import BaseModel, ConfigDict, Field
 
-from .. import defaults as d
+from jobs import defaults as d
 from .. import jobs, limits, problems
 from ..deps import CurrentOwner, RedisDep, SettingsDep, StorageDep
 from ..routes.jobs import _err, _file_response, _succeeded_file

@@ -164,7 +164,7 @@ def test_one_format_list_everywhere():
     """The registry is the one list: the CLI's --format, bccmesh submit's, the service's
     downloads and the OpenAPI document follow it."""
     from mesher.cli import build_parser
-    from service import defaults
+    from jobs import defaults
     from service.app import create_app
 
     names = list(writers())

@@ -10,7 +10,8 @@ import time
 
 from rq import get_current_job
 
-from worker import records, tasks
+from jobs import records
+from worker import tasks
 
 log = logging.getLogger("tests.ops.jobs")
 

@@ -45,9 +45,9 @@ def _now() -> str:
 
 
 def submit_fixture(conn, job_id: str, func: str, *args, timeout: int = 60) -> None:
-    """A queued job record (worker.records, as the API creates it) whose RQ job runs fixture
+    """A queued job record (jobs.records, as the API creates it) whose RQ job runs fixture
     ``func`` instead of worker.tasks.run_job."""
-    from worker import records
+    from jobs import records
 
     records.create(conn, records.JobRecord(id=job_id, owner="ops-test", input_name="fixture",
                                            timeout_s=timeout))

@@ -15,7 +15,7 @@ import redis
 from tests.ops.conftest import KEYS, SPHERE, TINY
 
 from tests.support.procs import RedisServer
-from worker.reaper import ReaperThread
+from jobs.reaper import ReaperThread
 from tests.ops.procs import error_class, start_worker, record, submit_fixture, wait_for, wait_status
 
 J = "tests.ops.jobs."

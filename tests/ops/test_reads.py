@@ -14,7 +14,7 @@ import redis
 from tests.ops.conftest import KEYS
 from tests.ops.procs import env_for, wait_for
 from tests.support.procs import ApiProc
-from worker import records
+from jobs import records
 
 AUTH = {"Authorization": f"Bearer {KEYS['ops']}"}
 

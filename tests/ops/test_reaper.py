@@ -10,7 +10,7 @@ from rq import Queue
 from rq.job import Job
 from rq.serializers import JSONSerializer
 
-from worker import reaper
+from jobs import reaper
 
 
 def _record(conn, job_id, *, status, heartbeat_age_s=None, losses=0):
@@ -90,7 +90,7 @@ def test_default_settings_detect_a_vanished_worker_within_60_s(monkeypatch):
     """A job whose worker vanished is noticed within 60 s at the default settings: its
     last heartbeat is at most lost_after_s old when the reaper, every reaper_interval_s, looks;
     and a live worker's heartbeat comes often enough never to look lost."""
-    from service import defaults
+    from jobs import defaults
     from worker.supervisor import OpsSettings
 
     for name in ("BCCMESH_LOST_AFTER_S", "BCCMESH_REAPER_INTERVAL_S"):

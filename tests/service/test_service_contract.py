@@ -14,10 +14,11 @@ import pytest
 
 from service import auth, limits
 from service.openapi_export import render
-from service.storage import Storage
+from jobs.storage import Storage
 from mesher.options import MeshOptions
 from tests.support.procs import ROOT
-from worker import records, retention
+from jobs import records
+from worker import retention
 
 
 def test_checked_in_openapi_equals_what_the_app_serves(idle):
@@ -43,9 +44,9 @@ def test_openapi_has_stable_ids_and_both_submission_examples():
 
 
 def test_the_service_never_imports_the_core():
-    code = ("import sys, service.app, service.jobs, service.routes.jobs, worker.records, worker.queue;"
+    code = ("import sys, service.app, service.jobs, service.routes.jobs, jobs.records, jobs.queue;"
             "from fastapi.testclient import TestClient;"
-            "from service.settings import Settings;"
+            "from jobs.settings import Settings;"
             "import tempfile;"
             "app = service.app.create_app(Settings(storage_dir=tempfile.mkdtemp()));"
             "c = TestClient(app);"
@@ -62,7 +63,7 @@ def test_problems_without_redis_are_503(tmp_path):
     """Redis unreachable: one handler turns redis' ConnectionError into a 503 problem."""
     from fastapi.testclient import TestClient
     from service.app import create_app
-    from service.settings import Settings
+    from jobs.settings import Settings
     s = Settings(redis_url=f"unix://{tmp_path}/nothing.sock", storage_dir=tmp_path / "s")
     with TestClient(create_app(s)) as c:
         r = c.get("/v1/jobs")
@@ -184,7 +185,8 @@ def test_progress_is_forwarded_at_most_once_per_interval(monkeypatch):
     """The worker's progress callback writes (stage, fraction) to the record at most once per
     BCCMESH_PROGRESS_INTERVAL_S within a stage, at once on a new stage, and tells the core to
     stop once the record is no longer running (a clock of our own: no timing in the test)."""
-    from worker import records, tasks
+    from jobs import records
+    from worker import tasks
 
     clock = {"t": 100.0}
     writes = []

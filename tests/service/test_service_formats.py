@@ -13,7 +13,7 @@ import zipfile
 import pytest
 
 from mesher.io.writers import writers
-from service.defaults import MESH_FILES
+from jobs.defaults import MESH_FILES
 from tests.service.common import SMALL, SPHERE
 from tests.service.test_service_jobs import wait_final
 
@@ -50,7 +50,7 @@ def test_every_format_downloads_under_its_own_name(stack, tmp_path):
         assert names["msh22"].endswith(".msh") and names["msh22"] != names["msh"]
         assert names["vtu_patches"] == f"{job['id']}_patches.vtu"
         assert c.get(f"/v1/jobs/{job['id']}/mesh", params={"format": "obj"}).status_code == 422
-    from service.storage import Storage
+    from jobs.storage import Storage
 
     folder = Storage(stack.storage).job_dir(job["id"])
     assert folder.is_dir()

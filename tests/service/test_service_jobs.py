@@ -207,8 +207,8 @@ def test_readyz_checks_redis_and_storage(stack):
 def test_worker_runs_only_allowed_functions(stack, tmp_path):
     """A JSON job names its function by a dotted path: the worker refuses one that is not on
     its allow-list (worker.tasks.run_job + BCCMESH_WORKER_EXTRA_TASKS) and fails the record."""
-    from worker import queue as rq_queue
-    from worker import records
+    from jobs import queue as rq_queue
+    from jobs import records
     r = rq_queue.connect(stack.redis.url)
     from tests.support.procs import ROOT
     marker = ROOT / ("d" * 32)  # what os.mkdir(job_id) would create in the worker's directory
@@ -235,7 +235,7 @@ def test_default_formats_download_and_no_other_file_is_written(stack, tmp_path):
     exactly msh, msh22, vtu with its boundary triangles, the statistics and the preview extract
     (no foam, fluent, inp or xdmf; none under a temporary name), and every format of its links
     downloads, the VTU's boundary triangles (vtu_patches) too."""
-    import service.defaults as d
+    import jobs.defaults as d
 
     with stack.client("alice") as c:
         job = wait_final(c, c.post("/v1/jobs", json={"csg": SPHERE, "options": SMALL}).json()["id"])

@@ -1,6 +1,6 @@
 """Every default of the service and the workers, as a named constant (the RQ habit).
 
-Settings (``service.settings``) start from these; limits are safe for a shared departmental
+Settings (``jobs.settings``) start from these; limits are safe for a shared departmental
 server on a small machine and can be raised per deployment through ``BCCMESH_*`` variables.
 """
 from __future__ import annotations

@@ -9,7 +9,7 @@ from rq.exceptions import InvalidJobOperation, NoSuchJobError
 from rq.job import Job
 from rq.serializers import JSONSerializer
 
-from service import defaults as d
+from . import defaults as d
 
 
 def connect(url: str, *, socket_timeout: float | None = d.REDIS_SOCKET_TIMEOUT_S) -> redis.Redis:

@@ -81,7 +81,7 @@ class JobRecord:
     estimated_tets: int = 0
     timeout_s: int = 0
     body_sha256: Optional[str] = None
-    losses: int = 0                    # times its worker vanished (worker.reaper)
+    losses: int = 0                    # times its worker vanished (jobs.reaper)
     formats: Optional[list] = None     # download formats to write (None: a record of before)
 
     @property

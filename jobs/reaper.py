@@ -28,7 +28,8 @@ from rq.job import Job
 from rq.registry import FailedJobRegistry
 from rq.serializers import JSONSerializer
 
-from worker import jobmetrics, records
+from . import metrics as jobmetrics
+from . import records
 
 log = logging.getLogger("bccmesh.reaper")
 

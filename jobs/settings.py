@@ -1,6 +1,6 @@
 """Settings of the service and the workers (pydantic-settings, environment prefix ``BCCMESH_``).
 
-Every field starts from a named constant of ``service.defaults``; e.g. ``BCCMESH_MAX_VOXELS=1e8``.
+Every field starts from a named constant of ``jobs.defaults``; e.g. ``BCCMESH_MAX_VOXELS=1e8``.
 """
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from typing import Optional
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-from . import defaults as d
+from jobs import defaults as d
 
 
 class Settings(BaseSettings):
