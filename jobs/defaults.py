@@ -16,8 +16,18 @@ JOB_FUNCTION = "worker.tasks.run_job"
 RQ_RESULT_TTL_S = 3600
 #: Seconds RQ keeps a failed job in its FailedJobRegistry.
 RQ_FAILURE_TTL_S = 24 * 3600
-#: Socket timeout of Redis connections of the API, so a dead Redis is a 503, never a hang.
+#: Read timeout of the API's Redis connections (and their connect timeout), so that a dead
+#: Redis is a 503 within a request's patience, never a hang.
 REDIS_SOCKET_TIMEOUT_S = 5.0
+#: Connect timeout of the workers' and the reapers' Redis connections: a worker retries with
+#: backoff anyway (worker.supervisor), so it gives up on a connect early and tries again.
+REDIS_CONNECT_TIMEOUT_S = 3.0
+#: Read timeout of the reapers' connections: a reap is a handful of short commands, and a
+#: reaper that hangs on a half-open connection would stop reaping for everyone.
+REAPER_SOCKET_TIMEOUT_S = 10.0
+#: Seconds an idle pooled connection may sit before it is PINGed on its next use, so that a
+#: connection cut while idle (a Redis restart) is found before a command is lost on it.
+REDIS_HEALTH_CHECK_S = 15
 
 # --- API processes -----------------------------------------------------------------------------
 #: API processes `bccmesh serve` runs on its one port (uvicorn workers); each has its own event
@@ -100,6 +110,22 @@ BODY_IDLE_TIMEOUT_S = 30.0
 PROGRESS_INTERVAL_S = 0.25
 #: Seconds between two heartbeats of a worker into the record of its running job.
 HEARTBEAT_S = 5
+#: A running job without a heartbeat for this long has lost its worker (6 missed beats).
+LOST_AFTER_S = 30.0
+#: How often each worker and the API try to reap (worst-case detection LOST + INTERVAL = 40 s).
+REAPER_INTERVAL_S = 10.0
+#: How long SIGTERM waits for the running job (worker) or the requests in flight (API) before
+#: handing the job back to the queue or dropping them; below the 10 s that `docker stop` and
+#: `bccmesh serve` give a process before SIGKILL.
+SHUTDOWN_GRACE_S = 8.0
+#: The horse gets SIGALRM at the job's timeout; if it cannot react (stuck in C++), the worker
+#: kills it this much later.
+TIMEOUT_GRACE_S = 10.0
+#: RQ worker registration TTL; also bounds the blocking dequeue, hence how soon a worker notices
+#: a Redis that vanished without closing the connection.
+WORKER_TTL_S = 60
+#: Reconnect backoff of a worker that lost Redis: 0.5 s, 1 s, 2 s, ... at most this.
+MAX_RECONNECT_WAIT_S = 10.0
 #: Mesh files of a job, the one list of download formats (API, `bccmesh submit`, the job's
 #: links): download format -> (file in the job folder, writer format of mesher.write_mesh). One
 #: per format of the writers' registry (``mesher.io.writers``, the one list of formats; pure

@@ -28,27 +28,30 @@ from rq.job import Job
 from rq.registry import FailedJobRegistry
 from rq.serializers import JSONSerializer
 
+from . import defaults as d
 from . import metrics as jobmetrics
 from . import records
+from .queue import connect
 
 log = logging.getLogger("bccmesh.reaper")
 
 TITLES = {"lost": "The job's worker vanished", "crash": "The mesher process died",
           "timeout": "The job ran over its time limit"}
 
-#: the one RQ queue of bccmesh and the function every job runs (BRIEF: Redis contract)
-QUEUE_NAME = "bccmesh"
-JOB_FUNC = "worker.tasks.run_job"
-JOB_KEY_PREFIX = "bccmesh:job:"  # = records.job_key(id)
-LOCK_KEY = "bccmesh:reaper:lock"
+#: the one RQ queue of bccmesh, the function every job runs and the keys of the job records,
+#: named here for the reaper's readers; owned by jobs.defaults and jobs.records
+QUEUE_NAME = d.QUEUE_NAME
+JOB_FUNC = d.JOB_FUNCTION
+job_key = records.job_key
+JOB_KEY_PREFIX = records.job_key("")
+LOCK_KEY = f"{d.KEY_PREFIX}:reaper:lock"
 
 #: a job whose worker vanished this many times fails with error_class lost
 MAX_LOSSES = 2
-#: a running job without a heartbeat for this long has lost its worker (the worker renews it
-#: every HEARTBEAT_INTERVAL_S; 6 missed beats)
-DEFAULT_LOST_AFTER_S = 30.0
-#: how often each worker and the API try to reap (worst-case detection: LOST + INTERVAL = 40 s)
-DEFAULT_INTERVAL_S = 10.0
+#: (the silence after which a running job has lost its worker, and how often the reapers look,
+#: are settings: jobs.defaults.LOST_AFTER_S and REAPER_INTERVAL_S)
+DEFAULT_LOST_AFTER_S = d.LOST_AFTER_S
+DEFAULT_INTERVAL_S = d.REAPER_INTERVAL_S
 
 
 def utcnow() -> datetime:
@@ -69,10 +72,6 @@ def _parse_time(value) -> datetime | None:
     except ValueError:
         return None
     return t if t.tzinfo else t.replace(tzinfo=timezone.utc)
-
-
-def job_key(job_id: str) -> str:
-    return f"{JOB_KEY_PREFIX}{job_id}"
 
 
 def _decode(rec: dict) -> dict[str, str]:
@@ -280,3 +279,15 @@ class ReaperThread(threading.Thread):
                 conn = None
             except Exception:  # never let the reaper die silently
                 log.exception("reaper sweep failed")
+
+
+def start_reaper(settings) -> ReaperThread:
+    """Starts the reaper thread of the calling process (each worker, each API process) with its
+    own Redis client and the settings' interval and silence; the caller stops it (``stop()``)
+    when it shuts down."""
+    url = settings.redis_url
+    thread = ReaperThread(lambda: connect(url, socket_timeout=d.REAPER_SOCKET_TIMEOUT_S),
+                          interval_s=settings.reaper_interval_s,
+                          lost_after_s=settings.lost_after_s)
+    thread.start()
+    return thread

@@ -21,7 +21,9 @@ from typing import Any, Iterable, Optional
 
 import redis
 
-PREFIX = "bccmesh"
+from . import defaults as d
+
+PREFIX = d.KEY_PREFIX
 
 QUEUED, RUNNING, SUCCEEDED, FAILED, CANCELED = "queued", "running", "succeeded", "failed", "canceled"
 STATUSES = (QUEUED, RUNNING, SUCCEEDED, FAILED, CANCELED)

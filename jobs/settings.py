@@ -1,4 +1,5 @@
-"""Settings of the service and the workers (pydantic-settings, environment prefix ``BCCMESH_``).
+"""The one settings model of the service and the workers (pydantic-settings, environment prefix
+``BCCMESH_``): limits, storage, queue, and the fault tolerance of workers and reapers.
 
 Every field starts from a named constant of ``jobs.defaults``; e.g. ``BCCMESH_MAX_VOXELS=1e8``.
 """
@@ -47,6 +48,17 @@ class Settings(BaseSettings):
         "(every owner's numbers). Without a keys file /metrics is open, like the API.")
     api_workers: int = Field(d.API_WORKERS, ge=1, description="API processes that `bccmesh "
                              "serve` runs on its port (`--api-workers`).")
+    lost_after_s: float = Field(d.LOST_AFTER_S, gt=0, description="Seconds a running job may "
+                                "go without a heartbeat before the reaper takes its worker for lost.")
+    reaper_interval_s: float = Field(d.REAPER_INTERVAL_S, gt=0, description="Seconds between two "
+                                     "reaps of each worker and API process.")
+    shutdown_grace_s: float = Field(d.SHUTDOWN_GRACE_S, ge=0, description="Seconds SIGTERM "
+                                    "waits for the running job (worker) or the requests in "
+                                    "flight (API).")
+    timeout_grace_s: float = Field(d.TIMEOUT_GRACE_S, ge=0, description="Seconds after its time "
+                                   "limit a work horse deaf to SIGALRM is killed.")
+    worker_ttl_s: int = Field(d.WORKER_TTL_S, ge=1, description="RQ worker registration TTL; "
+                              "bounds the blocking dequeue.")
     worker_extra_tasks: str = Field(
         "", description="Comma-separated dotted names of job functions a worker may run besides "
         f"{d.JOB_FUNCTION} (test fixtures, e.g. a job that aborts its work horse).")

@@ -3,7 +3,8 @@
 ``create_app(settings)`` wires settings, the Redis client, storage and the API keys into
 ``app.state``, installs the problem handlers (every error is ``application/problem+json``) and
 mounts the routers. Extension point for operations: when a module ``service.metrics`` exists,
-its ``install(app)`` is called last, so it can add middleware and a ``/metrics`` router.
+its ``install(app)`` is called last, so it can add middleware and a ``/metrics`` router. The
+app's lifespan runs the API process's reaper (``jobs.reaper.start_reaper``).
 """
 from __future__ import annotations
 
@@ -18,7 +19,11 @@ from pydantic.json_schema import models_json_schema
 
 import mesher
 
+from jobs import defaults as d
 from jobs import queue as rq_queue
+from jobs.reaper import start_reaper
+from jobs.settings import Settings
+from jobs.storage import Storage
 
 from . import problems, web
 from .auth import KeyRing
@@ -26,8 +31,6 @@ from . import jobs
 from .routes import health
 from .routes import jobs as job_routes
 from .schemas import CsgSubmission, VolumeSubmission
-from jobs.settings import Settings
-from jobs.storage import Storage
 
 API_VERSION = "1.0.0"
 DESCRIPTION = (
@@ -59,7 +62,9 @@ def _install_metrics(app: FastAPI, metrics) -> None:
 def _redis_for(settings: Settings):
     if not settings.redis_url:
         raise RuntimeError("BCCMESH_REDIS_URL is not set (bccmesh serve starts a private Redis)")
-    return rq_queue.connect(settings.redis_url)
+    # a bounded read and connect, so that a dead Redis is a 503, never a hung request
+    return rq_queue.connect(settings.redis_url, socket_timeout=d.REDIS_SOCKET_TIMEOUT_S,
+                            connect_timeout=d.REDIS_SOCKET_TIMEOUT_S)
 
 
 def create_app(settings: Optional[Settings] = None, *, redis_client=None) -> FastAPI:
@@ -67,13 +72,20 @@ def create_app(settings: Optional[Settings] = None, *, redis_client=None) -> Fas
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
-        yield
-        await jobs.drain_submissions()
-        jobs.stop_helper()
+        # The API reaps the jobs of vanished workers too, so that none stays running when no
+        # worker is left (jobs.reaper; a Redis lock keeps it to one sweeper at a time).
+        reaper = start_reaper(settings) if settings.redis_url else None
         try:
-            app.state.redis.close()
-        except Exception:
-            pass
+            yield
+            await jobs.drain_submissions()
+            jobs.stop_helper()
+            try:
+                app.state.redis.close()
+            except Exception:
+                pass
+        finally:
+            if reaper is not None:
+                reaper.stop()
 
     app = FastAPI(title="bccmesh", version=API_VERSION, description=DESCRIPTION,
                   lifespan=lifespan, openapi_url="/openapi.json", docs_url=None,

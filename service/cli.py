@@ -109,8 +109,6 @@ def serve(args: argparse.Namespace) -> int:
         api_workers = args.api_workers if args.api_workers is not None else settings.api_workers
         print(f"bccmesh: API on http://{args.host}:{args.port} ({api_workers} process(es)), "
               f"{args.workers} worker(s)", file=sys.stderr, flush=True)
-        from worker.supervisor import OpsSettings
-
         from .http_limits import protocol_class
         # more than one API process: uvicorn's supervisor spawns them onto the one listening
         # socket, and each loads the bounded protocol by its import path
@@ -119,7 +117,7 @@ def serve(args: argparse.Namespace) -> int:
         # SIGTERM: requests in flight (an upload) get the workers' grace, then they are dropped
         uvicorn.run("service.app:app_from_env", factory=True, host=args.host, port=args.port,
                     log_level=args.log_level, proxy_headers=False, http=http,
-                    timeout_graceful_shutdown=OpsSettings.from_env().shutdown_grace_s,
+                    timeout_graceful_shutdown=settings.shutdown_grace_s,
                     access_log=args.log_level in ("debug", "info"),
                     workers=api_workers if api_workers > 1 else None)
     finally:
@@ -411,9 +409,12 @@ def register_submit(subparsers) -> None:
 
 
 def register_all(subparsers) -> None:
-    from worker.cli import register as register_worker
-    for reg in (register_serve, register_worker, register_submit, register_keys):
-        reg(subparsers)
+    """Every ``bccmesh.commands`` entry point (pyproject.toml): the service's own commands and
+    ``worker``, which the service reaches only through its entry point, never by import."""
+    from importlib.metadata import entry_points
+
+    for ep in entry_points(group="bccmesh.commands"):
+        ep.load()(subparsers)
 
 
 def main(argv: Optional[list[str]] = None) -> int:

@@ -29,16 +29,16 @@ from starlette.requests import ClientDisconnect, Request
 
 from mesher.errors import InputError, LimitError
 from mesher.options import MeshOptions, OptionsError, validate_options
+from mesher.atomic import AtomicWriter
+
+from jobs import defaults as d
 from jobs import queue as rq_queue
 from jobs import records
 from jobs.records import JobRecord
-
-from jobs import defaults as d
-from . import limits, problems
 from jobs.settings import Settings
-from mesher.atomic import AtomicWriter
-
 from jobs.storage import Storage, new_job_id
+
+from . import limits, problems
 
 log = logging.getLogger("bccmesh.service")
 

@@ -153,36 +153,7 @@ def router_for(get_redis: Callable[[], redis.Redis]) -> APIRouter:
     return router
 
 
-def _start_reaper(app) -> None:
-    """The API sweeps for jobs of vanished workers too, so that none stays running when no
-    worker is left (jobs.reaper; a Redis lock keeps it to one sweeper at a time)."""
-    from contextlib import asynccontextmanager
-
-    from jobs.reaper import ReaperThread
-    from worker.supervisor import OpsSettings, connect
-
-    settings = app.state.settings
-    if not getattr(settings, "redis_url", None):
-        return
-    ops = OpsSettings.from_env()
-    inner = app.router.lifespan_context
-
-    @asynccontextmanager
-    async def lifespan(a):
-        reaper = ReaperThread(lambda: connect(settings.redis_url, socket_timeout=10),
-                              interval_s=ops.reaper_interval_s, lost_after_s=ops.lost_after_s)
-        reaper.start()
-        try:
-            async with inner(a) as state:
-                yield state
-        finally:
-            reaper.stop()
-
-    app.router.lifespan_context = lifespan
-
-
 def install(app) -> None:
-    """Called by service.app.create_app: request metrics, ``/metrics``, the API's reaper."""
+    """Called by service.app.create_app: request metrics and ``/metrics``."""
     app.add_middleware(MetricsMiddleware)
     app.include_router(router_for(lambda: app.state.redis))
-    _start_reaper(app)

@@ -2,7 +2,7 @@
 
 Runs inside an RQ work horse (a process forked per job), so a crash of the C++ core kills the
 horse, never the worker; the worker then fails the record with ``error_class: crash``
-(``worker.cli``). Typed mesher errors fail the job with ``error_class: input`` here.
+(``worker.bccworker``). Typed mesher errors fail the job with ``error_class: input`` here.
 """
 from __future__ import annotations
 

@@ -11,6 +11,7 @@ import time
 from rq import get_current_job
 
 from jobs import records
+
 from worker import tasks
 
 log = logging.getLogger("tests.ops.jobs")

@@ -91,11 +91,11 @@ def test_default_settings_detect_a_vanished_worker_within_60_s(monkeypatch):
     last heartbeat is at most lost_after_s old when the reaper, every reaper_interval_s, looks;
     and a live worker's heartbeat comes often enough never to look lost."""
     from jobs import defaults
-    from worker.supervisor import OpsSettings
+    from jobs.settings import Settings
 
     for name in ("BCCMESH_LOST_AFTER_S", "BCCMESH_REAPER_INTERVAL_S"):
         monkeypatch.delenv(name, raising=False)
-    ops = OpsSettings.from_env()
+    ops = Settings()
     assert ops.lost_after_s + ops.reaper_interval_s <= 60
     assert 0 < defaults.HEARTBEAT_S <= ops.lost_after_s / 3
 

@@ -1,4 +1,4 @@
-"""When a worker may take over the RQ registration of its name (worker.cli.stale_registration):
+"""When a worker may take over the RQ registration of its name (worker.bccworker.stale_registration):
 the rule for registrations the real-process tests cannot make (other hosts, old heartbeats)."""
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import subprocess
 import sys
 from datetime import datetime, timedelta, timezone
 
-from worker.cli import stale_registration
+from worker.bccworker import stale_registration
 
 NOW = datetime(2026, 12, 23, 21, 0, tzinfo=timezone.utc)
 

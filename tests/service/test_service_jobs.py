@@ -209,7 +209,7 @@ def test_worker_runs_only_allowed_functions(stack, tmp_path):
     its allow-list (worker.tasks.run_job + BCCMESH_WORKER_EXTRA_TASKS) and fails the record."""
     from jobs import queue as rq_queue
     from jobs import records
-    r = rq_queue.connect(stack.redis.url)
+    r = rq_queue.connect(stack.redis.url, socket_timeout=5)
     from tests.support.procs import ROOT
     marker = ROOT / ("d" * 32)  # what os.mkdir(job_id) would create in the worker's directory
     rec = records.JobRecord(id="d" * 32, owner="mallory", input_kind="csg")
