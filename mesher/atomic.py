@@ -6,11 +6,14 @@ half of one. The temporary names start with a dot, which job file names never do
 * :func:`atomic_path` for writers that open the file by name (meshio, matplotlib, zipfile);
 * :class:`AtomicWriter` for data that arrives in chunks (an upload, a download), with ``fsync``
   before the rename, since the bytes exist nowhere else;
-* :func:`atomic_dir` for formats of several files that refer to each other by name (XDMF + HDF5).
+* :func:`atomic_dir` for formats of several files that refer to each other by name (XDMF + HDF5);
+* :func:`atomic_folder` for a folder replaced as a whole (an OpenFOAM ``polyMesh``), so that a
+  reader never sees two meshes mixed.
 """
 from __future__ import annotations
 
 import os
+import shutil
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
@@ -101,3 +104,28 @@ def atomic_dir(parent: Path):
         for f in tmp.iterdir():
             f.unlink()
         tmp.rmdir()
+
+
+@contextmanager
+def atomic_folder(target: Path):
+    """Yields a temporary folder beside ``target`` to fill; on success it takes ``target``'s
+    place as a whole (a previous ``target`` is moved aside first, then removed)."""
+    target = Path(target)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
+    try:
+        yield tmp
+        mode = 0o777 & ~umask()
+        os.chmod(tmp, mode)
+        for f in tmp.rglob("*"):
+            if f.is_file():
+                os.chmod(f, mode & 0o666)
+        old = None
+        if target.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old.", dir=target.parent))
+            os.replace(target, old / target.name)
+        os.replace(tmp, target)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise

@@ -12,14 +12,11 @@ polyMesh is written to a hidden folder beside the old one and renamed into place
 """
 from __future__ import annotations
 
-import os
-import shutil
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
-from ...atomic import atomic_path, umask
+from ...atomic import atomic_folder, atomic_path
 from . import register_writer, writer_options
 from ._cellfaces import CellFaces, cell_faces
 
@@ -151,24 +148,9 @@ def write(mesh, path: Path, options=None) -> list[Path]:
     cf = cell_faces(mesh, o["patch_types"])
     constant = case / "constant"
     constant.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=".polyMesh.", dir=constant))
-    try:
+    target = constant / "polyMesh"
+    with atomic_folder(target) as tmp:  # replace a previous mesh as a whole, never mix two
         files = _write_poly(cf, tmp, binary=not o["ascii"], patch_types=o["patch_types"])
-        mode = 0o777 & ~umask()
-        os.chmod(tmp, mode)
-        for p in files:
-            os.chmod(p, mode & 0o666)
-        target = constant / "polyMesh"
-        old = None
-        if target.exists():  # replace a previous mesh as a whole, never mix two
-            old = Path(tempfile.mkdtemp(prefix=".polyMesh.old.", dir=constant))
-            os.replace(target, old / "polyMesh")
-        os.replace(tmp, target)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     out = [target / p.name for p in files]
     for name, text in SYSTEM_FILES.items():
         f = case / "system" / name
