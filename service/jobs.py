@@ -27,9 +27,9 @@ import redis
 from python_multipart.multipart import MultipartParser, parse_options_header
 from starlette.requests import ClientDisconnect, Request
 
+from mesher.atomic import AtomicWriter
 from mesher.errors import InputError, LimitError
 from mesher.options import MeshOptions, OptionsError, validate_options
-from mesher.atomic import AtomicWriter
 
 from jobs import defaults as d
 from jobs import queue as rq_queue

@@ -143,7 +143,6 @@ def stop_requested(worker: Worker) -> bool:
     return bool(worker._stop_requested or getattr(worker, "_shutdown_requested_date", None))
 
 
-
 class BccWorker(Worker):
     """The one worker of bccmesh: rq.Worker with our job records kept in step with what happens
     to the work horse, an allow-list of job functions, retention sweeps, and made to survive
