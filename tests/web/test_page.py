@@ -245,7 +245,7 @@ def test_options_form_is_the_mesh_options_schema(web_stack, offline):
     names = rows.evaluate_all("els => els.map(e => e.dataset.field)")
     assert names == [f"options.{n}" for n in MeshOptions.model_fields]
     help_grading = page.inner_text(".opt[data-field='options.grading'] .help")
-    assert MeshOptions.model_fields["grading"].description in help_grading and "> 0" in help_grading
+    assert MeshOptions.model_fields["grading"].description in help_grading and "≥ 0" in help_grading
     assert page.get_attribute("#opt-smooth_iterations", "max") == "100"
     assert page.get_attribute("#opt-grading", "placeholder") == "1"
     assert page.input_value("#opt-orientation") == "aligned"
