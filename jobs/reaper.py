@@ -116,6 +116,14 @@ def last_sign_of_life(rec: dict[str, str]) -> datetime | None:
 
 # ---- the two outcomes for a job whose worker is gone -----------------------------------------
 
+def _watched_record(pipe, key: str, expect_status: str) -> dict[str, str] | None:
+    """The job's record, watched for the transaction that follows; None when its status is no
+    longer ``expect_status`` (the job finished, was canceled or another reaper took it)."""
+    pipe.watch(key)
+    rec = _decode(pipe.hgetall(key))
+    return rec if rec.get("status") == expect_status else None
+
+
 def requeue(conn: redis.Redis, job_id: str, *, reason: str, count_loss: bool,
             expect_status: str = "running", expect_worker: str | None = None) -> bool:
     """Put the job back on the queue: our record says ``queued`` again and the RQ job is on the
@@ -127,11 +135,9 @@ def requeue(conn: redis.Redis, job_id: str, *, reason: str, count_loss: bool,
     queue.get_redis_server_version()  # cached before MULTI: enqueue_job asks for it
     with conn.pipeline() as pipe:
         try:
-            pipe.watch(key)
-            rec = _decode(pipe.hgetall(key))
-            if rec.get("status") != expect_status:
-                return False
-            if expect_worker is not None and rec.get("worker") not in (None, "", expect_worker):
+            rec = _watched_record(pipe, key, expect_status)
+            if rec is None or (expect_worker is not None
+                               and rec.get("worker") not in (None, "", expect_worker)):
                 return False
             job = _rq_job(conn, job_id)
             stale = _started_entries(conn, queue, job_id)
@@ -164,9 +170,8 @@ def fail(conn: redis.Redis, job_id: str, error_class: str, detail: str, *,
     queue = _queue(conn)
     with conn.pipeline() as pipe:
         try:
-            pipe.watch(key)
-            rec = _decode(pipe.hgetall(key))
-            if rec.get("status") != expect_status:
+            rec = _watched_record(pipe, key, expect_status)
+            if rec is None:
                 return False
             stale = _started_entries(conn, queue, job_id)
             dead = _dead_executions(conn, job_id)
