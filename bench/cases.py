@@ -15,6 +15,7 @@ import dataclasses
 import json
 import math
 import os
+import re
 import zipfile
 from pathlib import Path
 
@@ -167,7 +168,37 @@ def _blob_case(name: str, n: int, cache: Path, h: float = 2.0, small: bool | Non
                        note=f"periodic blob {n}^3, porosity 0.7 (pore = 1), target edge {h:g} voxels")
 
 
+#: the surface-rich generated volumes: ``fine<N>s<S>`` is an N^3 volume of Gaussian-filtered
+#: noise with sigma = S/10 voxels (the correlation length, 1-2 voxels: finer than blob64's 3,
+#: like real CT), thresholded at this porosity, from this seed
+FINE_POROSITY = 0.5
+FINE_SEED = 1
+
+
+def fine_name(name: str) -> tuple[int, float] | None:
+    """(N, sigma) of a case named ``fine<N>s<S>`` (sigma = S / 10 voxels), else None."""
+    m = re.fullmatch(r"fine(\d+)s(\d+)", name)
+    return (int(m.group(1)), int(m.group(2)) / 10) if m else None
+
+
+def _fine_case(name: str, n: int, sigma: float, cache: Path) -> Case:
+    path = cache / f"{name}_p{FINE_POROSITY:g}_seed{FINE_SEED}.npy"
+    if not path.exists():
+        np.save(path, blob_volume(n, porosity=FINE_POROSITY, sigma=sigma, seed=FINE_SEED))
+    arr = np.load(path)
+    frac = float(np.count_nonzero(arr) / arr.size)
+    # voxel resolution at the surface, as for berea128: the features are 1-2 voxels wide
+    opts = dict(threshold=0.5, phase="above", h_min=1.0, h_surface=1.0, h_max=8.0)
+    return _voxel_case(name, path, arr.shape, frac, 1.0, 8.0, opts, inside_value=1,
+                       threshold=0.5, inside_below=False, small=n <= 64,
+                       note=f"surface-rich periodic volume {n}^3: Gaussian-filtered noise, "
+                            f"sigma {sigma:g} voxels, porosity {FINE_POROSITY:g} (pore = 1), seed "
+                            f"{FINE_SEED}; target edge 1 voxel")
+
+
 def _build(name: str, cache: Path) -> Case:
+    if fine_name(name):
+        return _fine_case(name, *fine_name(name), cache)
     if name.startswith("blob"):
         # blob64 (the reference input), blob16 ... blob600 for the size sweep
         n = int(name[4:] or 64)
@@ -241,6 +272,8 @@ def _build(name: str, cache: Path) -> Case:
 CASES = {
     "pack10k": True,
     "berea128": True,
+    "fine128s16": True,
+    "fine128s10": True,
     "sphere": True,
     "blob64": True,
     "berea400": False,

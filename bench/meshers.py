@@ -21,7 +21,7 @@ import time
 
 import numpy as np
 
-from .cases import Case
+from .cases import Case, fine_name
 
 PEERS = ("tetgen", "gmsh", "cgal", "ftetwild")
 MESHERS = ("bccmesh",) + PEERS
@@ -102,6 +102,9 @@ def warm_up(name: str) -> None:
 
 def applies(name: str, case: Case) -> tuple[bool, str]:
     """Whether a mesher is run on a case (the slow peers only on small cases)."""
+    if name != "bccmesh" and fine_name(case.name):
+        # the cost model's surface-rich cases; every peer times out on berea128 already
+        return False, "the surface-rich cases are for bccmesh's cost model"
     if name == "ftetwild" and not case.small:
         return False, "fTetWild only on small cases"
     if name == "cgal" and case.name == "pack10k":
@@ -129,6 +132,10 @@ def _jsonable(x):
         return str(x)
 
 
+def _patch_id(mesh, name: str) -> int:
+    return next((int(i) for i, n in mesh.patch_names.items() if n == name), -1)
+
+
 def run_bccmesh(case: Case, threads: int = 0) -> Result:
     import mesher
     from mesher import MeshOptions
@@ -149,7 +156,12 @@ def run_bccmesh(case: Case, threads: int = 0) -> Result:
     info = {"core_timings_s": {k: float(v) for k, v in dict(mesh.timings_s).items()},
             "core_info": _jsonable(dict(mesh.info)),
             "stats_q_mean": stats.get("quality", {}).get("mean"),
-            "stats_n_tets": stats.get("n_tets")}
+            "stats_n_tets": stats.get("n_tets"),
+            # the cost model's counts (bench/cost_model.py): the core's output
+            "core_n_tets": int(len(mesh.tets)),
+            "core_n_interface_triangles": int(np.count_nonzero(
+                np.asarray(mesh.face_patch) == _patch_id(mesh, "interface"))),
+            "core_n_boundary_triangles": int(len(mesh.faces))}
     tets = np.asarray(mesh.tets)
     region = np.asarray(mesh.region)
     if len(region) == len(tets) and np.any(region != 0):

@@ -2,7 +2,8 @@
 """bccmesh side by side with TetGen, Gmsh, CGAL Mesh_3 and fTetWild, on the same inputs in the
 same run, plus a size sweep of bccmesh alone (time and memory against mesh size).
 
-    python bench/run.py                 # default cases (pack10k, berea128, sphere, blob64), all meshers,
+    python bench/run.py                 # default cases (pack10k, berea128, fine128s16, fine128s10,
+                                        # sphere, blob64), all meshers,
                                         # then a sweep of bccmesh to ~2 M tets (--max-tets)
     python bench/run.py --quick         # sphere + blob64, then a short sweep (to ~0.5 M tets)
     python bench/run.py --only bccmesh,tetgen --cases blob64
@@ -37,6 +38,7 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
 from bench import cases as _cases  # noqa: E402
+from bench import cost_model  # noqa: E402
 from bench.meshers import MESHERS, PEERS, applies, installed  # noqa: E402
 
 MESHCHECK = HERE.parent / "tests" / "tools" / "meshcheck.py"
@@ -428,6 +430,7 @@ def write_results(args, rows, sweep_rows, case_names, cmd, started, load0, final
                         "max_case_tets": args.max_case_tets, "repeat": args.repeat,
                         "repeat_below_s": args.repeat_below, "worker_env": WORKER_ENV},
            "columns": [k for k, _, _ in COLUMNS], "rows": rows, "ratios": rat, "sweep": sweep_rows,
+           "cost_model": cost_model.fit(rows),
            "cases": {c: _cases.make_case(c, args.cache).note for c in case_names}}
     stem = args.out / "bench"
     stem.with_suffix(".json").write_text(json.dumps(doc, indent=1, default=float))
@@ -460,6 +463,7 @@ def render(doc: dict, has_plot: bool = False) -> str:
         md += [markdown_table(doc["rows"], COLUMNS), ""]
     if doc["ratios"]:
         md += ["bccmesh / peer, same run:", "", markdown_table(doc["ratios"], RATIO_COLUMNS), ""]
+    md += cost_model.render(doc.get("cost_model"), markdown_table)
     if doc["sweep"]:
         md += ["Size sweep, bccmesh alone (periodic blob n³, porosity 0.7, edge 2 voxels; one run per "
                "size, the main table's row where it has the same case):", "",
@@ -517,6 +521,7 @@ def main(argv=None) -> int:
         src = Path(argv[1])
         doc = json.loads(src.read_text())
         doc["ratios"] = ratios(doc["rows"])
+        doc["cost_model"] = cost_model.fit(doc["rows"])
         png = (src.parent / "scaling.png").exists()
         src.with_suffix(".md").write_text(render(doc, png and bool(doc["sweep"])))
         return 0
@@ -528,7 +533,8 @@ def main(argv=None) -> int:
 
     only_meshers = [o for o in args.only if o in MESHERS]
     only_cases = [o for o in args.only if o not in MESHERS]
-    unknown = [o for o in only_cases if o not in _cases.CASES and o != "tiny" and not o.startswith("blob")]
+    unknown = [o for o in only_cases if o not in _cases.CASES and o != "tiny" and not o.startswith("blob")
+               and not _cases.fine_name(o)]
     if unknown:
         print(f"bench: unknown name(s) in --only: {', '.join(unknown)} "
               f"(meshers: {', '.join(MESHERS)}; cases: {', '.join(_cases.CASES)})", file=sys.stderr)

@@ -179,10 +179,6 @@ def read_mesh(path: str | Path):
     path = Path(path)
     if not path.is_file():
         raise InputError("no such file", source=path.name)
-    if path.suffix.lower() in (".xdmf", ".xmf"):
-        ours = _read_our_xdmf(path)
-        if ours is not None:
-            return ours
     # .msh is ambiguous to meshio (ANSYS or Gmsh), and meshio exits the process when every
     # guess fails: name the format where we know it.
     fmt = {".msh": "gmsh", ".msh22": "gmsh"}.get(path.suffix.lower())
@@ -233,6 +229,16 @@ def read_mesh(path: str | Path):
             tri_tags = [np.asarray(s.cell_data["patch"][i]) for i, c in enumerate(s.cells)
                         if c.type == "triangle"] if "patch" in s.cell_data else []
             names[2].update({int(np.ravel(v)[0]): str(k) for k, v in (s.field_data or {}).items()})
+    if path.suffix.lower() in (".xdmf", ".xmf"):
+        from .io.writers.xdmf import facets_path
+
+        side = facets_path(path)
+        if side.is_file():  # our XDMF: the patches in <name>_facets.xdmf on the same points
+            s = meshio.read(str(side))
+            tris = [c.data for c in s.cells if c.type == "triangle"]
+            tri_tags = [np.asarray(s.cell_data["patch"][i]) for i, c in enumerate(s.cells)
+                        if c.type == "triangle"] if "patch" in s.cell_data else []
+            names[2].update({int(np.ravel(v)[0]): str(k) for k, v in (s.field_data or {}).items()})
     faces = _joined(tris) if tris else np.zeros((0, 3), np.int32)
     face_tags = _joined(tri_tags) if tri_tags else np.zeros(0, np.int64)
 
@@ -275,48 +281,6 @@ def _file_info(path: Path, fmt: str) -> dict:
             info["format"] = {b"2.2": "msh22", b"4.1": "msh"}.get(version, f"gmsh {version.decode()}")
             info["encoding"] = "binary" if kind == b"1" else "ascii"
     return info
-
-
-def _read_our_xdmf(path: Path):
-    """Our XDMF layout (``mesher.io.writers.xdmf``): mesh, cell_tags, facet_tags and the names;
-    None for any other XDMF file (meshio reads those)."""
-    import json
-    import xml.etree.ElementTree as ET
-
-    from .api import Mesh
-
-    try:
-        root = ET.parse(path).getroot()
-    except ET.ParseError as exc:
-        raise InputError(f"not an XDMF file: {exc}", source=path.name) from None
-    domain = root.find("Domain")
-    infos = {i.get("Name"): i.get("Value") for i in (domain.findall("Information") if domain is not None else [])}
-    if "region_names" not in infos or "patch_names" not in infos:
-        return None
-    import h5py
-
-    def dataset(grid: str, tag: str):
-        el = domain.find(f"Grid[@Name='{grid}']/{tag}/DataItem")
-        if el is None:
-            raise InputError(f"the XDMF grid {grid!r} has no {tag}", source=path.name)
-        h5name, _, name = el.text.strip().partition(":")
-        with h5py.File(path.with_name(h5name), "r") as f:
-            return f[name][()]
-
-    try:
-        names = {k: {int(i): str(v) for i, v in json.loads(infos[k]).items()}
-                 for k in ("region_names", "patch_names")}
-        points = dataset("mesh", "Geometry")
-        tets = dataset("mesh", "Topology")
-        region = dataset("cell_tags", "Attribute")
-        faces = dataset("facet_tags", "Topology")
-        patch = dataset("facet_tags", "Attribute")
-    except (OSError, KeyError, ValueError) as exc:
-        raise InputError(f"cannot read the mesh: {exc}", source=path.name) from None
-    return Mesh(points=points, tets=tets, region=region, faces=faces, face_patch=patch,
-                face_region=np.zeros(len(faces), np.int8), patch_names=names["patch_names"],
-                region_names=names["region_names"], timings_s={},
-                info={"file": path.name, "input": {"source": path.name, "format": "xdmf"}})
 
 
 def _tags_from_sets(cell_sets: dict, block: int, n: int, names: dict):

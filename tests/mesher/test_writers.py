@@ -28,13 +28,6 @@ def two_phase():
 
 
 def _read(path):
-    if str(path).endswith(".xdmf"):
-        # meshio's XDMF reader takes one grid only; ours has three (mesh, cell_tags,
-        # facet_tags, as dolfinx reads them: tests/solvers/test_fenicsx.py), read by read_mesh
-        from mesher.stats import read_mesh
-
-        m = read_mesh(path)
-        return meshio.Mesh(m.points, [("tetra", m.tets)], cell_data={"region": [m.region]})
     return meshio.read(str(path), file_format="gmsh" if str(path).endswith(".msh") else None)
 
 

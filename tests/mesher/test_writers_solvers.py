@@ -202,7 +202,8 @@ def test_foam_download_is_a_zip_of_the_case(tmp_path, two_phase):
             "mesh/system/controlDict"} <= names
     x = write_download(two_phase, tmp_path, "xdmf")
     with zipfile.ZipFile(x) as f:
-        assert set(f.namelist()) == {"mesh.xdmf", "mesh.h5"}
+        assert set(f.namelist()) == {"mesh.xdmf", "mesh.h5", "mesh_facets.xdmf",
+                                       "mesh_facets.h5"}
     assert sorted(p.name for p in tmp_path.iterdir()) == ["mesh-foam.zip", "mesh-xdmf.zip"]
 
 
@@ -218,16 +219,38 @@ def test_stats_of_a_gmsh22_file_name_its_format(tmp_path, two_phase):
 def test_stats_of_our_xdmf_name_regions_and_patches_as_written(tmp_path, two_phase):
     m = two_phase
     m2 = type(m)(**{**m.__dict__, "region_names": {0: "grain", 1: "pore"}})
-    (path, _h5) = write_mesh(m2, tmp_path / "m.xdmf")
+    (path, *_files) = write_mesh(m2, tmp_path / "m.xdmf")
     s = compute_stats(read_mesh(path))
     assert {k: v["n_tets"] for k, v in s["regions"].items()} == {
         "grain": int(np.count_nonzero(m.region == 0)), "pore": int(np.count_nonzero(m.region == 1))}
     assert {k: v["n_faces"] for k, v in s["patches"].items()} == {
         name: int(np.count_nonzero(m.face_patch == pid)) for pid, name in m.patch_names.items()}
-    import xml.etree.ElementTree as ET
+    assert s["preprocessing"]["format"] == "xdmf"
 
-    info = ET.parse(path).getroot().find("Domain/Information[@Name='region_names']")
-    assert json.loads(info.get("Value")) == {"0": "grain", "1": "pore"}
+
+def test_meshio_reads_both_xdmf_files_with_cells_tags_and_names(tmp_path, two_phase):
+    """One grid per file, as meshio's XDMF reader takes them (dolfinx reads the same files:
+    tests/solvers/test_fenicsx.py): the tets with their regions, the boundary triangles on
+    the same points with their patches, the names as field data {name: [id, dim]}."""
+    import meshio
+
+    m = two_phase
+    (path, facets, *h5) = write_mesh(m, tmp_path / "m.xdmf")
+    assert facets.name == "m_facets.xdmf" and [f.name for f in h5] == ["m.h5", "m_facets.h5"]
+    r = meshio.read(str(path))
+    assert [c.type for c in r.cells] == ["tetra"]
+    np.testing.assert_array_equal(r.points, m.points)
+    np.testing.assert_array_equal(r.cells[0].data, m.tets)
+    np.testing.assert_array_equal(r.cell_data["region"][0], m.region)
+    assert {k: [int(x) for x in v] for k, v in r.field_data.items()} == {
+        name: [rid, 3] for rid, name in m.region_names.items()}
+    f = meshio.read(str(facets))
+    assert [c.type for c in f.cells] == ["triangle"]
+    np.testing.assert_array_equal(f.points, m.points)
+    np.testing.assert_array_equal(f.cells[0].data, m.faces)
+    np.testing.assert_array_equal(f.cell_data["patch"][0], m.face_patch)
+    assert {k: [int(x) for x in v] for k, v in f.field_data.items()} == {
+        name: [pid, 2] for pid, name in m.patch_names.items()}
 
 
 def test_cli_writes_foam_and_ascii_and_refuses_a_bad_patch_type(tmp_path, capsys):

@@ -1,6 +1,7 @@
 """Every format of the writers' registry downloads from a succeeded job that asked for it (real
 uvicorn, redis and worker): a file of its own name, a zip for the formats of several files (foam:
-the case folder; xdmf: the XML and its HDF5 file); the ``ascii`` option reaches the files written
+the case folder; xdmf: the mesh's and the facets' XML and HDF5
+files); the ``ascii`` option reaches the files written
 by the worker; no temporary file is left in the job's folder. A job writes only the formats it
 asked for: another one is a 404 problem saying how to ask; an unknown one is refused at submit."""
 from __future__ import annotations
@@ -42,7 +43,8 @@ def test_every_format_downloads_under_its_own_name(stack, tmp_path):
                             "mesh/system/controlDict"} <= listed
                     assert b"format      ascii;" in z.read("mesh/constant/polyMesh/faces")
                 else:
-                    assert listed == {"mesh.xdmf", "mesh.h5"}
+                    assert listed == {"mesh.xdmf", "mesh.h5", "mesh_facets.xdmf",
+                                      "mesh_facets.h5"}
             elif fmt in ("msh", "msh22"):
                 assert r.content.startswith(b"$MeshFormat\n" + (b"4.1" if fmt == "msh" else b"2.2")
                                             + b" 0 8\n")  # ASCII, as asked

@@ -1,5 +1,6 @@
-"""FEniCSx reads our XDMF as it is: ``read_mesh``, and ``read_meshtags`` for the cell tags
-(regions) and the facet tags (patches), with our counts; and a Poisson solve on a CSG ball with
+"""FEniCSx reads our XDMF as it is: ``read_mesh`` and ``read_meshtags`` of the cell tags (the
+regions, grid ``mesh``) from ``<name>.xdmf``, ``read_meshtags`` of the facet tags (the patches)
+from ``<name>_facets.xdmf``, with our counts; and a Poisson solve on a CSG ball with
 the Dirichlet condition on the facets tagged ``interface`` matches the analytic answer within
 1 %. dolfinx runs under the system Python (Debian's python3-dolfinx, API 0.5), as a subprocess;
 skipped with the reason where it is absent."""
@@ -26,8 +27,9 @@ assert dolfinx.__version__.startswith("0.5."), dolfinx.__version__
 with io.XDMFFile(MPI.COMM_WORLD, sys.argv[1], "r") as xf:
     mesh = xf.read_mesh(name="mesh")
     tdim = mesh.topology.dim
-    cells = xf.read_meshtags(mesh, name="cell_tags")
-    mesh.topology.create_connectivity(tdim - 1, tdim)
+    cells = xf.read_meshtags(mesh, name="mesh")
+mesh.topology.create_connectivity(tdim - 1, tdim)
+with io.XDMFFile(MPI.COMM_WORLD, sys.argv[2], "r") as xf:
     facets = xf.read_meshtags(mesh, name="facet_tags")
 count = lambda t: {int(v): int(np.count_nonzero(t.values == v)) for v in np.unique(t.values)}
 n_cells = mesh.topology.index_map(tdim).size_local
@@ -45,10 +47,11 @@ import dolfinx
 from dolfinx import fem, io
 from dolfinx.fem.petsc import LinearProblem
 assert dolfinx.__version__.startswith("0.5."), dolfinx.__version__
-path, wall = sys.argv[1], int(sys.argv[2])
+path, facets_path, wall = sys.argv[1], sys.argv[2], int(sys.argv[3])
 with io.XDMFFile(MPI.COMM_WORLD, path, "r") as xf:
     mesh = xf.read_mesh(name="mesh")
-    mesh.topology.create_connectivity(2, 3)
+mesh.topology.create_connectivity(2, 3)
+with io.XDMFFile(MPI.COMM_WORLD, facets_path, "r") as xf:
     facets = xf.read_meshtags(mesh, name="facet_tags")
 V = fem.FunctionSpace(mesh, ("Lagrange", 2))
 dofs = fem.locate_dofs_topological(V, 2, facets.indices[facets.values == wall])
@@ -76,8 +79,8 @@ def _dolfinx():
 
 def test_dolfinx_reads_mesh_cell_and_facet_tags(tmp_path):
     m = mesher.generate(CsgDomain(TWO_PHASE), {"h_max": 0.25, "h_min": 0.06, "material": "both"})
-    (xdmf, _h5) = write_mesh(m, tmp_path / "two.xdmf")
-    got = run_dolfinx(READ_TAGS, str(xdmf))
+    (xdmf, facets, *_h5) = write_mesh(m, tmp_path / "two.xdmf")
+    got = run_dolfinx(READ_TAGS, str(xdmf), str(facets))
     assert got["n_cells"] == m.n_tets and got["n_nodes"] == m.n_points and got["dim"] == 2
     assert got["cells"] == {str(r): int(np.count_nonzero(m.region == r)) for r in m.region_names}
     assert got["facets"] == {str(p): int(np.count_nonzero(m.face_patch == p))
@@ -88,9 +91,9 @@ def test_poisson_on_a_ball_matches_the_analytic_integral(tmp_path):
     """-div grad u = 1 in a ball of radius R, u = 0 on its surface: u = (R^2 - r^2) / 6 and
     the integral of u is 4 pi R^5 / 45."""
     m = mesher.generate(CsgDomain(BALL), {"h_max": 0.2, "h_min": 0.05})
-    (xdmf, _h5) = write_mesh(m, tmp_path / "ball.xdmf")
+    (xdmf, facets, *_h5) = write_mesh(m, tmp_path / "ball.xdmf")
     wall = next(p for p, name in m.patch_names.items() if name == "interface")
-    got = run_dolfinx(POISSON, str(xdmf), str(wall))
+    got = run_dolfinx(POISSON, str(xdmf), str(facets), str(wall))
     exact = 4 * math.pi * R ** 5 / 45
     assert got["n_wall_dofs"] > 0
     assert got["integral"] == pytest.approx(exact, rel=0.01), got["integral"] / exact - 1

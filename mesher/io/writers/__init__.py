@@ -9,7 +9,7 @@ far it is with :class:`WriteProgress` (``progress(fraction)`` of ``write_mesh``)
 not. The options that change how a file is written (``ascii``, ``patch_types``) are fields of
 ``MeshOptions`` like every other option, so that the CLI and the HTTP ``options`` carry them; a
 writer reads them from ``options``, or from the options the mesh was generated with. A ``.zip``
-target of a format of several files (``Writer.bundled``: foam's case folder, xdmf's two files)
+target of a format of several files (``Writer.bundled``: foam's case folder, xdmf's four files)
 is one zip of them.
 """
 from __future__ import annotations
@@ -103,7 +103,7 @@ _PROGRESS: ContextVar[Callable[[float], object] | None] = ContextVar("write_prog
 def write_mesh(mesh, path: str | os.PathLike, format: str | None = None,
                progress: Callable[[float], object] | None = None, options=None) -> list[Path]:
     """Writes ``mesh`` to ``path``; returns the files written (vtu also writes the patches,
-    xdmf its HDF5 file, foam a case folder at ``path``; a ``.zip`` path of foam or xdmf: the
+    xdmf its facets file and the HDF5 files, foam a case folder at ``path``; a ``.zip`` path of foam or xdmf: the
     zip). ``progress(fraction)`` is called while writers that count their work write (an
     exception it raises, e.g. ``mesher.Canceled``, stops the write and leaves no temporary
     file). ``options``: the output options (``ascii``, ``patch_types``), by default those the
@@ -121,7 +121,8 @@ def write_mesh(mesh, path: str | os.PathLike, format: str | None = None,
 
 def _write_zip(w: "Writer", mesh, target: Path, options) -> Path:
     """Everything the writer writes, as one zip: a foam case unzips into ``<stem>/``, xdmf into
-    ``<stem>.xdmf`` and ``<stem>.h5`` (``<stem>`` = the zip's name without ``-<format>.zip``)."""
+    ``<stem>.xdmf``, ``<stem>.h5``, ``<stem>_facets.xdmf`` and ``<stem>_facets.h5`` (``<stem>`` =
+    the zip's name without ``-<format>.zip``)."""
     import shutil
     import zipfile
 
