@@ -37,8 +37,7 @@ def fit(rows: list[dict]) -> dict:
     """The fit over the bccmesh rows that have the counts; ``{"fitted": False, "why": ...}`` when
     they do not determine both costs (fewer than MIN_CASES cases, or all in one ratio)."""
     used = [(r["case"], c) for r in rows if (c := _counts(r)) is not None]
-    out = {"model": "core seconds = a * tets + b * interface triangles (least squares, no constant)",
-           "n_cases": len(used)}
+    out = {"model": "core seconds = a * tets + b * interface triangles", "n_cases": len(used)}
     if len(used) < MIN_CASES:
         return {**out, "fitted": False, "why": f"{len(used)} case(s) with counts; the fit needs "
                                                f"{MIN_CASES} or more"}
@@ -83,10 +82,11 @@ def render(model: dict, table) -> list[str]:
     """The markdown lines of the cost model (``table(rows, COLUMNS)`` renders the rows)."""
     if not model:
         return []
-    head = "Cost model of the core (" + model["model"] + ")"
+    head = f"Cost model of the core: {model['model']}"
     if not model.get("fitted"):
         return [f"{head}: not fitted: {model['why']}.", ""]
-    return [f"{head}, over {model['n_cases']} cases of this run: a = "
+    return [f"{head}, least squares over the {model['n_cases']} bccmesh cases of this run (each "
+            f"weighted by 1 / its core seconds, no constant term): a = "
             f"{model['a_ns_per_tet']:.0f} ns per tet, b = {model['b_ns_per_triangle']:.0f} ns per "
             f"interface triangle (a triangle costs {model['triangle_per_tet_cost']:.1f} tets)"
             + f"; rms of (core − model) / core {model['rms_residual_pct']:.1f} %"
