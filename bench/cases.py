@@ -272,8 +272,8 @@ def _build(name: str, cache: Path) -> Case:
 CASES = {
     "pack10k": True,
     "berea128": True,
-    "fine128s16": True,
-    "fine128s10": True,
+    "fine96s16": True,
+    "fine96s10": True,
     "sphere": True,
     "blob64": True,
     "berea400": False,

@@ -60,7 +60,14 @@ def fit(rows: list[dict]) -> dict:
                       "residual_pct": 100.0 * (sec - p) / p if p > 0 else None,
                       "surface_share": (b * s) / p if p > 0 else None,
                       "core_tets_per_s": t / sec})
+    caveats = []
+    if len(used) == 2:
+        caveats.append("two cases determine a and b exactly: no residual to judge the model by")
+    if a <= 0 or b <= 0:
+        caveats.append("a cost is not positive: these cases' times (on a shared machine, or too "
+                       "few or too alike) do not determine both costs")
     return {**out, "fitted": True, "a_ns_per_tet": a * 1e9, "b_ns_per_triangle": b * 1e9,
+            "caveats": caveats,
             "triangle_per_tet_cost": b / a if a else math.inf,
             "rms_residual_pct": rms, "cases": cases}
 
@@ -90,5 +97,6 @@ def render(model: dict, table) -> list[str]:
             f"{model['a_ns_per_tet']:.0f} ns per tet, b = {model['b_ns_per_triangle']:.0f} ns per "
             f"interface triangle (a triangle costs {model['triangle_per_tet_cost']:.1f} tets)"
             + f"; rms of (core − model) / core {model['rms_residual_pct']:.1f} %"
-            + ". Surface share: the part of the model's time that b · triangles is.", "",
+            + ". Surface share: the part of the model's time that b · triangles is."
+            + "".join(f" Caveat: {c}." for c in model.get("caveats", [])), "",
             table(model["cases"], COLUMNS), ""]

@@ -2,7 +2,7 @@
 """bccmesh side by side with TetGen, Gmsh, CGAL Mesh_3 and fTetWild, on the same inputs in the
 same run, plus a size sweep of bccmesh alone (time and memory against mesh size).
 
-    python bench/run.py                 # default cases (pack10k, berea128, fine128s16, fine128s10,
+    python bench/run.py                 # default cases (pack10k, berea128, fine96s16, fine96s10,
                                         # sphere, blob64), all meshers,
                                         # then a sweep of bccmesh to ~2 M tets (--max-tets)
     python bench/run.py --quick         # sphere + blob64, then a short sweep (to ~0.5 M tets)

@@ -35,7 +35,7 @@ def test_fit_recovers_known_costs():
     assert m["fitted"] and m["n_cases"] == 3
     assert m["a_ns_per_tet"] == pytest.approx(800, rel=1e-9)
     assert m["b_ns_per_triangle"] == pytest.approx(2500, rel=1e-9)
-    assert m["rms_residual_pct"] == pytest.approx(0, abs=1e-9)
+    assert m["rms_residual_pct"] == pytest.approx(0, abs=1e-9) and m["caveats"] == []
     for c, (t, s) in zip(m["cases"], counts):
         assert c["model_s"] == pytest.approx(a * t + b * s, rel=1e-9)
         assert c["surface_share"] == pytest.approx(b * s / (a * t + b * s), rel=1e-9)
@@ -48,10 +48,17 @@ def test_fit_refuses_what_it_cannot_tell_apart():
     assert not same_ratio["fitted"] and "same triangles per tet" in same_ratio["why"]
     lines = cost_model.render(same_ratio, lambda rows, cols: "")
     assert lines[0].startswith("Cost model of the core") and "not fitted" in lines[0]
+    # two cases whose times fall with more triangles: fitted exactly, with a negative surface
+    # cost, and said to be so
+    odd = cost_model.fit([_row("x", 1000, 100, 0.02), _row("y", 1000, 300, 0.01)])
+    assert odd["fitted"] and odd["b_ns_per_triangle"] < 0
+    assert any("exactly" in c for c in odd["caveats"])
+    assert any("not positive" in c for c in odd["caveats"])
+    assert "Caveat: a cost is not positive" in cost_model.render(odd, lambda rows, cols: "")[0]
 
 
 def test_fine_cases_are_deterministic_and_surface_rich(tmp_path):
-    assert cases.fine_name("fine128s16") == (128, 1.6) and cases.fine_name("blob64") is None
+    assert cases.fine_name("fine96s16") == (96, 1.6) and cases.fine_name("blob64") is None
     a = cases.make_case("fine16s10", tmp_path / "a")
     b = cases.make_case("fine16s10", tmp_path / "b")
     va, vb = np.load(a.path), np.load(b.path)
