@@ -12,7 +12,7 @@ from mesher.io.writers.foam import CONTROL_DICT, header
 
 FV_SCHEMES = """\
 ddtSchemes { default steadyState; }
-gradSchemes { default Gauss linear; }
+gradSchemes { default %(grad)s; }
 divSchemes
 {
     default none;
@@ -46,9 +46,17 @@ def _field(name: str, cls: str, dims: str, internal: str, patches: dict[str, str
             f"internalField   {internal};\nboundaryField\n{{\n{body}}}\n")
 
 
+#: the cell gradients: ``Gauss linear`` interpolates face values without a skewness correction,
+#: which on our tets (skewness 0.6-0.8 at every size, the lattice's shapes) leaves an error that
+#: does not vanish under refinement; ``leastSquares`` is exact for linear fields on any cells,
+#: so the solution converges (the pipe flow of test_pipe_flow.py, docs/outputs.md)
+CONVERGENT_GRADIENT = "leastSquares"
+
+
 def stokes_case(case: Path, patches: list[str], dp: float = 1.0, nu: float = 1.0,
-                iterations: int = 3000, tol: float = 1e-8) -> None:
-    """Writes system/, constant/ (but not the mesh) and 0/ of the flow case into ``case``."""
+                iterations: int = 3000, tol: float = 1e-8, grad: str = "Gauss linear") -> None:
+    """Writes system/, constant/ (but not the mesh) and 0/ of the flow case into ``case``;
+    ``grad`` is the gradient scheme (CONVERGENT_GRADIENT for a convergence study)."""
     for d in ("system", "constant", "0"):
         (case / d).mkdir(parents=True, exist_ok=True)
     control = CONTROL_DICT.replace("endTime         1000;", f"endTime         {iterations};") \
@@ -56,7 +64,7 @@ def stokes_case(case: Path, patches: list[str], dp: float = 1.0, nu: float = 1.0
     (case / "system" / "controlDict").write_text(
         header("dictionary", "controlDict", False, location="system") + control)
     (case / "system" / "fvSchemes").write_text(
-        header("dictionary", "fvSchemes", False, location="system") + FV_SCHEMES)
+        header("dictionary", "fvSchemes", False, location="system") + FV_SCHEMES % {"grad": grad})
     (case / "system" / "fvSolution").write_text(
         header("dictionary", "fvSolution", False, location="system") + FV_SOLUTION % {"tol": tol})
     (case / "constant" / "transportProperties").write_text(
