@@ -221,24 +221,13 @@ def read_mesh(path: str | Path):
         raise InputError("the file has no tetrahedra", source=path.name)
     tets = _joined(tets)
     tet_tags = _joined(tet_tags)
-    if path.suffix.lower() == ".vtu":
-        side = path.with_name(path.name[:-4] + "_patches.vtu")
-        if side.is_file():
-            s = meshio.read(str(side))
-            tris = [c.data for c in s.cells if c.type == "triangle"]
-            tri_tags = [np.asarray(s.cell_data["patch"][i]) for i, c in enumerate(s.cells)
-                        if c.type == "triangle"] if "patch" in s.cell_data else []
-            names[2].update({int(np.ravel(v)[0]): str(k) for k, v in (s.field_data or {}).items()})
-    if path.suffix.lower() in (".xdmf", ".xmf"):
-        from .io.writers.xdmf import facets_path
-
-        side = facets_path(path)
-        if side.is_file():  # our XDMF: the patches in <name>_facets.xdmf on the same points
-            s = meshio.read(str(side))
-            tris = [c.data for c in s.cells if c.type == "triangle"]
-            tri_tags = [np.asarray(s.cell_data["patch"][i]) for i, c in enumerate(s.cells)
-                        if c.type == "triangle"] if "patch" in s.cell_data else []
-            names[2].update({int(np.ravel(v)[0]): str(k) for k, v in (s.field_data or {}).items()})
+    side = _patches_file(path)
+    if side is not None:  # our VTU and XDMF: the patch triangles in a second file, same points
+        s = meshio.read(str(side))
+        tris = [c.data for c in s.cells if c.type == "triangle"]
+        tri_tags = [np.asarray(s.cell_data["patch"][i]) for i, c in enumerate(s.cells)
+                    if c.type == "triangle"] if "patch" in s.cell_data else []
+        names[2].update({int(np.ravel(v)[0]): str(k) for k, v in (s.field_data or {}).items()})
     faces = _joined(tris) if tris else np.zeros((0, 3), np.int32)
     face_tags = _joined(tri_tags) if tri_tags else np.zeros(0, np.int64)
 
@@ -263,6 +252,17 @@ def read_mesh(path: str | Path):
                 face_region=np.zeros(len(faces), np.int8), patch_names=patch_names,
                 region_names=region_names, timings_s={},
                 info={"file": path.name, "input": _file_info(path, fmt or m_format(path))})
+
+
+def _patches_file(path: Path) -> Path | None:
+    """The file of the patch triangles that our writers put beside a .vtu (``<name>_patches.vtu``)
+    or an .xdmf (``<name>_facets.xdmf``), where it exists."""
+    from .io.writers.xdmf import facets_path
+
+    suffix = path.suffix.lower()
+    side = (path.with_name(path.stem + "_patches.vtu") if suffix == ".vtu" else
+            facets_path(path) if suffix in (".xdmf", ".xmf") else None)
+    return side if side is not None and side.is_file() else None
 
 
 def m_format(path: Path) -> str:
