@@ -51,6 +51,7 @@ def _flow_rate(tmp_path, h):
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(2400)  # the 219 008-tet solve: 737 iterations, minutes on two shared cores
 def test_poiseuille_flow_rate_converges(tmp_path):
     need_openfoam()
     results = [_flow_rate(tmp_path, h) for h in SIZES]
