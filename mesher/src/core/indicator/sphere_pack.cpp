@@ -57,7 +57,7 @@ SpherePack::SpherePack(const double* centers, const double* radii, std::size_t n
   }
   lo_ = lo;
   Vec3 ext = hi - lo;
-  double vol = std::max(ext.x, 1e-300) * std::max(ext.y, 1e-300) * std::max(ext.z, 1e-300);
+  const double vol = ext.x * ext.y * ext.z;  // > 0: every radius is > 0 (may underflow: 2 rsum / n holds h)
   // A cell about one sphere diameter wide (each sphere in at most 8 cells), but no more cells
   // than spheres (a sparse pack in a big box).
   double h = std::max(2.0 * rsum / double(n), std::cbrt(vol / double(n)));

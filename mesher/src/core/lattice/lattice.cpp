@@ -117,7 +117,7 @@ bool LatticeFrame::tet_meets_box(const Vec3* p) const {
       return true;
   auto separated = [&](const Vec3& n) {
     const double len = norm(n);
-    if (len < 1e-300) return false;
+    if (!(len > 0)) return false;  // a degenerate axis separates nothing
     double tmin = dot(q[0], n), tmax = tmin;
     for (int i = 1; i < 4; ++i) {
       const double t = dot(q[i], n);

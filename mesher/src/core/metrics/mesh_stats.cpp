@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <atomic>
 #include <cstring>
+#include <limits>
 #include <utility>
 #include <cmath>
 #include <string>
@@ -83,8 +84,11 @@ BCC_SIMD_CLONES void measure_batch(const double* points, const int32_t* tets, co
     out.q[k] = ((vol > 0) & (sq > 0)) ? 9.0 * ratio * ratio : 0.0;
     if constexpr (kDihedral) {
       const double i0 = 1.0 / nn0, i1 = 1.0 / nn1, i2 = 1.0 / nn2, i3 = 1.0 / nn3;
-      const double s0 = nn0 > 1e-300 ? i0 : 1.0, s1 = nn1 > 1e-300 ? i1 : 1.0,
-                   s2 = nn2 > 1e-300 ? i2 : 1.0, s3 = nn3 > 1e-300 ? i3 : 1.0;
+      // a zero normal (or one too short for its inverse) is left as it is: a guard on what
+      // doubles represent, not on a length, so that tets of any size are measured alike
+      constexpr double kMax = std::numeric_limits<double>::max();
+      const double s0 = i0 <= kMax ? i0 : 1.0, s1 = i1 <= kMax ? i1 : 1.0,
+                   s2 = i2 <= kMax ? i2 : 1.0, s3 = i3 <= kMax ? i3 : 1.0;
       const Vec3 u0 = s0 * n0, u1 = s1 * n1, u2 = s2 * n2, u3 = s3 * n3;
       auto cl = [](double x) { return x < -1.0 ? -1.0 : (x > 1.0 ? 1.0 : x); };
       out.cos_dihedral[0][k] = cl(-dot(u0, u1));

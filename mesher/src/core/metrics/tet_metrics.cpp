@@ -6,6 +6,7 @@
 #include <cstring>
 #include <utility>
 #include <cmath>
+#include <limits>
 #include <string>
 
 #include "base/common.hpp"
@@ -23,9 +24,11 @@ inline double dihedral_deg(const Vec3& ni, const Vec3& nj) {
   return std::acos(c) * kRadToDeg;
 }
 
+// (a zero vector, or one too short for its inverse length, stays as it is: a guard on what
+// doubles can represent, not on a length, so that no mesh is too small to measure)
 inline Vec3 unit(const Vec3& v) {
-  const double n = norm(v);
-  return n > 1e-300 ? (1.0 / n) * v : v;
+  const double inv = 1.0 / norm(v);
+  return inv <= std::numeric_limits<double>::max() ? inv * v : v;
 }
 
 }  // namespace

@@ -6,6 +6,8 @@
 #include <string>
 
 #include "conform/conform.hpp"
+#include "pipeline/core_frame.hpp"
+#include "refine/sizing.hpp"
 #include "smooth/smooth.hpp"
 #include "refine/refine.hpp"
 
@@ -39,9 +41,17 @@ TetMesh conform_and_smooth(TemplateMesh&& tmpl, const Indicator& obj, const Box&
 TetMesh generate(const Indicator& obj, const Box& box, const MeshOptions& opt, const Progress& progress) {
   check_box(box);
   const auto t0 = std::chrono::steady_clock::now();
-  TemplateMesh tmpl = build_template(obj, box, opt, progress);
+  // Meshed in the frame of the coarse cell (core_frame.hpp, docs/design.md §6), so that the mesh
+  // does not depend on the length unit; the sizes are checked in the input's units first.
+  const CoreFrame frame(box, resolve_sizing(opt, obj, box).h_max);
+  const FramedIndicator fobj(obj, frame);
+  MeshOptions fopt = frame.options(opt);
+  fopt.h_max = 1.0;  // the frame's unit is the cell edge
+  TemplateMesh tmpl = build_template(fobj, frame.box(), fopt, progress);
   const double t_refine = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  TetMesh mesh = conform_and_smooth(std::move(tmpl), obj, box, opt, progress);
+  TetMesh mesh = conform_and_smooth(std::move(tmpl), fobj, frame.box(), fopt, progress);
+  frame.to_physical(mesh.points);
+  frame.to_physical(mesh.info);
   mesh.timings_s["refine"] = t_refine;
   mesh.timings_s["total"] = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return mesh;

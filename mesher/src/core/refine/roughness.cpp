@@ -11,7 +11,7 @@ double min_eigenvalue_sym3(double a, double b, double c, double d, double e, dou
   const double p1 = d * d + e * e + f * f;
   const double q = (a + b + c) / 3;
   const double p2 = (a - q) * (a - q) + (b - q) * (b - q) + (c - q) * (c - q) + 2 * p1;
-  if (!(p2 > 1e-300)) return q;  // a multiple of the identity
+  if (!(p2 > 0)) return q;  // a multiple of the identity (any p2 > 0 is safe: B is bounded)
   const double p = std::sqrt(p2 / 6);
   const double ba = (a - q) / p, bb = (b - q) / p, bc = (c - q) / p, bd = d / p, be = e / p, bf = f / p;
   // det of B = (A - qI)/p
