@@ -73,6 +73,10 @@ namespace {
 // A value v at a point joined to ring node c by a new edge is near the surface when the linear
 // estimate of the crossing on that edge, v / (v - val[c]), is within NEAR_SURFACE of the point.
 constexpr double NEAR_SURFACE = 0.1;
+// A candidate point beats the best so far when its star quality is higher by more than this
+// (relative): stars that are mirror images of each other differ only by rounding, which differs
+// with the length unit, so the first of them wins (docs/design.md §6).
+constexpr double BETTER_Q = 1e-12;
 bool near_surface(const Work& w, const std::pair<uint64_t, int32_t>* rb, const std::pair<uint64_t, int32_t>* re,
                   double v) {
   if (v == 0) return true;
@@ -107,7 +111,7 @@ void off_surface_point(const Work& w, const Indicator& obj, int32_t a, int32_t b
     const double v = obj.value(p);
     if (v == 0 || (clear && near_surface(w, rb, re, v))) return;
     const double q = star_quality(p);
-    if (q > best_q) { best_q = q; pm = p; val = v; }
+    if (q > best_q * (1 + BETTER_Q)) { best_q = q; pm = p; val = v; }
   };
   for (const auto* r = rb; r != re; ++r) {
     const int32_t* v = &w.T[4 * std::size_t(r->second)];
@@ -253,7 +257,7 @@ std::size_t unpin_vertices(Work& w, const std::vector<int32_t>& vertices, const 
         const double val = obj.value(p);
         if (val == 0 || near_surface(w, &star[i], &star[j], val)) continue;
         const double q = star_quality(p);
-        if (q > best_q) { best_q = q; best = p; best_val = val; }
+        if (q > best_q * (1 + BETTER_Q)) { best_q = q; best = p; best_val = val; }
       }
       if (best_q > min_q) {
         w.P[3 * std::size_t(a)] = best.x;

@@ -2,6 +2,7 @@
 // distance to their crossing point, and the forced shifts.
 #include "conform/clipper.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <cstring>
 
@@ -112,6 +113,19 @@ FillVector<Clipper::Move> Clipper::shift_order() const {
       entries[2 * i + 1] = {norm(ep_[i] - w_.p(v)), v, int32_t(i)};
     }
   }, 1 << 14);
+  // d on a grid of 2^-36 of the largest d (a power of two, so the rounding is exact): nodes at
+  // distances that differ only by rounding (translated copies of one another along a plane
+  // surface) are a tie broken by the node, as they are at any length unit (docs/design.md §6)
+  double top = 0;
+  for (std::size_t i = 0; i < entries.size(); ++i) top = std::max(top, entries[i].d);
+  if (top > 0 && std::isfinite(top)) {
+    int ex;
+    std::frexp(top, &ex);
+    const double grid = std::ldexp(1.0, ex - 36);
+    parallel_for(entries.size(), threads_, [&](std::size_t b, std::size_t e) {
+      for (std::size_t i = b; i < e; ++i) entries[i].d = std::nearbyint(entries[i].d / grid) * grid;
+    }, 1 << 14);
+  }
   // ascending (d, node, edge), compared as one 128-bit integer: d >= 0, so the bits of d are
   // in the order of d, and one comparison costs no branch per field
   auto rank = [](const Entry& a) {

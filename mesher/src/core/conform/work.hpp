@@ -81,12 +81,14 @@ Work compact_nodes(Work& w, int threads);
 void refresh_values(Work& w, const Indicator& obj, int threads);
 
 // Shorter diagonal of the planar quad p0 p1 p2 p3 (cyclic order); ties go to the diagonal
-// through the smallest node id, so that both tets sharing the quad choose the same one.
+// through the smallest node id, so that both tets sharing the quad choose the same one. Lengths
+// within 1e-12 of each other (relative) are a tie: the diagonals of a rectangle are equal only up
+// to the rounding of its corners, which differs with the length unit (docs/design.md §6).
 inline bool diag02(const Work& w, int32_t p0, int32_t p1, int32_t p2, int32_t p3) {
   const Vec3 d02 = w.p(p2) - w.p(p0), d13 = w.p(p3) - w.p(p1);
-  const double l02 = dot(d02, d02), l13 = dot(d13, d13);
-  if (l02 < l13) return true;
-  if (l13 < l02) return false;
+  const double l02 = dot(d02, d02), l13 = dot(d13, d13), tie = 1e-12 * (l02 + l13);
+  if (l02 < l13 - tie) return true;
+  if (l13 < l02 - tie) return false;
   const int32_t m = std::min(std::min(p0, p1), std::min(p2, p3));
   return m == p0 || m == p2;
 }
