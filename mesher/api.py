@@ -14,6 +14,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from .channel import CHANNEL_PATCH_NAMES, ChannelSetup
+from .domain import CoreFrame
 from .errors import Canceled, InputError, LimitError
 from .options import MeshOptions, validate_options
 from .sizing import resolve_sizes
@@ -26,6 +27,9 @@ INSIDE, OUTSIDE = 0, 1
 #: which side of the input's rule (the CSG shape, the threshold, the labels) a region lies, not
 #: what it is physically (the object of a scan may be its pore space or its grains)
 DEFAULT_REGION_NAMES = ("inside", "outside")
+
+#: the options of ``MeshOptions.core_dict`` that are lengths (converted into the core's units)
+LENGTH_OPTIONS = ("h_max", "h_min", "h_surface", "roughness_voxel")
 
 ProgressCallback = Callable[[str, float], Optional[bool]]
 
@@ -127,11 +131,20 @@ def generate(domain, options: MeshOptions | dict | None = None,
         domain = channel.apply(domain)
     _check_names(region_names, CHANNEL_PATCH_NAMES if channel is not None else CORE_PATCH_NAMES)
     lo, hi = (tuple(float(x) for x in c) for c in domain.box)
-    indicator = domain.indicator()
+    # the core meshes in the domain's own units (voxels for a volume, docs/design.md §6) and
+    # the nodes are mapped back below, so that the mesh does not depend on the length unit
+    # (a domain without a frame of its own is meshed in its own units)
+    core_frame = getattr(domain, "core_frame", None)
+    frame = core_frame() if core_frame else CoreFrame.identity(lo, hi)
+    core_options = options.core_dict()
+    for k in LENGTH_OPTIONS:
+        core_options[k] = frame.length(core_options[k])
+    indicator = domain.core_indicator() if core_frame else domain.indicator()
     t_setup = time.perf_counter() - t0
 
     try:
-        raw = _core.generate(indicator, lo, hi, options.core_dict(), _wrap_progress(progress))
+        raw = _core.generate(indicator, list(frame.lo), list(frame.hi), core_options,
+                             _wrap_progress(progress))
     except _core.CoreCancelled as exc:
         raise Canceled(str(exc) or "canceled") from None
     except _core.CoreLimitError as exc:  # names its limit (mesher/src/core/base/common.hpp)
@@ -146,6 +159,9 @@ def generate(domain, options: MeshOptions | dict | None = None,
     timings = {"setup": t_setup}
     timings.update({str(k): float(v) for k, v in dict(raw.get("timings_s", {})).items()})
     info = {"core": {str(k): v for k, v in dict(raw.get("info", {})).items()}}
+    for k in LENGTH_OPTIONS:  # the sizes the core resolved, in physical units again
+        if k in info["core"]:
+            info["core"][k] = float(info["core"][k]) * frame.unit
     dinfo = getattr(sample, "info", None)
     if dinfo:
         info["input"] = dict(dinfo)
@@ -154,7 +170,7 @@ def generate(domain, options: MeshOptions | dict | None = None,
     info["box"] = {"min": list(lo), "max": list(hi)}  # in voxel space when there is a world map
     info["resolved_options"] = options.model_dump(mode="json")
 
-    mesh = Mesh(points=raw["points"], tets=raw["tets"], region=raw["region"],
+    mesh = Mesh(points=frame.points(raw["points"]), tets=raw["tets"], region=raw["region"],
                 faces=raw["faces"], face_patch=raw["face_patch"], face_region=raw["face_region"],
                 patch_names=dict(CORE_PATCH_NAMES), region_names=region_names,
                 timings_s=timings, info=info)

@@ -25,6 +25,56 @@ from .sizing import default_sizes
 
 Triple = tuple[float, float, float]
 
+#: The grid of ``unit_grid``: multiples of 2^-20 of the length unit.
+_UNIT_GRID = 2.0 ** 20
+
+
+def unit_grid(x: float) -> float:
+    """x (a length in the core's units) on the grid of 2^-20 units when it lies within 1e-12
+    (relative, at least 1e-12 units) of it: the rounding of the conversion from the input's
+    units (a few ulps) is undone, so that e.g. 8 voxels given as 8e-3 at spacing 1e-3 is 8
+    exactly and a mesh does not depend on the length unit (docs/design.md §6). Lengths that
+    are not near the grid are kept as they are."""
+    r = round(x * _UNIT_GRID) / _UNIT_GRID
+    return r if abs(r - x) <= 1e-12 * max(abs(x), 1.0) else float(x)
+
+
+@dataclass(frozen=True)
+class CoreFrame:
+    """The frame the core meshes in (docs/design.md §6): ``physical = origin + unit * core``.
+    A volume is meshed in voxel units from its first voxel's corner, so that the voxel grid and
+    the lattice meet exactly whatever the spacing; a CSG shape in its own units (the core
+    rescales by a power of two, which is exact)."""
+
+    unit: float
+    origin: Triple
+    lo: Triple  # the box in core units
+    hi: Triple
+    box: tuple[Triple, Triple]  # the box in physical units
+
+    @classmethod
+    def identity(cls, lo: Triple, hi: Triple) -> "CoreFrame":
+        """The frame of a domain meshed in its own units."""
+        return cls(1.0, (0.0, 0.0, 0.0), lo, hi, (lo, hi))
+
+    def length(self, x: Optional[float]) -> Optional[float]:
+        """A length option in core units."""
+        if x is None or self.unit == 1.0:
+            return x
+        return unit_grid(float(x) / self.unit)
+
+    def points(self, p: np.ndarray) -> np.ndarray:
+        """Core points (N, 3) in physical units (the array itself when the frame is the
+        identity). Nodes on a box face are on it exactly, as the core puts them on its own."""
+        if self.unit == 1.0 and not any(self.origin):
+            return p
+        p = np.asarray(p, dtype=np.float64)
+        out = np.asarray(self.origin, dtype=np.float64) + self.unit * p
+        for a in range(3):
+            for core, phys in ((self.lo[a], self.box[0][a]), (self.hi[a], self.box[1][a])):
+                out[p[:, a] == core, a] = phys
+        return out
+
 
 def _triple(v: Any, name: str, positive: bool = False) -> Triple:
     try:
@@ -61,6 +111,14 @@ class CsgDomain:
     @property
     def voxel_size(self) -> None:
         return None
+
+    def core_frame(self) -> CoreFrame:
+        """The shape's own units: the identity map."""
+        return CoreFrame.identity(*self.box)
+
+    def core_indicator(self):
+        """The indicator in the units of ``core_frame`` (for CSG the same as ``indicator``)."""
+        return self.indicator()
 
     def indicator(self):
         """The C++ indicator (built once, then cached; thread-safe to evaluate)."""
@@ -331,13 +389,30 @@ class VoxelDomain:
         self.world = world  # where generate() puts the mesh; None: it stays in voxel space
         if world is not None:
             self.info["world"] = world.describe()
-        self._indicator = self._build()
+        self._frame = self._core_frame(box is None)
+        self._core_indicator = self._build(self._core_spacing, (0.0, 0.0, 0.0))
+        physical = self._core_spacing == self.spacing and not any(self.origin)
+        self._indicator = self._core_indicator if physical else None
 
     # -- rule ----------------------------------------------------------------------------------
     def _resolve(self, rule: InsideRule) -> InsideRule:
         return resolve_inside_rule(self.array, rule, self._rule_info)
 
-    def _build(self):
+    def _core_frame(self, whole_array: bool) -> CoreFrame:
+        """Voxel units from the first voxel's corner: the smallest spacing is 1 (the others
+        their ratio to it), the array's extent is (nx, ny, nz) times that exactly."""
+        unit = self.voxel_size
+        self._core_spacing = tuple(unit_grid(s / unit) for s in self.spacing)
+        nz, ny, nx = self.array.shape
+        if whole_array:
+            lo = (0.0, 0.0, 0.0)
+            hi = tuple(n * s for n, s in zip((nx, ny, nz), self._core_spacing))
+        else:
+            lo, hi = (tuple(unit_grid((b - o) / unit) for b, o in zip(c, self.origin))
+                      for c in self._box)
+        return CoreFrame(unit, self.origin, lo, hi, self._box)  # type: ignore[arg-type]
+
+    def _build(self, spacing, origin):
         from . import _core
         r = self.rule
         kw: dict = {}
@@ -353,7 +428,7 @@ class VoxelDomain:
         else:
             name = r.kind
         try:
-            ind = _core.VoxelIndicator(self.array, self.spacing, self.origin, name,
+            ind = _core.VoxelIndicator(self.array, spacing, origin, name,
                                        threads=self.threads, **kw)
         except ValueError as e:
             msg = str(e)
@@ -372,8 +447,19 @@ class VoxelDomain:
         return float(min(self.spacing))
 
     def indicator(self):
-        """The C++ indicator (built once; keeps the array alive; thread-safe to evaluate)."""
+        """The C++ indicator in physical units (built once; keeps the array alive; thread-safe
+        to evaluate)."""
+        if self._indicator is None:
+            self._indicator = self._build(self.spacing, self.origin)
         return self._indicator
+
+    def core_frame(self) -> CoreFrame:
+        """The voxel units the core meshes in (docs/design.md §6)."""
+        return self._frame
+
+    def core_indicator(self):
+        """The indicator in the units of ``core_frame``."""
+        return self._core_indicator
 
     def default_sizes(self) -> tuple[float, float]:
         """(h_max, h_min) = (8 voxels, 1 voxel), with the smallest spacing as the voxel

@@ -82,11 +82,17 @@ def compute_stats(mesh, options=None, domain_info: dict | None = None) -> dict:
     t0 = time.perf_counter()
     ranks, p01_weight = _order_ranks(n)
     q_edges = np.linspace(0.0, 1.0, Q_BINS + 1)
+    # measured on the nodes divided by a power of two near the mesh's extent (exact): q, the
+    # angles and the counts are those of the nodes themselves, and no product of lengths in the
+    # core (q takes eighth powers) over- or underflows at any length unit (docs/design.md §6)
+    unit = _power_of_two_near(mesh.points)
+    points = mesh.points if unit == 1.0 else mesh.points / unit
     try:
-        m = _core.mesh_stats(mesh.points, mesh.tets, mesh.region, mesh.faces, mesh.face_patch,
+        m = _core.mesh_stats(points, mesh.tets, mesh.region, mesh.faces, mesh.face_patch,
                              q_edges.tolist(), DIHEDRAL_BINS, DIAMETER_BINS, ranks, threads)
     except _core.CoreInputError as exc:
         raise InputError(str(exc)) from None
+    m = _in_units(m, unit)
     at = dict(zip(ranks, m["q_at_ranks"]))
     median = at[n // 2] if n % 2 else (at[n // 2 - 1] + at[n // 2]) / 2.0
     vi_lo = int(np.floor((n - 1) * P01))
@@ -150,6 +156,33 @@ def compute_stats(mesh, options=None, domain_info: dict | None = None) -> dict:
         "options": opts,
         "version": __version__,
     }
+
+
+def _power_of_two_near(points: np.ndarray) -> float:
+    """The power of two nearest the largest extent of the points (1 for none or a point)."""
+    if not len(points):
+        return 1.0
+    ext = float(np.max(points.max(axis=0) - points.min(axis=0)))
+    if not (ext > 0 and np.isfinite(ext)):
+        return 1.0
+    return float(2.0 ** round(np.log2(ext)))
+
+
+def _in_units(m: dict, unit: float) -> dict:
+    """The lengths, areas and volumes of ``_core.mesh_stats`` measured on points / unit, in the
+    points' units (exact: unit is a power of two)."""
+    if unit == 1.0:
+        return m
+    m = dict(m)
+    vol, area = unit ** 3, unit ** 2
+    m["volume"] = m["volume"] * vol
+    for k in ("diameter_min", "diameter_max", "diameter_sum"):
+        m[k] = m[k] * unit
+    m["diameter_edges"] = [e * unit for e in m["diameter_edges"]]
+    m["regions"] = {r: {**g, "volume": g["volume"] * vol, "diameter_sum": g["diameter_sum"] * unit}
+                    for r, g in dict(m["regions"]).items()}
+    m["patches"] = {p: {**g, "area": g["area"] * area} for p, g in dict(m["patches"]).items()}
+    return m
 
 
 def _jsonable(x):

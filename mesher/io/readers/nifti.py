@@ -50,7 +50,9 @@ def peek(path, ctx: ReadContext) -> Header:
             spacing = tuple(float(v) for v in lengths)
             direction = lin / lengths
         origin = tuple(float(v) for v in aff[:3, 3] - 0.5 * np.array(spacing))
-        info["affine"] = aff.round(9).tolist()
+        # 9 significant digits (a float32 header holds about 7), not 9 decimals: at a spacing
+        # of 1e-9 the decimals would round the affine's lengths away
+        info["affine"] = [[float(f"{v:.9g}") for v in row] for row in aff]
     slope, inter = hdr.get_slope_inter()
     if (slope not in (None, 1.0) and not np.isnan(slope)) or (inter not in (None, 0.0) and not np.isnan(inter)):
         info["scaled"] = {"slope": float(slope if slope is not None else 1.0),
