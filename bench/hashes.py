@@ -21,8 +21,9 @@ from test_conform import PINCH_BLOB_16  # noqa: E402
 from test_csg import disjoint_pack  # noqa: E402
 
 
-def gen(d, **o):
-    return _core.generate(d.indicator(), list(map(float, d.box[0])), list(map(float, d.box[1])), o, None)
+def gen(d, **o):  # (the cases' frames are the identity: spacing 1, origin 0)
+    f = d.core_frame()
+    return _core.generate(d.core_indicator(), list(f.lo), list(f.hi), o, None)
 def csg(shape):
     return CsgDomain({"box": {"min": [0, 0, 0], "max": [1, 1, 1]}, "shape": shape})
 arr = tifffile.imread("tests/data/ct/berea_128.tif")[:48, :48, :48]
@@ -51,14 +52,17 @@ CASES = {
 }
 REFERENCE = {  # case: (tets, hash), the same on 1 and 2 threads
     # the pinch repair moves the nodes where the surface pinches off it (716 on the pack, where
-    # spheres come within a tet of each other; 4 on Berea): these two meshes changed with it
+    # spheres come within a tet of each other; 4 on Berea): these two meshes changed with it.
+    # Meshed in the frame of the coarse cell with ties decided relative to their scale
+    # (docs/design.md §6): the nodes of every case but pack125 moved by rounding, and the three
+    # cases whose h_max is not a power of two (sphere_both, torus_out, boxcut_rot) by a few tets
     "pack125": (165184, "7a1c1b2c9fdebc6b"),
-    "sphere_both": (125504, "e94ac30cad7051a4"),
-    "torus_out": (82336, "4b212327b55b31ec"),
-    "boxcut_rot": (238398, "c0fb0986323c69f8"),
-    "rough": (7720, "0bd6ed7e050ee464"),
-    "berea48_both": (650847, "dc012beff0cd69a4"),
-    "blob16": (4472, "baa3f7f9653f22c6"),
+    "sphere_both": (125508, "fe06a78404def0a8"),
+    "torus_out": (82344, "dcdeb6d77fd65e3f"),
+    "boxcut_rot": (239659, "113ae04331d126af"),
+    "rough": (7720, "85c39f5b1881b0f3"),
+    "berea48_both": (650847, "76820462fa80468e"),
+    "blob16": (4472, "1b3aa56e697d446e"),
 }
 
 names = sys.argv[1:] or list(CASES)
