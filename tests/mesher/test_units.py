@@ -65,6 +65,11 @@ def same_mesh(m, ref, s, exact, node_tol=NODE_RTOL, measure_rel=1e-12):
         size = float(np.abs(ref.points).max())
         np.testing.assert_allclose(m.points, ref.points * s, rtol=0, atol=node_tol * size * s)
     check_mesh(m.__dict__)
+    lo, hi = (np.asarray(m.info["box"][k]) for k in ("min", "max"))
+    assert (m.points >= lo).all() and (m.points <= hi).all()  # exactly: no node outside the box
+    for pid, axis, end in ((1, 0, lo), (2, 0, hi), (3, 1, lo), (4, 1, hi), (5, 2, lo), (6, 2, hi)):
+        on_face = np.unique(m.faces[m.face_patch == pid])
+        assert (m.points[on_face, axis] == end[axis]).all(), pid
     v, v1 = tet_volumes(m.points, m.tets), tet_volumes(ref.points, ref.tets)
     assert v.min() > 0
     q, q1 = tet_quality(m.points, m.tets), tet_quality(ref.points, ref.tets)

@@ -21,8 +21,13 @@ MeshOptions CoreFrame::options(const MeshOptions& opt) const {
 }
 
 void CoreFrame::to_physical(std::vector<double>& xyz) const {
+  // a node on a box face (the stages put it there exactly) goes exactly onto the physical face:
+  // lo + unit * extent' may round past it
   for (std::size_t i = 0; i + 2 < xyz.size(); i += 3)
-    for (int a = 0; a < 3; ++a) xyz[i + a] = lo_[a] + unit_ * xyz[i + a];
+    for (int a = 0; a < 3; ++a) {
+      const double x = xyz[i + a];
+      xyz[i + a] = x == box_.lo[a] ? physical_box_.lo[a] : x == box_.hi[a] ? physical_box_.hi[a] : lo_[a] + unit_ * x;
+    }
 }
 
 void CoreFrame::to_physical(std::map<std::string, double>& info) const {

@@ -20,19 +20,21 @@ double unit_grid(double x);
 
 class CoreFrame {
  public:
-  CoreFrame(const Box& box, double unit) : lo_(box.lo), unit_(unit), box_{Vec3(0, 0, 0), scaled(box.extent())} {}
+  CoreFrame(const Box& box, double unit)
+      : lo_(box.lo), unit_(unit), physical_box_(box), box_{Vec3(0, 0, 0), scaled(box.extent())} {}
   const Box& box() const { return box_; }           // the box in frame units: [0, extent / unit]
   double unit() const { return unit_; }
   double length(double x) const { return x > 0 ? unit_grid(x / unit_) : x; }  // 0: "default" stays 0
   Vec3 physical(const Vec3& p) const { return lo_ + unit_ * p; }
   MeshOptions options(const MeshOptions& opt) const;  // the length options in frame units
-  void to_physical(std::vector<double>& xyz) const;   // n by 3 points, in place
+  void to_physical(std::vector<double>& xyz) const;   // n by 3 points, in place; box faces exact
   void to_physical(std::map<std::string, double>& info) const;  // the resolved sizes
 
  private:
   Vec3 scaled(const Vec3& e) const { return {unit_grid(e.x / unit_), unit_grid(e.y / unit_), unit_grid(e.z / unit_)}; }
   Vec3 lo_;
   double unit_;
+  Box physical_box_;
   Box box_;
 };
 
