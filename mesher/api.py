@@ -15,6 +15,7 @@ import numpy as np
 
 from .channel import CHANNEL_PATCH_NAMES, ChannelSetup
 from .domain import CoreFrame
+from .option_table import length_names
 from .errors import Canceled, InputError, LimitError
 from .options import MeshOptions, validate_options
 from .sizing import resolve_sizes
@@ -28,8 +29,6 @@ INSIDE, OUTSIDE = 0, 1
 #: what it is physically (the object of a scan may be its pore space or its grains)
 DEFAULT_REGION_NAMES = ("inside", "outside")
 
-#: the options of ``MeshOptions.core_dict`` that are lengths (converted into the core's units)
-LENGTH_OPTIONS = ("h_max", "h_min", "h_surface", "roughness_voxel")
 
 ProgressCallback = Callable[[str, float], Optional[bool]]
 
@@ -137,7 +136,7 @@ def generate(domain, options: MeshOptions | dict | None = None,
     core_frame = getattr(domain, "core_frame", None)
     frame = core_frame() if core_frame else CoreFrame.identity(lo, hi)
     core_options = options.core_dict()
-    for k in LENGTH_OPTIONS:
+    for k in length_names():
         core_options[k] = frame.length(core_options[k])
     indicator = domain.core_indicator() if core_frame else domain.indicator()
     t_setup = time.perf_counter() - t0
@@ -159,7 +158,7 @@ def generate(domain, options: MeshOptions | dict | None = None,
     timings = {"setup": t_setup}
     timings.update({str(k): float(v) for k, v in dict(raw.get("timings_s", {})).items()})
     info = {"core": {str(k): v for k, v in dict(raw.get("info", {})).items()}}
-    for k in LENGTH_OPTIONS:  # the sizes the core resolved, in physical units again
+    for k in length_names():  # the sizes the core resolved, in physical units again
         if k in info["core"]:
             info["core"][k] = float(info["core"][k]) * frame.unit
     dinfo = getattr(sample, "info", None)

@@ -36,17 +36,18 @@ class CoreOption:
     lt: Optional[Number] = None
     le: Optional[Number] = None
     choices: tuple[str, ...] = ()
+    length: bool = False  # a length, in the input's unit (mapped into the core's, docs/design.md §6)
 
 
 CORE_OPTIONS: tuple[CoreOption, ...] = (
     # --- sizing (paper §3.2, §4) -----------------------------------------------------------
-    CoreOption("h_max", "real", None, gt=0, help=(
+    CoreOption("h_max", "real", None, gt=0, length=True, help=(
         "Edge a of the initial BCC cell = largest tet diameter. "
         "Default: 8 voxels for volumes, 1/8 of the box's largest extent for CSG.")),
-    CoreOption("h_min", "real", None, gt=0, help=(
+    CoreOption("h_min", "real", None, gt=0, length=True, help=(
         "Smallest tet diameter refinement may reach. "
         "Default: 1 voxel for volumes, h_max/8 for CSG.")),
-    CoreOption("h_surface", "real", None, gt=0, help=(
+    CoreOption("h_surface", "real", None, gt=0, length=True, help=(
         "Target diameter of surface-crossing tets. Default: h_min.")),
     CoreOption("grading", "real", 1.0, ge=0, help=(
         "How fast the target diameter grows with distance d from the "
@@ -55,7 +56,7 @@ CORE_OPTIONS: tuple[CoreOption, ...] = (
     CoreOption("roughness", "real", None, gt=0, help=(
         "Refine a surface tet while its local surface roughness sigma "
         "exceeds roughness * its diameter (paper §4). Off by default.")),
-    CoreOption("roughness_voxel", "real", None, gt=0, help=(
+    CoreOption("roughness_voxel", "real", None, gt=0, length=True, help=(
         "Voxel size v of the roughness sample. Default: the scan's "
         "voxel size, h_min/4 for CSG.")),
     # --- lattice, conformity, smoothing (paper §3.1, §3.3, §3.4) ----------------------------
@@ -82,6 +83,11 @@ BY_NAME = {o.name: o for o in CORE_OPTIONS}
 def core_names() -> tuple[str, ...]:
     """The keys of the core's options dict (``MeshOptions.core_dict``)."""
     return tuple(o.name for o in CORE_OPTIONS)
+
+
+def length_names() -> tuple[str, ...]:
+    """The core options that are lengths (core/pipeline/core_frame.cpp maps the same ones)."""
+    return tuple(o.name for o in CORE_OPTIONS if o.length)
 
 
 # --- the C++ header ---------------------------------------------------------------------------

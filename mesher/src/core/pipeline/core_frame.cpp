@@ -11,6 +11,7 @@ double unit_grid(double x) {
   return std::fabs(r - x) <= 1e-12 * std::max(std::fabs(x), 1.0) ? r : x;
 }
 
+// (the length options: the rows of mesher/option_table.py marked length)
 MeshOptions CoreFrame::options(const MeshOptions& opt) const {
   MeshOptions o = opt;
   o.h_max = length(opt.h_max);
