@@ -174,3 +174,20 @@ def test_csg_mesh_scales_with_the_box(csg_ref, s):
 @pytest.mark.parametrize("s", POWERS_OF_TWO)
 def test_csg_mesh_at_power_of_two_boxes_is_exact(csg_ref, s):
     same_mesh(csg(s), csg_ref, s, exact=True)
+
+
+@pytest.mark.parametrize("s", (1e-6, 1e6))
+def test_anisotropic_scan_with_default_sizes_scales_with_the_spacing(crop, s):
+    """Spacings (1, 1.5, 2) s and an origin off the voxel grid, with the sizes left to their
+    defaults (derived from the voxel): the same tets, the nodes times s."""
+    def mesh(unit):
+        d = VoxelDomain(crop[:24, :24, :24].copy(), (unit, 1.5 * unit, 2 * unit),
+                        (3 * unit, 0.0, -7.25 * unit),
+                        InsideRule("threshold", threshold=127.5, phase="below"))
+        return generate(d, {"material": "both", "threads": 1})
+    m, ref = mesh(s), mesh(1.0)
+    for k in ("tets", "region", "faces", "face_patch"):
+        np.testing.assert_array_equal(getattr(m, k), getattr(ref, k), err_msg=k)
+    size = float(np.abs(ref.points).max())
+    np.testing.assert_allclose(m.points, ref.points * s, rtol=0, atol=NODE_RTOL * size * s)
+    assert m.info["core"]["h_max"] == pytest.approx(ref.info["core"]["h_max"] * s, rel=1e-15)
