@@ -43,8 +43,8 @@ def unit_grid(x: float) -> float:
 class CoreFrame:
     """The frame the core meshes in (docs/design.md §6): ``physical = origin + unit * core``.
     A volume is meshed in voxel units from its first voxel's corner, so that the voxel grid and
-    the lattice meet exactly whatever the spacing; a CSG shape in its own units (the core
-    rescales by a power of two, which is exact)."""
+    the lattice meet exactly whatever the spacing; a CSG shape in its own units. (The core then
+    meshes in the frame of its coarse cell, core/pipeline/core_frame.hpp.)"""
 
     unit: float
     origin: Triple
