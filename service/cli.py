@@ -113,7 +113,7 @@ def serve(args: argparse.Namespace) -> int:
         # more than one API process: uvicorn's supervisor spawns them onto the one listening
         # socket, and each loads the bounded protocol by its import path
         http = (protocol_class(settings.header_timeout_s) if api_workers == 1
-                else "service.http_limits:SettingsBoundedH11Protocol")
+                else "service.http_limits:SettingsBoundedProtocol")
         # SIGTERM: requests in flight (an upload) get the workers' grace, then they are dropped
         uvicorn.run("service.app:app_from_env", factory=True, host=args.host, port=args.port,
                     log_level=args.log_level, proxy_headers=False, http=http,

@@ -1,22 +1,26 @@
-"""The HTTP/1.1 connection of `bccmesh serve` (uvicorn's h11 protocol, bounded):
+"""The HTTP/1.1 connection of `bccmesh serve` (uvicorn's httptools protocol, bounded):
 
 * a client has ``header_timeout_s`` to send a request line and its headers, on a new connection
-  and on a kept-alive one; then it gets a 408 problem and the connection is closed (uvicorn
-  itself waits forever for a head that never ends, so held half-sent requests pile up);
-* a request h11 cannot parse gets a problem JSON body (400) instead of uvicorn's plain-text
-  400, and a head over uvicorn's h11 size limit (16 KiB) a 431 problem; h11 checks that limit
-  only on a head still incomplete, so a head that arrives whole in one read is measured here.
+  and on a kept-alive one once a byte of the next head has come; then it gets a 408 problem and
+  the connection is closed (uvicorn itself waits forever for a head that never ends, so held
+  half-sent requests pile up);
+* a request head over ``max_head_bytes`` (uvicorn's h11 limit, 16 KiB, or its
+  ``h11_max_incomplete_event_size`` setting) gets a 431 problem, whether it arrives whole or in
+  pieces (httptools itself has no limit and buffers a head of any size), and a request the
+  parser rejects a problem JSON body (400) instead of uvicorn's plain-text 400.
 
-The body of a request is bounded by the app (``service.jobs``: a pause longer than
-``body_idle_timeout_s`` is a 408), so it holds whichever server runs the app.
+httptools rather than h11: the same request costs about half the CPU time in the protocol
+(bench/README.md, the service's reads). The body of a request is bounded by the app
+(``service.jobs``: a pause longer than ``body_idle_timeout_s`` is a 408), so it holds whichever
+server runs the app.
 """
 from __future__ import annotations
 
 import json
-from typing import Optional
 
-import h11
-from uvicorn.protocols.http.h11_impl import DEFAULT_MAX_INCOMPLETE_EVENT_SIZE, H11Protocol
+import httptools
+from uvicorn.protocols.http.h11_impl import DEFAULT_MAX_INCOMPLETE_EVENT_SIZE
+from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol
 
 from . import problems
 
@@ -32,66 +36,83 @@ def _problem_bytes(status: int, title: str, detail: str) -> bytes:
     return head + body
 
 
-class BoundedH11Protocol(H11Protocol):
+class _HeadTooLarge(Exception):
+    """Raised from the parser's callback; httptools hands it back as HttpParserCallbackError."""
+
+
+class BoundedHttpToolsProtocol(HttpToolsProtocol):
     header_timeout_s: float = 10.0
 
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
+        self.max_head_bytes = (self.config.h11_max_incomplete_event_size
+                               or DEFAULT_MAX_INCOMPLETE_EVENT_SIZE)
         self._head_timer = None
-        self._protocol_error: Optional[h11.RemoteProtocolError] = None
-        next_event = self.conn.next_event
+        # True from the end of a request (or the connection's start) to the end of the next
+        # request's head; _head_bytes counts the bytes read meanwhile, from the read after the
+        # one where the last request ended (so it never counts a body, and bounds a head that
+        # never ends within the limit and one read)
+        self._head_open = True
+        self._head_bytes = 0
 
-        def remembering_next_event():
-            try:
-                return next_event()
-            except h11.RemoteProtocolError as e:  # uvicorn drops it; its status hint tells 431
-                self._protocol_error = e
-                raise
-        self.conn.next_event = remembering_next_event
-
-    # --- the head timer ---
+    # --- the head timer and size ---
 
     def connection_made(self, transport) -> None:
         super().connection_made(transport)
-        self._watch_head()
-
-    def data_received(self, data: bytes) -> None:
-        if self.conn.their_state is h11.IDLE and self._head_too_large(data):
-            self._refuse_large_head()
-            return
-        super().data_received(data)
-        self._watch_head()
-
-    def _head_too_large(self, data: bytes) -> bool:
-        limit = self.config.h11_max_incomplete_event_size or DEFAULT_MAX_INCOMPLETE_EVENT_SIZE
-        pending = self.conn.trailing_data[0]
-        if len(pending) + len(data) <= limit:
-            return False
-        end = (pending + data).find(b"\r\n\r\n")
-        return end == -1 or end > limit
-
-    def _refuse_large_head(self) -> None:
-        self._stop_head_timer()
-        self.transport.write(_problem_bytes(
-            431, "Header fields too large",
-            "the request line and headers exceed the server's limit"))
-        self.transport.close()
+        self._head_timer = self.loop.call_later(self.header_timeout_s, self._head_late)
 
     def connection_lost(self, exc) -> None:
         self._stop_head_timer()
         super().connection_lost(exc)
 
-    def _watch_head(self) -> None:
-        """Armed while a request head is awaited with bytes of it received (or on a fresh
-        connection); stopped once a request is under way. Idle kept-alive connections are
-        uvicorn's keep-alive timer's."""
-        waiting = self.conn.their_state is h11.IDLE and not self.transport.is_closing()
-        fresh = self.cycle is None
-        if waiting and (fresh or self.conn.trailing_data[0]):
-            if self._head_timer is None:
+    def data_received(self, data: bytes) -> None:
+        self._unset_keepalive_if_required()
+        if self._head_open:
+            self._head_bytes += len(data)
+        try:
+            self.parser.feed_data(data)
+        except httptools.HttpParserUpgrade:
+            if self._should_upgrade():
+                self.handle_websocket_upgrade()
+            else:
+                self._unsupported_upgrade_warning()
+            return
+        except httptools.HttpParserError as e:
+            if isinstance(e.__context__, _HeadTooLarge) or isinstance(e, _HeadTooLarge):
+                self._refuse_large_head()
+            else:
+                self._refuse_unparseable(e)
+            return
+        if self._head_open:
+            if self._head_bytes > self.max_head_bytes:  # a head still incomplete, too large
+                self._refuse_large_head()
+            elif self._head_bytes and self._head_timer is None:  # part of a head: its clock
                 self._head_timer = self.loop.call_later(self.header_timeout_s, self._head_late)
-        else:
+        elif self._head_timer is not None:
             self._stop_head_timer()
+
+    def on_headers_complete(self) -> None:
+        self._head_open = False
+        # the head whole, measured by its parts (a few microseconds; the line's and each
+        # header's separators counted as 4 bytes)
+        if len(self.url) + sum(len(n) + len(v) + 4 for n, v in self.headers) > self.max_head_bytes:
+            raise _HeadTooLarge()
+        super().on_headers_complete()
+
+    def on_message_complete(self) -> None:
+        self._head_open = True
+        self._head_bytes = 0
+        super().on_message_complete()
+
+    def _refuse_large_head(self) -> None:
+        self._refuse(431, "Header fields too large",
+                     "the request line and headers exceed the server's limit")
+
+    def _refuse(self, status: int, title: str, detail: str) -> None:
+        self._stop_head_timer()
+        if not self.transport.is_closing():
+            self.transport.write(_problem_bytes(status, title, detail))
+            self.transport.close()
 
     def _stop_head_timer(self) -> None:
         if self._head_timer is not None:
@@ -100,27 +121,27 @@ class BoundedH11Protocol(H11Protocol):
 
     def _head_late(self) -> None:
         self._head_timer = None
-        if self.conn.their_state is h11.IDLE and not self.transport.is_closing():
-            self.transport.write(_problem_bytes(
-                408, "Request timeout",
-                f"the request line and headers did not arrive within {self.header_timeout_s:g} s"))
-            self.transport.close()
+        if not self._head_open or self.transport.is_closing():
+            return
+        if self.cycle is not None and not self.cycle.response_complete:
+            # the bytes are a pipelined request's, behind a response still being sent: the
+            # head's clock starts again once it is that request's turn
+            self._head_timer = self.loop.call_later(self.header_timeout_s, self._head_late)
+            return
+        self._refuse(408, "Request timeout",
+                     f"the request line and headers did not arrive within {self.header_timeout_s:g} s")
 
     # --- unparseable requests ---
 
+    def _refuse_unparseable(self, err: Exception) -> None:
+        why = f": {err}" if str(err) else ""
+        self._refuse(400, "Bad request", f"not a valid HTTP/1.1 request{why}")
+
     def send_400_response(self, msg: str) -> None:
-        err, self._protocol_error = self._protocol_error, None
-        if err is not None and getattr(err, "error_status_hint", 400) == 431:
-            self._refuse_large_head()
-            return
-        why = f": {err}" if err is not None and str(err) else ""
-        self._stop_head_timer()
-        self.transport.write(_problem_bytes(400, "Bad request",
-                                            f"not a valid HTTP/1.1 request{why}"))
-        self.transport.close()
+        self._refuse(400, "Bad request", f"not a valid HTTP/1.1 request: {msg}")
 
 
-class SettingsBoundedH11Protocol(BoundedH11Protocol):
+class SettingsBoundedProtocol(BoundedHttpToolsProtocol):
     """The bounded protocol with the head timeout of the environment's settings, by import
     path: the API processes of ``bccmesh serve --api-workers N`` are spawned and load it."""
 
@@ -130,6 +151,7 @@ class SettingsBoundedH11Protocol(BoundedH11Protocol):
         return get_settings().header_timeout_s
 
 
-def protocol_class(header_timeout_s: float) -> type[BoundedH11Protocol]:
+def protocol_class(header_timeout_s: float) -> type[BoundedHttpToolsProtocol]:
     """uvicorn's ``http=`` argument: the bounded protocol with this head timeout."""
-    return type("BoundedH11Protocol", (BoundedH11Protocol,), {"header_timeout_s": header_timeout_s})
+    return type("BoundedHttpToolsProtocol", (BoundedHttpToolsProtocol,),
+                {"header_timeout_s": header_timeout_s})
