@@ -30,6 +30,7 @@ from .auth import KeyRing
 from . import jobs
 from .routes import health
 from .routes import jobs as job_routes
+from .routes import polling
 from .schemas import CsgSubmission, VolumeSubmission
 
 API_VERSION = "1.0.0"
@@ -99,6 +100,8 @@ def create_app(settings: Optional[Settings] = None, *, redis_client=None) -> Fas
     problems.install(app)
     app.include_router(health.router)
     app.include_router(job_routes.router)
+    # the polled reads before FastAPI's routing (added first: the metrics layer wraps it)
+    app.add_middleware(polling.PollingReads, api=app, routes=job_routes.router.routes)
     web.install(app)
 
     if importlib.util.find_spec("service.metrics") is not None:

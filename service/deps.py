@@ -32,9 +32,13 @@ async def get_redis(request: Request) -> redis.Redis:
 
 
 async def get_async_redis(request: Request) -> redis.asyncio.Redis:
-    """The API's ``redis.asyncio`` client for reads on the event loop, made on first use in
-    the loop that serves the requests (a new loop, e.g. a second test client, gets its own)."""
-    state = request.app.state
+    return async_redis_of(request.app.state)
+
+
+def async_redis_of(state) -> redis.asyncio.Redis:
+    """The API's ``redis.asyncio`` client (of ``app.state``) for reads on the event loop, made
+    on first use in the loop that serves the requests (a new loop, e.g. a second test client,
+    gets its own)."""
     loop = asyncio.get_running_loop()
     held = getattr(state, "async_redis", None)
     if held is None or held[0] is not loop:  # its connections belong to one loop
@@ -50,13 +54,19 @@ async def get_storage(request: Request) -> Storage:
 
 async def current_owner(request: Request,
                   cred: Annotated[Optional[HTTPAuthorizationCredentials], Depends(_bearer)]) -> str:
-    ring: KeyRing = request.app.state.keyring
+    return owner_of_credentials(request.app.state.keyring, cred.scheme if cred else "",
+                                cred.credentials if cred else "")
+
+
+def owner_of_credentials(ring: KeyRing, scheme: str, key: str) -> str:
+    """The owner of an ``Authorization: <scheme> <key>`` header (``fastapi.security``'s split
+    of it); 401 problem without a bearer key or with one not in the keys file."""
     if ring.open:
         return d.LOCAL_OWNER
-    if cred is None or cred.scheme.lower() != "bearer" or not cred.credentials:
+    if scheme.lower() != "bearer" or not key:
         raise problems.unauthorized("an API key is required: Authorization: Bearer KEY")
     try:
-        owner = ring.owner_of(cred.credentials)
+        owner = ring.owner_of(key)
     except (OSError, ValueError):
         raise problems.unavailable("the API keys file cannot be read") from None
     if owner is None:

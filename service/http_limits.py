@@ -36,6 +36,57 @@ def _problem_bytes(status: int, title: str, detail: str) -> bytes:
     return head + body
 
 
+class _OneWritePerStep:
+    """The connection's transport, with the writes of one event-loop step sent in one.
+
+    uvicorn writes a response's head when the app starts it and the body when the app sends it;
+    uvloop sends each write at once, so a small response cost two send() calls and two packets
+    for the client to wake up for. Held writes go out at the end of the step (``call_soon``), or
+    at once past ``FLUSH_BYTES``; every other use of the transport passes through."""
+
+    FLUSH_BYTES = 1 << 16
+
+    def __init__(self, transport, loop):
+        self._transport = transport
+        self._loop = loop
+        self._held: list[bytes] | None = None
+        self._held_bytes = 0
+
+    def write(self, data: bytes) -> None:
+        if self._held is None:
+            self._held, self._held_bytes = [data], len(data)
+            self._loop.call_soon(self._flush)
+        else:
+            self._held.append(data)
+            self._held_bytes += len(data)
+        if self._held_bytes > self.FLUSH_BYTES:
+            self._flush()
+
+    def writelines(self, lines) -> None:
+        for data in lines:
+            self.write(data)
+
+    def _flush(self) -> None:
+        held, self._held = self._held, None
+        if held and not self._transport.is_closing():
+            self._transport.write(held[0] if len(held) == 1 else b"".join(held))
+
+    def close(self) -> None:
+        self._flush()
+        self._transport.close()
+
+    def write_eof(self) -> None:
+        self._flush()
+        self._transport.write_eof()
+
+    def abort(self) -> None:
+        self._held = None
+        self._transport.abort()
+
+    def __getattr__(self, name):
+        return getattr(self._transport, name)
+
+
 class _HeadTooLarge(Exception):
     """Raised from the parser's callback; httptools hands it back as HttpParserCallbackError."""
 
@@ -58,7 +109,7 @@ class BoundedHttpToolsProtocol(HttpToolsProtocol):
     # --- the head timer and size ---
 
     def connection_made(self, transport) -> None:
-        super().connection_made(transport)
+        super().connection_made(_OneWritePerStep(transport, self.loop))
         self._head_timer = self.loop.call_later(self.header_timeout_s, self._head_late)
 
     def connection_lost(self, exc) -> None:

@@ -9,6 +9,7 @@ Python models: options (``MeshOptions``), the CSG grammar (``mesher.csg``) and t
 from __future__ import annotations
 
 import asyncio
+import functools
 import hashlib
 import json
 import logging
@@ -709,6 +710,13 @@ def cancel_or_delete(r: redis.Redis, storage: Storage, rec: JobRecord) -> Option
 
 # --- presentation -------------------------------------------------------------------------------
 
+@functools.lru_cache(maxsize=256)
+def _download_formats(requested: Optional[tuple]) -> tuple:
+    """:func:`defaults.job_formats`, once per distinct request (every job of the list of 100
+    asks it; there are few distinct requests)."""
+    return tuple(d.job_formats(requested))
+
+
 def public(rec: JobRecord, storage: Storage, base: str = "", with_stats: bool = True) -> dict:
     stats = None
     if with_stats and rec.status == records.SUCCEEDED:
@@ -717,6 +725,7 @@ def public(rec: JobRecord, storage: Storage, base: str = "", with_stats: bool = 
         except (OSError, ValueError):
             stats = None
     me = f"{base}/v1/jobs/{rec.id}"
+    formats = list(_download_formats(None if rec.formats is None else tuple(rec.formats)))
     return {
         "id": rec.id, "status": rec.status,
         "progress": {"stage": rec.progress_stage, "fraction": rec.progress_fraction},
@@ -725,8 +734,8 @@ def public(rec: JobRecord, storage: Storage, base: str = "", with_stats: bool = 
         "input": {"kind": rec.input_kind, "name": rec.input_name},
         "estimated_tets": rec.estimated_tets, "attempts": rec.attempts,
         "error": rec.error, "stats": stats,
-        "formats": d.job_formats(rec.formats),
+        "formats": formats,
         "links": {"self": me,
-                  "mesh": {f: f"{me}/mesh?format={f}" for f in d.job_formats(rec.formats)},
+                  "mesh": {f: f"{me}/mesh?format={f}" for f in formats},
                   "stats": f"{me}/stats"},
     }

@@ -48,6 +48,9 @@ class MetricsMiddleware:
 
     def __init__(self, app):
         self.app = app
+        # (method, route, status) -> its counter and histogram children: the metrics' own
+        # labels() lookup (under a lock) cost more than the rest of this layer
+        self._children: dict[tuple, tuple] = {}
 
     async def __call__(self, scope, receive, send):
         if scope["type"] != "http":
@@ -67,9 +70,14 @@ class MetricsMiddleware:
             route = scope.get("route")
             template = getattr(route, "path_format", None) or getattr(route, "path", None)
             template = template or UNMATCHED
-            method = scope.get("method", "")
-            HTTP_REQUESTS.labels(method, template, str(status["code"])).inc()
-            HTTP_DURATION.labels(method, template).observe(time.perf_counter() - start)
+            key = (scope.get("method", ""), template, status["code"])
+            children = self._children.get(key)
+            if children is None:
+                children = self._children[key] = (
+                    HTTP_REQUESTS.labels(key[0], template, str(key[2])),
+                    HTTP_DURATION.labels(key[0], template))
+            children[0].inc()
+            children[1].observe(time.perf_counter() - start)
 
 
 class RedisCollector:

@@ -14,7 +14,8 @@ from jobs import records
 from jobs import defaults as d
 from .. import jobs, problems
 from ..deps import (BearerCredentials, CurrentOwner, RedisDep, SettingsDep, StorageDep,
-                    current_owner, get_async_redis)
+                    current_owner)
+from . import polling
 from ..schemas import (SPHERE_SPEC, CsgSubmission, JobList, JobPublic, MeshFormat,
                        VolumeSubmission)
 
@@ -95,11 +96,10 @@ async def submit_job(request: Request, owner: CurrentOwner, settings: SettingsDe
     return _job_response(rec, storage, 202, {"Location": f"/v1/jobs/{rec.id}"})
 
 
-# The two reads clients poll: on the event loop with the async Redis client, one round trip
-# each, the response built directly (response_model documents it; validating our own dicts
-# again would cost more than the rest of the request). Only the bearer credentials are a
-# dependency (they make the OpenAPI security scheme); the owner, the client and the storage are
-# taken by direct calls, since each dependency FastAPI solves costs about a third of the read.
+# The two reads clients poll are answered by routes/polling.py, before FastAPI's routing (it is
+# installed as a pure ASGI layer by create_app); these routes document them and serve what
+# that layer passes on, with the same functions. Only the bearer credentials are a dependency
+# (they make the OpenAPI security scheme).
 
 @router.get("", operation_id="list_jobs", response_model=JobList,
             summary="The caller's jobs, newest first (items without stats: follow links.stats)",
@@ -108,11 +108,8 @@ async def list_jobs(request: Request, cred: BearerCredentials,
                     limit: Annotated[int, Query(ge=1, le=d.PAGE_LIMIT_MAX)] = d.PAGE_LIMIT,
                     offset: Annotated[int, Query(ge=0, le=2**31 - 1)] = 0):
     owner = await current_owner(request, cred)
-    ar, storage = await get_async_redis(request), request.app.state.storage
-    recs, total = await records.list_owner_async(ar, owner, offset, limit)
-    nxt = f"/v1/jobs?limit={limit}&offset={offset + limit}" if offset + limit < total else None
-    return JSONResponse({"items": [jobs.public(x, storage, with_stats=False) for x in recs],
-                         "total": total, "limit": limit, "offset": offset, "next": nxt})
+    return Response(await polling.job_page(request.app.state, owner, limit, offset),
+                    media_type="application/json")
 
 
 @router.get("/{job_id}", operation_id="get_job", response_model=JobPublic,
@@ -122,13 +119,9 @@ async def list_jobs(request: Request, cred: BearerCredentials,
                        **_err(401, 404, 503)})
 async def get_job(request: Request, job_id: str, cred: BearerCredentials):
     owner = await current_owner(request, cred)
-    ar, storage = await get_async_redis(request), request.app.state.storage
-    rec = await records.get_async(ar, job_id) if len(job_id) == 32 else None
-    if rec is None or rec.owner != owner:
-        raise problems.not_found()
-    if rec.status == records.SUCCEEDED:  # its statistics are read from the job's folder
-        return await anyio.to_thread.run_sync(_job_response, rec, storage)
-    return _job_response(rec, storage)
+    body, active = await polling.job_status(request.app.state, owner, job_id)
+    return Response(body, media_type="application/json",
+                    headers={"Retry-After": str(d.RETRY_AFTER_POLL_S)} if active else None)
 
 
 def _succeeded_file(r, storage, job_id: str, owner: str, name: str, rec=None):
