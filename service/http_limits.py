@@ -134,12 +134,14 @@ class BoundedHttpToolsProtocol(HttpToolsProtocol):
             else:
                 self._refuse_unparseable(e)
             return
-        if self._head_open:
-            if self._head_bytes > self.max_head_bytes:  # a head still incomplete, too large
+        if self._head_open and self._head_bytes:  # part of a head came: its clock runs
+            if self._head_bytes > self.max_head_bytes:  # still incomplete, and too large
                 self._refuse_large_head()
-            elif self._head_bytes and self._head_timer is None:  # part of a head: its clock
+            elif self._head_timer is None:
                 self._head_timer = self.loop.call_later(self.header_timeout_s, self._head_late)
         elif self._head_timer is not None:
+            # a head ended (and maybe its request too: an idle kept-alive connection is
+            # uvicorn's keep-alive timer's)
             self._stop_head_timer()
 
     def on_headers_complete(self) -> None:

@@ -202,6 +202,50 @@ def test_half_sent_requests_are_dropped_with_408(api):
         assert c.get("/v1/jobs").status_code == 200
 
 
+def _read_responses(s: socket.socket, n: int, deadline: float) -> list[tuple[bytes, bytes]]:
+    """n responses (head, body by its Content-Length) from a kept-alive connection, and
+    nothing more."""
+    data, out = b"", []
+    while len(out) < n:
+        s.settimeout(max(0.01, deadline - time.monotonic()))
+        more = s.recv(65536)
+        assert more, f"closed after {len(out)} responses: {data[:200]!r}"
+        data += more
+        while b"\r\n\r\n" in data:
+            head, _, rest = data.partition(b"\r\n\r\n")
+            length = next(int(line.split(b":", 1)[1]) for line in head.split(b"\r\n")
+                          if line.lower().startswith(b"content-length:"))
+            if len(rest) < length:
+                break
+            out.append((head, rest[:length]))
+            data = rest[length:]
+    assert len(out) == n and data == b"", (len(out), data[:200])
+    return out
+
+
+def test_kept_alive_connection_is_timed_only_while_a_head_arrives(api):
+    """With a 1 s head limit: a kept-alive connection idle for 1.5 s between requests is
+    served again (idle is uvicorn's 5 s keep-alive's), two requests sent in one write get two
+    answers, and a head begun on a kept-alive connection and never ended gets the 408."""
+    a = api(BCCMESH_HEADER_TIMEOUT_S="1")
+    get = (f"GET /v1/jobs HTTP/1.1\r\nHost: x\r\nAuthorization: Bearer {KEYS['ops']}"
+           "\r\n\r\n").encode()
+    with socket.create_connection(("127.0.0.1", a.port)) as s:
+        s.sendall(get)
+        [(head, body)] = _read_responses(s, 1, time.monotonic() + 10)
+        assert head.startswith(b"HTTP/1.1 200") and json.loads(body)["total"] == 0
+        time.sleep(1.5)
+        s.sendall(get + get)  # pipelined
+        for head, body in _read_responses(s, 2, time.monotonic() + 10):
+            assert head.startswith(b"HTTP/1.1 200") and json.loads(body)["total"] == 0, head
+        s.sendall(b"GET /v1/jobs HTTP/1.1\r\nHost: x\r\n")
+        t0 = time.monotonic()
+        reply = _read_reply(s, t0 + 10)
+        took = time.monotonic() - t0
+    assert reply.startswith(b"HTTP/1.1 408") and 0.5 < took < 4, (reply[:200], took)
+    assert json.loads(reply.partition(b"\r\n\r\n")[2])["status"] == 408
+
+
 def test_oversized_header_is_431_problem_json(api):
     """A 70 KB header, sent at once and in pieces (h11 measures only a head still incomplete),
     is a 431 problem; a head that is not HTTP is a 400 problem (uvicorn: plain text)."""
