@@ -10,7 +10,9 @@ import numpy as np
 import meshio
 import pytest
 
-from tests.service.common import SMALL, SPHERE
+from tests.service.common import KEYS, SMALL, SPHERE
+
+KEY_OF_ALICE = KEYS["alice"]
 
 FINAL = ("succeeded", "failed", "canceled")
 
@@ -299,3 +301,38 @@ def test_grey_volume_without_an_inside_rule_is_refused_at_submit(stack):
                                       "options": (None, '{"threshold": 0.5, "phase": "above"}')})
         assert r.status_code == 422 and r.json()["field"] == "options.threshold", r.text
     assert set((stack.storage / "jobs").iterdir()) == before  # nothing queued, nothing kept
+
+
+def test_polled_reads_answer_as_the_routes_do(stack):
+    """The status and the list are served before FastAPI's routing (service/routes/polling.py);
+    a list query that layer does not take goes to the route: same page, and FastAPI's 422
+    naming the field for invalid values. Keys, owners and ids are checked the same way."""
+    import httpx2
+
+    with stack.client("alice") as a, stack.client("bob") as b:
+        job = a.post("/v1/jobs", json={"csg": SPHERE, "options": SMALL}).json()
+        done = wait_final(a, job["id"])  # succeeded: the status carries the statistics
+        assert done["status"] == "succeeded" and done["stats"]["n_tets"] > 0
+        fast = a.get("/v1/jobs", params={"limit": 3, "offset": 0})
+        routed = a.get("/v1/jobs", params={"limit": 3, "offset": 0, "unknown": "1"})
+        assert fast.status_code == routed.status_code == 200
+        assert fast.json() == routed.json() and fast.json()["items"][0]["id"] == job["id"]
+        assert fast.headers["content-type"] == routed.headers["content-type"] == "application/json"
+        for query, field in (("limit=0", "limit"), ("limit=101", "limit"), ("limit=abc", "limit"),
+                             ("offset=-1", "offset"), ("limit=", "limit")):
+            r = a.get(f"/v1/jobs?{query}")
+            assert r.status_code == 422, (query, r.text)
+            assert r.headers["content-type"].startswith("application/problem+json")
+            assert r.json()["field"] == field, (query, r.json())
+        for path in (f"/v1/jobs/{job['id']}", f"/v1/jobs/{job['id'][:-1]}", "/v1/jobs/x"):
+            r = b.get(path)  # another owner's job, ids of the wrong length
+            assert r.status_code == 404 and r.json()["status"] == 404, (path, r.text)
+            assert r.headers["content-type"].startswith("application/problem+json")
+    for auth in ("Basic " + KEY_OF_ALICE, "Bearer", "bearer wrong-key", KEY_OF_ALICE, ""):
+        for path in (f"/v1/jobs/{job['id']}", "/v1/jobs"):
+            r = httpx2.get(stack.url + path, headers={"Authorization": auth} if auth else {})
+            assert r.status_code == 401, (auth, path, r.text)
+            assert r.headers["content-type"].startswith("application/problem+json")
+    r = httpx2.get(stack.url + f"/v1/jobs/{job['id']}",
+                   headers={"Authorization": "bearer " + KEY_OF_ALICE})  # the scheme's case
+    assert r.status_code == 200 and r.json()["id"] == job["id"]
