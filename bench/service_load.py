@@ -8,8 +8,9 @@ For each number of API processes it starts a private redis-server and `bccmesh s
 jobs.records), and runs locust headless (`bench/locustfile_status.py`, ``--users`` clients
 without think time) once per kind of read. It reports requests per second, p50 and p99 latency
 (locust's figures), failures, the Redis commands per request (``INFO commandstats`` before and
-after) and the API processes' CPU time per request (which the machine's other load does not
-change, unlike the rate). Results: ``--out``/service_load.json and .md. Locust and the service share the machine,
+after), the API processes' CPU time per request (which the machine's other load changes less
+than the rate), and locust's and Redis' CPU time per request, the rest of what one request
+takes of the machine's cores. Results: ``--out``/service_load.json and .md. Locust and the service share the machine,
 so the figures are those of a machine that also runs its own load generator.
 """
 from __future__ import annotations
@@ -19,6 +20,7 @@ import csv
 import json
 import os
 import platform
+import resource
 import secrets
 import shutil
 import socket
@@ -127,14 +129,18 @@ def run_locust(url: str, key: str, job: str, read: str, users: int, seconds: int
            str(ROOT / "bench" / "locustfile_status.py"), "--headless", "--users", str(users),
            "--spawn-rate", str(users), "--run-time", f"{seconds}s", "--host", url, "--csv",
            str(prefix), "--only-summary", "--loglevel", "WARNING"]
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     subprocess.run(cmd, env=env, check=False, stdout=subprocess.DEVNULL,
                    stderr=open(str(prefix) + ".log", "wb"))
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)  # locust's, once it has ended
+    locust_cpu = (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
     with open(f"{prefix}_stats.csv", newline="") as f:
         rows = [r for r in csv.DictReader(f) if r["Name"] != "Aggregated"]
     row = rows[0]
     return {"requests": int(row["Request Count"]), "failures": int(row["Failure Count"]),
             "req_per_s": float(row["Requests/s"]), "p50_ms": float(row["50%"]),
-            "p99_ms": float(row["99%"]), "mean_ms": float(row["Average Response Time"])}
+            "p99_ms": float(row["99%"]), "mean_ms": float(row["Average Response Time"]),
+            "locust_cpu_s": locust_cpu}
 
 
 def main(argv=None) -> int:
@@ -171,6 +177,7 @@ def main(argv=None) -> int:
                 for read in args.reads.split(","):
                     before = command_calls(conn)
                     cpu_before = cpu_seconds(api.pid)
+                    redis_before = cpu_seconds(redis_proc.pid)
                     load_before = os.getloadavg()
                     figures = run_locust(url, key, job, read, args.users, args.seconds,
                                          work / f"locust-{n}-{read}")
@@ -182,6 +189,12 @@ def main(argv=None) -> int:
                     cpu_ms = 1000 * (cpu_seconds(api.pid) - cpu_before) / served
                     figures["api_cpu_ms_per_request"] = round(cpu_ms, 3)
                     figures["req_per_api_core_s"] = round(1000 / cpu_ms) if cpu_ms > 0 else None
+                    # the load generator's and Redis' share of the same cores: with the API's,
+                    # the CPU time one request takes of this machine
+                    figures["locust_cpu_ms_per_request"] = round(
+                        1000 * figures.pop("locust_cpu_s") / served, 3)
+                    figures["redis_cpu_ms_per_request"] = round(
+                        1000 * (cpu_seconds(redis_proc.pid) - redis_before) / served, 3)
                     figures.update(read=read, api_workers=n, users=args.users,
                                    seconds=args.seconds, loadavg_before=load_before,
                                    loadavg_after=os.getloadavg())
@@ -191,7 +204,10 @@ def main(argv=None) -> int:
                           f"{figures['failures']} failures, "
                           f"Redis per request {figures['redis_commands_per_request']}, "
                           f"{figures['api_cpu_ms_per_request']} ms API CPU/request "
-                          f"({figures['req_per_api_core_s']} req per API core-second)",
+                          f"({figures['req_per_api_core_s']} req per API core-second), "
+                          f"locust {figures['locust_cpu_ms_per_request']} ms, "
+                          f"Redis {figures['redis_cpu_ms_per_request']} ms, "
+                          f"load average {load_before[0]:.1f}",
                           flush=True)
             finally:
                 api.terminate()
@@ -216,14 +232,17 @@ def main(argv=None) -> int:
              f"({os.cpu_count()} cores).", "",
              "| API processes | read | req/s | p50 ms | p99 ms | failures | Redis commands per "
              "request (a script's own calls included) "
-             "| API CPU ms/request | req per API core-second | load avg before |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "| API CPU ms/request | req per API core-second | locust CPU ms/request "
+             "| Redis CPU ms/request | load avg before, after |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in runs:
         lines.append(f"| {r['api_workers']} | {r['read']} | {r['req_per_s']:.0f} | "
                      f"{r['p50_ms']:.0f} | {r['p99_ms']:.0f} | {r['failures']} | "
                      + ", ".join(f"{k} {v}" for k, v in r["redis_commands_per_request"].items())
                      + f" | {r['api_cpu_ms_per_request']} | "
-                     f"{r['req_per_api_core_s']} | {r['loadavg_before'][0]:.1f} |")
+                     f"{r['req_per_api_core_s']} | {r['locust_cpu_ms_per_request']} | "
+                     f"{r['redis_cpu_ms_per_request']} | {r['loadavg_before'][0]:.1f}, "
+                     f"{r['loadavg_after'][0]:.1f} |")
     (args.out / "service_load.md").write_text("\n".join(lines) + "\n")
     print(f"written: {args.out / 'service_load.md'}")
     return 0
