@@ -15,9 +15,9 @@ from jobs import defaults as d
 from .. import jobs, problems
 from ..deps import (BearerCredentials, CurrentOwner, RedisDep, SettingsDep, StorageDep,
                     current_owner)
-from . import polling
 from ..schemas import (SPHERE_SPEC, CsgSubmission, JobList, JobPublic, MeshFormat,
                        VolumeSubmission)
+from . import polling
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 

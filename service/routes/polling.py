@@ -11,12 +11,14 @@ handlers, so they are problem JSON as everywhere else.
 """
 from __future__ import annotations
 
+import inspect
 import re
 from typing import Optional
 
 import anyio
 import orjson
 from fastapi.security.utils import get_authorization_scheme_param
+from starlette.concurrency import run_in_threadpool
 from starlette.requests import Request
 
 from worker import records
@@ -127,7 +129,9 @@ class PollingReads:
             handler = self._handler_for(exc)
             if handler is None:
                 raise
-            response = await handler(Request(scope, receive), exc)
+            request = Request(scope, receive)
+            response = (await handler(request, exc) if inspect.iscoroutinefunction(handler)
+                        else await run_in_threadpool(handler, request, exc))
             return await response(scope, receive, send)
         headers = [(b"content-length", str(len(body)).encode()), *JSON_HEADERS]
         if retry:
