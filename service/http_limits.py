@@ -3,14 +3,15 @@
 * a client has ``header_timeout_s`` to send a request line and its headers, on a new connection
   and on a kept-alive one once a byte of the next head has come; then it gets a 408 problem and
   the connection is closed (uvicorn itself waits forever for a head that never ends, so held
-  half-sent requests pile up);
+  half-sent requests pile up). A head begun in the read that ended the request before it (a
+  pipelining client) is closed by uvicorn's keep-alive timeout instead;
 * a request head over ``max_head_bytes`` (uvicorn's h11 limit, 16 KiB, or its
   ``h11_max_incomplete_event_size`` setting) gets a 431 problem, whether it arrives whole or in
   pieces (httptools itself has no limit and buffers a head of any size), and a request the
   parser rejects a problem JSON body (400) instead of uvicorn's plain-text 400.
 
-httptools rather than h11: the same request costs about half the CPU time in the protocol
-(bench/README.md, the service's reads). The body of a request is bounded by the app
+httptools rather than h11: a status read took 0.15–0.17 ms of the API's CPU with it against
+0.24–0.25 ms with h11 in paired runs (bench/README.md, the service's reads). The body of a request is bounded by the app
 (``service.jobs``: a pause longer than ``body_idle_timeout_s`` is a 408), so it holds whichever
 server runs the app.
 """
