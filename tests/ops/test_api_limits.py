@@ -247,8 +247,9 @@ def test_kept_alive_connection_is_timed_only_while_a_head_arrives(api):
 
 
 def test_oversized_header_is_431_problem_json(api):
-    """A 70 KB header, sent at once and in pieces (h11 measures only a head still incomplete),
-    is a 431 problem; a head that is not HTTP is a 400 problem (uvicorn: plain text)."""
+    """A 70 KB header, sent at once and in pieces (a head complete in a read and one still
+    incomplete are measured apart), is a 431 problem; a head that is not HTTP is a 400 problem
+    (uvicorn: plain text)."""
     a = api()
     with socket.create_connection(("127.0.0.1", a.port)) as s:
         s.sendall(b"GET /v1/jobs HTTP/1.1\r\nHost: x\r\nX-Big: " + b"a" * (70 << 10) + b"\r\n\r\n")
