@@ -21,9 +21,9 @@ from fastapi.security.utils import get_authorization_scheme_param
 from starlette.concurrency import run_in_threadpool
 from starlette.requests import Request
 
-from worker import records
+from jobs import defaults as d
+from jobs import records
 
-from .. import defaults as d
 from .. import jobs, problems
 from ..deps import async_redis_of, owner_of_credentials
 
