@@ -712,7 +712,7 @@ def cancel_or_delete(r: redis.Redis, storage: Storage, rec: JobRecord) -> Option
 
 @functools.lru_cache(maxsize=256)
 def _download_formats(requested: Optional[tuple]) -> tuple:
-    """:func:`defaults.job_formats`, once per distinct request (every job of the list of 100
+    """``jobs.defaults.job_formats``, once per distinct request (every job of the list of 100
     asks it; there are few distinct requests)."""
     return tuple(d.job_formats(requested))
 
