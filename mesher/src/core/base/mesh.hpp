@@ -17,6 +17,9 @@ struct TetMesh {
   std::vector<int32_t> faces;   // #boundary triangles by 3 node ids, outward for their region
   std::vector<int8_t> face_patch;   // #boundary triangles: a Patch tag (common.hpp)
   std::vector<int8_t> face_region;  // #boundary triangles: region whose boundary it is (interface: 0)
+  // labelled volumes only (labels/label_conform.hpp), else empty: the material index of every
+  // tet, of the side each boundary triangle bounds and of its other side (-1: none)
+  std::vector<int32_t> material, face_material, face_other;
   std::map<std::string, double> timings_s;  // seconds per stage
   std::map<std::string, double> info;       // counters (e.g. nodes shifted, tets split)
 

@@ -30,7 +30,9 @@ void Clipper::classify() {
     bool out = false;
     for (std::size_t i = b; i < e; ++i) {
       int8_t s;
-      if (w_.flag[i] & s_.bit()) {
+      if (s_.labels && (*s_.labels->frozen)[i]) {
+        s = 0;
+      } else if (w_.flag[i] & s_.bit()) {
         s = 0;
       } else if (s_.is_plane) {
         double& x = w_.P[3 * i + s_.axis];

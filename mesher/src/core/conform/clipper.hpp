@@ -164,8 +164,8 @@ class Clipper {
 
   // ---- pass 2 (§3.3.2) -------------------------------------------------------------------
   std::vector<int32_t> out_T_;
-  std::vector<int8_t> out_R_;
-  int8_t parent_region_ = 0;
+  std::vector<RegionCode> out_R_;
+  RegionCode parent_region_ = 0;
 
   int32_t cut(int32_t a, int32_t b) {
     const std::size_t i = edge_index(a, b);
@@ -183,7 +183,7 @@ class Clipper {
     if (vol == 0) cnt_.degenerate += 1;
     if (vol < 0) std::swap(c, d);
     out_T_.insert(out_T_.end(), {a, b, c, d});
-    out_R_.push_back(s_.is_plane ? parent_region_ : int8_t(sd < 0 ? 0 : 1));
+    out_R_.push_back(piece_region(sd));
     cnt_.pieces += 1;
   }
 
@@ -214,7 +214,10 @@ class Clipper {
   }
 
   // -1: the tet is dropped or replaced by its pieces; else its region after the clip
-  int8_t tet_code(const int32_t* v, int8_t region) const {
+  RegionCode tet_code(const int32_t* v, RegionCode region) const {
+    // a tet assigned by an earlier label clip keeps its material (and is split only to stay
+    // conforming with its neighbours)
+    if (s_.labels && region != s_.labels->open && !crosses(v)) return region;
     int ni = 0, no = 0;
     for (int j = 0; j < 4; ++j) {
       ni += side_[v[j]] < 0;
@@ -223,7 +226,15 @@ class Clipper {
     if (ni && no) return -1;  // crossing now: replaced by its pieces
     const int8_t sd = ni ? -1 : (no ? 1 : all_nio_side(v));
     if (sd < 0 ? !keep_in_ : !keep_out_) return -1;
-    return s_.is_plane ? region : int8_t(sd < 0 ? 0 : 1);
+    if (s_.labels) return sd < 0 ? s_.labels->in : s_.labels->open;
+    return s_.is_plane ? region : RegionCode(sd < 0 ? 0 : 1);
+  }
+
+  // region of a piece on side sd of the split tet (parent_region_)
+  RegionCode piece_region(int sd) const {
+    if (s_.is_plane) return parent_region_;
+    if (s_.labels) return parent_region_ != s_.labels->open ? parent_region_ : (sd < 0 ? s_.labels->in : s_.labels->open);
+    return RegionCode(sd < 0 ? 0 : 1);
   }
 
   void split_pass();

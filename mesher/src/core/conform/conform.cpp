@@ -27,7 +27,7 @@ namespace bcc {
 using namespace conformity;
 using Clock = std::chrono::steady_clock;
 
-namespace {
+namespace conformity {
 
 // The template as the conformity's working mesh (its arrays moved, not copied), checked; nodes
 // flagged on a box face are put exactly on it.
@@ -89,7 +89,7 @@ void write_info(const Counters& cnt, bool box_clear, TetMesh& out) {
   out.info["box_clear"] = box_clear ? 1.0 : 0.0;
 }
 
-}  // namespace
+}  // namespace conformity
 
 TetMesh conform(TemplateMesh&& tmpl, const Indicator& obj, const Box& box, const MeshOptions& opt,
                 const Progress& progress) {
@@ -136,7 +136,7 @@ TetMesh conform(TemplateMesh&& tmpl, const Indicator& obj, const Box& box, const
     extract_faces(c, out, threads);
     out.points = std::move(c.P);
     out.tets = std::move(c.T);
-    out.region = std::move(c.R);
+    out.region.assign(c.R.begin(), c.R.end());
     // the tets of the other material and beyond the box were written once: give their pages back
     release_tail(out.tets);
     release_tail(out.region);

@@ -66,9 +66,9 @@ void extract_faces(const Work& w, TetMesh& out, int threads, const std::vector<i
             while (!(common & (1u << bit))) ++bit;
             patch = int8_t(PATCH_XMIN + bit);
           }
-          push(fc, patch, w.R[fc.tet]);
+          push(fc, patch, int8_t(w.R[fc.tet]));
         } else if (j - i == 2) {
-          const int8_t r0 = w.R[faces[i].tet], r1 = w.R[faces[i + 1].tet];
+          const RegionCode r0 = w.R[faces[i].tet], r1 = w.R[faces[i + 1].tet];
           if (r0 != r1) push(r0 == 0 ? faces[i] : faces[i + 1], PATCH_INTERFACE, 0);
         } else {
           out.nonmanifold += 1;

@@ -71,7 +71,7 @@ void Clipper::split_pass() {
     relabelled_ = gather<int32_t>(sc.size(), threads_, [&](std::size_t b, std::size_t e, std::vector<int32_t>& local) {
       for (std::size_t i = b; i < e; ++i) {
         const std::size_t t = std::size_t(sc[i]);
-        int8_t c = tet_code(&w_.T[4 * t], w_.R[t]);
+        RegionCode c = tet_code(&w_.T[4 * t], w_.R[t]);
         if (c < 0) c = TET_GONE;
         if (c != w_.R[t]) local.push_back(int32_t(t));
         w_.R[t] = c;
@@ -89,7 +89,7 @@ void Clipper::split_pass() {
   parallel_for(m, threads_, [&](std::size_t b, std::size_t e) {
     bool gone = false;
     for (std::size_t t = b; t < e; ++t) {
-      const int8_t c = tet_code(&w_.T[4 * t], w_.R[t]);
+      const RegionCode c = tet_code(&w_.T[4 * t], w_.R[t]);
       w_.R[t] = c < 0 ? TET_GONE : c;
       gone |= c < 0;
     }

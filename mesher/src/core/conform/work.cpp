@@ -33,7 +33,7 @@ void compact_gone(Work& w, int threads) {
     const std::size_t b = m * c / nc;
     if (wpos != b) {
       std::memmove(&w.T[4 * wpos], &w.T[4 * b], 4 * kept[c] * sizeof(int32_t));
-      std::memmove(&w.R[wpos], &w.R[b], kept[c]);
+      std::memmove(&w.R[wpos], &w.R[b], kept[c] * sizeof(RegionCode));
     }
     wpos += kept[c];
   }

@@ -18,13 +18,18 @@ namespace conformity {
 // A node inserted to undo a pinch of the surface (below): never shifted onto the surface.
 constexpr uint8_t NODE_PINNED = 0x80;
 
+// A tet's region code in the working mesh.
+using RegionCode = int16_t;
+
 // Region code of a tet removed by a clip whose array is compacted later (scoped clips).
-constexpr int8_t TET_GONE = -2;
+constexpr RegionCode TET_GONE = -2;
 
 struct Work {
   std::vector<double> P;      // #nodes by 3
   FillVector<int32_t> T;      // #tets by 4 (the template's tets array)
-  std::vector<int8_t> R;      // #tets region (0 inside, 1 outside; -1 not yet assigned)
+  // #tets region (0 inside, 1 outside; -1 not yet assigned). Two bytes: a labelled volume's clips
+  // (labels/label_conform.hpp) keep material indices of up to 65 535 labels in it.
+  std::vector<RegionCode> R;
   std::vector<uint8_t> flag;  // #nodes constraint bits (conform.hpp)
   std::vector<double> val;    // #nodes object indicator; NaN when stale (node moved or new)
   // node -> candidate index of the running clip, -1 elsewhere (kept between clips, so that a clip
@@ -48,6 +53,14 @@ struct Counters {
   double vertices_unpinned = 0, pinched_vertices_left = 0;
 };
 
+// A clip of a labelled volume by one label (labels/label_conform.hpp): the tets still open
+// (region `open`) whose side is inside become material `in`; assigned tets keep theirs; nodes
+// that only assigned tets use (`frozen`) count as on the surface without being flagged on it.
+struct LabelClip {
+  RegionCode in = 0, open = 0;
+  const std::vector<uint8_t>* frozen = nullptr;
+};
+
 // What the clip is clipped by: a box plane (axis, value, side) or the object's indicator.
 struct Surface {
   bool is_plane = false;
@@ -57,6 +70,7 @@ struct Surface {
   bool lo = true;    // inside is x_axis > c (lo face) or x_axis < c (hi face)
   double snap = 0;   // nodes this close to the plane are moved onto it
   const Indicator* obj = nullptr;
+  const LabelClip* labels = nullptr;  // a label clip (else the two-material clip)
   uint8_t bit() const { return is_plane ? uint8_t(1u << face) : NODE_SURFACE; }
 };
 
@@ -64,6 +78,13 @@ inline uint64_t edge_key(int32_t a, int32_t b) {
   if (a > b) std::swap(a, b);
   return (uint64_t(uint32_t(a)) << 32) | uint32_t(b);
 }
+
+// The template as the conformity's working mesh (its arrays moved), checked; nodes flagged on a
+// box face are put exactly on it (conform.cpp).
+Work work_from_template(TemplateMesh& tmpl, const Box& box, int threads);
+
+// The counters of the clips and of the pinch repair in the mesh's info (conform.cpp).
+void write_info(const Counters& cnt, bool box_clear, TetMesh& out);
 
 // Removes the tets marked TET_GONE, keeping the order of the others: each chunk is compacted in
 // place in parallel, then the chunks are moved down in order.

@@ -1,0 +1,152 @@
+// Repeated two-material clips of a labelled volume (label_conform.hpp, docs/labels.md).
+#include "labels/label_conform.hpp"
+
+#include <chrono>
+#include <limits>
+#include <map>
+#include <string>
+
+#include "conform/box_planes.hpp"
+#include "conform/clipper.hpp"
+#include "conform/work.hpp"
+#include "parallel/parallel.hpp"
+#include "refine/refine.hpp"
+#include "smooth/smooth.hpp"
+
+namespace bcc {
+
+using namespace conformity;
+using Clock = std::chrono::steady_clock;
+
+namespace {
+
+// The region code of the tets no label clip has assigned yet (above every material index).
+constexpr RegionCode OPEN = std::numeric_limits<RegionCode>::max();
+
+// Nodes that no open tet uses (frozen: NIO for the clip), and whether any open tet is left.
+bool frozen_nodes(const Work& w, std::vector<uint8_t>& frozen) {
+  frozen.assign(w.nn(), 1);
+  bool any = false;
+  for (std::size_t t = 0; t < w.nt(); ++t)
+    if (w.R[t] == OPEN) {
+      any = true;
+      for (int j = 0; j < 4; ++j) frozen[std::size_t(w.T[4 * t + j])] = 0;
+    }
+  return any;
+}
+
+// Clip k: material k against the materials after it, over the whole mesh. The nodes on earlier
+// interfaces take the clip's side from the indicator but never move (their NODE_SURFACE bit is
+// kept aside and NODE_PINNED set meanwhile): they stay on their interface, and the edges of the
+// earlier interfaces that this clip cuts get their points on the junction.
+void clip_label(Work& w, Counters& cnt, const LabelField& field, int k, const MeshOptions& opt,
+                int threads, std::vector<uint8_t>& frozen) {
+  const LabelClipIndicator ind(field, k);
+  const std::size_t n0 = w.nn();
+  parallel_for(n0, threads, [&](std::size_t b, std::size_t e) {
+    for (std::size_t i = b; i < e; ++i) w.val[i] = frozen[i] ? 1.0 : ind.value(w.p(int32_t(i)));
+  }, 512);
+  std::vector<uint8_t> saved(n0);
+  for (std::size_t i = 0; i < n0; ++i) {
+    saved[i] = w.flag[i] & uint8_t(NODE_SURFACE | NODE_PINNED);
+    if (w.flag[i] & NODE_SURFACE) w.flag[i] = uint8_t((w.flag[i] & ~NODE_SURFACE) | NODE_PINNED);
+  }
+  LabelClip lc;
+  lc.in = RegionCode(k);
+  lc.open = OPEN;
+  frozen.resize(n0, 0);
+  lc.frozen = &frozen;
+  Surface s;
+  s.obj = &ind;
+  s.labels = &lc;
+  {
+    Clipper c(w, cnt, s, opt, threads, true, true);
+    c.run();
+  }
+  for (std::size_t i = 0; i < n0; ++i)
+    w.flag[i] = uint8_t((w.flag[i] & ~NODE_PINNED) | saved[i]);
+}
+
+// Tets of the materials not kept removed.
+void keep_materials(Work& w, const std::vector<uint8_t>& keep, int threads) {
+  bool any = false;
+  for (std::size_t t = 0; t < w.nt(); ++t) {
+    const RegionCode r = w.R[t];
+    if (r < 0 || std::size_t(r) >= keep.size() || !keep[std::size_t(r)]) {
+      w.R[t] = TET_GONE;
+      any = true;
+    }
+  }
+  if (any) compact_gone(w, threads);
+}
+
+}  // namespace
+
+TetMesh conform_labels(TemplateMesh&& tmpl, const LabelField& field, const Box& box,
+                       const MeshOptions& opt, const std::vector<uint8_t>& keep, const Progress& progress) {
+  const auto t0 = Clock::now();
+  const int threads = thread_count(opt.threads);
+  const int n = field.n_materials();
+  Work w = work_from_template(tmpl, box, threads);
+  progress("conform", 0.0);
+  std::fill(w.R.begin(), w.R.end(), OPEN);
+  Counters cnt;
+  clip_box_planes(w, cnt, box, opt, threads, progress);
+  const double t_box = std::chrono::duration<double>(Clock::now() - t0).count();
+  std::vector<uint8_t> frozen;
+  int clips = 0;
+  for (int k = 0; k + 1 < n; ++k) {
+    if (!frozen_nodes(w, frozen)) break;
+    clip_label(w, cnt, field, k, opt, threads, frozen);
+    clips += 1;
+    progress("conform", 0.1 + 0.8 * double(k + 1) / double(n));
+  }
+  for (auto& r : w.R)
+    if (r == OPEN) r = RegionCode(n - 1);
+  keep_materials(w, keep, threads);
+
+  TetMesh out;
+  {
+    Work c = compact_nodes(w, threads);
+    extract_label_faces(c, out, threads);
+    out.points = std::move(c.P);
+    out.tets = std::move(c.T);
+    out.material.assign(c.R.begin(), c.R.end());
+  }
+  out.region.assign(out.material.size(), 0);
+  write_info(cnt, false, out);
+  out.info["label_clips"] = double(clips);
+  out.info["materials"] = double(n);
+  out.timings_s["conform_box"] = t_box;
+  out.timings_s["conform"] = std::chrono::duration<double>(Clock::now() - t0).count();
+  progress("conform", 1.0);
+  return out;
+}
+
+TetMesh generate_labels(const LabelField& field, const Box& box, const MeshOptions& opt,
+                        const std::vector<uint8_t>& keep, const Progress& progress) {
+  for (int k = 0; k < 3; ++k)
+    if (!(box.hi[k] > box.lo[k]) || !std::isfinite(box.lo[k]) || !std::isfinite(box.hi[k]))
+      throw InputError("box: max must exceed min on every axis (axis " + std::string(1, "xyz"[k]) + ")");
+  if (!(opt.shift_quality > 0) || opt.shift_quality >= 0.9)
+    throw InputError("shift_quality must lie in (0, 0.9): at 0 a shift may flatten a tet");
+  if (opt.smooth_iterations < 0) throw InputError("smooth_iterations must not be negative");
+  if (opt.smooth_exponent < 1) throw InputError("smooth_exponent must be at least 1");
+  const auto t0 = Clock::now();
+  const LabelRefineIndicator refine_ind(field);
+  TemplateMesh tmpl = build_template(refine_ind, box, opt, progress);
+  const double t_refine = std::chrono::duration<double>(Clock::now() - t0).count();
+  std::map<std::string, double> tinfo = tmpl.info, ttime = tmpl.timings_s;
+  TetMesh mesh = conform_labels(std::move(tmpl), field, box, opt, keep, progress);
+  const NoSurfaceIndicator fixed;
+  smooth(mesh, fixed, box, opt, progress);
+  for (auto& kv : tinfo) mesh.info.emplace(kv.first, kv.second);
+  for (auto& kv : ttime) mesh.timings_s.emplace(kv.first, kv.second);
+  mesh.info["n_nodes"] = double(mesh.n_points());
+  mesh.info["n_tets"] = double(mesh.n_tets());
+  mesh.timings_s["refine"] = t_refine;
+  mesh.timings_s["total"] = std::chrono::duration<double>(Clock::now() - t0).count();
+  return mesh;
+}
+
+}  // namespace bcc

@@ -1,0 +1,39 @@
+// Conformity to every interface of a labelled volume (docs/labels.md): repeated two-material
+// clips of the whole mesh. Clip k runs the paper's two passes (§3.3.1 shifts, §3.3.2 the Fig. 7
+// splits, the Steiner wedge) against the indicator of material k versus the materials after it
+// (LabelClipIndicator). The tets not yet assigned become material k on its inside; the tets
+// assigned by earlier clips keep their material and are split with the rest wherever an edge of
+// theirs is cut, so that every face is split the same way from both sides. The cut points on the
+// earlier interfaces are the triple lines and quadruple points, found by the indicator along
+// those edges.
+#pragma once
+#include <cstdint>
+#include <vector>
+
+#include "base/common.hpp"
+#include "base/mesh.hpp"
+#include "base/options.hpp"
+#include "labels/label_field.hpp"
+
+namespace bcc {
+
+// The conforming mesh of the box for every material index m with keep[m] != 0: points, tets,
+// material per tet (mesh.material), boundary triangles (mesh.faces, face_patch: PATCH_INTERFACE
+// between two materials or against a material not kept, else the box face) with the material
+// each bounds (face_material; the lower index for an interface, outward for it) and the other
+// side's (face_other, -1 on the box and against a material not kept). Consumes the template.
+TetMesh conform_labels(TemplateMesh&& tmpl, const LabelField& field, const Box& box,
+                       const MeshOptions& opt, const std::vector<uint8_t>& keep, const Progress& progress);
+
+// The whole pipeline for a labelled volume: refinement (LabelRefineIndicator), conform_labels,
+// smoothing with every interface node fixed.
+TetMesh generate_labels(const LabelField& field, const Box& box, const MeshOptions& opt,
+                        const std::vector<uint8_t>& keep, const Progress& progress);
+
+namespace conformity {
+struct Work;
+// The boundary and interface triangles of a labelled working mesh into out (label_faces.cpp).
+void extract_label_faces(const Work& w, TetMesh& out, int threads);
+}  // namespace conformity
+
+}  // namespace bcc
