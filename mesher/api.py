@@ -37,7 +37,9 @@ ProgressCallback = Callable[[str, float], Optional[bool]]
 class Mesh:
     """A tetrahedral mesh with named regions and boundary patches. Array shapes: points N by 3
     (float64, physical units), tets M by 4 (int32, positively oriented), region M (int8),
-    faces K by 3 (int32, outward for their region), face_patch K (int8), face_region K (int8)."""
+    faces K by 3 (int32, outward for their region), face_patch K (int8), face_region K (int8);
+    for a labelled volume (mesher.labels) region, face_patch and face_region are int32 (the
+    label values)."""
 
     points: np.ndarray
     tets: np.ndarray
@@ -54,10 +56,10 @@ class Mesh:
         # Normalise dtypes without copying arrays that already have them.
         self.points = np.ascontiguousarray(self.points, dtype=np.float64).reshape(-1, 3)
         self.tets = np.ascontiguousarray(self.tets, dtype=np.int32).reshape(-1, 4)
-        self.region = np.ascontiguousarray(self.region, dtype=np.int8).reshape(-1)
+        self.region = _ids(self.region)
         self.faces = np.ascontiguousarray(self.faces, dtype=np.int32).reshape(-1, 3)
-        self.face_patch = np.ascontiguousarray(self.face_patch, dtype=np.int8).reshape(-1)
-        self.face_region = np.ascontiguousarray(self.face_region, dtype=np.int8).reshape(-1)
+        self.face_patch = _ids(self.face_patch)
+        self.face_region = _ids(self.face_region)
         if len(self.region) != len(self.tets):
             raise ValueError(f"region has {len(self.region)} entries for {len(self.tets)} tets")
         if not (len(self.face_patch) == len(self.face_region) == len(self.faces)):
@@ -75,6 +77,12 @@ class Mesh:
         """Memory of the mesh's own arrays (the writers' budget is about twice this)."""
         return sum(a.nbytes for a in (self.points, self.tets, self.region, self.faces,
                                        self.face_patch, self.face_region))
+
+
+def _ids(a) -> np.ndarray:
+    """Region and patch ids as int8, or int32 where they come as int32 (label values)."""
+    a = np.asarray(a)
+    return np.ascontiguousarray(a, dtype=np.int32 if a.dtype == np.int32 else np.int8).reshape(-1)
 
 
 def resolve_options(domain, options: MeshOptions | dict | None) -> MeshOptions:
@@ -123,6 +131,9 @@ def generate(domain, options: MeshOptions | dict | None = None,
 
     t0 = time.perf_counter()
     options = resolve_options(domain, options)
+    if options.labelled:  # every label a region (docs/labels.md)
+        from .labels import generate_labelled
+        return generate_labelled(domain, options, progress)
     region_names = region_names_for(options)
     channel = ChannelSetup.from_options(options)
     sample = domain

@@ -73,8 +73,12 @@ _int_list.__name__ = "comma-separated integers"
 
 #: names of the components of tuple options in --help (others are numbered)
 METAVARS = {"interval": ("LO", "HI"), "spacing": ("SX", "SY", "SZ"), "origin": ("OX", "OY", "OZ"),
-            "shape": ("Z", "Y", "X"), "crop": ("Z0", "Z1", "Y0", "Y1", "X0", "X1"),
-            "region_names": ("INSIDE", "OUTSIDE")}
+            "shape": ("Z", "Y", "X"), "crop": ("Z0", "Z1", "Y0", "Y1", "X0", "X1")}
+
+
+#: options of several forms, taken as text (and words) for pydantic's validators to parse
+TEXT_FORMS = {"material": (None, "inside|outside|both|all|A,B,..."),
+              "region_names": ("+", "INSIDE OUTSIDE|LABEL=NAME,...")}
 
 
 def _option_kwargs(name: str, field) -> dict:
@@ -84,7 +88,12 @@ def _option_kwargs(name: str, field) -> dict:
                 "help": (field.description or "").replace("%", "%%")}
     if field.default is not None and not isinstance(field.default, bool):
         kw["help"] += f" [default: {field.default}]"
-    if tp is bool:
+    if name in TEXT_FORMS:
+        nargs, kw["metavar"] = TEXT_FORMS[name]
+        kw["type"] = str
+        if nargs:
+            kw["nargs"] = nargs
+    elif tp is bool:
         kw["action"] = argparse.BooleanOptionalAction
     elif origin is typing.Literal:
         kw["choices"] = list(args)

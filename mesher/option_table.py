@@ -37,6 +37,9 @@ class CoreOption:
     le: Optional[Number] = None
     choices: tuple[str, ...] = ()
     length: bool = False  # a length, in the input's unit (mapped into the core's, docs/design.md §6)
+    # a choice that Python also takes as "all" or a list of labels: a labelled volume's materials
+    # (docs/labels.md), which mesher.labels passes to the core's labelled pipeline instead
+    labels: bool = False
 
 
 CORE_OPTIONS: tuple[CoreOption, ...] = (
@@ -63,9 +66,10 @@ CORE_OPTIONS: tuple[CoreOption, ...] = (
     CoreOption("orientation", "choice", "aligned", choices=("aligned", "rotated"), help=(
         "BCC lattice parallel to the box, or turned 45 degrees about y "
         "so that only the two y faces need splitting (paper §3.1).")),
-    CoreOption("material", "choice", "inside", choices=("inside", "outside", "both"), help=(
+    CoreOption("material", "choice", "inside", choices=("inside", "outside", "both"), labels=True, help=(
         "Keep the object, its complement in the box, or both as two "
-        "regions sharing the interface.")),
+        "regions sharing the interface; or, for a labelled volume (integer labels), all: every "
+        "label a region, or a list of labels (A,B,...): those labels' regions (docs/labels.md).")),
     CoreOption("shift_quality", "real", 0.2, gt=0, lt=0.9, help=(
         "Pass 1 shifts a node onto the surface only if no "
         "incident tet falls below this q, or below half of it where splitting would leave the "

@@ -28,6 +28,8 @@ def _core_field(o: CoreOption) -> tuple[Any, Any]:
     """The pydantic field of one row of the core's option table."""
     if o.kind == "choice":
         tp: Any = Literal[o.choices]
+        if o.labels:  # (a labelled volume's materials, docs/labels.md)
+            tp = Union[Literal[o.choices + ("all",)], list[int]]
     else:
         tp = float if o.kind == "real" else int
     if o.default is None:
@@ -48,10 +50,11 @@ class MeshOptions(CoreOptions):
 
     # --- regions (the core's fields, sizing, lattice, conformity, smoothing and the max_tets
     # limit, are CoreOptions' from mesher/option_table.py) ------------------------------------
-    region_names: Optional[tuple[RegionName, RegionName]] = Field(
+    region_names: Optional[Union[tuple[RegionName, RegionName], dict[int, RegionName]]] = Field(
         None, description="Names of the two regions in every output file and in the "
         "statistics: the object (where the inside rule holds), then its complement. "
-        "Default: inside, outside. 1 to 64 letters, digits, _ or -, starting with a letter.")
+        "Default: inside, outside. 1 to 64 letters, digits, _ or -, starting with a letter. "
+        "A labelled volume: label=name pairs (0=pore,1=quartz); default label_<value>.")
     # --- volume inputs (docs/design.md §3) ----------------------------------------------------------
     threshold: Optional[Union[float, Literal["otsu"]]] = Field(
         None, description="Grey-value threshold, or 'otsu'. Needs phase.")
@@ -116,6 +119,41 @@ class MeshOptions(CoreOptions):
                              f"no faces: set fluid {material}, or material {fluid} or both")
         return fluid
 
+    @field_validator("material", mode="before")
+    @classmethod
+    def _material_text(cls, v):
+        """The command line's form of a list of labels, ``1,2,5``, as a list."""
+        if isinstance(v, str) and v not in ("inside", "outside", "both", "all"):
+            try:
+                return [int(x) for x in v.replace(" ", "").split(",") if x]
+            except ValueError:
+                raise ValueError(f"expected inside, outside, both, all or labels A,B,..., got {v!r}") from None
+        return v
+
+    @field_validator("region_names", mode="before")
+    @classmethod
+    def _region_names_text(cls, v):
+        """The command line's forms: two names, or label=name pairs ``0=pore,1=quartz``."""
+        if isinstance(v, (list, tuple)) and len(v) == 1:
+            v = v[0]
+        if isinstance(v, str):
+            out = {}
+            for item in filter(None, (x.strip() for x in v.split(","))):
+                label, sep, name = item.partition("=")
+                try:
+                    out[int(label)] = name.strip()
+                except ValueError:
+                    raise ValueError(f"expected label=name, got {item!r}") from None
+                if not sep:
+                    raise ValueError(f"expected label=name, got {item!r}")
+            return out
+        return v
+
+    @property
+    def labelled(self) -> bool:
+        """Does the material option ask for the labels of a labelled volume (docs/labels.md)?"""
+        return self.material == "all" or isinstance(self.material, list)
+
     @field_validator("patch_types", mode="before")
     @classmethod
     def _patch_types_text(cls, v):
@@ -144,14 +182,32 @@ class MeshOptions(CoreOptions):
             raise ValueError("interval: lo must not exceed hi")
         if self.spacing is not None and min(self.spacing) <= 0:
             raise ValueError("spacing must be positive")
-        if self.region_names is not None and self.region_names[0] == self.region_names[1]:
+        if isinstance(self.region_names, dict):
+            if not self.labelled:
+                raise ValueError("region names by label (label=name) need material all or a list of labels")
+            if len(set(self.region_names.values())) != len(self.region_names):
+                raise ValueError("the region names must differ")
+        elif self.region_names is not None and self.region_names[0] == self.region_names[1]:
             raise ValueError("the two region names must differ")
+        if self.labelled:
+            if isinstance(self.material, list) and not self.material:
+                raise ValueError("material: give at least one label")
+            if sum(rules):
+                raise ValueError("material all or a list of labels meshes the labels of the volume: "
+                                 "it takes no inside rule (threshold, interval, labels or level_set)")
+            if self.inlet_length > 0 or self.outlet_length > 0:
+                raise ValueError("inlet and outlet sections are not available with labelled materials")
+            if self.keep_largest or self.min_component_voxels is not None:
+                raise ValueError("keep_largest and min_component_voxels are not available with labelled materials")
         return self
 
     def core_dict(self) -> dict:
         """The subset the C++ core takes (the rows of mesher/option_table.py), with the sizes
         resolved by the caller beforehand (``mesher.api.resolve_options``)."""
-        return {k: getattr(self, k) for k in core_names()}
+        d = {k: getattr(self, k) for k in core_names()}
+        if self.labelled:  # the core's labelled pipeline takes the labels to keep separately
+            del d["material"]
+        return d
 
 
 def validate_options(raw: "MeshOptions | dict | None") -> MeshOptions:

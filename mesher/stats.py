@@ -87,8 +87,11 @@ def compute_stats(mesh, options=None, domain_info: dict | None = None) -> dict:
     # core (q takes eighth powers) over- or underflows at any length unit (docs/design.md §6)
     unit = _power_of_two_near(mesh.points)
     points = mesh.points if unit == 1.0 else mesh.points / unit
+    labelled = "labels" in info  # label values as region ids: per region below (mesher.labels)
+    region_ids = np.zeros(n, np.int8) if labelled else mesh.region
+    patch_ids = np.minimum(mesh.face_patch, 0).astype(np.int8) if labelled else mesh.face_patch
     try:
-        m = _core.mesh_stats(points, mesh.tets, mesh.region, mesh.faces, mesh.face_patch,
+        m = _core.mesh_stats(points, mesh.tets, region_ids, mesh.faces, patch_ids,
                              q_edges.tolist(), DIHEDRAL_BINS, DIAMETER_BINS, ranks, threads)
     except _core.CoreInputError as exc:
         raise InputError(str(exc)) from None
@@ -106,7 +109,7 @@ def compute_stats(mesh, options=None, domain_info: dict | None = None) -> dict:
     regions = {}
     for rid, name in sorted(mesh.region_names.items()):
         g = m["regions"].get(int(rid))
-        if not g:
+        if not g or labelled:
             continue
         rv = float(g["volume"])
         regions[name] = {"id": int(rid), "n_tets": int(g["n_tets"]), "volume": rv,
@@ -118,6 +121,13 @@ def compute_stats(mesh, options=None, domain_info: dict | None = None) -> dict:
     for pid, name in sorted(mesh.patch_names.items()):
         g = m["patches"].get(int(pid), {"n_faces": 0, "area": 0.0})
         patches[name] = {"id": int(pid), "n_faces": int(g["n_faces"]), "area": float(g["area"])}
+    if labelled:
+        from .labels import label_stats
+        ls = label_stats(mesh)
+        for name, r in ls["regions"].items():
+            r["pieces"] = pieces.get(r["label"])
+            r["volume_fraction"] = frac(r["volume"]) if "volume" in r else 0.0
+        regions, patches = ls["regions"], ls["patches"]
 
     a_edges = np.linspace(0.0, 180.0, DIHEDRAL_BINS + 1)
     preprocessing = dict((domain_info if domain_info is not None else info.get("input")) or {})

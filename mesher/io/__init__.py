@@ -206,4 +206,7 @@ def load_domain(path, options=None, *, max_voxels: Optional[int] = None,
             raise InputError("no such file", field="path", source=source)
         return load_csg(p, source, threads=o.threads)
     vol = read_volume(p, o, max_voxels=max_voxels, source=source)
+    if o.labelled:  # every label a region (docs/labels.md)
+        from ..labels import label_domain
+        return label_domain(vol, o, source=source)
     return volume_domain(vol, o, source=source, own=True)

@@ -23,15 +23,30 @@ class Group:
     count: int
 
 
+def region_tags(mesh) -> dict[int, int]:
+    """{region id: physical tag}: 1..R in id order; for a labelled volume (docs/labels.md) the
+    label value itself where it is positive, and the labels 0 and below the tags after the
+    largest label, in label order (Gmsh's physical tags are positive)."""
+    rids = sorted(mesh.region_names)
+    if "labels" not in (getattr(mesh, "info", None) or {}):
+        return {rid: i + 1 for i, rid in enumerate(rids)}
+    top = max([r for r in rids if r > 0], default=0)
+    tags = {r: r for r in rids if r > 0}
+    for i, r in enumerate(r for r in rids if r <= 0):
+        tags[r] = top + 1 + i
+    return tags
+
+
 def groups(mesh) -> list[Group]:
-    """Physical groups in file order: regions (dim 3), then patches (dim 2); empty ones dropped."""
+    """Physical groups in file order: regions (dim 3), then patches (dim 2); empty ones dropped.
+    Patch tags follow the largest region tag."""
     out: list[Group] = []
-    tag = 0
+    tags = region_tags(mesh)
     for rid in sorted(mesh.region_names):
-        tag += 1
         n = int(np.count_nonzero(mesh.region == rid))
         if n:
-            out.append(Group(3, tag, mesh.region_names[rid], mesh.tets, mesh.region, rid, n))
+            out.append(Group(3, tags[rid], mesh.region_names[rid], mesh.tets, mesh.region, rid, n))
+    tag = max(tags.values(), default=0)
     for pid in sorted(mesh.patch_names):
         tag += 1
         n = int(np.count_nonzero(mesh.face_patch == pid))
