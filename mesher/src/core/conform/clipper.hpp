@@ -118,6 +118,7 @@ class Clipper {
   // May node x move along the edge to y without leaving the faces it is constrained to?
   bool may_move(int32_t x, int32_t y) const {
     if (w_.flag[x] & NODE_PINNED) return false;
+    if (s_.labels && !s_.labels->shifts_along(x, y)) return false;
     const uint8_t c = w_.flag[x] & uint8_t(NODE_BOX_BITS | NODE_SURFACE) & uint8_t(~s_.bit());
     return (w_.flag[y] & c) == c;
   }

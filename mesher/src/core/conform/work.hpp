@@ -56,9 +56,15 @@ struct Counters {
 // A clip of a labelled volume by one label (labels/label_conform.hpp): the tets still open
 // (region `open`) whose side is inside become material `in`; assigned tets keep theirs; nodes
 // that only assigned tets use (`frozen`) count as on the surface without being flagged on it.
+// Nodes on an earlier interface (`earlier`) shift only along edges to another such node.
 struct LabelClip {
   RegionCode in = 0, open = 0;
   const std::vector<uint8_t>* frozen = nullptr;
+  const std::vector<uint8_t>* earlier = nullptr;
+  bool shifts_along(int32_t x, int32_t y) const {
+    const std::vector<uint8_t>& e = *earlier;
+    return std::size_t(x) >= e.size() || !e[std::size_t(x)] || (std::size_t(y) < e.size() && e[std::size_t(y)]);
+  }
 };
 
 // What the clip is clipped by: a box plane (axis, value, side) or the object's indicator.

@@ -36,9 +36,10 @@ bool frozen_nodes(const Work& w, std::vector<uint8_t>& frozen) {
 }
 
 // Clip k: material k against the materials after it, over the whole mesh. The nodes on earlier
-// interfaces take the clip's side from the indicator but never move (their NODE_SURFACE bit is
-// kept aside and NODE_PINNED set meanwhile): they stay on their interface, and the edges of the
-// earlier interfaces that this clip cuts get their points on the junction.
+// interfaces take the clip's side from the indicator (their NODE_SURFACE bit is kept aside
+// meanwhile) and shift only along an edge to another node of an earlier interface, i.e. along a
+// chord of their interface onto the junction; the edges of the earlier interfaces that this clip
+// cuts get their points on the junction.
 void clip_label(Work& w, Counters& cnt, const LabelField& field, int k, const MeshOptions& opt,
                 int threads, std::vector<uint8_t>& frozen) {
   const LabelClipIndicator ind(field, k);
@@ -46,16 +47,17 @@ void clip_label(Work& w, Counters& cnt, const LabelField& field, int k, const Me
   parallel_for(n0, threads, [&](std::size_t b, std::size_t e) {
     for (std::size_t i = b; i < e; ++i) w.val[i] = frozen[i] ? 1.0 : ind.value(w.p(int32_t(i)));
   }, 512);
-  std::vector<uint8_t> saved(n0);
+  std::vector<uint8_t> earlier(n0);
   for (std::size_t i = 0; i < n0; ++i) {
-    saved[i] = w.flag[i] & uint8_t(NODE_SURFACE | NODE_PINNED);
-    if (w.flag[i] & NODE_SURFACE) w.flag[i] = uint8_t((w.flag[i] & ~NODE_SURFACE) | NODE_PINNED);
+    earlier[i] = w.flag[i] & NODE_SURFACE;
+    w.flag[i] = uint8_t(w.flag[i] & ~NODE_SURFACE);
   }
   LabelClip lc;
   lc.in = RegionCode(k);
   lc.open = OPEN;
   frozen.resize(n0, 0);
   lc.frozen = &frozen;
+  lc.earlier = &earlier;
   Surface s;
   s.obj = &ind;
   s.labels = &lc;
@@ -63,8 +65,7 @@ void clip_label(Work& w, Counters& cnt, const LabelField& field, int k, const Me
     Clipper c(w, cnt, s, opt, threads, true, true);
     c.run();
   }
-  for (std::size_t i = 0; i < n0; ++i)
-    w.flag[i] = uint8_t((w.flag[i] & ~NODE_PINNED) | saved[i]);
+  for (std::size_t i = 0; i < n0; ++i) w.flag[i] |= earlier[i];
 }
 
 // Tets of the materials not kept removed.
