@@ -1,0 +1,199 @@
+"""Labelled volumes (docs/labels.md): every label a region, conforming to every interface.
+
+The checks of every mesh here: no inverted or zero-volume tet; every face of a tet in at most
+two tets; a face in one tet lies on a box plane (every label kept) or is a face of the region
+against a label that is not kept; a face in two tets of different labels is an interface
+triangle of the mesh (``face_patch`` of that pair, written once, outward for the lower label)
+and every interface triangle is such a face; the regions fill the box (volumes add up to it);
+every region's volume against the voxel volume of its label."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mesher.api import generate
+from mesher.errors import InputError
+from mesher.labels import FIRST_PAIR_PATCH, LabelDomain, label_stats, tet_dihedral_range, tet_volumes
+
+DATA = Path(__file__).resolve().parents[1] / "data" / "labels"
+
+
+def nested(n: int = 32) -> np.ndarray:
+    """Three labels: a sphere (9) inside a cylinder (5) inside the box (0), rasterised at n^3."""
+    z, y, x = np.mgrid[0:n, 0:n, 0:n] + 0.5
+    c = n / 2
+    lab = np.zeros((n, n, n), np.int32)
+    lab[(x - c) ** 2 + (y - c) ** 2 < (0.35 * n) ** 2] = 5
+    lab[(x - c) ** 2 + (y - c) ** 2 + (z - c) ** 2 < (0.22 * n) ** 2] = 9
+    return lab
+
+
+def thin_labels(n: int = 32) -> np.ndarray:
+    """Six labels, two of them thin: a sheet one voxel thick (label 3), a plate two voxels
+    thick (label 4), a sphere (7), a bar (11), a block (-1), the rest 0."""
+    z, y, x = np.mgrid[0:n, 0:n, 0:n] + 0.5
+    lab = np.zeros((n, n, n), np.int32)
+    lab[:, :, : n // 4] = -1
+    lab[(x - 20) ** 2 + (y - 16) ** 2 + (z - 16) ** 2 < 36] = 7
+    lab[4:10, 22:28, :] = 11
+    lab[12, :, :] = 3          # one voxel thick, through the whole box
+    lab[:, 6:8, n // 4:] = 4   # two voxels thick
+    return lab
+
+
+def face_table(tets: np.ndarray):
+    """Every tet face (sorted node triple) with its tet, and how often each occurs."""
+    F = np.concatenate([tets[:, [1, 2, 3]], tets[:, [0, 3, 2]], tets[:, [0, 1, 3]], tets[:, [0, 2, 1]]])
+    owner = np.tile(np.arange(len(tets)), 4)
+    key = np.sort(F, axis=1)
+    uniq, inv, count = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    return uniq, inv.reshape(-1), count, owner
+
+
+def check_labelled(mesh, domain: LabelDomain, all_kept: bool = True) -> dict:
+    P, T = mesh.points, mesh.tets
+    vol = tet_volumes(P, T)
+    assert vol.min() > 0, "an inverted or zero-volume tet"
+    uniq, inv, count, owner = face_table(T)
+    assert count.max() <= 2, "a face in more than two tets"
+    # faces in one tet: on a box plane (or, when labels are dropped, against one of them)
+    lo, hi = (np.asarray(b, float) for b in domain.box)
+    single = np.flatnonzero(count == 1)
+    X = P[uniq[single]]
+    on_plane = np.zeros(len(single), bool)
+    for ax in range(3):
+        for v in (lo[ax], hi[ax]):
+            on_plane |= np.all(X[:, :, ax] == v, axis=1)
+    if all_kept:
+        assert on_plane.all(), f"{(~on_plane).sum()} faces in one tet off the box: a hole in the mesh"
+    # faces in two tets of different labels = the interface triangles, once each
+    rows = np.flatnonzero(count[inv] == 2)
+    rows = rows[np.argsort(inv[rows], kind="stable")].reshape(-1, 2)
+    t0, t1 = owner[rows[:, 0]], owner[rows[:, 1]]
+    differ = mesh.region[t0] != mesh.region[t1]
+    iface_keys = {tuple(k) for k in uniq[inv[rows[differ, 0]]].tolist()}
+    inter = mesh.face_patch >= FIRST_PAIR_PATCH
+    mesh_keys = [tuple(k) for k in np.sort(mesh.faces[inter], axis=1).tolist()]
+    assert len(mesh_keys) == len(set(mesh_keys)), "an interface triangle written twice"
+    assert set(mesh_keys) == iface_keys, "interface triangles differ from the faces between labels"
+    # each interface triangle bounds its lower label, outward: the lower label's tet lies behind it
+    assert np.all(mesh.face_other[inter] > mesh.face_region[inter])
+    F = mesh.faces[inter]
+    normal = np.cross(P[F[:, 1]] - P[F[:, 0]], P[F[:, 2]] - P[F[:, 0]])
+    lower_tet = {}
+    for a, b in zip(t0[differ].tolist(), t1[differ].tolist()):
+        low = a if mesh.region[a] < mesh.region[b] else b
+        lower_tet[tuple(sorted(set(T[a]) & set(T[b])))] = low
+    low = np.array([lower_tet[k] for k in mesh_keys])
+    assert np.all(mesh.region[low] == mesh.face_region[inter])
+    behind = np.einsum("ij,ij->i", P[T[low]].mean(axis=1) - P[F[:, 0]], normal)
+    assert np.all(behind < 0), "an interface triangle not outward for its lower label"
+    if all_kept:
+        assert vol.sum() == pytest.approx(np.prod(hi - lo), rel=1e-9), "the regions do not fill the box"
+    stats = label_stats(mesh)
+    mean_q = sum(r["quality"]["mean"] * r["n_tets"] for r in stats["regions"].values() if r["n_tets"]) / len(T)
+    return {"min_dihedral": float(tet_dihedral_range(P, T)[:, 0].min()), "mean_q": float(mean_q),
+            "regions": stats["regions"], "patches": stats["patches"]}
+
+
+@pytest.fixture(scope="module")
+def nested_mesh():
+    d = LabelDomain(nested())
+    return d, generate(d, {"material": "all", "h_max": 8.0})
+
+
+def test_nested_labels_are_conforming_regions_with_their_voxel_volumes(nested_mesh):
+    d, m = nested_mesh
+    r = check_labelled(m, d)
+    assert sorted(m.region_names) == [0, 5, 9]
+    assert m.region_names == {0: "label_0", 5: "label_5", 9: "label_9"}
+    for name, reg in r["regions"].items():
+        assert abs(reg["volume_error"]) < 0.02, (name, reg["volume"], reg["voxel_volume"])
+    # the two interfaces, one patch each, named by label order; the sphere touches only 5
+    inter = {k: v for k, v in r["patches"].items() if v["interface"]}
+    assert sorted(inter) == ["label_0|label_5", "label_5|label_9"]
+    print(f"nested: min dihedral {r['min_dihedral']:.2f} deg, mean q {r['mean_q']:.3f}")
+    assert r["min_dihedral"] >= 10.0 and r["mean_q"] >= 0.75  # measured 12.3 and 0.766
+
+
+def test_interface_nodes_stay_where_the_clips_put_them(nested_mesh):
+    """Smoothing fixes every node of an interface triangle (docs/labels.md): the nodes of a
+    triple junction (three labels around it) and of each interface keep their place, so the
+    sphere's interface nodes lie on the level set of the labels' fields."""
+    d, m = nested_mesh
+    inter = m.face_patch >= FIRST_PAIR_PATCH
+    nodes = np.unique(m.faces[inter & (m.face_region == 5)])
+    c = np.array(d.box[1]) / 2
+    r = np.linalg.norm(m.points[nodes] - c, axis=1)
+    # the sphere of radius 0.22 n = 7.04 voxels, rasterised: its fields' boundary within a voxel
+    assert np.all(np.abs(r - 7.04) < 1.0)
+
+
+def test_a_list_of_labels_keeps_their_regions_and_the_same_interfaces(nested_mesh):
+    d, full = nested_mesh
+    m = generate(d, {"material": [5, 9], "h_max": 8.0, "region_names": {5: "cyl", 9: "ball"}})
+    check_labelled(m, d, all_kept=False)
+    assert sorted(np.unique(m.region).tolist()) == [5, 9]
+    assert m.region_names == {5: "cyl", 9: "ball"}
+    for lab in (5, 9):  # the same tets as with every label kept
+        assert tet_volumes(m.points, m.tets)[m.region == lab].sum() == pytest.approx(
+            tet_volumes(full.points, full.tets)[full.region == lab].sum(), rel=1e-12)
+    # the cylinder's faces against the dropped label 0 are the patch 'interface'
+    assert np.count_nonzero(m.face_patch == 0) > 0
+    assert "cyl|ball" in m.patch_names.values()
+
+
+def test_thin_labels_and_six_labels_are_all_regions():
+    lab = thin_labels()
+    d = LabelDomain(lab)
+    m = generate(d, {"material": "all", "h_max": 8.0})
+    r = check_labelled(m, d)
+    counts = d.voxel_counts
+    assert sorted(m.region_names) == sorted(counts) == [-1, 0, 3, 4, 7, 11]
+    for name, reg in r["regions"].items():
+        assert reg["n_tets"] > 0, name
+        if counts[reg["label"]] > 1000:
+            assert abs(reg["volume_error"]) < 0.02, (name, reg["volume_error"])
+    # the two-voxel plate (1536 voxels) is within 2 % above; the one-voxel sheet (976 voxels)
+    # loses the corners where it crosses the plate, the sphere and the bar (measured -7.6 %)
+    assert counts[4] > 1000 and counts[3] < 1000
+    assert abs(r["regions"]["label_3"]["volume_error"]) < 0.1
+    print(f"thin: min dihedral {r['min_dihedral']:.2f} deg, mean q {r['mean_q']:.3f}, "
+          + ", ".join(f"{k} {v['volume_error']:+.4f}" for k, v in r["regions"].items()))
+
+
+def test_three_phase_soil_scan():
+    """A crop of the soil scan (tests/data/ct) in three phases by multi-Otsu (the fixture's
+    provenance: tests/data/labels/README.md)."""
+    lab = np.load(DATA / "soil_multiotsu3_32.npy")
+    d = LabelDomain(lab)
+    m = generate(d, {"material": "all", "region_names": {0: "pore", 1: "matrix", 2: "mineral"}})
+    r = check_labelled(m, d)
+    assert sorted(r["regions"]) == ["matrix", "mineral", "pore"]
+    errs = {k: v["volume_error"] for k, v in r["regions"].items()}
+    print(f"soil: min dihedral {r['min_dihedral']:.2f} deg, mean q {r['mean_q']:.3f}, {errs}")
+    # measured: pore -0.94 %, matrix +1.86 %, mineral -2.33 % (the trilinear fields round the
+    # one-voxel grains and pores of a noisy segmentation off: docs/labels.md)
+    assert all(abs(e) < 0.025 for e in errs.values())
+    assert r["min_dihedral"] >= 5.0   # measured 8.1
+    assert r["mean_q"] >= 0.70        # measured 0.713
+
+
+def test_labels_need_an_integer_volume_and_known_labels():
+    with pytest.raises(InputError, match="integer labels"):
+        LabelDomain(np.full((4, 4, 4), 0.5))
+    d = LabelDomain(nested(12))
+    with pytest.raises(InputError, match="no label 3"):
+        generate(d, {"material": [3]})
+    with pytest.raises(InputError, match="no label 4"):
+        generate(d, {"material": "all", "region_names": {4: "x"}})
+    with pytest.raises(InputError, match="patch name"):
+        generate(d, {"material": "all", "region_names": {0: "xmin"}})
+
+
+def test_two_phase_results_keep_int8_regions():
+    from mesher.domain import VoxelDomain, InsideRule
+    lab = nested(16)
+    d = VoxelDomain(lab, rule=InsideRule("labels", labels=(9,)))
+    m = generate(d, {"material": "both", "h_max": 8.0})
+    assert m.region.dtype == np.int8 and sorted(np.unique(m.region)) == [0, 1]
