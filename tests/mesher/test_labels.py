@@ -197,3 +197,75 @@ def test_two_phase_results_keep_int8_regions():
     d = VoxelDomain(lab, rule=InsideRule("labels", labels=(9,)))
     m = generate(d, {"material": "both", "h_max": 8.0})
     assert m.region.dtype == np.int8 and sorted(np.unique(m.region)) == [0, 1]
+
+
+@pytest.fixture(scope="module")
+def small_labelled():
+    lab = nested(12)
+    lab[lab == 0] = 2  # labels 2, 5, 9 and a label 0 slab: label 0 needs a tag of its own in Gmsh
+    lab[:, :, :2] = 0
+    d = LabelDomain(lab)
+    return generate(d, {"material": "all", "h_max": 4.0, "region_names": {5: "cyl"}})
+
+
+@pytest.mark.parametrize("fmt", ["msh", "msh22"])
+def test_gmsh_files_keep_every_label_as_its_tag(small_labelled, fmt, tmp_path):
+    import meshio
+
+    m = small_labelled
+    path = tmp_path / f"m.{fmt}"
+    from mesher.io.writers import write_mesh
+    write_mesh(m, path, fmt)
+    back = meshio.read(path, file_format="gmsh")
+    names = {name: int(tag) for name, (tag, dim) in back.field_data.items() if dim == 3}
+    # positive labels are their own tags; label 0 comes after the largest (9)
+    assert names == {"label_0": 10, "label_2": 2, "cyl": 5, "label_9": 9}
+    tags = np.concatenate([t for c, t in zip(back.cells, back.cell_data["gmsh:physical"]) if c.type == "tetra"])
+    expect = np.where(m.region == 0, 10, m.region)
+    assert np.array_equal(np.sort(tags), np.sort(expect))
+    surf = {name for name, (tag, dim) in back.field_data.items() if dim == 2}
+    assert {"label_0|label_2", "label_2|cyl", "cyl|label_9", "xmin"} <= surf
+
+
+def test_vtu_xdmf_and_abaqus_keep_every_label(small_labelled, tmp_path):
+    import h5py
+    import meshio
+
+    from mesher.io.writers import write_mesh
+    m = small_labelled
+    write_mesh(m, tmp_path / "m.vtu")
+    v = meshio.read(tmp_path / "m.vtu")
+    assert np.array_equal(v.cell_data["region"][0], m.region)
+    assert {k: int(np.ravel(x)[0]) for k, x in v.field_data.items()} == {
+        "label_0": 0, "label_2": 2, "cyl": 5, "label_9": 9}
+    write_mesh(m, tmp_path / "m.xdmf")
+    with h5py.File(tmp_path / "m.h5") as f:
+        assert np.array_equal(f["cell_tags/values"][:], m.region)
+        assert np.array_equal(f["facet_tags/values"][:], m.face_patch)
+    assert '"5": "cyl"' in (tmp_path / "m.xdmf").read_text()
+    write_mesh(m, tmp_path / "m.inp")
+    a = meshio.read(tmp_path / "m.inp")
+    for lab, name in m.region_names.items():
+        assert len(a.cell_sets[name][0]) == np.count_nonzero(m.region == lab)
+
+
+def test_cli_meshes_a_labelled_volume(tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    np.save(tmp_path / "lab.npy", nested(12).astype(np.uint8))
+    out = subprocess.run([sys.executable, "-m", "mesher.cli", "mesh", str(tmp_path / "lab.npy"),
+                          "-o", str(tmp_path / "m.vtu"), "-q", "--material", "all", "--region-names", "0=pore,5=cyl",
+                          "--h-max", "4", "--stats", str(tmp_path / "s.json")],
+                         capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    s = json.loads((tmp_path / "s.json").read_text())
+    assert sorted(s["regions"]) == ["cyl", "label_9", "pore"]
+    # (the sphere of 2.6 voxels' radius, 0.09 % of the voxels, is far from its voxel count)
+    assert abs(s["regions"]["pore"]["volume_error"]) < 0.02 and abs(s["regions"]["cyl"]["volume_error"]) < 0.02
+    assert "pore|cyl" in s["patches"] and s["patches"]["pore|cyl"]["area"] > 0
+    bad = subprocess.run([sys.executable, "-m", "mesher.cli", "mesh", str(tmp_path / "lab.npy"),
+                          "-o", str(tmp_path / "m.vtu"), "-q", "--material", "all", "--region-names", "0=pore,0x=cyl"],
+                         capture_output=True, text=True)
+    assert bad.returncode != 0 and len(bad.stderr.strip().splitlines()) == 1, bad.stderr
