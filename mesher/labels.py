@@ -190,6 +190,7 @@ def label_stats(mesh) -> dict:
     q = np.asarray(_core.tet_qualities(P, T, 0))
     vol = tet_volumes(P, T)
     dih = tet_dihedral_range(P, T)
+    diam = tet_diameters(P, T)
     edges = np.linspace(0.0, 1.0, 21)
     regions = {}
     for lab in labels["kept"]:
@@ -197,10 +198,12 @@ def label_stats(mesh) -> dict:
         sel = mesh.region == lab
         n = int(sel.sum())
         voxel_volume = labels["voxel_counts"][str(lab)] * vv
-        r = {"label": int(lab), "n_tets": n, "voxel_volume": voxel_volume, "vanished": n == 0}
+        r = {"id": int(lab), "label": int(lab), "n_tets": n, "volume": 0.0, "voxel_volume": voxel_volume,
+             "vanished": n == 0, "mean_q": 0.0, "mean_diameter": 0.0}
         if n:
             v = float(vol[sel].sum())
             r.update(volume=v, volume_error=(v - voxel_volume) / voxel_volume,
+                     mean_q=float(q[sel].mean()), mean_diameter=float(diam[sel].mean()),
                      quality={"min": float(q[sel].min()), "mean": float(q[sel].mean()),
                               "histogram": {"bin_edges": edges.tolist(),
                                             "counts": np.histogram(q[sel], edges)[0].tolist()}},
@@ -218,6 +221,13 @@ def label_stats(mesh) -> dict:
 def tet_volumes(P: np.ndarray, T: np.ndarray) -> np.ndarray:
     a, b, c, d = (P[T[:, i]] for i in range(4))
     return np.einsum("ij,ij->i", np.cross(b - a, c - a), d - a) / 6.0
+
+
+def tet_diameters(P: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """The longest edge of every tet."""
+    X = P[T]
+    pairs = ((0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3))
+    return np.max(np.stack([np.linalg.norm(X[:, i] - X[:, j], axis=1) for i, j in pairs], 1), axis=1)
 
 
 def face_areas(P: np.ndarray, F: np.ndarray) -> np.ndarray:

@@ -125,8 +125,8 @@ def compute_stats(mesh, options=None, domain_info: dict | None = None) -> dict:
         from .labels import label_stats
         ls = label_stats(mesh)
         for name, r in ls["regions"].items():
-            r["pieces"] = pieces.get(r["label"])
-            r["volume_fraction"] = frac(r["volume"]) if "volume" in r else 0.0
+            r["pieces"] = pieces.get(r["label"])  # (None: vanished)
+            r["volume_fraction"] = frac(r["volume"])
         regions, patches = ls["regions"], ls["patches"]
 
     a_edges = np.linspace(0.0, 180.0, DIHEDRAL_BINS + 1)

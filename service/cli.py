@@ -193,8 +193,8 @@ def _option_flags(p: argparse.ArgumentParser) -> list[str]:
         kw: dict = {"dest": f"opt_{name}", "default": None, "help": f.description}
         if base is bool:
             kw["action"] = "store_true"
-        elif typing.get_origin(base) is tuple:
-            kw["nargs"] = len(typing.get_args(base))
+        elif typing.get_origin(base) is tuple:  # (or label=name pairs: region_names)
+            kw["nargs"] = "+" if len(args) > 1 else len(typing.get_args(base))
         elif typing.get_origin(base) is list:
             kw["nargs"] = "+"
         elif typing.get_origin(base) is typing.Literal and len(args) == 1:

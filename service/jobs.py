@@ -457,6 +457,9 @@ def csg_from_body(body_path: str, input_path: str,
                                  f"the options take {n_opts} bytes, over MAX_OPTIONS_BYTES = "
                                  f"{d.MAX_OPTIONS_BYTES}")
     opts = parse_options(raw_opts)
+    if opts.labelled:
+        raise problems.invalid("options.material: all or a list of labels meshes a labelled "
+                               "volume, not a CSG spec", field="options.material")
     formats = parse_formats(doc["formats"]) if "formats" in doc else d.job_formats()
     extent, spec = parse_csg(doc["csg"])
     check_tets(_estimate("csg", extent, opts, None), opts, max_tets)

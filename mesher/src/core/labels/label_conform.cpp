@@ -1,7 +1,9 @@
 // Repeated two-material clips of a labelled volume (label_conform.hpp, docs/labels.md).
 #include "labels/label_conform.hpp"
 
+#include <algorithm>
 #include <chrono>
+#include <iterator>
 #include <limits>
 #include <map>
 #include <string>
@@ -35,11 +37,31 @@ bool frozen_nodes(const Work& w, std::vector<uint8_t>& frozen) {
   return any;
 }
 
+// The edges between two nodes of earlier interfaces that both an open and an assigned tet
+// contain: the edges of the interface between the assigned materials and the open rest.
+std::vector<uint64_t> rim_edges(const Work& w, const std::vector<uint8_t>& earlier) {
+  std::vector<uint64_t> open_e, done_e;
+  for (std::size_t t = 0; t < w.nt(); ++t) {
+    const int32_t* v = &w.T[4 * t];
+    for (auto& ed : kTetEdges) {
+      const int32_t a = v[ed[0]], b = v[ed[1]];
+      if (earlier[std::size_t(a)] && earlier[std::size_t(b)])
+        (w.R[t] == OPEN ? open_e : done_e).push_back(edge_key(a, b));
+    }
+  }
+  for (auto* e : {&open_e, &done_e}) {
+    std::sort(e->begin(), e->end());
+    e->erase(std::unique(e->begin(), e->end()), e->end());
+  }
+  std::vector<uint64_t> rim;
+  std::set_intersection(open_e.begin(), open_e.end(), done_e.begin(), done_e.end(), std::back_inserter(rim));
+  return rim;
+}
+
 // Clip k: material k against the materials after it, over the whole mesh. The nodes on earlier
 // interfaces take the clip's side from the indicator (their NODE_SURFACE bit is kept aside
-// meanwhile) and shift only along an edge to another node of an earlier interface, i.e. along a
-// chord of their interface onto the junction; the edges of the earlier interfaces that this clip
-// cuts get their points on the junction.
+// meanwhile) and shift only along an edge of their interface onto the junction (rim_edges); the
+// edges of the earlier interfaces that this clip cuts get their points on the junction.
 void clip_label(Work& w, Counters& cnt, const LabelField& field, int k, const MeshOptions& opt,
                 int threads, std::vector<uint8_t>& frozen) {
   const LabelClipIndicator ind(field, k);
@@ -58,6 +80,8 @@ void clip_label(Work& w, Counters& cnt, const LabelField& field, int k, const Me
   frozen.resize(n0, 0);
   lc.frozen = &frozen;
   lc.earlier = &earlier;
+  const std::vector<uint64_t> rim = rim_edges(w, earlier);
+  lc.rim = &rim;
   Surface s;
   s.obj = &ind;
   s.labels = &lc;
