@@ -155,7 +155,7 @@ def test_thin_labels_and_six_labels_are_all_regions():
         if counts[reg["label"]] > 1000:
             assert abs(reg["volume_error"]) < 0.02, (name, reg["volume_error"])
     # the two-voxel plate (1536 voxels) is within 2 % above; the one-voxel sheet (976 voxels)
-    # loses the corners where it crosses the plate, the sphere and the bar (measured -7.6 %)
+    # loses the corners where it crosses the plate, the sphere and the bar (measured -8.2 %)
     assert counts[4] > 1000 and counts[3] < 1000
     assert abs(r["regions"]["label_3"]["volume_error"]) < 0.1
     print(f"thin: min dihedral {r['min_dihedral']:.2f} deg, mean q {r['mean_q']:.3f}, "
@@ -269,3 +269,34 @@ def test_cli_meshes_a_labelled_volume(tmp_path):
                           "-o", str(tmp_path / "m.vtu"), "-q", "--material", "all", "--region-names", "0=pore,0x=cyl"],
                          capture_output=True, text=True)
     assert bad.returncode != 0 and len(bad.stderr.strip().splitlines()) == 1, bad.stderr
+
+
+def test_planar_interfaces_have_their_exact_area():
+    """Labels 0 | 1 split at x = 6 (between voxel centres), a 6x6x3 grain of label 7 two voxels
+    away from label 1: the interface 0|1 is the plane, 12 x 12; 1 and 7 do not touch."""
+    lab = np.zeros((12, 12, 12), np.uint8)
+    lab[:, :, 6:] = 1
+    lab[3:9, 3:9, 1:4] = 7
+    d = LabelDomain(lab)
+    m = generate(d, {"material": "all", "h_max": 4.0})
+    check_labelled(m, d)
+    patches = label_stats(m)["patches"]
+    assert patches["label_0|label_1"]["area"] == pytest.approx(144.0, rel=1e-9)
+    assert "label_1|label_7" not in patches and patches["label_0|label_7"]["area"] > 0
+
+
+def test_hundreds_of_labels_of_any_values():
+    """512 labels (cubes of 3 voxels, values -5000 .. 13907 in a random order): every one a
+    region, every pair of touching cubes an interface patch, conforming."""
+    n, b = 24, 3
+    z, y, x = np.mgrid[0:n, 0:n, 0:n]
+    blocks = (z // b) * 64 + (y // b) * 8 + x // b
+    values = np.random.default_rng(0).permutation(512) * 37 - 5000
+    d = LabelDomain(values[blocks].astype(np.int32))
+    m = generate(d, {"material": "all", "h_max": 4.0})
+    check_labelled(m, d)
+    assert sorted(np.unique(m.region).tolist()) == sorted(values.tolist())
+    inter = [k for k, v in label_stats(m)["patches"].items() if v["interface"]]
+    # cubes touching across a face (3 * 7 * 64 = 1344 pairs), an edge or a corner meet in
+    # interfaces; 2244 pairs share a triangle of the mesh
+    assert len(inter) >= 3 * 7 * 64

@@ -118,9 +118,21 @@ class Clipper {
   // May node x move along the edge to y without leaving the faces it is constrained to?
   bool may_move(int32_t x, int32_t y) const {
     if (w_.flag[x] & NODE_PINNED) return false;
-    if (s_.labels && !s_.labels->shifts_along(x, y)) return false;
+    if (s_.labels && s_.labels->earlier_node(x) && !on_label_rim(x, y)) return false;
     const uint8_t c = w_.flag[x] & uint8_t(NODE_BOX_BITS | NODE_SURFACE) & uint8_t(~s_.bit());
     return (w_.flag[y] & c) == c;
+  }
+
+  // Is the edge (x, y) in an open tet and in an assigned one (an edge of the interface between
+  // the assigned materials and the rest)? x is a shift candidate.
+  bool on_label_rim(int32_t x, int32_t y) const {
+    bool open = false, done = false;
+    for_incident(x, [&](int32_t t) {
+      const int32_t* v = &w_.T[4 * std::size_t(t)];
+      if (v[0] != y && v[1] != y && v[2] != y && v[3] != y) return;
+      (w_.R[std::size_t(t)] == s_.labels->open ? open : done) = true;
+    });
+    return open && done;
   }
 
   void move_to_surface(int32_t x, const Vec3& p) {

@@ -57,14 +57,15 @@ struct Counters {
 // (region `open`) whose side is inside become material `in`; assigned tets keep theirs; nodes
 // that only assigned tets use (`frozen`) count as on the surface without being flagged on it.
 // Nodes on an earlier interface (`earlier`) shift only along an edge of that interface: an edge
-// that both an open and an assigned tet contain (`rim`, sorted edge keys), never along a chord
-// through a material.
+// that both an open and an assigned tet contain (Clipper::may_move), never along a chord through
+// a material.
 struct LabelClip {
   RegionCode in = 0, open = 0;
   const std::vector<uint8_t>* frozen = nullptr;
   const std::vector<uint8_t>* earlier = nullptr;
-  const std::vector<uint64_t>* rim = nullptr;
-  bool shifts_along(int32_t x, int32_t y) const;
+  bool earlier_node(int32_t x) const {
+    return std::size_t(x) < earlier->size() && (*earlier)[std::size_t(x)];
+  }
 };
 
 // What the clip is clipped by: a box plane (axis, value, side) or the object's indicator.
@@ -85,11 +86,6 @@ inline uint64_t edge_key(int32_t a, int32_t b) {
   return (uint64_t(uint32_t(a)) << 32) | uint32_t(b);
 }
 
-inline bool LabelClip::shifts_along(int32_t x, int32_t y) const {
-  const std::vector<uint8_t>& e = *earlier;
-  if (std::size_t(x) >= e.size() || !e[std::size_t(x)]) return true;
-  return std::binary_search(rim->begin(), rim->end(), edge_key(x, y));
-}
 
 // The template as the conformity's working mesh (its arrays moved), checked; nodes flagged on a
 // box face are put exactly on it (conform.cpp).

@@ -3,7 +3,6 @@
 
 #include <algorithm>
 #include <chrono>
-#include <iterator>
 #include <limits>
 #include <map>
 #include <string>
@@ -37,30 +36,9 @@ bool frozen_nodes(const Work& w, std::vector<uint8_t>& frozen) {
   return any;
 }
 
-// The edges between two nodes of earlier interfaces that both an open and an assigned tet
-// contain: the edges of the interface between the assigned materials and the open rest.
-std::vector<uint64_t> rim_edges(const Work& w, const std::vector<uint8_t>& earlier) {
-  std::vector<uint64_t> open_e, done_e;
-  for (std::size_t t = 0; t < w.nt(); ++t) {
-    const int32_t* v = &w.T[4 * t];
-    for (auto& ed : kTetEdges) {
-      const int32_t a = v[ed[0]], b = v[ed[1]];
-      if (earlier[std::size_t(a)] && earlier[std::size_t(b)])
-        (w.R[t] == OPEN ? open_e : done_e).push_back(edge_key(a, b));
-    }
-  }
-  for (auto* e : {&open_e, &done_e}) {
-    std::sort(e->begin(), e->end());
-    e->erase(std::unique(e->begin(), e->end()), e->end());
-  }
-  std::vector<uint64_t> rim;
-  std::set_intersection(open_e.begin(), open_e.end(), done_e.begin(), done_e.end(), std::back_inserter(rim));
-  return rim;
-}
-
 // Clip k: material k against the materials after it, over the whole mesh. The nodes on earlier
 // interfaces take the clip's side from the indicator (their NODE_SURFACE bit is kept aside
-// meanwhile) and shift only along an edge of their interface onto the junction (rim_edges); the
+// meanwhile) and shift only along an edge of their interface onto the junction; the
 // edges of the earlier interfaces that this clip cuts get their points on the junction.
 void clip_label(Work& w, Counters& cnt, const LabelField& field, int k, const MeshOptions& opt,
                 int threads, std::vector<uint8_t>& frozen) {
@@ -80,8 +58,6 @@ void clip_label(Work& w, Counters& cnt, const LabelField& field, int k, const Me
   frozen.resize(n0, 0);
   lc.frozen = &frozen;
   lc.earlier = &earlier;
-  const std::vector<uint64_t> rim = rim_edges(w, earlier);
-  lc.rim = &rim;
   Surface s;
   s.obj = &ind;
   s.labels = &lc;
