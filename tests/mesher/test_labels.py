@@ -113,25 +113,54 @@ def test_nested_labels_are_conforming_regions_with_their_voxel_volumes(nested_me
     inter = {k: v for k, v in r["patches"].items() if v["interface"]}
     assert sorted(inter) == ["label_0|label_5", "label_5|label_9"]
     print(f"nested: min dihedral {r['min_dihedral']:.2f} deg, mean q {r['mean_q']:.3f}")
-    assert r["min_dihedral"] >= 10.0 and r["mean_q"] >= 0.75  # measured 12.3 and 0.766
+    assert r["min_dihedral"] >= 10.0 and r["mean_q"] >= 0.75  # measured 15.3 and 0.773
 
 
-def test_interface_nodes_stay_where_the_clips_put_them(nested_mesh):
-    """Smoothing fixes every node of an interface triangle (docs/labels.md): the nodes of a
-    triple junction (three labels around it) and of each interface keep their place, so the
-    sphere's interface nodes lie on the level set of the labels' fields."""
-    d, m = nested_mesh
+def label_fields(lab: np.ndarray, values, p: np.ndarray) -> np.ndarray:
+    """The labels' trilinear fields at points p (unit voxels at the origin), by scipy."""
+    from scipy.ndimage import map_coordinates
+
+    coords = (p[:, ::-1] - 0.5).T
+    return np.stack([map_coordinates((lab == v).astype(float), coords, order=1, mode="nearest")
+                     for v in values], 1)
+
+
+def test_smoothing_keeps_interface_nodes_on_their_interface_and_junctions_fixed():
+    """Smoothing moves a node between two labels only along their interface (the two fields
+    equal, the largest there) and never a node of three or more labels (docs/labels.md)."""
+    lab = thin_labels()
+    d = LabelDomain(lab)
+    rough = generate(d, {"material": "all", "h_max": 8.0, "smooth_iterations": 0})
+    m = generate(d, {"material": "all", "h_max": 8.0})
+    assert np.array_equal(rough.tets, m.tets) and np.array_equal(rough.region, m.region)
+    pairs = np.unique(np.stack([m.tets.ravel(), np.repeat(m.region, 4)], 1), axis=0)
+    junction = np.bincount(pairs[:, 0], minlength=len(m.points)) >= 3
+    assert np.array_equal(m.points[junction], rough.points[junction])
+    moved = np.any(m.points != rough.points, axis=1)
+    on_box = np.any((m.points == np.array(d.box[0])) | (m.points == np.array(d.box[1])), axis=1)
     inter = m.face_patch >= FIRST_PAIR_PATCH
-    nodes = np.unique(m.faces[inter & (m.face_region == 5)])
-    c = np.array(d.box[1]) / 2
-    r = np.linalg.norm(m.points[nodes] - c, axis=1)
-    # the sphere of radius 0.22 n = 7.04 voxels, rasterised: its fields' boundary within a voxel
-    assert np.all(np.abs(r - 7.04) < 1.0)
+    rows = np.repeat(np.arange(len(m.faces))[inter], 3)
+    nodes = m.faces[inter].ravel()
+    keep = moved[nodes] & ~junction[nodes] & ~on_box[nodes]
+    nodes, rows = nodes[keep], rows[keep]
+    values = d.labels.tolist()
+    F = label_fields(lab, values, m.points[nodes])
+    ia = np.searchsorted(values, m.face_region[rows])
+    ib = np.searchsorted(values, m.face_other[rows])
+    fa, fb = F[np.arange(len(F)), ia], F[np.arange(len(F)), ib]
+    checked = len(np.unique(nodes))
+    worst = float(max(np.abs(fa - fb).max(), (F.max(axis=1) - np.minimum(fa, fb)).max()))
+    print(f"interface nodes moved: {checked}, farthest off their interface: {worst:.2e} (field)")
+    assert checked > 100 and worst < 0.01
 
 
 def test_a_list_of_labels_keeps_their_regions_and_the_same_interfaces(nested_mesh):
-    d, full = nested_mesh
-    m = generate(d, {"material": [5, 9], "h_max": 8.0, "region_names": {5: "cyl", 9: "ball"}})
+    """The kept labels' tets are those of every label kept, before smoothing (which then sees
+    the faces against the dropped label as a boundary)."""
+    d, _ = nested_mesh
+    full = generate(d, {"material": "all", "h_max": 8.0, "smooth_iterations": 0})
+    m = generate(d, {"material": [5, 9], "h_max": 8.0, "region_names": {5: "cyl", 9: "ball"},
+                     "smooth_iterations": 0})
     check_labelled(m, d, all_kept=False)
     assert sorted(np.unique(m.region).tolist()) == [5, 9]
     assert m.region_names == {5: "cyl", 9: "ball"}
@@ -155,7 +184,7 @@ def test_thin_labels_and_six_labels_are_all_regions():
         if counts[reg["label"]] > 1000:
             assert abs(reg["volume_error"]) < 0.02, (name, reg["volume_error"])
     # the two-voxel plate (1536 voxels) is within 2 % above; the one-voxel sheet (976 voxels)
-    # loses the corners where it crosses the plate, the sphere and the bar (measured -8.2 %)
+    # loses the corners where it crosses the plate, the sphere and the bar (measured -8.0 %)
     assert counts[4] > 1000 and counts[3] < 1000
     assert abs(r["regions"]["label_3"]["volume_error"]) < 0.1
     print(f"thin: min dihedral {r['min_dihedral']:.2f} deg, mean q {r['mean_q']:.3f}, "
@@ -175,8 +204,8 @@ def test_three_phase_soil_scan():
     # measured: pore -0.94 %, matrix +1.86 %, mineral -2.33 % (the trilinear fields round the
     # one-voxel grains and pores of a noisy segmentation off: docs/labels.md)
     assert all(abs(e) < 0.025 for e in errs.values())
-    assert r["min_dihedral"] >= 5.0   # measured 8.1
-    assert r["mean_q"] >= 0.70        # measured 0.713
+    assert r["min_dihedral"] >= 5.0   # measured 7.96
+    assert r["mean_q"] >= 0.72        # measured 0.724
 
 
 def test_labels_need_an_integer_volume_and_known_labels():

@@ -81,6 +81,32 @@ void keep_materials(Work& w, const std::vector<uint8_t>& keep, int threads) {
   if (any) compact_gone(w, threads);
 }
 
+// The nodes of three or more materials (triple lines, quadruple points) and the nodes that share
+// a tet with one: never moved. (Next to a junction the two largest fields at a trial position may
+// be another pair than the node's, whose interface the re-projection would find.)
+std::vector<uint8_t> junction_nodes(const TetMesh& m) {
+  const std::size_t n = m.n_points();
+  std::vector<int32_t> first(n, -1);
+  std::vector<uint8_t> fixed(n, 0);
+  std::vector<int32_t> second(n, -1);
+  for (std::size_t t = 0; t < m.n_tets(); ++t) {
+    const int32_t r = m.material[t];
+    for (int j = 0; j < 4; ++j) {
+      const std::size_t v = std::size_t(m.tets[4 * t + j]);
+      if (first[v] < 0 || first[v] == r) first[v] = r;
+      else if (second[v] < 0 || second[v] == r) second[v] = r;
+      else fixed[v] = 1;
+    }
+  }
+  std::vector<uint8_t> ring(fixed);
+  for (std::size_t t = 0; t < m.n_tets(); ++t) {
+    const int32_t* v = &m.tets[4 * t];
+    if (fixed[v[0]] | fixed[v[1]] | fixed[v[2]] | fixed[v[3]])
+      for (int j = 0; j < 4; ++j) ring[std::size_t(v[j])] = 1;
+  }
+  return ring;
+}
+
 }  // namespace
 
 TetMesh conform_labels(TemplateMesh&& tmpl, const LabelField& field, const Box& box,
@@ -139,8 +165,9 @@ TetMesh generate_labels(const LabelField& field, const Box& box, const MeshOptio
   const double t_refine = std::chrono::duration<double>(Clock::now() - t0).count();
   std::map<std::string, double> tinfo = tmpl.info, ttime = tmpl.timings_s;
   TetMesh mesh = conform_labels(std::move(tmpl), field, box, opt, keep, progress);
-  const NoSurfaceIndicator fixed;
-  smooth(mesh, fixed, box, opt, progress);
+  const LabelPairIndicator pair(field);
+  const std::vector<uint8_t> fixed = junction_nodes(mesh);
+  smooth(mesh, pair, box, opt, progress, &fixed);
   for (auto& kv : tinfo) mesh.info.emplace(kv.first, kv.second);
   for (auto& kv : ttime) mesh.timings_s.emplace(kv.first, kv.second);
   mesh.info["n_nodes"] = double(mesh.n_points());

@@ -139,6 +139,19 @@ double LabelRefineIndicator::value(const Vec3& p) const {
   return second - first;
 }
 
+double LabelPairIndicator::value(const Vec3& p) const {
+  uint16_t mat[8];
+  double f[8];
+  const int n = f_.fields(p, mat, f);
+  int first = -1, second = -1;
+  for (int j = 0; j < n; ++j) {
+    if (first < 0 || f[j] > f[first] || (f[j] == f[first] && mat[j] < mat[first])) { second = first; first = j; }
+    else if (second < 0 || f[j] > f[second] || (f[j] == f[second] && mat[j] < mat[second])) second = j;
+  }
+  if (second < 0) return first >= 0 && mat[first] == 0 ? -1.0 : 1.0;
+  return mat[first] < mat[second] ? f[second] - f[first] : f[first] - f[second];
+}
+
 BoxClass LabelRefineIndicator::classify_box(const Vec3& lo, const Vec3& hi) const {
   return f_.mixed(lo, hi) ? BoxClass::Mixed : BoxClass::Inside;
 }

@@ -76,12 +76,18 @@ class LabelRefineIndicator : public Indicator {
   const LabelField& f_;
 };
 
-// The smoothing's surface of a labelled mesh: no zero anywhere, so that no interface node is
-// ever re-projected, i.e. interface nodes, triple-line nodes and quadruple points keep their
-// positions (docs/labels.md, smoothing).
-class NoSurfaceIndicator : public Indicator {
+// The smoothing's surface of a labelled mesh (docs/labels.md, smoothing): of the two largest
+// fields at a point, (field of the later material) - (field of the earlier one). Its zero near a
+// node between two materials is their interface, where a moved node is re-projected; the nodes
+// of three or more materials do not move.
+class LabelPairIndicator : public Indicator {
  public:
-  double value(const Vec3&) const override { return 1.0; }
+  explicit LabelPairIndicator(const LabelField& f) : f_(f) {}
+  double value(const Vec3& p) const override;
+  double voxel_size() const override { return f_.voxel_size(); }
+
+ private:
+  const LabelField& f_;
 };
 
 }  // namespace bcc

@@ -95,9 +95,11 @@ std::vector<uint8_t> node_constraints(const TetMesh& mesh, const Box& box) {
 }
 
 // The nodes that may move, with their index among them (aid, -1 for the others): the nodes of a
-// tet that is not an unsplit BCC tet, except corners and nodes on the surface and a box edge.
-void find_active_nodes(const TetMesh& mesh, const std::vector<uint8_t>& cons, int threads,
-                       std::vector<int32_t>& act, std::vector<int32_t>& aid) {
+// tet that is not an unsplit BCC tet, except corners, nodes on the surface and a box edge, and
+// the fixed ones.
+void find_active_nodes(const TetMesh& mesh, const std::vector<uint8_t>& cons,
+                       const std::vector<uint8_t>* fixed, int threads, std::vector<int32_t>& act,
+                       std::vector<int32_t>& aid) {
   const std::size_t n = mesh.n_points(), nt = mesh.n_tets();
   std::vector<uint8_t> active(n, 0);
   {
@@ -121,7 +123,7 @@ void find_active_nodes(const TetMesh& mesh, const std::vector<uint8_t>& cons, in
   for (std::size_t i = 0; i < n; ++i) {
     const uint8_t c = cons[i];
     const int nbox = __builtin_popcount(c & NODE_BOX_BITS);
-    if (!active[i] || nbox >= 3 || ((c & NODE_SURFACE) && nbox >= 2)) continue;
+    if (!active[i] || nbox >= 3 || ((c & NODE_SURFACE) && nbox >= 2) || (fixed && (*fixed)[i])) continue;
     aid[i] = int32_t(act.size());
     act.push_back(int32_t(i));
   }
@@ -150,7 +152,7 @@ std::vector<std::vector<int32_t>> rescue_nodes(const TetMesh& mesh, const std::v
 }  // namespace
 
 void smooth(TetMesh& mesh, const Indicator& obj, const Box& box, const MeshOptions& opt,
-            const Progress& progress) {
+            const Progress& progress, const std::vector<uint8_t>* fixed) {
   const auto t0 = Clock::now();
   const int threads = thread_count(opt.threads);
   const std::size_t n = mesh.n_points(), nt = mesh.n_tets();
@@ -167,7 +169,7 @@ void smooth(TetMesh& mesh, const Indicator& obj, const Box& box, const MeshOptio
   s.box = box;
   const std::size_t nf = mesh.face_patch.size();
   std::vector<int32_t> aid;
-  find_active_nodes(mesh, s.cons, threads, s.act, aid);
+  find_active_nodes(mesh, s.cons, fixed, threads, s.act, aid);
   const std::size_t na = s.act.size();
   // the tets of each active node, each list in ascending tet order (by chunks of tets), and its
   // interface faces

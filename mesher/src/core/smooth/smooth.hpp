@@ -9,6 +9,8 @@
 // unsplit BCC tets (q = 0.9) are never moved. Independent nodes (a colouring: no two nodes of one
 // colour share a tet) move in parallel.
 #pragma once
+#include <cstdint>
+#include <vector>
 
 #include "base/common.hpp"
 #include "indicator/indicator.hpp"
@@ -21,7 +23,8 @@ namespace bcc {
 // Boundary constraints come from the mesh itself: box faces by exact coordinates of box, the
 // surface by the interface triangles (face_patch 0). Adds counters to mesh.info
 // (smooth_nodes, smooth_moves, smooth_colours) and mesh.timings_s["smooth"].
+// Nodes with fixed[i] != 0 (when given) never move (the junctions of a labelled mesh).
 void smooth(TetMesh& mesh, const Indicator& obj, const Box& box, const MeshOptions& opt,
-            const Progress& progress);
+            const Progress& progress, const std::vector<uint8_t>* fixed = nullptr);
 
 }  // namespace bcc
