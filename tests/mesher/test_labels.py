@@ -6,6 +6,7 @@ against a label that is not kept; a face in two tets of different labels is an i
 triangle of the mesh (``face_patch`` of that pair, written once, outward for the lower label)
 and every interface triangle is such a face; the regions fill the box (volumes add up to it);
 every region's volume against the voxel volume of its label."""
+import json
 from pathlib import Path
 
 import numpy as np
@@ -329,3 +330,24 @@ def test_hundreds_of_labels_of_any_values():
     # cubes touching across a face (3 * 7 * 64 = 1344 pairs), an edge or a corner meet in
     # interfaces; 2244 pairs share a triangle of the mesh
     assert len(inter) >= 3 * 7 * 64
+
+
+def test_a_label_too_small_for_h_min_is_reported_vanished():
+    """One voxel of label 5 at h_min = 4 voxels: no tets, listed with vanished true; the label
+    meshed before it still gets its half of the box (a clip with no node outside still assigns
+    its open tets)."""
+    import jsonschema
+
+    from mesher.pipeline import finite
+    from mesher.stats import compute_stats
+    lab = np.zeros((16, 16, 16), np.int32)
+    lab[:, :, 8:] = 1
+    lab[4, 4, 3] = 5
+    d = LabelDomain(lab)
+    m = generate(d, {"material": "all", "h_max": 8.0, "h_min": 4.0})
+    check_labelled(m, d)
+    st = finite(compute_stats(m))
+    jsonschema.validate(st, json.loads((Path(__file__).resolve().parents[2] / "openapi" / "stats.schema.json").read_text()))
+    assert st["regions"]["label_5"]["vanished"] and st["regions"]["label_5"]["n_tets"] == 0
+    for name in ("label_0", "label_1"):
+        assert st["regions"][name]["volume"] == pytest.approx(2048.0, rel=1e-9)

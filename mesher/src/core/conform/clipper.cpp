@@ -15,7 +15,8 @@ void Clipper::run() {
   classify();
   if (!any_out_ && s_.is_plane) return;  // no node beyond the plane: nothing crosses or drops
   find_crossing();
-  if (cross_tets_.empty() && !any_out_) return;  // nothing straddles, nothing to drop
+  // nothing straddles, nothing to drop (a label clip still assigns its open tets)
+  if (cross_tets_.empty() && !any_out_ && !s_.labels) return;
   compute_points();
   shift_pass();
   force_pass();
