@@ -78,7 +78,8 @@ METAVARS = {"interval": ("LO", "HI"), "spacing": ("SX", "SY", "SZ"), "origin": (
 
 #: options of several forms, taken as text (and words) for pydantic's validators to parse
 TEXT_FORMS = {"material": (None, "inside|outside|both|all|A,B,..."),
-              "region_names": ("+", "INSIDE OUTSIDE|LABEL=NAME,...")}
+              "region_names": ("+", "INSIDE OUTSIDE|LABEL=NAME,..."),
+              "phases": (None, "T1,T2,...|multiotsu:K")}
 
 
 def _option_kwargs(name: str, field) -> dict:

@@ -84,14 +84,40 @@ def label_domain(vol, options, source: Optional[str] = None) -> LabelDomain:
 
     if options.crop is not None:
         vol = crop(vol, options.crop, source)
-    if options.gaussian_sigma is not None:
+    from .io.volume import check_rule_applies
+
+    check_rule_applies(vol.array.dtype, options, source)  # integer labels, or phases of grey data
+    info = dict(vol.info)
+    array = vol.array
+    if options.phases is not None:
+        array = grey_phases(array, options.phases, info)
+    elif options.gaussian_sigma is not None:
         raise InputError("a labelled volume is not filtered: labels are no grey values",
                          field="gaussian_sigma", source=source)
     try:
-        d = LabelDomain(vol.array, vol.spacing, vol.origin, info=dict(vol.info))
+        d = LabelDomain(array, vol.spacing, vol.origin, info=info)
     except InputError as e:
         raise InputError(e.detail, field=e.field, source=source) from None
     return d
+
+
+def grey_phases(a: np.ndarray, phases, info: dict) -> np.ndarray:
+    """Labels 0..N of grey data by the thresholds t1 < ... < tN, label i where t_i <= v <
+    t_(i+1) (``np.digitize``), or by ``multiotsu:K``: the K-1 thresholds of scikit-image's
+    threshold_multiotsu, applied the same way (as its documentation does). The thresholds used
+    go into ``info``."""
+    if isinstance(phases, str):
+        from skimage.filters import threshold_multiotsu
+
+        k = int(phases.removeprefix("multiotsu:"))
+        if len(np.unique(a)) < k:
+            raise InputError(f"multi-Otsu with {k} classes needs at least {k} grey values",
+                             field="phases")
+        t = threshold_multiotsu(a, classes=k)
+        info["phases"] = {"multiotsu": k, "thresholds": [float(x) for x in t]}
+        return np.digitize(a, bins=t).astype(np.int32)
+    info["phases"] = {"thresholds": [float(x) for x in phases]}
+    return np.digitize(a, bins=np.asarray(phases, float), right=False).astype(np.int32)
 
 
 def region_names_for_labels(options, labels: Sequence[int]) -> dict[int, str]:

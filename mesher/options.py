@@ -66,6 +66,10 @@ class MeshOptions(CoreOptions):
         None, min_length=1, description="Segmented image: inside where the voxel's label is one "
         "of these (nearest voxel, not interpolated).")
     level_set: bool = Field(False, description="Level set / signed distance: inside where value <= 0.")
+    phases: Optional[Union[list[float], str]] = Field(
+        None, description="Grey data in phases for material all or a list of labels: thresholds "
+        "t1,t2,... (label 0 below t1, label i from t_i on), or multiotsu:K (K classes by "
+        "scikit-image's threshold_multiotsu, labels 0..K-1 from dark to bright).")
     spacing: Optional[tuple[float, float, float]] = Field(
         None, description="Voxel size (sx, sy, sz); default from the file header, else 1.")
     origin: Optional[tuple[float, float, float]] = Field(
@@ -130,6 +134,23 @@ class MeshOptions(CoreOptions):
                 raise ValueError(f"expected inside, outside, both, all or labels A,B,..., got {v!r}") from None
         return v
 
+    @field_validator("phases", mode="before")
+    @classmethod
+    def _phases_text(cls, v):
+        """``multiotsu:K`` (2 <= K <= 32), or the thresholds as a list or ``t1,t2,...``."""
+        if isinstance(v, str) and not v.startswith("multiotsu:"):
+            try:
+                v = [float(x) for x in v.replace(" ", "").split(",") if x]
+            except ValueError:
+                raise ValueError(f"expected thresholds t1,t2,... or multiotsu:K, got {v!r}") from None
+        if isinstance(v, str):
+            k = v.removeprefix("multiotsu:")
+            if not k.isdigit() or not 2 <= int(k) <= 32:
+                raise ValueError(f"multiotsu:K needs 2 <= K <= 32, got {v!r}")
+        elif isinstance(v, list) and (not v or any(b <= a for a, b in zip(v, v[1:]))):
+            raise ValueError("phases: give increasing thresholds t1 < t2 < ...")
+        return v
+
     @field_validator("region_names", mode="before")
     @classmethod
     def _region_names_text(cls, v):
@@ -189,6 +210,8 @@ class MeshOptions(CoreOptions):
                 raise ValueError("the region names must differ")
         elif self.region_names is not None and self.region_names[0] == self.region_names[1]:
             raise ValueError("the two region names must differ")
+        if self.phases is not None and not self.labelled:
+            raise ValueError("phases make a labelled volume: they need material all or a list of labels")
         if self.labelled:
             if isinstance(self.material, list) and not self.material:
                 raise ValueError("material: give at least one label")

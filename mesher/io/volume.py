@@ -77,9 +77,10 @@ def check_rule_applies(dtype, options, source: str | None = None) -> None:
     o = validate_options(options)
     kind = np.dtype(dtype).kind
     if o.labelled:  # every label a region (docs/labels.md): no inside rule, integer labels
-        if kind not in "iub":
+        if kind not in "iub" and o.phases is None:
             raise InputError(f"material {o.material!r} meshes the labels of an integer label image, "
-                             f"this volume is {np.dtype(dtype)}", field="material", source=source)
+                             f"this volume is {np.dtype(dtype)}: give phases (thresholds or "
+                             "multiotsu:K) to make labels of grey values", field="material", source=source)
         return
     if kind == "b":
         if o.threshold is not None or o.interval is not None or o.level_set:

@@ -351,3 +351,43 @@ def test_a_label_too_small_for_h_min_is_reported_vanished():
     assert st["regions"]["label_5"]["vanished"] and st["regions"]["label_5"]["n_tets"] == 0
     for name in ("label_0", "label_1"):
         assert st["regions"][name]["volume"] == pytest.approx(2048.0, rel=1e-9)
+
+
+def test_grey_data_in_phases_by_multi_otsu_and_thresholds(tmp_path):
+    """The soil crop's grey values in three phases by multiotsu:3 are the fixture's labels (made
+    the same way, tests/data/labels/README.md); thresholds given by hand make the same labels."""
+    from mesher.io import load_domain
+    grey = np.load(Path(__file__).resolve().parents[1] / "data" / "ct" / "soil_100x128x128.npy")
+    np.save(tmp_path / "grey.npy", grey[30:62, 40:72, 40:72])
+    fixture = np.load(DATA / "soil_multiotsu3_32.npy")
+    d = load_domain(tmp_path / "grey.npy", {"material": "all", "phases": "multiotsu:3"})
+    assert np.array_equal(d.array, fixture)
+    assert d.info["phases"]["thresholds"] == [109.0, 170.0]
+    d2 = load_domain(tmp_path / "grey.npy", {"material": "all", "phases": [109, 170]})
+    assert np.array_equal(d2.array, fixture)
+    with pytest.raises(InputError, match="phases"):
+        load_domain(tmp_path / "grey.npy", {"material": "both", "phases": "multiotsu:3"})
+    with pytest.raises(InputError, match="increasing"):
+        load_domain(tmp_path / "grey.npy", {"material": "all", "phases": [170, 109]})
+    with pytest.raises(InputError, match="phases"):
+        np.save(tmp_path / "float.npy", grey[:8, :8, :8].astype(np.float32))
+        load_domain(tmp_path / "float.npy", {"material": "all"})
+
+
+def test_three_phase_fiberform_scan_by_multi_otsu(tmp_path):
+    """A 32³ crop of the FiberForm scan (tests/data/ct/README.md) in three phases, multiotsu:3
+    straight from its grey values."""
+    import tifffile
+
+    from mesher.io import load_domain
+    grey = tifffile.imread(Path(__file__).resolve().parents[1] / "data" / "ct" / "fiberform_100.tif")
+    np.save(tmp_path / "ff.npy", grey[30:62, 30:62, 30:62])
+    opts = {"material": "all", "phases": "multiotsu:3", "region_names": {0: "void", 1: "binder", 2: "fibre"}}
+    d = load_domain(tmp_path / "ff.npy", opts)
+    m = generate(d, opts)
+    r = check_labelled(m, d)
+    errs = {k: v["volume_error"] for k, v in r["regions"].items()}
+    print(f"fiberform: min dihedral {r['min_dihedral']:.2f} deg, mean q {r['mean_q']:.3f}, {errs}")
+    assert sorted(errs) == ["binder", "fibre", "void"]
+    assert all(abs(e) < 0.02 for e in errs.values())   # measured -0.17 %, +0.11 %, -0.07 %
+    assert r["min_dihedral"] >= 5.0 and r["mean_q"] >= 0.72  # measured 13.2, 0.751
