@@ -391,3 +391,13 @@ def test_three_phase_fiberform_scan_by_multi_otsu(tmp_path):
     assert sorted(errs) == ["binder", "fibre", "void"]
     assert all(abs(e) < 0.02 for e in errs.values())   # measured -0.17 %, +0.11 %, -0.07 %
     assert r["min_dihedral"] >= 5.0 and r["mean_q"] >= 0.72  # measured 13.2, 0.751
+
+
+def test_the_same_mesh_on_one_and_two_threads_and_one_label():
+    d = LabelDomain(thin_labels(16))
+    a, b = (generate(d, {"material": "all", "h_max": 8.0, "threads": t}) for t in (1, 2))
+    for k in ("points", "tets", "region", "faces", "face_patch", "face_region"):
+        assert np.array_equal(getattr(a, k), getattr(b, k)), k
+    one = generate(LabelDomain(np.full((8, 8, 8), 4, np.int16)), {"material": "all", "h_max": 4.0})
+    assert np.unique(one.region).tolist() == [4] and set(np.unique(one.face_patch)) == set(range(1, 7))
+    assert tet_volumes(one.points, one.tets).sum() == pytest.approx(512.0, rel=1e-12)
