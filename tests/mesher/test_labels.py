@@ -401,3 +401,21 @@ def test_the_same_mesh_on_one_and_two_threads_and_one_label():
     one = generate(LabelDomain(np.full((8, 8, 8), 4, np.int16)), {"material": "all", "h_max": 4.0})
     assert np.unique(one.region).tolist() == [4] and set(np.unique(one.face_patch)) == set(range(1, 7))
     assert tet_volumes(one.points, one.tets).sum() == pytest.approx(512.0, rel=1e-12)
+
+
+def test_four_labels_meeting_at_a_quadruple_point():
+    """1: x, y < 8; 2: x >= 8 > y; 3: y >= 8 > z; 4: y, z >= 8 (16³ voxels). The fields' four
+    largest tie at (8, 8, 8): a node of the mesh there, every region conforming. The interface
+    1|2 is the plane x = 8 up to the triple line with 3 and 4, where 0.5 (8.5 - y) = y - 7.5
+    (y = 47/6): 16 x 47/6 (and 3|4 alike, from y = 49/6 on); the regions fill the box."""
+    n, c = 16, 8
+    z, y, x = np.mgrid[0:n, 0:n, 0:n]
+    lab = np.where(y < c, np.where(x < c, 1, 2), np.where(z < c, 3, 4)).astype(np.int32)
+    d = LabelDomain(lab)
+    m = generate(d, {"material": "all", "h_max": 4.0})
+    r = check_labelled(m, d)
+    assert np.count_nonzero(np.all(m.points == [8.0, 8.0, 8.0], axis=1)) == 1
+    for pair in ("label_1|label_2", "label_3|label_4"):
+        assert r["patches"][pair]["area"] == pytest.approx(16 * 47 / 6, rel=0.01), pair
+    assert all(abs(v["volume_error"]) < 0.005 for v in r["regions"].values())
+    print(f"quadruple: min dihedral {r['min_dihedral']:.2f} deg, mean q {r['mean_q']:.3f}")
