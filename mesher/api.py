@@ -131,6 +131,13 @@ def generate(domain, options: MeshOptions | dict | None = None,
 
     t0 = time.perf_counter()
     options = resolve_options(domain, options)
+    from .csg_materials import CsgMaterialsDomain
+    if isinstance(domain, CsgMaterialsDomain):  # CSG objects in priority order (docs/labels.md)
+        if not options.labelled:
+            raise InputError("a CSG spec of materials needs material all or a list of region ids",
+                             field="material", source="options")
+        from .csg_materials import generate_csg_materials
+        return generate_csg_materials(domain, options, progress)
     if options.labelled:  # every label a region (docs/labels.md)
         from .labels import generate_labelled
         return generate_labelled(domain, options, progress)

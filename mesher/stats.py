@@ -56,6 +56,15 @@ def _lerp(a: float, b: float, t: float) -> float:
     return float(b - diff * (1 - t)) if t >= 0.5 else float(a + diff * t)
 
 
+def _int8_ids(a: np.ndarray, what: str) -> np.ndarray:
+    """Ids as the core's statistics take them (int8): int32 ids of CSG materials fit."""
+    if a.dtype == np.int8:
+        return a
+    if len(a) and (a.min() < -128 or a.max() > 127):
+        raise InputError(f"more {what} ids than the statistics take (-128 .. 127)", field=what)
+    return a.astype(np.int8)
+
+
 def compute_stats(mesh, options=None, domain_info: dict | None = None) -> dict:
     """The statistics JSON (docs/design.md §4) of a ``mesher.Mesh``. ``options``: the MeshOptions (or
     dict) the mesh was made with; ``domain_info``: what the input's preprocessing did.
@@ -88,8 +97,8 @@ def compute_stats(mesh, options=None, domain_info: dict | None = None) -> dict:
     unit = _power_of_two_near(mesh.points)
     points = mesh.points if unit == 1.0 else mesh.points / unit
     labelled = "labels" in info  # label values as region ids: per region below (mesher.labels)
-    region_ids = np.zeros(n, np.int8) if labelled else mesh.region
-    patch_ids = np.minimum(mesh.face_patch, 0).astype(np.int8) if labelled else mesh.face_patch
+    region_ids = np.zeros(n, np.int8) if labelled else _int8_ids(mesh.region, "region")
+    patch_ids = np.minimum(mesh.face_patch, 0).astype(np.int8) if labelled else _int8_ids(mesh.face_patch, "patch")
     try:
         m = _core.mesh_stats(points, mesh.tets, region_ids, mesh.faces, patch_ids,
                              q_edges.tolist(), DIHEDRAL_BINS, DIAMETER_BINS, ranks, threads)

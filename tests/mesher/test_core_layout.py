@@ -11,9 +11,10 @@ from mesher import _core, _core_testing
 
 CORE = Path(__file__).resolve().parents[2] / "mesher" / "src" / "core"
 
-# What the package itself calls (mesher/api.py, domain.py, labels.py, stats.py, io/writers/vtu.py).
+# What the package itself calls (mesher/api.py, domain.py, labels.py, csg_materials.py, stats.py,
+# io/writers/vtu.py).
 PRODUCTION = {"BOX_INSIDE", "BOX_MIXED", "BOX_OUTSIDE", "BOX_UNKNOWN", "CoreCancelled", "CoreInputError",
-              "CoreLimitError", "CsgIndicator", "Indicator", "VoxelIndicator", "generate", "generate_labels",
+              "CoreLimitError", "CsgIndicator", "Indicator", "VoxelIndicator", "generate", "generate_labels", "generate_objects",
               "mesh_stats",
               "tet_qualities"}
 TESTING = {"PlaneIndicator", "SphereIndicator", "SpheresIndicator", "build_template", "conform_template",

@@ -52,13 +52,22 @@ def face_table(tets: np.ndarray):
 
 
 def check_labelled(mesh, domain: LabelDomain, all_kept: bool = True) -> dict:
+    r = check_conforming_faces(mesh, domain.box, all_kept)
+    stats = label_stats(mesh)
+    mean_q = sum(r["quality"]["mean"] * r["n_tets"] for r in stats["regions"].values() if r["n_tets"]) / len(mesh.tets)
+    return {"min_dihedral": float(tet_dihedral_range(mesh.points, mesh.tets)[:, 0].min()), "mean_q": float(mean_q),
+            "regions": stats["regions"], "patches": stats["patches"]}
+
+
+def check_conforming_faces(mesh, box, all_kept: bool = True) -> dict:
+    """The face-by-face checks of the module's docstring (box: (lo, hi))."""
     P, T = mesh.points, mesh.tets
     vol = tet_volumes(P, T)
     assert vol.min() > 0, "an inverted or zero-volume tet"
     uniq, inv, count, owner = face_table(T)
     assert count.max() <= 2, "a face in more than two tets"
     # faces in one tet: on a box plane (or, when labels are dropped, against one of them)
-    lo, hi = (np.asarray(b, float) for b in domain.box)
+    lo, hi = (np.asarray(b, float) for b in box)
     single = np.flatnonzero(count == 1)
     X = P[uniq[single]]
     on_plane = np.zeros(len(single), bool)
@@ -91,10 +100,7 @@ def check_labelled(mesh, domain: LabelDomain, all_kept: bool = True) -> dict:
     assert np.all(behind < 0), "an interface triangle not outward for its lower label"
     if all_kept:
         assert vol.sum() == pytest.approx(np.prod(hi - lo), rel=1e-9), "the regions do not fill the box"
-    stats = label_stats(mesh)
-    mean_q = sum(r["quality"]["mean"] * r["n_tets"] for r in stats["regions"].values() if r["n_tets"]) / len(T)
-    return {"min_dihedral": float(tet_dihedral_range(P, T)[:, 0].min()), "mean_q": float(mean_q),
-            "regions": stats["regions"], "patches": stats["patches"]}
+    return {}
 
 
 @pytest.fixture(scope="module")

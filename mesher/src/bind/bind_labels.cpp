@@ -1,4 +1,4 @@
-// Binding of the labelled-volume pipeline: _core.generate_labels(labels, spacing, origin, box_lo,
+// Binding of the labelled-volume and the CSG materials' pipelines: _core.generate_labels(labels, spacing, origin, box_lo,
 // box_hi, keep, options, progress) -> the mesh dict plus material (M,) i32, face_material (K,) i32,
 // face_other (K,) i32 (material indices: positions in `label_values`), label_values, voxel_counts.
 #include <nanobind/nanobind.h>
@@ -48,6 +48,31 @@ nb::dict generate_labels(I32Vol labels, std::vector<double> spacing, std::vector
   return out;
 }
 
+// Objects in priority order (CSG materials): keep lists the material indices to keep (the
+// objects 0 .. N-1, the rest of the box N); the dict carries material, face_material, face_other.
+nb::dict generate_objects(nb::list objects, std::vector<double> lo, std::vector<double> hi,
+                          std::vector<int32_t> keep_idx, nb::dict options, nb::object progress) {
+  std::vector<const bcc::Indicator*> obj;
+  for (nb::handle h : objects) obj.push_back(&nb::cast<const bcc::Indicator&>(h));
+  const bcc::MeshOptions opt = bccbind::options_from_dict(options);
+  const bcc::Box box = bccbind::make_box(lo, hi);
+  std::vector<uint8_t> keep(obj.size() + 1, 0);
+  for (int32_t k : keep_idx)
+    if (k >= 0 && std::size_t(k) < keep.size()) keep[std::size_t(k)] = 1;
+  std::vector<int32_t> material, face_material, face_other;
+  nb::dict out = bccbind::run_core(progress, [&](const bcc::Progress& p) {
+    bcc::TetMesh m = bcc::generate_objects(obj, box, opt, keep, p);
+    material = std::move(m.material);
+    face_material = std::move(m.face_material);
+    face_other = std::move(m.face_other);
+    return m;
+  });
+  out["material"] = bccbind::to_numpy(std::move(material));
+  out["face_material"] = bccbind::to_numpy(std::move(face_material));
+  out["face_other"] = bccbind::to_numpy(std::move(face_other));
+  return out;
+}
+
 }  // namespace
 
 static bccbind::Registrar reg([](nb::module_& m) {
@@ -55,4 +80,7 @@ static bccbind::Registrar reg([](nb::module_& m) {
         nb::arg("box_lo"), nb::arg("box_hi"), nb::arg("keep"), nb::arg("options"),
         nb::arg("progress") = nb::none(),
         "The pipeline of a labelled volume (int32 [z, y, x]): every label a conforming region.");
+  m.def("generate_objects", &generate_objects, nb::arg("objects"), nb::arg("box_lo"), nb::arg("box_hi"),
+        nb::arg("keep"), nb::arg("options"), nb::arg("progress") = nb::none(),
+        "The pipeline of objects in priority order (Indicators), the rest of the box the last material.");
 });

@@ -40,9 +40,8 @@ bool frozen_nodes(const Work& w, std::vector<uint8_t>& frozen) {
 // interfaces take the clip's side from the indicator (their NODE_SURFACE bit is kept aside
 // meanwhile) and shift only along an edge of their interface onto the junction; the
 // edges of the earlier interfaces that this clip cuts get their points on the junction.
-void clip_label(Work& w, Counters& cnt, const LabelField& field, int k, const MeshOptions& opt,
+void clip_label(Work& w, Counters& cnt, const Indicator& ind, int k, const MeshOptions& opt,
                 int threads, std::vector<uint8_t>& frozen) {
-  const LabelClipIndicator ind(field, k);
   const std::size_t n0 = w.nn();
   parallel_for(n0, threads, [&](std::size_t b, std::size_t e) {
     for (std::size_t i = b; i < e; ++i) w.val[i] = frozen[i] ? 1.0 : ind.value(w.p(int32_t(i)));
@@ -109,11 +108,11 @@ std::vector<uint8_t> junction_nodes(const TetMesh& m) {
 
 }  // namespace
 
-TetMesh conform_labels(TemplateMesh&& tmpl, const LabelField& field, const Box& box,
+TetMesh conform_labels(TemplateMesh&& tmpl, const std::vector<const Indicator*>& clips, const Box& box,
                        const MeshOptions& opt, const std::vector<uint8_t>& keep, const Progress& progress) {
   const auto t0 = Clock::now();
   const int threads = thread_count(opt.threads);
-  const int n = field.n_materials();
+  const int n = int(clips.size()) + 1;
   Work w = work_from_template(tmpl, box, threads);
   progress("conform", 0.0);
   std::fill(w.R.begin(), w.R.end(), OPEN);
@@ -121,11 +120,11 @@ TetMesh conform_labels(TemplateMesh&& tmpl, const LabelField& field, const Box& 
   clip_box_planes(w, cnt, box, opt, threads, progress);
   const double t_box = std::chrono::duration<double>(Clock::now() - t0).count();
   std::vector<uint8_t> frozen;
-  int clips = 0;
+  int n_clips = 0;
   for (int k = 0; k + 1 < n; ++k) {
     if (!frozen_nodes(w, frozen)) break;
-    clip_label(w, cnt, field, k, opt, threads, frozen);
-    clips += 1;
+    clip_label(w, cnt, *clips[std::size_t(k)], k, opt, threads, frozen);
+    n_clips += 1;
     progress("conform", 0.1 + 0.8 * double(k + 1) / double(n));
   }
   for (auto& r : w.R)
@@ -142,7 +141,7 @@ TetMesh conform_labels(TemplateMesh&& tmpl, const LabelField& field, const Box& 
   }
   out.region.assign(out.material.size(), 0);
   write_info(cnt, false, out);
-  out.info["label_clips"] = double(clips);
+  out.info["label_clips"] = double(n_clips);
   out.info["materials"] = double(n);
   out.timings_s["conform_box"] = t_box;
   out.timings_s["conform"] = std::chrono::duration<double>(Clock::now() - t0).count();
@@ -150,8 +149,9 @@ TetMesh conform_labels(TemplateMesh&& tmpl, const LabelField& field, const Box& 
   return out;
 }
 
-TetMesh generate_labels(const LabelField& field, const Box& box, const MeshOptions& opt,
-                        const std::vector<uint8_t>& keep, const Progress& progress) {
+TetMesh generate_materials(const std::vector<const Indicator*>& clips, const Indicator& refine_ind,
+                           const Indicator& surface, const Box& box, const MeshOptions& opt,
+                           const std::vector<uint8_t>& keep, const Progress& progress) {
   for (int k = 0; k < 3; ++k)
     if (!(box.hi[k] > box.lo[k]) || !std::isfinite(box.lo[k]) || !std::isfinite(box.hi[k]))
       throw InputError("box: max must exceed min on every axis (axis " + std::string(1, "xyz"[k]) + ")");
@@ -160,14 +160,12 @@ TetMesh generate_labels(const LabelField& field, const Box& box, const MeshOptio
   if (opt.smooth_iterations < 0) throw InputError("smooth_iterations must not be negative");
   if (opt.smooth_exponent < 1) throw InputError("smooth_exponent must be at least 1");
   const auto t0 = Clock::now();
-  const LabelRefineIndicator refine_ind(field);
   TemplateMesh tmpl = build_template(refine_ind, box, opt, progress);
   const double t_refine = std::chrono::duration<double>(Clock::now() - t0).count();
   std::map<std::string, double> tinfo = tmpl.info, ttime = tmpl.timings_s;
-  TetMesh mesh = conform_labels(std::move(tmpl), field, box, opt, keep, progress);
-  const LabelPairIndicator pair(field);
+  TetMesh mesh = conform_labels(std::move(tmpl), clips, box, opt, keep, progress);
   const std::vector<uint8_t> fixed = junction_nodes(mesh);
-  smooth(mesh, pair, box, opt, progress, &fixed);
+  smooth(mesh, surface, box, opt, progress, &fixed);
   for (auto& kv : tinfo) mesh.info.emplace(kv.first, kv.second);
   for (auto& kv : ttime) mesh.timings_s.emplace(kv.first, kv.second);
   mesh.info["n_nodes"] = double(mesh.n_points());
@@ -175,6 +173,21 @@ TetMesh generate_labels(const LabelField& field, const Box& box, const MeshOptio
   mesh.timings_s["refine"] = t_refine;
   mesh.timings_s["total"] = std::chrono::duration<double>(Clock::now() - t0).count();
   return mesh;
+}
+
+TetMesh generate_labels(const LabelField& field, const Box& box, const MeshOptions& opt,
+                        const std::vector<uint8_t>& keep, const Progress& progress) {
+  std::vector<LabelClipIndicator> ind;
+  for (int k = 0; k + 1 < field.n_materials(); ++k) ind.emplace_back(field, k);
+  std::vector<const Indicator*> clips;
+  for (const auto& i : ind) clips.push_back(&i);
+  return generate_materials(clips, LabelRefineIndicator(field), LabelPairIndicator(field), box, opt, keep, progress);
+}
+
+TetMesh generate_objects(const std::vector<const Indicator*>& objects, const Box& box, const MeshOptions& opt,
+                         const std::vector<uint8_t>& keep, const Progress& progress) {
+  if (objects.empty() || objects.size() > 32766) throw InputError("materials: give 1 to 32766 objects");
+  return generate_materials(objects, ObjectsRefineIndicator(objects), NoSurfaceIndicator(), box, opt, keep, progress);
 }
 
 }  // namespace bcc

@@ -22,13 +22,28 @@ namespace bcc {
 // between two materials or against a material not kept, else the box face) with the material
 // each bounds (face_material; the lower index for an interface, outward for it) and the other
 // side's (face_other, -1 on the box and against a material not kept). Consumes the template.
-TetMesh conform_labels(TemplateMesh&& tmpl, const LabelField& field, const Box& box,
+// clips[k] is clip k's indicator (< 0 on material k's side); material clips.size() is what no
+// clip takes.
+TetMesh conform_labels(TemplateMesh&& tmpl, const std::vector<const Indicator*>& clips, const Box& box,
                        const MeshOptions& opt, const std::vector<uint8_t>& keep, const Progress& progress);
 
-// The whole pipeline for a labelled volume: refinement (LabelRefineIndicator), conform_labels,
-// smoothing with every interface node fixed.
+// The whole pipeline of materials: refinement by refine_ind, conform_labels, smoothing with the
+// nodes between two materials re-projected onto `surface` (an indicator without a zero keeps
+// them in place) and the junctions fixed.
+TetMesh generate_materials(const std::vector<const Indicator*>& clips, const Indicator& refine_ind,
+                           const Indicator& surface, const Box& box, const MeshOptions& opt,
+                           const std::vector<uint8_t>& keep, const Progress& progress);
+
+// A labelled volume: the clips of LabelClipIndicator, the refinement of LabelRefineIndicator, the
+// smoothing surface of LabelPairIndicator.
 TetMesh generate_labels(const LabelField& field, const Box& box, const MeshOptions& opt,
                         const std::vector<uint8_t>& keep, const Progress& progress);
+
+// Objects in priority order (CSG materials): clip k is object k's indicator, so an earlier object
+// wins where they overlap; the last material is the rest of the box. Interface nodes keep their
+// place in smoothing.
+TetMesh generate_objects(const std::vector<const Indicator*>& objects, const Box& box, const MeshOptions& opt,
+                         const std::vector<uint8_t>& keep, const Progress& progress);
 
 namespace conformity {
 struct Work;

@@ -156,4 +156,25 @@ BoxClass LabelRefineIndicator::classify_box(const Vec3& lo, const Vec3& hi) cons
   return f_.mixed(lo, hi) ? BoxClass::Mixed : BoxClass::Inside;
 }
 
+double ObjectsRefineIndicator::value(const Vec3& p) const {
+  double m = 1e300, sign = 1;
+  for (const Indicator* o : o_) {
+    const double v = o->value(p);
+    if (v == 0) return 0;
+    if (v < 0) sign = -sign;
+    m = std::min(m, std::fabs(v));
+  }
+  return sign * m;
+}
+
+BoxClass ObjectsRefineIndicator::classify_box(const Vec3& lo, const Vec3& hi) const {
+  bool unknown = false;
+  for (const Indicator* o : o_) {
+    const BoxClass c = o->classify_box(lo, hi);
+    if (c == BoxClass::Mixed) return BoxClass::Mixed;
+    unknown |= c == BoxClass::Unknown;
+  }
+  return unknown ? BoxClass::Unknown : BoxClass::Outside;
+}
+
 }  // namespace bcc

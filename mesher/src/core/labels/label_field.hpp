@@ -90,4 +90,24 @@ class LabelPairIndicator : public Indicator {
   const LabelField& f_;
 };
 
+// What the refinement sees of several objects: |value| is the smallest of theirs and its sign the
+// product of their signs, so that it changes sign across every object's surface; classify_box
+// Mixed where any object's is.
+class ObjectsRefineIndicator : public Indicator {
+ public:
+  explicit ObjectsRefineIndicator(std::vector<const Indicator*> objects) : o_(std::move(objects)) {}
+  double value(const Vec3& p) const override;
+  BoxClass classify_box(const Vec3& lo, const Vec3& hi) const override;
+  double voxel_size() const override { return 0.0; }
+
+ private:
+  std::vector<const Indicator*> o_;
+};
+
+// No zero anywhere: a smoothing surface that keeps every interface node in place.
+class NoSurfaceIndicator : public Indicator {
+ public:
+  double value(const Vec3&) const override { return 1.0; }
+};
+
 }  // namespace bcc
