@@ -53,8 +53,8 @@ def test_four_materials_meeting_at_a_point():
     m = generate(CsgMaterialsDomain(spec), {"material": "all", "h_max": 0.25, "h_min": 0.0625})
     check_conforming_faces(m, ((0, 0, 0), (1, 1, 1)))
     vol = tet_volumes(m.points, m.tets)
-    # measured: within 0.23 % of 1/4 each, every region filling its quarter but for tets at the
-    # junctions, where the planes run through lattice nodes (docs/labels.md)
+    # measured: within 0.23 % of 1/4 each: along the boxes' sharp edges a tet with its nodes on
+    # both faces cuts the edge off (docs/labels.md)
     for rid in m.region_names:
         assert vol[m.region == rid].sum() == pytest.approx(0.25, rel=0.005)
     st = compute_stats(m)
