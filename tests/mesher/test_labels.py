@@ -264,7 +264,6 @@ def test_gmsh_files_keep_every_label_as_its_tag(small_labelled, fmt, tmp_path):
 
 
 def test_vtu_xdmf_and_abaqus_keep_every_label(small_labelled, tmp_path):
-    import h5py
     import meshio
 
     from mesher.io.writers import write_mesh
@@ -275,10 +274,13 @@ def test_vtu_xdmf_and_abaqus_keep_every_label(small_labelled, tmp_path):
     assert {k: int(np.ravel(x)[0]) for k, x in v.field_data.items()} == {
         "label_0": 0, "label_2": 2, "cyl": 5, "label_9": 9}
     write_mesh(m, tmp_path / "m.xdmf")
-    with h5py.File(tmp_path / "m.h5") as f:
-        assert np.array_equal(f["cell_tags/values"][:], m.region)
-        assert np.array_equal(f["facet_tags/values"][:], m.face_patch)
-    assert '"5": "cyl"' in (tmp_path / "m.xdmf").read_text()
+    x = meshio.read(tmp_path / "m.xdmf")
+    assert np.array_equal(x.cell_data["region"][0], m.region)
+    f = meshio.read(tmp_path / "m_facets.xdmf")
+    assert np.array_equal(f.cell_data["patch"][0], m.face_patch)
+    assert "cyl" in (tmp_path / "m.xdmf").read_text()
+    assert "label_5|label_9" not in (tmp_path / "m_facets.xdmf").read_text()  # named cyl|label_9
+    assert "cyl|label_9" in (tmp_path / "m_facets.xdmf").read_text()
     write_mesh(m, tmp_path / "m.inp")
     a = meshio.read(tmp_path / "m.inp")
     for lab, name in m.region_names.items():
