@@ -173,10 +173,21 @@ def generate_labelled(domain: LabelDomain, options, progress=None):
         raise InputError(f"{clash[0]!r} is also a boundary patch name: choose another",
                          field="region_names", source="options")
     lo, hi = (tuple(float(x) for x in c) for c in domain.box)
+    # meshed in voxel units (smallest spacing 1, origin 0) as other volumes are (docs/design.md
+    # §6), the nodes mapped back after
+    from .option_table import CORE_OPTIONS
+
+    unit = float(min(domain.spacing))
+    origin = np.asarray(domain.origin, float)
+    core_options = options.core_dict()
+    for o in CORE_OPTIONS:
+        if o.length and core_options.get(o.name) is not None:
+            core_options[o.name] = core_options[o.name] / unit
     t_setup = time.perf_counter() - t0
     try:
-        raw = _core.generate_labels(domain.array, list(domain.spacing), list(domain.origin),
-                                    list(lo), list(hi), keep, options.core_dict(),
+        raw = _core.generate_labels(domain.array, [s / unit for s in domain.spacing], [0.0, 0.0, 0.0],
+                                    list((np.asarray(lo) - origin) / unit),
+                                    list((np.asarray(hi) - origin) / unit), keep, core_options,
                                     _wrap_progress(progress))
     except _core.CoreCancelled as exc:
         raise Canceled(str(exc) or "canceled") from None
@@ -184,6 +195,7 @@ def generate_labelled(domain: LabelDomain, options, progress=None):
         raise LimitError(str(exc), limit="max_tets", value=options.max_tets or 0) from None
     except _core.CoreInputError as exc:
         raise InputError(str(exc)) from None
+    raw["points"] = origin + raw["points"] * unit
     values = np.asarray(raw["label_values"], np.int32)
     region = values[raw["material"]]
     fm, fo = raw["face_material"], raw["face_other"]

@@ -427,3 +427,15 @@ def test_four_labels_meeting_at_a_quadruple_point():
         assert r["patches"][pair]["area"] == pytest.approx(16 * 47 / 6, rel=0.01), pair
     assert all(abs(v["volume_error"]) < 0.005 for v in r["regions"].values())
     print(f"quadruple: min dihedral {r['min_dihedral']:.2f} deg, mean q {r['mean_q']:.3f}")
+
+
+@pytest.mark.parametrize("spacing", [1e-6, 0.5, 1e6])
+def test_any_voxel_size_gives_the_same_mesh_scaled(spacing):
+    """Meshed in voxel units and mapped back: the mesh of voxels of size s and origin o is the
+    mesh of unit voxels scaled by s and moved by o."""
+    lab = nested(12)
+    unit = generate(LabelDomain(lab), {"material": "all", "h_max": 4.0})
+    o = np.array([3.0, -2.0, 7.0]) * spacing
+    m = generate(LabelDomain(lab, (spacing,) * 3, tuple(o)), {"material": "all", "h_max": 4.0 * spacing})
+    assert np.array_equal(m.tets, unit.tets) and np.array_equal(m.region, unit.region)
+    assert np.allclose(m.points, o + unit.points * spacing, rtol=1e-12, atol=1e-12 * spacing)
