@@ -6,8 +6,8 @@ in the mesh (``Mesh.region``) is its label value; its name comes from ``region_n
 ({label: name}) or is ``label_<value>``. Boundary patches: the six box faces (``xmin`` ...,
 ids 1..6, one per face whatever material touches it: the solver tells the materials apart by
 the region each triangle bounds, ``face_region``), one patch per pair of touching materials
-(``<name a>|<name b>``, a below b in label order, ids from 7 on) and ``interface`` (id 0) for
-triangles against a label that is not kept.
+(``<name a>|<name b>``, a below b in label order, ids from 7 on; also against a label that is
+not kept, whose triangles bound the kept one).
 """
 from __future__ import annotations
 
@@ -142,16 +142,19 @@ def kept_labels(options, labels: Sequence[int]) -> list[int]:
 
 def _pair_patches(face_region: np.ndarray, face_other: np.ndarray, face_patch: np.ndarray,
                   names: dict[int, str]) -> tuple[np.ndarray, dict[int, str]]:
-    """Patch ids: box faces as the core gives them, one id per touching pair of labels."""
+    """Patch ids: box faces as the core gives them, one id per touching pair of labels (named
+    in label order whichever side the triangles bound)."""
     patch = face_patch.astype(np.int32)
     patch_names = {0: "interface", **BOX_PATCHES}
     inter = face_other != np.iinfo(np.int32).min
-    pairs = np.unique(np.stack([face_region[inter], face_other[inter]], 1), axis=0) if inter.any() \
+    lo = np.minimum(face_region, face_other)
+    hi = np.maximum(face_region, face_other)
+    pairs = np.unique(np.stack([lo[inter], hi[inter]], 1), axis=0) if inter.any() \
         else np.zeros((0, 2), np.int32)
     for i, (a, b) in enumerate(pairs.tolist()):
         pid = FIRST_PAIR_PATCH + i
         patch_names[pid] = f"{names[a]}|{names[b]}"
-        patch[inter & (face_region == a) & (face_other == b)] = pid
+        patch[inter & (lo == a) & (hi == b)] = pid
     return patch, patch_names
 
 
@@ -167,8 +170,9 @@ def generate_labelled(domain: LabelDomain, options, progress=None):
                          "labels), not a CSG spec", field="material", source="options")
     labels = domain.labels.tolist()
     keep = kept_labels(options, labels)
-    names = region_names_for_labels(options, keep)
-    clash = sorted(set(names.values()) & ({"interface"} | set(BOX_PATCHES.values())))
+    all_names = region_names_for_labels(options, labels)  # (the dropped ones name their patches)
+    names = {lab: all_names[lab] for lab in keep}
+    clash = sorted(set(all_names.values()) & ({"interface"} | set(BOX_PATCHES.values())))
     if clash:
         raise InputError(f"{clash[0]!r} is also a boundary patch name: choose another",
                          field="region_names", source="options")
@@ -201,7 +205,7 @@ def generate_labelled(domain: LabelDomain, options, progress=None):
     fm, fo = raw["face_material"], raw["face_other"]
     face_region = values[fm]
     face_other = np.where(fo >= 0, values[np.maximum(fo, 0)], np.iinfo(np.int32).min).astype(np.int32)
-    face_patch, patch_names = _pair_patches(face_region, face_other, raw["face_patch"], names)
+    face_patch, patch_names = _pair_patches(face_region, face_other, raw["face_patch"], all_names)
     info = {"core": {str(k): v for k, v in dict(raw.get("info", {})).items()},
             "input": dict(domain.info), "box": {"min": list(lo), "max": list(hi)},
             "resolved_options": options.model_dump(mode="json"),

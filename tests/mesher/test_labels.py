@@ -82,10 +82,22 @@ def check_conforming_faces(mesh, box, all_kept: bool = True) -> dict:
     t0, t1 = owner[rows[:, 0]], owner[rows[:, 1]]
     differ = mesh.region[t0] != mesh.region[t1]
     iface_keys = {tuple(k) for k in uniq[inv[rows[differ, 0]]].tolist()}
-    inter = mesh.face_patch >= FIRST_PAIR_PATCH
+    # (faces against a label not kept bound the kept one: faces of one tet, checked below)
+    inter = (mesh.face_patch >= FIRST_PAIR_PATCH) & np.isin(mesh.face_other, list(mesh.region_names))
     mesh_keys = [tuple(k) for k in np.sort(mesh.faces[inter], axis=1).tolist()]
     assert len(mesh_keys) == len(set(mesh_keys)), "an interface triangle written twice"
     assert set(mesh_keys) == iface_keys, "interface triangles differ from the faces between labels"
+    if not all_kept:  # a face against a dropped label: one tet of its face_region, outward
+        against = (mesh.face_patch >= FIRST_PAIR_PATCH) & ~inter
+        keys = np.sort(mesh.faces[against], axis=1).tolist()
+        single = np.flatnonzero(count[inv] == 1)
+        owner_of = dict(zip(map(tuple, uniq[inv[single]].tolist()), owner[single].tolist()))
+        tet = np.array([owner_of[tuple(k)] for k in keys])  # (a KeyError: not a face of one tet)
+        assert not np.isin(mesh.face_other[against], list(mesh.region_names)).any()
+        assert np.all(mesh.region[tet] == mesh.face_region[against])
+        Fa = mesh.faces[against]
+        na = np.cross(P[Fa[:, 1]] - P[Fa[:, 0]], P[Fa[:, 2]] - P[Fa[:, 0]])
+        assert np.all(np.einsum("ij,ij->i", P[T[tet]].mean(axis=1) - P[Fa[:, 0]], na) < 0)
     # each interface triangle bounds its lower label, outward: the lower label's tet lies behind it
     assert np.all(mesh.face_other[inter] > mesh.face_region[inter])
     F = mesh.faces[inter]
@@ -174,9 +186,12 @@ def test_a_list_of_labels_keeps_their_regions_and_the_same_interfaces(nested_mes
     for lab in (5, 9):  # the same tets as with every label kept
         assert tet_volumes(m.points, m.tets)[m.region == lab].sum() == pytest.approx(
             tet_volumes(full.points, full.tets)[full.region == lab].sum(), rel=1e-12)
-    # the cylinder's faces against the dropped label 0 are the patch 'interface'
-    assert np.count_nonzero(m.face_patch == 0) > 0
-    assert "cyl|ball" in m.patch_names.values()
+    # the cylinder's faces against the dropped label 0 are the patch label_0|cyl, bounding it
+    pid = {v: k for k, v in m.patch_names.items()}
+    assert np.all(m.face_region[m.face_patch == pid["label_0|cyl"]] == 5)
+    assert np.count_nonzero(m.face_patch == pid["label_0|cyl"]) == np.count_nonzero(
+        full.face_patch == {v: k for k, v in full.patch_names.items()}["label_0|label_5"])
+    assert "cyl|ball" in m.patch_names.values() and np.count_nonzero(m.face_patch == 0) == 0
 
 
 def test_thin_labels_and_six_labels_are_all_regions():

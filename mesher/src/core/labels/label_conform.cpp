@@ -67,17 +67,54 @@ void clip_label(Work& w, Counters& cnt, const Indicator& ind, int k, const MeshO
   for (std::size_t i = 0; i < n0; ++i) w.flag[i] |= earlier[i];
 }
 
-// Tets of the materials not kept removed.
-void keep_materials(Work& w, const std::vector<uint8_t>& keep, int threads) {
-  bool any = false;
-  for (std::size_t t = 0; t < w.nt(); ++t) {
-    const RegionCode r = w.R[t];
-    if (r < 0 || std::size_t(r) >= keep.size() || !keep[std::size_t(r)]) {
-      w.R[t] = TET_GONE;
-      any = true;
+// The tets of the materials not kept removed, and the nodes only they used. A face between a
+// kept and a dropped material stays as a boundary face of the kept one (outward for it, the
+// dropped one its face_other); faces of dropped materials only go.
+void keep_materials(TetMesh& m, const std::vector<uint8_t>& keep) {
+  auto kept = [&](int32_t r) { return r >= 0 && std::size_t(r) < keep.size() && keep[std::size_t(r)]; };
+  bool all = true;
+  for (int32_t r : m.material) all &= kept(r);
+  if (all) return;
+  std::size_t nt = 0;
+  for (std::size_t t = 0; t < m.material.size(); ++t)
+    if (kept(m.material[t])) {
+      std::copy(&m.tets[4 * t], &m.tets[4 * t] + 4, &m.tets[4 * nt]);
+      m.material[nt++] = m.material[t];
     }
+  m.tets.resize(4 * nt);
+  m.material.resize(nt);
+  std::size_t nf = 0;
+  for (std::size_t f = 0; f < m.face_patch.size(); ++f) {
+    int32_t a = m.face_material[f], b = m.face_other[f];
+    int32_t v[3] = {m.faces[3 * f], m.faces[3 * f + 1], m.faces[3 * f + 2]};
+    if (!kept(a)) {
+      if (b < 0 || !kept(b)) continue;
+      std::swap(a, b);  // the kept side's face: outward for it
+      std::swap(v[1], v[2]);
+    }
+    std::copy(v, v + 3, &m.faces[3 * nf]);
+    m.face_patch[nf] = m.face_patch[f];
+    m.face_material[nf] = a;
+    m.face_other[nf] = b;
+    ++nf;
   }
-  if (any) compact_gone(w, threads);
+  m.faces.resize(3 * nf);
+  m.face_patch.resize(nf);
+  m.face_material.resize(nf);
+  m.face_other.resize(nf);
+  m.face_region.assign(nf, 0);
+  std::vector<int32_t> remap(m.n_points(), -1);
+  for (int32_t v : m.tets) remap[std::size_t(v)] = 0;
+  int32_t next = 0;
+  for (std::size_t i = 0; i < remap.size(); ++i)
+    if (remap[i] == 0) {
+      remap[i] = next;
+      std::copy(&m.points[3 * i], &m.points[3 * i] + 3, &m.points[3 * std::size_t(next)]);
+      ++next;
+    }
+  m.points.resize(3 * std::size_t(next));
+  for (auto& v : m.tets) v = remap[std::size_t(v)];
+  for (auto& v : m.faces) v = remap[std::size_t(v)];
 }
 
 // The nodes of three or more materials (triple lines, quadruple points) and the nodes that share
@@ -129,16 +166,16 @@ TetMesh conform_labels(TemplateMesh&& tmpl, const std::vector<const Indicator*>&
   }
   for (auto& r : w.R)
     if (r == OPEN) r = RegionCode(n - 1);
-  keep_materials(w, keep, threads);
 
   TetMesh out;
   {
     Work c = compact_nodes(w, threads);
-    extract_label_faces(c, out, threads);
+    extract_label_faces(c, out, threads);  // of every material: the kept ones' faces know the others
     out.points = std::move(c.P);
     out.tets = std::move(c.T);
     out.material.assign(c.R.begin(), c.R.end());
   }
+  keep_materials(out, keep);
   out.region.assign(out.material.size(), 0);
   write_info(cnt, false, out);
   out.info["label_clips"] = double(n_clips);

@@ -19,9 +19,9 @@ namespace bcc {
 
 // The conforming mesh of the box for every material index m with keep[m] != 0: points, tets,
 // material per tet (mesh.material), boundary triangles (mesh.faces, face_patch: PATCH_INTERFACE
-// between two materials or against a material not kept, else the box face) with the material
-// each bounds (face_material; the lower index for an interface, outward for it) and the other
-// side's (face_other, -1 on the box and against a material not kept). Consumes the template.
+// between two materials, kept or not, else the box face) with the material each bounds
+// (face_material, outward for it: the lower index between two kept ones) and the other side's
+// (face_other, -1 on the box). Consumes the template.
 // clips[k] is clip k's indicator (< 0 on material k's side); material clips.size() is what no
 // clip takes.
 TetMesh conform_labels(TemplateMesh&& tmpl, const std::vector<const Indicator*>& clips, const Box& box,
