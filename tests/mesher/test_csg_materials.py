@@ -42,7 +42,13 @@ def test_sphere_in_cylinder_in_box_has_the_exact_volumes_and_areas():
     assert "ball|matrix" not in st["patches"]
     dmin = float(tet_dihedral_range(m.points, m.tets)[:, 0].min())
     print(f"csg nested: min dihedral {dmin:.2f} deg, mean q {st['quality']['mean']:.3f}")
-    assert st["quality"]["mean"] >= 0.75 and dmin >= 5.0  # measured 0.765 and 8.66
+    assert st["quality"]["mean"] >= 0.75 and dmin >= 10.0  # measured 0.769 and 13.15
+    # smoothing moved the interface nodes along the earlier object's surface only
+    pid = {v: k for k, v in m.patch_names.items()}
+    ball = np.unique(m.faces[m.face_patch == pid["ball|rod"]])
+    rod = np.unique(m.faces[m.face_patch == pid["rod|matrix"]])
+    assert np.abs(np.linalg.norm(m.points[ball] - 0.5, axis=1) - 0.2).max() < 1e-6
+    assert np.abs(np.linalg.norm(m.points[rod][:, :2] - 0.5, axis=1) - 0.35).max() < 1e-6
 
 
 def test_four_materials_meeting_at_a_point():

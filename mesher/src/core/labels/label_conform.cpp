@@ -120,7 +120,9 @@ void keep_materials(TetMesh& m, const std::vector<uint8_t>& keep) {
 // The nodes of three or more materials (triple lines, quadruple points) and the nodes that share
 // a tet with one: never moved. (Next to a junction the two largest fields at a trial position may
 // be another pair than the node's, whose interface the re-projection would find.)
-std::vector<uint8_t> junction_nodes(const TetMesh& m) {
+// lower (when given): per node the lower of its two materials, -1 for a node of one material or
+// of a junction.
+std::vector<uint8_t> junction_nodes(const TetMesh& m, std::vector<int32_t>* lower = nullptr) {
   const std::size_t n = m.n_points();
   std::vector<int32_t> first(n, -1);
   std::vector<uint8_t> fixed(n, 0);
@@ -140,7 +142,31 @@ std::vector<uint8_t> junction_nodes(const TetMesh& m) {
     if (fixed[v[0]] | fixed[v[1]] | fixed[v[2]] | fixed[v[3]])
       for (int j = 0; j < 4; ++j) ring[std::size_t(v[j])] = 1;
   }
+  if (lower) {
+    lower->assign(n, -1);
+    for (std::size_t i = 0; i < n; ++i)
+      if (!fixed[i] && second[i] >= 0) (*lower)[i] = std::min(first[i], second[i]);
+  }
   return ring;
+}
+
+// The smoothing of objects in priority order: the interface between objects a < b (or a and the
+// rest of the box) is a part of object a's surface, since a wins there, so one pass per object
+// moves the nodes whose lower material is a, re-projected onto its indicator (the first pass the
+// nodes of one material too), the others and the junctions fixed.
+void smooth_objects(TetMesh& mesh, const std::vector<const Indicator*>& objects, const Box& box,
+                    const MeshOptions& opt, const Progress& progress) {
+  std::vector<int32_t> lower;
+  const std::vector<uint8_t> ring = junction_nodes(mesh, &lower);
+  double moves = 0;
+  for (std::size_t a = 0; a < objects.size(); ++a) {
+    std::vector<uint8_t> fixed(ring);
+    for (std::size_t i = 0; i < fixed.size(); ++i)
+      if (lower[i] != int32_t(a) && (lower[i] >= 0 || a > 0)) fixed[i] = 1;
+    smooth(mesh, *objects[a], box, opt, progress, &fixed);
+    moves += mesh.info["smooth_moves"];
+  }
+  mesh.info["smooth_moves"] = moves;
 }
 
 }  // namespace
@@ -224,7 +250,12 @@ TetMesh generate_labels(const LabelField& field, const Box& box, const MeshOptio
 TetMesh generate_objects(const std::vector<const Indicator*>& objects, const Box& box, const MeshOptions& opt,
                          const std::vector<uint8_t>& keep, const Progress& progress) {
   if (objects.empty() || objects.size() > 32766) throw InputError("materials: give 1 to 32766 objects");
-  return generate_materials(objects, ObjectsRefineIndicator(objects), NoSurfaceIndicator(), box, opt, keep, progress);
+  MeshOptions no_smooth = opt;
+  no_smooth.smooth_iterations = 0;
+  TetMesh mesh = generate_materials(objects, ObjectsRefineIndicator(objects), NoSurfaceIndicator(), box,
+                                    no_smooth, keep, progress);
+  smooth_objects(mesh, objects, box, opt, progress);
+  return mesh;
 }
 
 }  // namespace bcc

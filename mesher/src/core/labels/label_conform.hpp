@@ -40,8 +40,8 @@ TetMesh generate_labels(const LabelField& field, const Box& box, const MeshOptio
                         const std::vector<uint8_t>& keep, const Progress& progress);
 
 // Objects in priority order (CSG materials): clip k is object k's indicator, so an earlier object
-// wins where they overlap; the last material is the rest of the box. Interface nodes keep their
-// place in smoothing.
+// wins where they overlap; the last material is the rest of the box. Smoothing re-projects a node
+// between two materials onto the earlier one's surface (smooth_objects).
 TetMesh generate_objects(const std::vector<const Indicator*>& objects, const Box& box, const MeshOptions& opt,
                          const std::vector<uint8_t>& keep, const Progress& progress);
 
