@@ -313,8 +313,11 @@ def parse_csg(spec) -> tuple[list[float], dict]:
     """Validates the spec with mesher.csg; returns the box extent (x, y, z) and the spec."""
     from mesher.csg import parse_spec
     try:
-        parsed = parse_spec(spec)
-        lo, hi = _box_of(parsed)
+        if isinstance(spec, dict) and "materials" in spec:  # objects in priority order
+            from mesher.csg_materials import CsgMaterialsDomain
+            lo, hi = CsgMaterialsDomain(spec).box
+        else:
+            lo, hi = _box_of(parse_spec(spec))
     except InputError as e:
         field = problems.bounded_field("csg" + ("." + e.field if e.field else ""))
         raise problems.invalid(f"{field}: {e.detail}", field=field) from None
@@ -457,9 +460,11 @@ def csg_from_body(body_path: str, input_path: str,
                                  f"the options take {n_opts} bytes, over MAX_OPTIONS_BYTES = "
                                  f"{d.MAX_OPTIONS_BYTES}")
     opts = parse_options(raw_opts)
-    if opts.labelled:
-        raise problems.invalid("options.material: all or a list of labels meshes a labelled "
-                               "volume, not a CSG spec", field="options.material")
+    materials = isinstance(doc["csg"], dict) and "materials" in doc["csg"]
+    if opts.labelled != materials:
+        raise problems.invalid("options.material: all or a list of ids meshes a labelled volume "
+                               "or a CSG spec of materials; a spec of materials needs one of them",
+                               field="options.material")
     formats = parse_formats(doc["formats"]) if "formats" in doc else d.job_formats()
     extent, spec = parse_csg(doc["csg"])
     check_tets(_estimate("csg", extent, opts, None), opts, max_tets)

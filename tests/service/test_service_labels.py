@@ -47,11 +47,31 @@ def test_a_labelled_volume_job_lists_every_region(stack):
         assert stats["patches"]["pore|label_1"]["area"] == pytest.approx(144.0, rel=1e-9)
 
 
+def test_a_csg_spec_of_materials_job_lists_every_material(stack):
+    spec = {"box": {"min": [0, 0, 0], "max": [1, 1, 1]}, "background": "matrix", "materials": [
+        {"name": "ball", "shape": {"sphere": {"center": [0.5, 0.5, 0.5], "radius": 0.3}}}]}
+    with stack.client("alice") as c:
+        r = c.post("/v1/jobs", json={"csg": spec, "options": {"material": "all", "h_max": 0.25}})
+        assert r.status_code == 202, r.text
+        job = wait_final(c, r.json()["id"])
+        assert job["status"] == "succeeded", job
+        stats = c.get(job["links"]["stats"]).json()
+        assert sorted(stats["regions"]) == ["ball", "matrix"]
+        assert stats["patches"]["ball|matrix"]["area"] == pytest.approx(4 * 3.141592653589793 * 0.09, rel=0.02)
+
+
 def test_label_materials_that_do_not_fit_are_refused_at_submit(stack):
     with stack.client("alice") as c:
         r = c.post("/v1/jobs", json={"csg": SPHERE, "options": {**SMALL, "material": "all"}})
         assert r.status_code == 422 and r.headers["content-type"].startswith("application/problem+json")
         assert "labelled volume" in r.json()["detail"], r.text
+        spec = {"box": {"min": [0, 0, 0], "max": [1, 1, 1]}, "materials": [
+            {"name": "ball", "shape": {"sphere": {"center": [0.5, 0.5, 0.5], "radius": 0.3}}}]}
+        r = c.post("/v1/jobs", json={"csg": spec, "options": {**SMALL}})
+        assert r.status_code == 422 and "spec of materials" in r.json()["detail"], r.text
+        r = c.post("/v1/jobs", json={"csg": {**spec, "materials": [{"name": "ball"}]},
+                                     "options": {**SMALL, "material": "all"}})
+        assert r.status_code == 422 and r.json()["field"].startswith("csg"), r.text
         for bad in ({"material": "all", "threshold": 3, "phase": "above"},
                     {"material": "inside", "region_names": {"0": "pore"}},
                     {"material": "1,x"}):
