@@ -7,15 +7,19 @@ per pair of touching materials as for labelled volumes (``mesher.labels``).
 """
 from __future__ import annotations
 
+import re
 import time
 from typing import Optional
 
 import numpy as np
 
 from .errors import Canceled, InputError, LimitError
+from .options import REGION_NAME_PATTERN
 
 #: the background's name unless the spec names it
 BACKGROUND = "background"
+#: a material's name: a region name (mesher.options)
+NAME = re.compile(REGION_NAME_PATTERN)
 
 
 class CsgMaterialsDomain:
@@ -25,8 +29,6 @@ class CsgMaterialsDomain:
 
     def __init__(self, spec: dict, *, threads: int = 0, info: Optional[dict] = None):
         from .domain import CsgDomain
-        from .options import RegionName  # noqa: F401  (the names' pattern, checked below)
-        import re
 
         if not isinstance(spec, dict) or not isinstance(spec.get("materials"), list) or not spec["materials"]:
             raise InputError("materials: give a list of {name, shape}", field="materials")
@@ -44,7 +46,7 @@ class CsgMaterialsDomain:
         self.keep_background = background is not None
         names.append(background if background is not None else BACKGROUND)
         for n in names:
-            if not isinstance(n, str) or not re.fullmatch(r"[A-Za-z][A-Za-z0-9_-]{0,63}", n):
+            if not isinstance(n, str) or not NAME.fullmatch(n):
                 raise InputError(f"material name {n!r}: 1 to 64 letters, digits, _ or -, starting "
                                  "with a letter", field="materials")
         if len(set(names)) != len(names):

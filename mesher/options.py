@@ -21,7 +21,8 @@ from .option_table import CORE_OPTIONS, CoreOption, core_names
 
 #: A region name every output format carries unchanged (Gmsh physical names, Abaqus ELSETs,
 #: OpenFOAM and Fluent zones, XDMF attributes): no spaces, quotes or commas.
-RegionName = Annotated[str, Field(pattern=r"^[A-Za-z][A-Za-z0-9_-]{0,63}$")]
+REGION_NAME_PATTERN = r"^[A-Za-z][A-Za-z0-9_-]{0,63}$"
+RegionName = Annotated[str, Field(pattern=REGION_NAME_PATTERN)]
 
 
 def _core_field(o: CoreOption) -> tuple[Any, Any]:
