@@ -226,7 +226,7 @@ def test_three_phase_soil_scan():
     # measured: pore -0.94 %, matrix +1.86 %, mineral -2.33 % (the trilinear fields round the
     # one-voxel grains and pores of a noisy segmentation off: docs/labels.md)
     assert all(abs(e) < 0.025 for e in errs.values())
-    assert r["min_dihedral"] >= 5.0   # measured 7.96
+    assert r["min_dihedral"] >= 5.0   # measured 8.13
     assert r["mean_q"] >= 0.72        # measured 0.724
 
 

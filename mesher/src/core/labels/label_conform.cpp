@@ -117,8 +117,8 @@ void keep_materials(TetMesh& m, const std::vector<uint8_t>& keep) {
   for (auto& v : m.faces) v = remap[std::size_t(v)];
 }
 
-// The nodes of three or more materials (triple lines, quadruple points) and the nodes that share
-// a tet with one: never moved. (Next to a junction the two largest fields at a trial position may
+// The nodes of three or more materials (triple lines, quadruple points) and the interface nodes
+// that share a tet with one: never moved. (Next to a junction the two largest fields at a trial position may
 // be another pair than the node's, whose interface the re-projection would find.)
 // lower (when given): per node the lower of its two materials, -1 for a node of one material or
 // of a junction.
@@ -140,7 +140,8 @@ std::vector<uint8_t> junction_nodes(const TetMesh& m, std::vector<int32_t>* lowe
   for (std::size_t t = 0; t < m.n_tets(); ++t) {
     const int32_t* v = &m.tets[4 * t];
     if (fixed[v[0]] | fixed[v[1]] | fixed[v[2]] | fixed[v[3]])
-      for (int j = 0; j < 4; ++j) ring[std::size_t(v[j])] = 1;
+      for (int j = 0; j < 4; ++j)
+        if (second[std::size_t(v[j])] >= 0) ring[std::size_t(v[j])] = 1;  // (nodes of one material move)
   }
   if (lower) {
     lower->assign(n, -1);
