@@ -413,7 +413,7 @@ def test_three_phase_fiberform_scan_by_multi_otsu(tmp_path):
     print(f"fiberform: min dihedral {r['min_dihedral']:.2f} deg, mean q {r['mean_q']:.3f}, {errs}")
     assert sorted(errs) == ["binder", "fibre", "void"]
     assert all(abs(e) < 0.02 for e in errs.values())   # measured -0.17 %, +0.11 %, -0.07 %
-    assert r["min_dihedral"] >= 5.0 and r["mean_q"] >= 0.72  # measured 13.2, 0.751
+    assert r["min_dihedral"] >= 5.0 and r["mean_q"] >= 0.72  # measured 14.1, 0.751
 
 
 def test_the_same_mesh_on_one_and_two_threads_and_one_label():
