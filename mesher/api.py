@@ -8,6 +8,7 @@ Python (the service validates options without the core).
 from __future__ import annotations
 
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Callable, Optional
 
@@ -122,6 +123,26 @@ def _wrap_progress(progress: ProgressCallback | None):
     return cb
 
 
+@contextmanager
+def core_errors():
+    """The core's exceptions as the library's, for every entry into the core: a limit keeps its
+    name and value (mesher/src/core/base/common.hpp)."""
+    from . import _core
+
+    try:
+        yield
+    except _core.CoreCancelled as exc:
+        raise Canceled(str(exc) or "canceled") from None
+    except _core.CoreLimitError as exc:
+        value = exc.value if exc.value != int(exc.value) else int(exc.value)
+        raise LimitError(str(exc), limit=exc.limit, value=value) from None
+    except _core.CoreInputError as exc:
+        raise InputError(str(exc)) from None
+    except MemoryError:
+        raise LimitError("not enough memory for this mesh; raise h_min or h_max, or set max_tets",
+                         limit="memory", value=0) from None
+
+
 def generate(domain, options: MeshOptions | dict | None = None,
              progress: ProgressCallback | None = None) -> Mesh:
     """Mesh a domain (``mesher.domain.CsgDomain`` or ``VoxelDomain``). ``progress(stage,
@@ -136,7 +157,7 @@ def generate(domain, options: MeshOptions | dict | None = None,
         if not options.labelled:
             raise InputError("a CSG spec of materials needs material all or a list of region ids",
                              field="material", source="options")
-        from .csg_materials import generate_csg_materials
+        from .labels import generate_csg_materials
         return generate_csg_materials(domain, options, progress)
     if options.labelled:  # every label a region (docs/labels.md)
         from .labels import generate_labelled
@@ -159,19 +180,9 @@ def generate(domain, options: MeshOptions | dict | None = None,
     indicator = domain.core_indicator() if core_frame else domain.indicator()
     t_setup = time.perf_counter() - t0
 
-    try:
+    with core_errors():
         raw = _core.generate(indicator, list(frame.lo), list(frame.hi), core_options,
                              _wrap_progress(progress))
-    except _core.CoreCancelled as exc:
-        raise Canceled(str(exc) or "canceled") from None
-    except _core.CoreLimitError as exc:  # names its limit (mesher/src/core/base/common.hpp)
-        value = exc.value if exc.value != int(exc.value) else int(exc.value)
-        raise LimitError(str(exc), limit=exc.limit, value=value) from None
-    except _core.CoreInputError as exc:
-        raise InputError(str(exc)) from None
-    except MemoryError:
-        raise LimitError("not enough memory for this mesh; raise h_min or h_max, or set max_tets",
-                         limit="memory", value=0) from None
 
     timings = {"setup": t_setup}
     timings.update({str(k): float(v) for k, v in dict(raw.get("timings_s", {})).items()})

@@ -12,11 +12,14 @@ not kept, whose triangles bound the kept one).
 from __future__ import annotations
 
 import time
-from typing import Optional, Sequence
+from typing import TYPE_CHECKING, Optional, Sequence
 
 import numpy as np
 
-from .errors import Canceled, InputError, LimitError
+from .errors import InputError
+
+if TYPE_CHECKING:
+    from .csg_materials import CsgMaterialsDomain
 
 #: patch ids of the box faces (core/base/common.hpp), as for two materials
 BOX_PATCHES = {1: "xmin", 2: "xmax", 3: "ymin", 4: "ymax", 5: "zmin", 6: "zmax"}
@@ -162,7 +165,7 @@ def generate_labelled(domain: LabelDomain, options, progress=None):
     """Mesh every kept label of ``domain`` as a conforming region (``mesher.Mesh``, region =
     label value, int32)."""
     from . import _core
-    from .api import Mesh, _wrap_progress
+    from .api import Mesh, _wrap_progress, core_errors
 
     t0 = time.perf_counter()
     if not isinstance(domain, LabelDomain):
@@ -188,17 +191,11 @@ def generate_labelled(domain: LabelDomain, options, progress=None):
         if o.length and core_options.get(o.name) is not None:
             core_options[o.name] = core_options[o.name] / unit
     t_setup = time.perf_counter() - t0
-    try:
+    with core_errors():
         raw = _core.generate_labels(domain.array, [s / unit for s in domain.spacing], [0.0, 0.0, 0.0],
                                     list((np.asarray(lo) - origin) / unit),
                                     list((np.asarray(hi) - origin) / unit), keep, core_options,
                                     _wrap_progress(progress))
-    except _core.CoreCancelled as exc:
-        raise Canceled(str(exc) or "canceled") from None
-    except _core.CoreLimitError as exc:
-        raise LimitError(str(exc), limit="max_tets", value=options.max_tets or 0) from None
-    except _core.CoreInputError as exc:
-        raise InputError(str(exc)) from None
     raw["points"] = origin + raw["points"] * unit
     values = np.asarray(raw["label_values"], np.int32)
     region = values[raw["material"]]
@@ -295,5 +292,49 @@ def tet_dihedral_range(P: np.ndarray, T: np.ndarray) -> np.ndarray:
     return np.stack([A.min(1), A.max(1)], 1)
 
 
-__all__ = ["LabelDomain", "label_domain", "generate_labelled", "label_stats",
+def generate_csg_materials(domain: "CsgMaterialsDomain", options, progress=None):
+    """Mesh every material of ``domain`` as a conforming region (``mesher.Mesh``, region = id)."""
+    from . import _core
+    from .api import Mesh, _wrap_progress, core_errors
+
+    t0 = time.perf_counter()
+    ids = sorted(domain.names)
+    if options.material == "all":
+        keep = [i for i in ids if i != ids[-1] or domain.keep_background]
+    else:
+        missing = sorted(set(options.material) - set(ids))
+        if missing:
+            raise InputError(f"no material {missing[0]} (the materials are {', '.join(map(str, ids))})",
+                             field="material", source="options")
+        keep = sorted(set(options.material))
+    names = {i: domain.names[i] for i in keep}
+    all_names = dict(domain.names)
+    clash = sorted(set(all_names.values()) & ({"interface"} | set(BOX_PATCHES.values())))
+    if clash:
+        raise InputError(f"{clash[0]!r} is also a boundary patch name: choose another",
+                         field="materials", source="options")
+    lo, hi = (tuple(float(x) for x in c) for c in domain.box)
+    inds = [o.indicator() for o in domain.objects]
+    with core_errors():
+        raw = _core.generate_objects(inds, list(lo), list(hi), [i - 1 for i in keep],
+                                     options.core_dict(), _wrap_progress(progress))
+    region = (raw["material"] + 1).astype(np.int32)
+    face_region = (raw["face_material"] + 1).astype(np.int32)
+    fo = raw["face_other"]
+    face_other = np.where(fo >= 0, fo + 1, np.iinfo(np.int32).min).astype(np.int32)
+    face_patch, patch_names = _pair_patches(face_region, face_other, raw["face_patch"], all_names)
+    info = {"core": {str(k): v for k, v in dict(raw.get("info", {})).items()},
+            "input": dict(domain.info), "box": {"min": list(lo), "max": list(hi)},
+            "resolved_options": options.model_dump(mode="json"),
+            "materials": {"names": {str(k): v for k, v in all_names.items()}, "kept": keep}}
+    timings = {"setup": time.perf_counter() - t0,
+               **{str(k): float(v) for k, v in dict(raw.get("timings_s", {})).items()}}
+    mesh = Mesh(points=raw["points"], tets=raw["tets"], region=region, faces=raw["faces"],
+                face_patch=face_patch, face_region=face_region, patch_names=patch_names,
+                region_names=names, timings_s=timings, info=info)
+    mesh.face_other = face_other
+    return mesh
+
+
+__all__ = ["LabelDomain", "label_domain", "generate_labelled", "generate_csg_materials", "label_stats",
            "region_names_for_labels", "default_region_name", "BOX_PATCHES", "FIRST_PAIR_PATCH"]
