@@ -73,7 +73,9 @@ CORE_OPTIONS: tuple[CoreOption, ...] = (
     CoreOption("shift_quality", "real", 0.2, gt=0, lt=0.9, help=(
         "Pass 1 shifts a node onto the surface only if no "
         "incident tet falls below this q, or below half of it where splitting would leave the "
-        "node's tets more than twice as bad (above 0: q = 0 is a flat or inverted tet).")),
+        "node's tets more than twice as bad (onto a box plane: at any q above 0.001 where "
+        "splitting would leave them more than twice as bad) (above 0: q = 0 is a flat or "
+        "inverted tet).")),
     CoreOption("smooth_iterations", "int", 4, ge=0, le=100, help="Smoothing sweeps (0 = none)."),
     CoreOption("smooth_exponent", "real", 3.0, ge=1, le=10, help="m in P = sum 1/q^m."),
     CoreOption("threads", "int", 0, ge=0, le=256, help="Threads of the core; 0 = all cores."),

@@ -27,6 +27,13 @@ constexpr double FORCE_EPS = 1e-3;
 // and a tet of q 0.0004.
 constexpr double SHIFT_FLOOR = 0.5;
 constexpr double SHIFT_OVER_SPLIT = 2.0;
+// Pass 1 against a box plane: the same rule down to this q. The plane clips run one after
+// another, so a cut point of one plane often lies a few thousandths of an edge from the next
+// plane, where the shift leaves q of a few hundredths and the split a sliver: the slivers at the
+// box edges and corners (0.07 degrees on a torus cut by the box; 14 degrees with this rule).
+// (Taking the shift whenever it merely beats the split lowered mean q on the Berea crop at
+// h_min 2 from 0.753 to 0.742.)
+constexpr double PLANE_SHIFT_FLOOR = 1e-3;
 
 }  // namespace
 
@@ -228,8 +235,9 @@ void Clipper::shift_pass() {
       double q = qspec[i - b0];
       const bool fresh = !std::isnan(q) && dirty[ci] != stamp;
       if (!fresh) q = min_q_with(x, ci, ep_[e.edge], limit);
-      const bool over_split = !s_.is_plane && q < limit && q >= floor &&
-                              min_q_with(x, ci, ep_[e.edge], floor) >= floor && shift_beats_split(x, ci, ep_[e.edge]);
+      const double fl = s_.is_plane ? PLANE_SHIFT_FLOOR : floor;
+      const bool over_split = q < limit && q >= fl &&
+                              min_q_with(x, ci, ep_[e.edge], fl) >= fl && shift_beats_split(x, ci, ep_[e.edge]);
       if (over_split) cnt_.shifted_over_split += 1;
       if (q >= limit || over_split) {
         move_to_surface(x, ep_[e.edge]);

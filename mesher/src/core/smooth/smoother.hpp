@@ -19,8 +19,11 @@ namespace smoothing {
 constexpr double BCC_Q = 0.9 - 1e-9;
 
 // After the sweeps, nodes whose worst tet is below this q get rescue sweeps (min q must rise).
+// Sixteen sweeps: the slivers at box faces and edges need several rounds of their neighbours'
+// moves (a sphere cut by a rotated lattice's box: min dihedral 1.5 degrees after 4 sweeps, 6.5
+// after 16, the same after 40); the sweeps visit only the nodes of tets below RESCUE_Q.
 constexpr double RESCUE_Q = 0.2;
-constexpr int RESCUE_SWEEPS = 4;
+constexpr int RESCUE_SWEEPS = 16;
 
 // Moves shorter than this fraction of the node's shortest edge count as converged: they do not
 // wake the neighbours, and the node itself sleeps until a neighbour moves further.
