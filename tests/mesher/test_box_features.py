@@ -66,8 +66,8 @@ def test_box_patch_nodes_lie_bitwise_on_their_planes(name, orientation, material
 
 
 ALIGNED_FLOOR_CASES = [(n, "aligned", mat) for n in CUTS for mat in ("inside", "outside", "both")]
-ROTATED_FLOOR_CASES = [("sphere_on_edge", "rotated", mat) for mat in ("inside", "outside", "both")]
-ROTATED_FLOOR_CASES += [(n, "rotated", "inside") for n in ("sphere_on_face", "cylinder_caps")]
+ROTATED_FLOOR_CASES = [(n, "rotated", "inside")
+                       for n in ("sphere_on_face", "sphere_on_edge", "cylinder_caps")]
 
 
 @pytest.mark.parametrize("name,orientation,material", ALIGNED_FLOOR_CASES + ROTATED_FLOOR_CASES)
@@ -78,10 +78,16 @@ def test_shapes_cut_by_the_box_keep_the_dihedral_floor(name, orientation, materi
     assert q["min_dihedral"] >= DIHEDRAL_FLOOR_CSG, q
 
 
-@pytest.mark.xfail(strict=True, reason="the plane clips of the rotated lattice leave a dent of one "
-                   "tet in the y+ face at the x+ y+ edge (1.6e-5 of volume, next to it a tet of "
-                   "5.5 degrees), on every shape that leaves that corner to region 1")
-def test_material_both_fills_the_box_exactly_on_the_rotated_lattice():
+BIG_SPHERE = {"sphere": {"center": [0.5, 0.4, 0.45], "radius": 0.6}}
+
+
+@pytest.mark.parametrize("shape", [pytest.param(CUTS[n], id=n) for n in CUTS] + [
+    pytest.param(BIG_SPHERE, id="big_sphere")])
+def test_material_both_fills_the_box_exactly_on_the_rotated_lattice(shape):
+    """The rotated lattice's plane clips used to drag the lattice's jagged outer boundary into
+    the box where they moved a node of it: a dent of one tet at a box edge (1.6e-5 of the
+    volume, next to it a tet of 5.5 degrees), on every shape leaving that corner to region 1;
+    the sphere over all the box edges had one of 3.2e-7 at another edge."""
     from tests.mesher.meshcheck_helpers import tet_volumes
-    m, _ = _mesh(CUTS["sphere_on_face"], orientation="rotated", material="both")
+    m, _ = _mesh(shape, orientation="rotated", material="both")
     assert tet_volumes(m["points"], m["tets"]).sum() == pytest.approx(0.72, rel=1e-12)

@@ -1,6 +1,7 @@
 #include "conform/box_planes.hpp"
 
 #include <algorithm>
+#include <array>
 #include <atomic>
 #include <cmath>
 
@@ -32,6 +33,55 @@ struct BoxPlanes {
     return true;
   }
 };
+
+// Work::outer: the boundary faces beyond the box among the tets of `scope` (the
+// template's own outer boundary, and what the drop of the tets wholly beyond a plane left), i.e.
+// the faces of one scope tet whose three nodes each lie on or beyond some box plane. Both tets
+// of such a face pass that test together, and a boundary face with a node of the zone has all
+// its tets in the scope, so the count within the scope is the mesh's.
+void mark_outer_boundary(Work& w, const BoxPlanes& bp, const std::vector<int32_t>& scope) {
+  auto outside = [&](int32_t i) {
+    for (int f = 0; f < 6; ++f) {
+      const double x = w.P[3 * std::size_t(i) + f / 2];
+      if (f % 2 == 0 ? x <= bp.c[f] : x >= bp.c[f]) return true;
+    }
+    return false;
+  };
+  std::vector<uint8_t> out(w.nn(), 2);  // 2: not yet known
+  std::vector<std::array<int32_t, 3>> faces;
+  for (int32_t t : scope) {
+    const int32_t* v = &w.T[4 * std::size_t(t)];
+    for (int j = 0; j < 4; ++j) {
+      std::array<int32_t, 3> f{};
+      int k = 0;
+      bool all = true;
+      for (int i = 0; i < 4 && all; ++i) {
+        if (i == j) continue;
+        uint8_t& o = out[v[i]];
+        if (o == 2) o = outside(v[i]);
+        all = o;
+        f[k++] = v[i];
+      }
+      if (!all) continue;
+      std::sort(f.begin(), f.end());
+      faces.push_back(f);
+    }
+  }
+  std::sort(faces.begin(), faces.end());
+  w.outer.clear();
+  for (std::size_t i = 0; i < faces.size();) {
+    std::size_t j = i + 1;
+    while (j < faces.size() && faces[j] == faces[i]) ++j;
+    if (j - i == 1) {
+      const auto& f = faces[i];
+      w.outer.push_back({f[0], f[1], f[2]});
+      w.outer.push_back({f[1], f[0], f[2]});
+      w.outer.push_back({f[2], f[0], f[1]});
+    }
+    i = j;
+  }
+  std::sort(w.outer.begin(), w.outer.end());
+}
 
 }  // namespace
 
@@ -153,6 +203,7 @@ void clip_box_planes(Work& w, Counters& cnt, const Box& box, const MeshOptions& 
     });
   };
   gather_scope();
+  mark_outer_boundary(w, bp, scope);
   for (int f = 0; f < 6; ++f) {
     Surface s;
     s.is_plane = true;
@@ -161,6 +212,7 @@ void clip_box_planes(Work& w, Counters& cnt, const Box& box, const MeshOptions& 
     s.c = bp.c[f];
     s.lo = (f % 2) == 0;
     s.snap = bp.snap;
+    s.box_c = bp.c;
     Clipper clip(w, cnt, s, opt, threads, true, false);
     clip.set_scope(&scope);
     clip.run();
@@ -188,6 +240,7 @@ void clip_box_planes(Work& w, Counters& cnt, const Box& box, const MeshOptions& 
     progress("conform", 0.1 * (f + 1));
   }
   if (any_gone) compact_gone(w, threads);
+  std::vector<std::array<int32_t, 3>>().swap(w.outer);
 }
 
 

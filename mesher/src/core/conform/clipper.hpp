@@ -5,6 +5,8 @@
 // points of wedge.cpp).
 #pragma once
 #include <algorithm>
+#include <array>
+#include <climits>
 #include <cstdint>
 #include <limits>
 #include <vector>
@@ -133,6 +135,26 @@ class Clipper {
       (w_.R[std::size_t(t)] == s_.labels->open ? open : done) = true;
     });
     return open && done;
+  }
+
+  // Does node x at p leave its faces of the boundary beyond the box (Work::outer) beyond it,
+  // each with its three nodes on or beyond one box plane? A node of that jagged boundary moved
+  // onto this plane would otherwise drag the boundary into the box: a dent of one tet at a box
+  // edge. (Such a node stays, and its tets are split.)
+  bool keeps_outer(int32_t x, const Vec3& p) const {
+    if (w_.outer.empty()) return true;
+    auto it = std::lower_bound(w_.outer.begin(), w_.outer.end(), std::array<int32_t, 3>{x, INT32_MIN, INT32_MIN});
+    for (; it != w_.outer.end() && (*it)[0] == x; ++it) {
+      const Vec3 a = w_.p((*it)[1]), b = w_.p((*it)[2]);
+      bool apart = false;
+      for (int g = 0; g < 6 && !apart; ++g) {
+        const int ax = g / 2;
+        const double c = s_.box_c[g];
+        apart = g % 2 == 0 ? (p[ax] <= c && a[ax] <= c && b[ax] <= c) : (p[ax] >= c && a[ax] >= c && b[ax] >= c);
+      }
+      if (!apart) return false;
+    }
+    return true;
   }
 
   void move_to_surface(int32_t x, const Vec3& p) {

@@ -232,6 +232,7 @@ void Clipper::shift_pass() {
       if (side_[y] == 0) continue;  // the other end moved: this edge no longer crosses
       if (!may_move(x, y)) continue;
       tried[ci] = 1;
+      if (s_.box_c && !keeps_outer(x, ep_[e.edge])) continue;
       double q = qspec[i - b0];
       const bool fresh = !std::isnan(q) && dirty[ci] != stamp;
       if (!fresh) q = min_q_with(x, ci, ep_[e.edge], limit);
@@ -310,7 +311,7 @@ void Clipper::force_pass() {
     else if (t > 1.0 - FORCE_EPS) { x = v; y = u; }
     else continue;
     const int32_t ci = cand_of_[x];
-    if (may_move(x, y) && min_q_with(x, ci, ep_[i]) > 0) {
+    if (may_move(x, y) && (!s_.box_c || keeps_outer(x, ep_[i])) && min_q_with(x, ci, ep_[i]) > 0) {
       move_to_surface(x, ep_[i]);
       moved_.push_back(x);
     } else if (s_.is_plane) {

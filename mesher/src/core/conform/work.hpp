@@ -2,6 +2,7 @@
 // counters, the surface a clip is clipped by, and the in-order removal of tets.
 #pragma once
 #include <algorithm>
+#include <array>
 #include <cstdint>
 #include <vector>
 
@@ -35,6 +36,10 @@ struct Work {
   // node -> candidate index of the running clip, -1 elsewhere (kept between clips, so that a clip
   // touching a few nodes does not fill an array over all of them)
   std::vector<int32_t> cand_of;
+  // during the box-plane clips: the mesh's boundary faces beyond the box (the template's outer
+  // boundary and what the drop of the tets wholly beyond a plane left), as (node, other two)
+  // for each of their nodes, sorted
+  std::vector<std::array<int32_t, 3>> outer;
   Vec3 p(int32_t i) const { return {P[3 * i], P[3 * i + 1], P[3 * i + 2]}; }
   void set(int32_t i, const Vec3& v) { P[3 * i] = v.x; P[3 * i + 1] = v.y; P[3 * i + 2] = v.z; }
   int32_t add(const Vec3& v, uint8_t f, double value) {
@@ -76,6 +81,8 @@ struct Surface {
   double c = 0;      // plane coordinate
   bool lo = true;    // inside is x_axis > c (lo face) or x_axis < c (hi face)
   double snap = 0;   // nodes this close to the plane are moved onto it
+  // planes: the six box plane coordinates (xmin, xmax, ymin, ymax, zmin, zmax), or none
+  const double* box_c = nullptr;
   const Indicator* obj = nullptr;
   const LabelClip* labels = nullptr;  // a label clip (else the two-material clip)
   uint8_t bit() const { return is_plane ? uint8_t(1u << face) : NODE_SURFACE; }
