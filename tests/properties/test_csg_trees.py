@@ -164,6 +164,18 @@ REGRESSIONS = [
                                          "axis": [0.3671246984311092, 0.0, 0.0],
                                          "major": 0.22146419290831543, "minor": 0.15458041687679475}}},
          orientation="aligned", material="both", h_min_fraction=None),
+    # material outside, a union whose box lies on two of the domain's faces (5e-142, 3e-267
+    # away) and a half-space: after smoothing a tet of 8e-15 next to a void of region 1 at the
+    # x+ y+ z+ corner (the box itself is filled: material both gives its volume)
+    dict(box={"min": [0.0, 0.0, 0.0], "max": [0.7482465431886253, 0.7702292514786169, 1.011009805012805]},
+         shape={"complement": {"complement": {"union": [
+             {"box": {"min": [-5.423284032668823e-142, 3.4076248973404667e-267, 0.3],
+                      "max": [1.2000000000000002, 0.33270320568566925, 0.6]}},
+             {"ellipsoid": {"center": [0.2067995301552919, -0.022765368469961106, 1e-06],
+                            "radii": [0.4997692376451799, 0.3333333333333333, 0.37193696902953977]}},
+             {"halfspace": {"point": [-0.0, 0.7157721599838229, 0.3962015658551004],
+                            "normal": [0.9947588045699014, 0.023661206567242354, -0.8869277585339441]}}]}}},
+         orientation="rotated", material="outside", h_min_fraction=0.25),
     # a box whose faces nearly coincide with the domain's (1e-9, 1e-4 away): min dihedral 0.16°
     dict(box={"min": [0.0, 0.0, 0.0], "max": [0.906178643179239, 0.7335578600244549, 0.9]},
          shape={"complement": {"complement": {"box": {
@@ -182,7 +194,8 @@ def with_regressions(f):
 HOLDING = ["box", "one_piece", "small_pieces", "volume"]
 NOT_YET = {
     "manifold": "non-manifold vertices remain where two pieces of a region touch at a node",
-    "valid": "the interface of material both is not closed on some tori cut by the box",
+    "valid": "a near-zero-volume tet next to a void at a box corner (material outside, a box "
+             "primitive on two box faces)",
     "min_dihedral": "the 10° floor is not met where the surface meets the box at a small angle "
                     "or nearly coincides with a box face",
     "mean_q": "mean q is below 0.75 on meshes dominated by surface tets",

@@ -81,6 +81,8 @@ void mark_outer_boundary(Work& w, const BoxPlanes& bp, const std::vector<int32_t
     i = j;
   }
   std::sort(w.outer.begin(), w.outer.end());
+  w.on_outer.assign(w.nn(), 0);
+  for (const auto& f : w.outer) w.on_outer[f[0]] = 1;
 }
 
 }  // namespace
@@ -241,6 +243,7 @@ void clip_box_planes(Work& w, Counters& cnt, const Box& box, const MeshOptions& 
   }
   if (any_gone) compact_gone(w, threads);
   std::vector<std::array<int32_t, 3>>().swap(w.outer);
+  std::vector<uint8_t>().swap(w.on_outer);
 }
 
 

@@ -137,24 +137,44 @@ class Clipper {
     return open && done;
   }
 
-  // Does node x at p leave its faces of the boundary beyond the box (Work::outer) beyond it,
-  // each with its three nodes on or beyond one box plane? A node of that jagged boundary moved
-  // onto this plane would otherwise drag the boundary into the box: a dent of one tet at a box
-  // edge. (Such a node stays, and its tets are split.)
+  // Does node x at p leave its faces of the boundary beyond the box (Work::outer) outside the
+  // box's interior? A node of that jagged boundary moved onto this plane could otherwise drag
+  // the boundary into the box: a dent of one tet at a box edge. (Such a node stays, and its
+  // tets are split.)
   bool keeps_outer(int32_t x, const Vec3& p) const {
-    if (w_.outer.empty()) return true;
+    if (w_.outer.empty() || !w_.on_outer[x]) return true;
     auto it = std::lower_bound(w_.outer.begin(), w_.outer.end(), std::array<int32_t, 3>{x, INT32_MIN, INT32_MIN});
-    for (; it != w_.outer.end() && (*it)[0] == x; ++it) {
-      const Vec3 a = w_.p((*it)[1]), b = w_.p((*it)[2]);
-      bool apart = false;
-      for (int g = 0; g < 6 && !apart; ++g) {
-        const int ax = g / 2;
-        const double c = s_.box_c[g];
-        apart = g % 2 == 0 ? (p[ax] <= c && a[ax] <= c && b[ax] <= c) : (p[ax] >= c && a[ax] >= c && b[ax] >= c);
-      }
-      if (!apart) return false;
-    }
+    if (it == w_.outer.end() || (*it)[0] != x) return false;  // a cut node: its faces are not listed
+    for (; it != w_.outer.end() && (*it)[0] == x; ++it)
+      if (enters_box(p, w_.p((*it)[1]), w_.p((*it)[2]))) return false;
     return true;
+  }
+
+  // Does the triangle (a, b, c) meet the open box (planes Surface::box_c)? Separating axes: the
+  // box's, the triangle's normal, and the nine crosses of its edges with the box's; touching the
+  // box's boundary is not meeting it.
+  bool enters_box(const Vec3& a, const Vec3& b, const Vec3& c) const {
+    const double* bc = s_.box_c;
+    const Vec3 ctr(0.5 * (bc[0] + bc[1]), 0.5 * (bc[2] + bc[3]), 0.5 * (bc[4] + bc[5]));
+    const Vec3 half(0.5 * (bc[1] - bc[0]), 0.5 * (bc[3] - bc[2]), 0.5 * (bc[5] - bc[4]));
+    const Vec3 v0 = a - ctr, v1 = b - ctr, v2 = c - ctr;
+    auto separated = [&](const Vec3& L) {
+      const double p0 = dot(v0, L), p1 = dot(v1, L), p2 = dot(v2, L);
+      const double r = half.x * std::fabs(L.x) + half.y * std::fabs(L.y) + half.z * std::fabs(L.z);
+      return std::min(p0, std::min(p1, p2)) >= r || std::max(p0, std::max(p1, p2)) <= -r;
+    };
+    const Vec3 e[3] = {v1 - v0, v2 - v1, v0 - v2};
+    for (int k = 0; k < 3; ++k) {
+      Vec3 u(0, 0, 0);
+      u[k] = 1;
+      if (separated(u)) return false;
+      for (const Vec3& ed : e) {
+        const Vec3 L = cross(ed, u);
+        if (dot(L, L) > 0 && separated(L)) return false;
+      }
+    }
+    const Vec3 n = cross(e[0], e[1]);
+    return !(dot(n, n) > 0 && separated(n));
   }
 
   void move_to_surface(int32_t x, const Vec3& p) {
@@ -207,6 +227,7 @@ class Clipper {
     if (enode_[i] < 0) {
       const uint8_t f = uint8_t((w_.flag[a] & w_.flag[b] & NODE_BOX_BITS) | s_.bit());
       enode_[i] = w_.add(ep_[i], f, s_.is_plane ? std::numeric_limits<double>::quiet_NaN() : 0.0);
+      if (!w_.on_outer.empty()) w_.on_outer.push_back(uint8_t(w_.on_outer[a] & w_.on_outer[b]));
       if (dry_run_) dry_cuts_.push_back(i);
     }
     return enode_[i];

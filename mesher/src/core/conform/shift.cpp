@@ -295,6 +295,7 @@ double Clipper::pieces_min_q(int32_t x, int32_t ci, double stop) {
   w_.P.resize(3 * nn);
   w_.flag.resize(nn);
   w_.val.resize(nn);
+  if (!w_.on_outer.empty()) w_.on_outer.resize(nn);
   for (std::size_t i : dry_cuts_) enode_[i] = -1;
   dry_cuts_.clear();
   cnt_ = saved;
@@ -311,7 +312,7 @@ void Clipper::force_pass() {
     else if (t > 1.0 - FORCE_EPS) { x = v; y = u; }
     else continue;
     const int32_t ci = cand_of_[x];
-    if (may_move(x, y) && (!s_.box_c || keeps_outer(x, ep_[i])) && min_q_with(x, ci, ep_[i]) > 0) {
+    if (may_move(x, y) && min_q_with(x, ci, ep_[i]) > 0) {
       move_to_surface(x, ep_[i]);
       moved_.push_back(x);
     } else if (s_.is_plane) {

@@ -40,6 +40,9 @@ struct Work {
   // boundary and what the drop of the tets wholly beyond a plane left), as (node, other two)
   // for each of their nodes, sorted
   std::vector<std::array<int32_t, 3>> outer;
+  // per node: 1 on a face of `outer`, or a cut of an edge between two such nodes (whose faces
+  // are pieces of those faces and are not listed)
+  std::vector<uint8_t> on_outer;
   Vec3 p(int32_t i) const { return {P[3 * i], P[3 * i + 1], P[3 * i + 2]}; }
   void set(int32_t i, const Vec3& v) { P[3 * i] = v.x; P[3 * i + 1] = v.y; P[3 * i + 2] = v.z; }
   int32_t add(const Vec3& v, uint8_t f, double value) {
