@@ -34,7 +34,7 @@ SIZINGS = {"default": {}, "h_min_2": {"h_min": 2}}
 #: decides it
 KNOWN = {
     ("ketton_128x128x128_uint8.raw", "default"): "Mesh OK, 1 region, but non-orthogonality "
-                                                 "max 76.3° (over 70°)",
+                                                 "max 73.8° (over 70°)",
 }
 
 
