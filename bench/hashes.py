@@ -57,11 +57,14 @@ REFERENCE = {  # case: (tets, hash), the same on 1 and 2 threads
     # (docs/design.md §6): the nodes of every case but pack125 moved by rounding, and the three
     # cases whose h_max is not a power of two (sphere_both, torus_out, boxcut_rot) by a few tets
     "pack125": (165184, "7a1c1b2c9fdebc6b"),
-    "sphere_both": (125508, "fe06a78404def0a8"),
+    # Then the box-plane shifts down to q 0.001 where the split is twice as bad, sixteen rescue
+    # sweeps and the plane clips' shifts held off the lattice's outer boundary: the three
+    # meshes whose box faces are clipped and smoothed changed with them
+    "sphere_both": (124631, "9365276e63d69d28"),
     "torus_out": (82344, "dcdeb6d77fd65e3f"),
-    "boxcut_rot": (239659, "113ae04331d126af"),
+    "boxcut_rot": (238258, "97a5e9b41dff9244"),
     "rough": (7720, "85c39f5b1881b0f3"),
-    "berea48_both": (650847, "76820462fa80468e"),
+    "berea48_both": (650847, "60af5bceae9df193"),
     "blob16": (4472, "1b3aa56e697d446e"),
 }
 
