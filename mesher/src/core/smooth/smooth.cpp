@@ -216,6 +216,7 @@ void smooth(TetMesh& mesh, const Indicator& obj, const Box& box, const MeshOptio
   // rescue sweeps: the active nodes of tets below RESCUE_Q, by colour
   const std::vector<std::vector<int32_t>> rescue = rescue_nodes(mesh, aid, colour, ncol, threads);
   for (int it = 0; it < RESCUE_SWEEPS; ++it) {
+    const long long before = moves.load();
     for (int c = 0; c < ncol; ++c) {
       const auto& nodes = rescue[c];
       const int32_t now = int32_t((sweeps + it) * ncol + c + 1);
@@ -225,6 +226,8 @@ void smooth(TetMesh& mesh, const Indicator& obj, const Box& box, const MeshOptio
       });
     }
     progress("smooth", double(sweeps + it + 1) / (sweeps + RESCUE_SWEEPS));
+    // a sweep without a move leaves every rescue node asleep: the later sweeps would not move
+    if (moves.load() == before) break;
   }
   mesh.info["smooth_nodes"] = double(na);
   mesh.info["smooth_moves"] = double(moves.load());
