@@ -30,11 +30,11 @@ CROP = {"berea_128.tif": [32, 96, 32, 96, 32, 96],
 SIZINGS = {"default": {}, "h_min_2": {"h_min": 2}}
 #: what checkMesh says on these meshes where it does not pass (cases not listed pass): "Mesh
 #: OK", one region (keep_largest leaves one piece of the mesh since the core's pinch repair and
-#: the pieces pass), but one Ketton face steeper than 70°; the core's quality near such pinches
-#: decides it
+#: the pieces pass), but one Berea face steeper than 70° (the Ketton crop's was, at 76.3°; it
+#: is 59.5° now); the core's quality near such pinches decides it
 KNOWN = {
-    ("ketton_128x128x128_uint8.raw", "default"): "Mesh OK, 1 region, but non-orthogonality "
-                                                 "max 73.8° (over 70°)",
+    ("berea_128.tif", "default"): "Mesh OK, 1 region, but non-orthogonality max 72.5° (over "
+                                  "70°)",
 }
 
 
