@@ -52,7 +52,7 @@ def csg(s, smooth_iterations=4):
                                       "smooth_iterations": smooth_iterations, "threads": 1})
 
 
-def same_mesh(m, ref, s, exact, node_tol=NODE_RTOL, measure_rel=1e-12):
+def same_mesh(m, ref, s, exact, node_tol=NODE_RTOL, measure_rel=1e-12, extreme_rel=None):
     """m is ref in units s times larger: assert it, property by property. ``exact``: bit for
     bit; else nodes within node_tol of the mesh's size, volumes, areas and the statistics of q
     within measure_rel (relative) and the histograms up to values on a bin edge."""
@@ -90,7 +90,9 @@ def same_mesh(m, ref, s, exact, node_tol=NODE_RTOL, measure_rel=1e-12):
     for k in ("min", "mean", "median"):
         assert st["quality"][k] == pytest.approx(st1["quality"][k], rel=rel, abs=0), k
     for k in ("min", "mean", "max"):
-        assert st["diameter"][k] == pytest.approx(st1["diameter"][k] * s, rel=rel), k
+        # (the extremes are single tets: extreme_rel, when given, bounds them instead)
+        tol = extreme_rel if extreme_rel is not None and k != "mean" else rel
+        assert st["diameter"][k] == pytest.approx(st1["diameter"][k] * s, rel=tol), k
     if node_tol != NODE_RTOL:
         return  # the nodes differ by more than rounding: the histograms' counts may too
     for k in ("min", "max"):
@@ -116,7 +118,9 @@ def dihedral_angles(points, tets):
     cos = np.stack([-(normals[:, i] * normals[:, j]).sum(axis=1) for i, j in pairs], axis=1)
     return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
     for k in ("min", "mean", "max"):
-        assert st["diameter"][k] == pytest.approx(st1["diameter"][k] * s, rel=rel), k
+        # (the extremes are single tets: extreme_rel, when given, bounds them instead)
+        tol = extreme_rel if extreme_rel is not None and k != "mean" else rel
+        assert st["diameter"][k] == pytest.approx(st1["diameter"][k] * s, rel=tol), k
 
 
 @pytest.fixture(scope="module")
@@ -167,8 +171,11 @@ def test_csg_conformity_scales_with_the_box(csg_unsmoothed_ref, s):
 def test_csg_mesh_scales_with_the_box(csg_ref, s):
     """The same tets; the smoothing's line searches carry those differences on, so nodes move
     by up to a few hundredths of a cell (measured: 2.4 % of h_max on up to a fifth of the
-    nodes): region volumes and mean q agree to about 1e-5, the median q to 3e-4."""
-    same_mesh(csg(s), csg_ref, s, exact=False, node_tol=0.05 * 0.2, measure_rel=1e-3)
+    nodes): region volumes and mean q agree to about 1e-5, the median q to 3e-4; the smallest
+    and largest tet diameters, single tets that the rescue sweeps of the smoothing move on for
+    up to 16 sweeps, to 3.3e-3."""
+    same_mesh(csg(s), csg_ref, s, exact=False, node_tol=0.05 * 0.2, measure_rel=1e-3,
+              extreme_rel=1e-2)
 
 
 @pytest.mark.parametrize("s", POWERS_OF_TWO)
