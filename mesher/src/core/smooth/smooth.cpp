@@ -225,9 +225,10 @@ void smooth(TetMesh& mesh, const Indicator& obj, const Box& box, const MeshOptio
         if (mv) moves.fetch_add(mv, std::memory_order_relaxed);
       });
     }
-    progress("smooth", double(sweeps + it + 1) / (sweeps + RESCUE_SWEEPS));
     // a sweep without a move leaves every rescue node asleep: the later sweeps would not move
-    if (moves.load() == before) break;
+    const bool done = moves.load() == before;
+    progress("smooth", done ? 1.0 : double(sweeps + it + 1) / (sweeps + RESCUE_SWEEPS));
+    if (done) break;
   }
   mesh.info["smooth_nodes"] = double(na);
   mesh.info["smooth_moves"] = double(moves.load());
