@@ -214,3 +214,26 @@ def test_csg_tree_meshes_keep_the_guarantee(group, request):
         check(case, group)
 
     run()
+
+
+#: Found by the suite while the examples still depended on which tests had run before (the
+#: pinned constant pool in conftest.py no longer draws it): a box primitive whose face lies
+#: 5e-324 outside the box face y = 0 and an ellipsoid centred on z = 1, material outside; the
+#: volume is off by 1.4 times the tolerance.
+BOX_FACE_WITHIN_ROUNDING = dict(
+    box={"min": [0.0, 0.0, 0.0], "max": [1.0048575632894683, 1.1, 1.0]},
+    shape={"difference": [
+        {"box": {"min": [0.423522751406366, -5e-324, -0.02630756264224593],
+                 "max": [0.8324979272569154, 1.2999999999999998, 0.10000000000000023]}},
+        {"ellipsoid": {"center": [0.8095368951532524, 0.19394705039430965, 1.0],
+                       "radii": [0.14209187448136434, 0.38393376966093773, 0.15127796439504748]}},
+        {"halfspace": {"point": [0.030454837434266108, 1.0994129100793828, 1.1800259149110635],
+                       "normal": [0.10381297588230232, 1.1754943508222875e-38, -0.7373910250807958]}}]},
+    orientation="aligned", material="outside", h_min_fraction=None)
+
+
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason="a primitive's face within rounding "
+                   "of a box face is not snapped to it (a snap relative to the cell size is not built)")
+def test_primitive_face_within_rounding_of_a_box_face_keeps_the_volume():
+    bad = _broken_of(json.dumps(BOX_FACE_WITHIN_ROUNDING, sort_keys=True))
+    assert bad is not None and "volume" not in bad, bad
