@@ -95,6 +95,10 @@ def resolve_options(domain, options: MeshOptions | dict | None) -> MeshOptions:
     voxel = getattr(domain, "voxel_size", None)
     sizes = resolve_sizes(extent, voxel, h_max=options.h_max, h_min=options.h_min,
                           h_surface=options.h_surface, roughness_voxel=options.roughness_voxel)
+    if options.min_piece_volume is None:
+        from .pieces import default_min_piece_volume
+
+        sizes["min_piece_volume"] = default_min_piece_volume(sizes["h_min"])
     return options.model_copy(update=sizes)
 
 
@@ -202,9 +206,13 @@ def generate(domain, options: MeshOptions | dict | None = None,
                 faces=raw["faces"], face_patch=raw["face_patch"], face_region=raw["face_region"],
                 patch_names=dict(CORE_PATCH_NAMES), region_names=region_names,
                 timings_s=timings, info=info)
+    from .pieces import drop_small_pieces, keep_largest_pieces
+
     if options.keep_largest:  # one piece per region, whatever the lattice made of thin joins
-        from .pieces import keep_largest_pieces
         info["pieces_removed"] = keep_largest_pieces(mesh)
+    # no piece below the bound survives unless asked for (min_piece_volume 0); the statistics
+    # report what went
+    info["pieces_dropped"] = drop_small_pieces(mesh, options.min_piece_volume)
     if channel is not None:
         channel.rename_patches(mesh)
         channel.check_faces(mesh)

@@ -82,6 +82,11 @@ class MeshOptions(CoreOptions):
     crop: Optional[tuple[int, int, int, int, int, int]] = Field(
         None, description="Voxel index crop Z0 Z1 Y0 Y1 X0 X1 (half-open).")
     keep_largest: bool = Field(False, description="Keep only the largest connected inside component.")
+    min_piece_volume: Optional[float] = Field(
+        None, ge=0, description="Face-connected pieces of a region smaller than this volume are "
+        "removed from the mesh (material both: they join the other region, so that the box stays "
+        "filled); a region's largest piece is always kept; 0 keeps every piece. The statistics "
+        "count them (regions.NAME.pieces.dropped). Default: h_min cubed.")
     min_component_voxels: Optional[int] = Field(
         None, ge=1, description="Drop inside components smaller than this many voxels.")
     gaussian_sigma: Optional[float] = Field(

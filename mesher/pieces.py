@@ -1,13 +1,23 @@
 """Face-connected pieces of a mesh's regions: two tets of a region are in one piece when a chain
 of tets of that region, each sharing a face with the next, joins them (pieces that touch only at
 a node or along an edge are apart: a solver sees separate bodies there). The statistics report
-them per region; ``keep_largest`` keeps the largest piece of each region of the mesh."""
+them per region; ``keep_largest`` keeps the largest piece of each region of the mesh, and
+``drop_small_pieces`` removes the pieces below ``min_piece_volume`` (default: h_min cubed)."""
 from __future__ import annotations
 
 import numpy as np
 
 #: the faces of a positively oriented tet, outward, opposite vertex 0, 1, 2, 3
 TET_FACES = np.array([[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]])
+
+#: the default ``min_piece_volume`` in units of h_min cubed: about a dozen of the finest tets
+#: (a BCC tet of diameter h_min holds h_min^3 / 12), below which a piece is lattice debris
+#: (a thin join cut by the conformity) rather than a resolved part of the input
+MIN_PIECE_H_MIN_CUBES = 1.0
+
+
+def default_min_piece_volume(h_min: float) -> float:
+    return MIN_PIECE_H_MIN_CUBES * float(h_min) ** 3
 
 
 def _sorted_face_order(faces: np.ndarray, n_points: int) -> np.ndarray:
@@ -103,21 +113,53 @@ def keep_largest_pieces(mesh) -> dict:
     nodes only they used); with two (material both), the object's other pieces join the
     complement, then the complement's other pieces (cavities) join the object, so that the box
     stays filled. Returns {region id: pieces removed or joined to the other region}."""
+    out = _reassign(mesh, lambda label, vol, sel: _largest_only(label, vol, sel))
+    return {r: d["count"] for r, d in out.items()}
+
+
+def drop_small_pieces(mesh, min_volume: float) -> dict:
+    """The pieces of each region smaller than ``min_volume``, in place, as ``keep_largest_pieces``
+    removes or joins them; a region's largest piece stays whatever its volume. Returns
+    {region id: {"count", "tets", "volume"}} of the pieces dropped (volume: the sum)."""
+    if not min_volume > 0:
+        return {int(r): {"count": 0, "tets": 0, "volume": 0.0} for r in np.unique(mesh.region)}
+    return _reassign(mesh, lambda label, vol, sel: _smaller_than(label, vol, sel, min_volume))
+
+
+def _smaller_than(label, vol, sel, min_volume):
+    """The tets of `sel` in its pieces below `min_volume` (never its largest), and their count."""
+    lab = label[sel]
+    v = np.bincount(lab, weights=vol[sel])
+    present = np.bincount(lab) > 0
+    largest = int(np.argmax(np.where(present, v, -np.inf)))
+    small = present & (v < min_volume)
+    small[largest] = False
+    out = np.zeros(len(label), bool)
+    out[np.nonzero(sel)[0][small[lab]]] = True
+    return out, int(small.sum())
+
+
+def _reassign(mesh, pick) -> dict:
+    """Removes (one region) or moves to the other region (two) the tets `pick(label, volume,
+    selection)` chooses among each region's pieces, region by region (the labels found again
+    after each region's move); returns {region id: {"count", "tets", "volume"}}."""
     pts, tets = mesh.points, mesh.tets
     region = mesh.region.copy()
     vol = tet_volumes(pts, tets)
     regions = [int(r) for r in np.unique(region)]
     changed = {}
-    if len(regions) == 1:
-        drop, changed[regions[0]] = _largest_only(piece_labels(tets, region, len(pts)), vol,
-                                                  np.ones(len(tets), bool))
-        keep = ~drop
-    else:
-        keep = np.ones(len(tets), bool)
-        for r in regions:
-            move, changed[r] = _largest_only(piece_labels(tets, region, len(pts)), vol, region == r)
+    keep = np.ones(len(tets), bool)
+    for r in regions:
+        sel = region == r
+        if len(regions) == 1:
+            sel = np.ones(len(tets), bool)
+        move, n = pick(piece_labels(tets, region, len(pts)), vol, sel)
+        changed[r] = {"count": n, "tets": int(move.sum()), "volume": float(vol[move].sum())}
+        if len(regions) == 1:
+            keep = ~move
+        else:
             region[move] = regions[1] if r == regions[0] else regions[0]
-    if not any(changed.values()):
+    if not any(d["count"] for d in changed.values()):
         return changed
     tets, region = tets[keep], region[keep]
     used = np.zeros(len(pts), bool)

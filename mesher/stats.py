@@ -65,6 +65,16 @@ def _int8_ids(a: np.ndarray, what: str) -> np.ndarray:
     return a.astype(np.int8)
 
 
+def _with_dropped(pieces: dict, dropped: dict, rid: int) -> dict:
+    """The region's pieces and, when generate() made the mesh, the pieces below min_piece_volume
+    it dropped (removed, or joined to the other region with material both)."""
+    d = dropped.get(rid, dropped.get(str(rid)))
+    if d is None:
+        return pieces
+    return {**pieces, "dropped": {"count": int(d["count"]), "tets": int(d["tets"]),
+                                  "volume": float(d["volume"])}}
+
+
 def compute_stats(mesh, options=None, domain_info: dict | None = None) -> dict:
     """The statistics JSON (docs/design.md §4) of a ``mesher.Mesh``. ``options``: the MeshOptions (or
     dict) the mesh was made with; ``domain_info``: what the input's preprocessing did.
@@ -115,6 +125,7 @@ def compute_stats(mesh, options=None, domain_info: dict | None = None) -> dict:
     frac = (lambda v: float(v / box_vol) if box_vol > 0 else None)
 
     pieces = region_pieces(mesh)
+    dropped = info.get("pieces_dropped") or {}
     regions = {}
     for rid, name in sorted(mesh.region_names.items()):
         g = m["regions"].get(int(rid))
@@ -124,7 +135,7 @@ def compute_stats(mesh, options=None, domain_info: dict | None = None) -> dict:
         regions[name] = {"id": int(rid), "n_tets": int(g["n_tets"]), "volume": rv,
                          "volume_fraction": frac(rv), "mean_q": float(g["q_sum"] / g["n_tets"]),
                          "mean_diameter": float(g["diameter_sum"] / g["n_tets"]),
-                         "pieces": pieces[int(rid)]}
+                         "pieces": _with_dropped(pieces[int(rid)], dropped, int(rid))}
 
     patches = {}
     for pid, name in sorted(mesh.patch_names.items()):
