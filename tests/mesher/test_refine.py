@@ -107,10 +107,13 @@ def test_grading_controls_the_size_growth():
 
 def test_h_surface_coarser_than_h_min():
     m = sphere_mesh("aligned", h_min=1 / 32, h_surface=1 / 16)
-    assert m["levels"] == 2  # a / 2^2 = h_surface: h_min is only reachable by roughness
+    # a / 2^3 = h_min: reachable by roughness and by thin features, of which a sphere whose
+    # radius is many surface tets has none, so every surface tet stays at h_surface
+    assert m["levels"] == 3
     P, T, v = m["points"], m["tets"], m["node_value"]
     crossing = (v[T] < 0).any(axis=1) & (v[T] > 0).any(axis=1)
     assert diameters(P, T)[crossing].max() == pytest.approx(1 / 16)
+    assert diameters(P, T)[crossing].min() == pytest.approx(1 / 16)
 
 
 def test_uniform_refinement_with_zero_grading():

@@ -123,7 +123,12 @@ def test_roughness_refines_where_sigma_is_large_on_a_ct_crop(berea32):
     vb = B["node_value"]
     cb = (vb[TB] < 0).any(axis=1) & (vb[TB] > 0).any(axis=1)
     assert diameters(PB, TB)[cb].min() == pytest.approx(2.0)
-    assert diameters(P, T)[crossing & inside].min() == pytest.approx(4.0)
+    # without roughness, only the thin-feature test (too_big.cpp, mark_thin) takes surface tets
+    # below h_surface, to h_min (on this scan, with its grains and throats of a voxel or two,
+    # about 60 % of them at h_surface = 4 voxels)
+    DA = D[crossing & inside & red]  # the red (BCC) tets: green ones have other diameters
+    assert A["info"]["n_refined_thin"] > 0
+    assert set(np.round(DA, 9)) == {2.0, 4.0}
 
 
 def test_roughness_voxel_option(berea32):

@@ -121,12 +121,11 @@ def with_regressions(f):
     return f
 
 
-HOLDING = ["valid", "box", "one_piece"]
+HOLDING = ["valid", "box", "one_piece", "small_pieces"]
 NOT_YET = {
     "volume": "at h_min = 2 voxels, pores of about one voxel are not resolved: the volume is "
               "off by up to 1.6 times the tolerance",
     "manifold": "non-manifold vertices remain where two pieces of a phase touch at a node",
-    "small_pieces": "pieces below an eighth of a voxel remain (without keep_largest)",
     "min_dihedral": "the 5° floor is not met at every box face and edge",
     "mean_q": "mean q is below 0.75 on surface-dominated volumes (correlation length ~1 voxel)",
 }

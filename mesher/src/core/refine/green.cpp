@@ -192,6 +192,8 @@ TemplateMesh Refiner::output() {
   M.info["n_closability_extensions"] = n_extended_;
   M.info["n_rule_sweeps"] = n_sweeps_;
   M.info["n_sigma_evaluations"] = n_sigma_;
+  M.info["n_thin_tested"] = n_thin_tested_;
+  M.info["n_refined_thin"] = n_thin_;
   M.info["h_max"] = sz_.h_max;
   M.info["h_min"] = sz_.h_min;
   M.info["h_surface"] = sz_.h_surface;

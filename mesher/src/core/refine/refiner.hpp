@@ -95,6 +95,7 @@ class Refiner {
   void classify_for_size(const std::vector<uint32_t>& F, std::vector<uint8_t>& flag) const;
   void mark_near_surface(const std::vector<uint32_t>& F, double D, double reach, std::vector<uint8_t>& flag);
   void mark_rough(const std::vector<uint32_t>& F, double D, std::vector<uint8_t>& flag);
+  void mark_thin(const std::vector<uint32_t>& F, double D, std::vector<uint8_t>& flag);
   void red_refine(const std::vector<uint32_t>& R, int l);
   void closure_loop(int l, double f0);
   // tets per block of a closure sweep (blocks of 1 024: the sphere's 13 602 candidates at its
@@ -150,6 +151,7 @@ class Refiner {
   std::vector<float> dist_;
   double t_indicator_ = 0, t_sizing_ = 0, t_rules_ = 0;
   double n_toobig_ = 0, n_rule_red_ = 0, n_extended_ = 0, n_sweeps_ = 0, n_sigma_ = 0;
+  double n_thin_tested_ = 0, n_thin_ = 0;
 };
 
 }  // namespace refinement

@@ -3,7 +3,9 @@
 //   target h(d) = max(h_min, h_surface + grading * d),   d = distance of t from the surface,
 //   estimated as the shortest path of tet edges from t to a surface-crossing edge (paper §3.2.1).
 //   TooBig(t) = D > h_max, or D > h(d); a surface-crossing tet (d = 0) with D <= h_surface is
-//   still refined, down to h_min, while its roughness sigma > roughness * D (paper §4).
+//   still refined, down to h_min, while its roughness sigma > roughness * D (paper §4), or while
+//   one of its edges misses a thin feature (too_big.cpp, mark_thin: two nodes of one sign with
+//   the other sign between them).
 #pragma once
 #include <array>
 #include <cstdint>
@@ -31,8 +33,12 @@ struct Sizing {
     return (D - h_surface) / grading;
   }
   bool too_big(double D, double d) const { return D > h_max * (1 + kTol) || D > target(d) * (1 + kTol); }
-  // Finest diameter the refinement may have to reach: h_min with roughness, else h_surface.
-  double finest() const { return roughness > 0 ? h_min : (h_surface > h_min ? h_surface : h_min); }
+  // Whether the tets of diameter D near the surface are tested for thin features: those no
+  // larger than h_surface (the larger ones are refined for size) and larger than h_min.
+  bool thin_features(double D) const { return D > h_min * (1 + kTol) && !(D > h_surface * (1 + kTol)); }
+  // Finest diameter the refinement may have to reach: h_min (roughness and thin features refine
+  // surface tets from h_surface down to it).
+  double finest() const { return h_min; }
   // Number n of levels so that a / 2^n <= finest().
   int levels(double a) const;
 };

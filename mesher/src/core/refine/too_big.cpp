@@ -15,8 +15,9 @@ std::vector<uint8_t> Refiner::too_big_flags(const std::vector<uint32_t>& F, doub
   const double reach = sz_.reach(D);
   const bool big = D > sz_.h_max * (1 + Sizing::kTol);
   const bool rough = sz_.roughness > 0 && D > sz_.h_min * (1 + Sizing::kTol);
+  const bool thin = sz_.thin_features(D);
   std::vector<uint8_t> flag(F.size(), 0);  // 1 meets box, 2 sign crossing, 4 classify Mixed, 8 refine
-  if (!(big || reach >= 0 || rough)) return flag;
+  if (!(big || reach >= 0 || rough || thin)) return flag;
   classify_for_size(F, flag);
   if (big || (reach >= 0 && std::isinf(reach))) {
     for (auto& f : flag)
@@ -24,6 +25,7 @@ std::vector<uint8_t> Refiner::too_big_flags(const std::vector<uint32_t>& F, doub
   } else if (reach >= 0) {
     mark_near_surface(F, D, reach, flag);
   }
+  if (thin) mark_thin(F, D, flag);
   if (rough) mark_rough(F, D, flag);
   return flag;
 }
@@ -97,6 +99,50 @@ void Refiner::mark_near_surface(const std::vector<uint32_t>& F, double D, double
     const double d = (flag[k] & 6) ? 0.0 : std::min(std::min(dist_[t[0]], dist_[t[1]]), std::min(dist_[t[2]], dist_[t[3]]));
     if (sz_.too_big(D, d)) flag[k] |= 8;
   }
+}
+
+// Bit 8 for the tets near the surface (a sign change at their nodes, or classify_box Mixed) not
+// refined for size, between h_surface and h_min (sizing.hpp, thin_features), that an edge of
+// theirs shows to miss a feature: between two nodes of one sign, the indicator takes the other
+// sign at one of the points sampled along the edge every half voxel (CSG: half h_min), or any
+// nonzero sign between two nodes on the surface. Such a
+// tet's nodes are in the material while the input between them is not (a thin gap, a thin
+// wall, a narrow throat): left coarse, its tets would bridge the gap or cut the throat.
+void Refiner::mark_thin(const std::vector<uint32_t>& F, double D, std::vector<uint8_t>& flag) {
+  std::vector<uint32_t> S;
+  for (std::size_t k = 0; k < F.size(); ++k)
+    if ((flag[k] & 1) && (flag[k] & 6) && !(flag[k] & 8) && !sized_[F[k]]) S.push_back(uint32_t(k));
+  n_thin_tested_ += double(S.size());
+  const double step = 0.5 * (obj_.voxel_size() > 0 ? obj_.voxel_size() : sz_.h_min);
+  std::vector<uint8_t> hit(S.size(), 0);
+  dynamic_for(S.size(), threads_, 256, [&](std::size_t b, std::size_t e, int) {
+    for (std::size_t s = b; s < e; ++s) {
+      const Tet& t = T_[F[S[s]]];
+      for (int ed = 0; ed < 6 && !hit[s]; ++ed) {
+        const uint32_t a = t[kTetEdges[ed][0]], c = t[kTetEdges[ed][1]];
+        const double va = nval_[a], vc = nval_[c];
+        if ((va < 0 && vc > 0) || (va > 0 && vc < 0)) continue;  // a crossing edge
+        // the edge's side: its nonzero end's (0: both ends on the surface, where a binary
+        // image's faces fall on lattice nodes, and a gap of one voxel lies between them)
+        const int side = va != 0 ? (va < 0 ? -1 : 1) : (vc != 0 ? (vc < 0 ? -1 : 1) : 0);
+        const Vec3 pa(npos_[3 * a], npos_[3 * a + 1], npos_[3 * a + 2]);
+        const Vec3 pc(npos_[3 * c], npos_[3 * c + 1], npos_[3 * c + 2]);
+        const int n = int(std::ceil((ed == 0 || ed == 5 ? D : D * kSqrt3Half) / step));
+        for (int i = 1; i < n; ++i) {
+          const double v = obj_.value(pa + (double(i) / n) * (pc - pa));
+          if (v != 0 && (side == 0 || (v < 0) != (side < 0))) {
+            hit[s] = 1;
+            break;
+          }
+        }
+      }
+    }
+  });
+  for (std::size_t s = 0; s < S.size(); ++s)
+    if (hit[s]) {
+      flag[S[s]] |= 8;
+      n_thin_ += 1;
+    }
 }
 
 // Bit 8 for the surface tets not refined for size where the local roughness is large (§4):
