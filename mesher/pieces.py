@@ -20,11 +20,20 @@ def default_min_piece_volume(h_min: float) -> float:
     return MIN_PIECE_H_MIN_CUBES * float(h_min) ** 3
 
 
-def _sorted_face_order(faces: np.ndarray, n_points: int) -> np.ndarray:
+def _sorted_face_order(faces: np.ndarray, n_points: int, stable: bool = True) -> np.ndarray:
     s = np.sort(faces, axis=1).astype(np.int64)
     if n_points < (1 << 21):  # three ids in one 64-bit key
-        return np.argsort((s[:, 0] << 42) | (s[:, 1] << 21) | s[:, 2], kind="stable"), s
+        return np.argsort((s[:, 0] << 42) | (s[:, 1] << 21) | s[:, 2],
+                          kind="stable" if stable else None), s
     return np.lexsort((s[:, 2], s[:, 1], s[:, 0])), s
+
+
+def _face_keys(faces: np.ndarray) -> np.ndarray:
+    """One key per triangle, the same for any order of its nodes."""
+    s = np.ascontiguousarray(np.sort(np.asarray(faces, np.int64).reshape(-1, 3), axis=1))
+    if not s.size or s.max() < (1 << 21):  # three ids in one 64-bit key
+        return (s[:, 0] << 42) | (s[:, 1] << 21) | s[:, 2]
+    return s.view([("a", np.int64), ("b", np.int64), ("c", np.int64)]).ravel()
 
 
 def piece_labels(tets: np.ndarray, region: np.ndarray, n_points: int) -> np.ndarray:
@@ -34,7 +43,8 @@ def piece_labels(tets: np.ndarray, region: np.ndarray, n_points: int) -> np.ndar
 
     m = len(tets)
     faces = np.asarray(tets)[:, TET_FACES].reshape(-1, 3)
-    order, s = _sorted_face_order(faces, n_points)
+    # the two copies of a face are adjacent in any sorted order: the faster unstable sort
+    order, s = _sorted_face_order(faces, n_points, stable=False)
     fs = s[order]
     same = np.nonzero(np.all(fs[1:] == fs[:-1], axis=1))[0]
     a, b = order[same] // 4, order[same + 1] // 4
@@ -161,6 +171,12 @@ def _reassign(mesh, pick) -> dict:
             region[move] = regions[1] if r == regions[0] else regions[0]
     if not any(d["count"] for d in changed.values()):
         return changed
+    # the pieces that go or change region are few tets: the boundary triangles are updated at
+    # them, instead of being found again over the whole mesh
+    if len(regions) == 1:
+        _remove_faces_of(mesh, tets[~keep])
+    else:
+        _faces_after_move(mesh, np.flatnonzero(region != mesh.region), region)
     tets, region = tets[keep], region[keep]
     used = np.zeros(len(pts), bool)
     used[tets.ravel()] = True
@@ -168,11 +184,34 @@ def _reassign(mesh, pick) -> dict:
     mesh.points = np.ascontiguousarray(pts[used])
     mesh.tets = np.ascontiguousarray(remap[tets])
     mesh.region = np.ascontiguousarray(region)
-    box = (mesh.info or {}).get("box")
-    if box is None:
-        box = (mesh.points.min(axis=0), mesh.points.max(axis=0))
-    else:
-        box = (box["min"], box["max"])
-    mesh.faces, mesh.face_patch, mesh.face_region = boundary_faces(mesh.points, mesh.tets,
-                                                                   mesh.region, box)
+    mesh.faces = np.ascontiguousarray(remap[mesh.faces])
     return changed
+
+
+def _remove_faces_of(mesh, gone: np.ndarray) -> None:
+    """The boundary triangles once the pieces `gone` (tets) are removed from a one-region mesh:
+    a piece's faces are all boundary triangles (a face shared with another tet of the region
+    would join it to a piece), and no other tet gains one."""
+    drop = np.isin(_face_keys(mesh.faces), _face_keys(gone[:, TET_FACES].reshape(-1, 3)))
+    mesh.faces = np.ascontiguousarray(mesh.faces[~drop])
+    mesh.face_patch = np.ascontiguousarray(mesh.face_patch[~drop])
+    mesh.face_region = np.ascontiguousarray(mesh.face_region[~drop])
+
+
+def _faces_after_move(mesh, moved: np.ndarray, region: np.ndarray) -> None:
+    """The boundary triangles once the tets `moved` changed region (to `region`, per tet): only
+    faces of moved tets can change; they are found again among the tets that share a node with
+    one (which hold both tets of every such face), the others kept."""
+    tets = mesh.tets
+    mk = _face_keys(tets[moved][:, TET_FACES].reshape(-1, 3))
+    near = np.zeros(len(mesh.points), bool)
+    near[tets[moved].ravel()] = True
+    sub = np.flatnonzero(near[tets].any(axis=1))
+    box = (mesh.info or {}).get("box")
+    box = (box["min"], box["max"]) if box else (mesh.points.min(axis=0), mesh.points.max(axis=0))
+    f, p, r = boundary_faces(mesh.points, tets[sub], region[sub], box)
+    new = np.isin(_face_keys(f), mk)
+    old = ~np.isin(_face_keys(mesh.faces), mk)
+    mesh.faces = np.ascontiguousarray(np.concatenate([mesh.faces[old], f[new]]), dtype=np.int32)
+    mesh.face_patch = np.ascontiguousarray(np.concatenate([mesh.face_patch[old], p[new]]))
+    mesh.face_region = np.ascontiguousarray(np.concatenate([mesh.face_region[old], r[new]]))

@@ -89,3 +89,37 @@ def test_the_default_bound_drops_a_speck_and_option_zero_keeps_it():
 def test_min_piece_volume_is_refused_below_zero():
     with pytest.raises(mesher.InputError):
         mesher.generate(CsgDomain(TWO_BALLS), {"min_piece_volume": -1})
+
+
+def _oriented(faces, patch, region):
+    """Each triangle as its nodes rotated to start at the smallest (orientation kept), with its
+    patch and region: a set independent of the order of the triangles."""
+    f = np.asarray(faces)
+    k = np.argmin(f, axis=1)
+    rot = np.stack([f[np.arange(len(f)), (k + i) % 3] for i in range(3)], axis=1)
+    return set(zip(map(tuple, rot.tolist()), np.asarray(patch).tolist(),
+                   np.asarray(region).tolist()))
+
+
+@pytest.mark.parametrize("material", ["inside", "both"])
+def test_the_boundary_after_a_drop_is_the_boundary_of_the_tets_left(material):
+    """The boundary triangles updated where the pieces went equal those found again over the
+    whole mesh (mesher.pieces.boundary_faces): the same triangles, orientations, patches and
+    regions. The input: a porous volume whose mesh has pieces of a few tets."""
+    from mesher.pieces import _face_keys, boundary_faces
+    from scipy import ndimage
+
+    rng = np.random.default_rng(0)
+    f = ndimage.gaussian_filter(rng.standard_normal((20, 20, 20)), sigma=1.0, mode="wrap")
+    a = f <= np.quantile(f, 0.3)
+    mesh = mesher.generate(VoxelDomain(a), {"threads": 1, "material": material})
+    assert sum(d["count"] for d in mesh.info["pieces_dropped"].values()) > 0
+    box = (mesh.info["box"]["min"], mesh.info["box"]["max"])
+    again = boundary_faces(mesh.points, mesh.tets, mesh.region, box)
+    assert _oriented(mesh.faces, mesh.face_patch, mesh.face_region) == _oriented(*again)
+    assert len(mesh.faces) == len(again[0])
+    check_mesh(_arrays(mesh), box=box)
+    # face keys beyond 2^21 node ids: one structured key per triangle, equal for any node order
+    big = np.array([[3, 1 << 22, 5], [5, 3, 1 << 22], [1, 2, 3]])
+    k = _face_keys(big)
+    assert k[0] == k[1] and k[0] != k[2]
