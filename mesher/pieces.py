@@ -36,21 +36,45 @@ def _face_keys(faces: np.ndarray) -> np.ndarray:
     return s.view([("a", np.int64), ("b", np.int64), ("c", np.int64)]).ravel()
 
 
-def piece_labels(tets: np.ndarray, region: np.ndarray, n_points: int) -> np.ndarray:
-    """A piece label per tet (labels are shared by no two regions)."""
+def piece_labels(tets: np.ndarray, region: np.ndarray, n_points: int,
+                 faces: np.ndarray | None = None) -> np.ndarray:
+    """A piece label per tet (labels are shared by no two regions). With ``faces``, the mesh's
+    boundary triangles (box and interface): the tets around a node on none of them are all of
+    one region and one piece (its star is a ball), so only the faces whose three nodes are on
+    the boundary are paired; without, every face of every tet is."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
+    tets = np.asarray(tets)
     m = len(tets)
-    faces = np.asarray(tets)[:, TET_FACES].reshape(-1, 3)
+    if faces is None:
+        cand = np.arange(m)
+        links_a = links_b = np.zeros(0, np.int64)
+        n = m
+    else:
+        on_boundary = np.zeros(n_points, bool)
+        on_boundary[np.asarray(faces).ravel()] = True
+        inner = ~on_boundary[tets]
+        ti, j = np.nonzero(inner)
+        links_a, links_b = ti, m + tets[ti, j].astype(np.int64)  # tet -- its inner node
+        del ti, j
+        cand = np.flatnonzero(inner.sum(axis=1) <= 1)  # tets with a face all on the boundary
+        n = m + n_points
+    f = tets[cand][:, TET_FACES].reshape(-1, 3)
+    owner = np.repeat(cand, 4)
+    if faces is not None:
+        on = on_boundary[f].all(axis=1)
+        f, owner = f[on], owner[on]
     # the two copies of a face are adjacent in any sorted order: the faster unstable sort
-    order, s = _sorted_face_order(faces, n_points, stable=False)
+    order, s = _sorted_face_order(f, n_points, stable=False)
     fs = s[order]
     same = np.nonzero(np.all(fs[1:] == fs[:-1], axis=1))[0]
-    a, b = order[same] // 4, order[same + 1] // 4
+    a, b = owner[order[same]], owner[order[same + 1]]
     keep = region[a] == region[b]
-    graph = coo_matrix((np.ones(int(keep.sum()), np.int8), (a[keep], b[keep])), shape=(m, m))
-    return connected_components(graph, directed=False)[1]
+    a = np.concatenate([links_a, a[keep]])
+    b = np.concatenate([links_b, b[keep]])
+    graph = coo_matrix((np.ones(len(a), np.int8), (a, b)), shape=(n, n))
+    return connected_components(graph, directed=False)[1][:m]
 
 
 def tet_volumes(points: np.ndarray, tets: np.ndarray) -> np.ndarray:
@@ -63,7 +87,7 @@ def region_pieces(mesh) -> dict[int, dict]:
     """{region id: {"count", "smallest_tets", "smallest_volume"}} of a ``mesher.Mesh``."""
     if len(mesh.tets) == 0:
         return {}
-    label = piece_labels(mesh.tets, mesh.region, len(mesh.points))
+    label = piece_labels(mesh.tets, mesh.region, len(mesh.points), mesh.faces)
     vol = tet_volumes(mesh.points, mesh.tets)
     out = {}
     for r in np.unique(mesh.region):
@@ -163,7 +187,9 @@ def _reassign(mesh, pick) -> dict:
         sel = region == r
         if len(regions) == 1:
             sel = np.ones(len(tets), bool)
-        move, n = pick(piece_labels(tets, region, len(pts)), vol, sel)
+        # (the faces before any move: the boundary nodes after one are among theirs, and a
+        # node wrongly taken for a boundary one only costs its faces' pairing)
+        move, n = pick(piece_labels(tets, region, len(pts), mesh.faces), vol, sel)
         changed[r] = {"count": n, "tets": int(move.sum()), "volume": float(vol[move].sum())}
         if len(regions) == 1:
             keep = ~move
