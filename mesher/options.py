@@ -85,7 +85,7 @@ class MeshOptions(CoreOptions):
     min_piece_volume: Optional[float] = Field(
         None, ge=0, description="Face-connected pieces of a region smaller than this volume are "
         "removed from the mesh (material both: they join the other region, so that the box stays "
-        "filled); a region's largest piece is always kept; 0 keeps every piece. The statistics "
+        "filled); a region's largest piece (most tets) is always kept; 0 keeps every piece. The statistics "
         "count them (regions.NAME.pieces.dropped). Default: h_min cubed.")
     min_component_voxels: Optional[int] = Field(
         None, ge=1, description="Drop inside components smaller than this many voxels.")

@@ -42,27 +42,32 @@ def piece_labels(tets: np.ndarray, region: np.ndarray, n_points: int,
     boundary triangles (box and interface): the tets around a node on none of them are all of
     one region and one piece (its star is a ball), so only the faces whose three nodes are on
     the boundary are paired; without, every face of every tet is."""
-    from scipy.sparse import coo_matrix
+    from scipy.sparse import coo_matrix, csr_matrix
     from scipy.sparse.csgraph import connected_components
 
     tets = np.asarray(tets)
     m = len(tets)
+    first = None
     if faces is None:
-        cand = np.arange(m)
-        links_a = links_b = np.zeros(0, np.int64)
-        n = m
+        f = tets[:, TET_FACES].reshape(-1, 3)
+        owner = np.repeat(np.arange(m), 4)
     else:
         on_boundary = np.zeros(n_points, bool)
         on_boundary[np.asarray(faces).ravel()] = True
         inner = ~on_boundary[tets]
-        ti, j = np.nonzero(inner)
-        links_a, links_b = ti, m + tets[ti, j].astype(np.int64)  # tet -- its inner node
-        del ti, j
-        cand = np.flatnonzero(inner.sum(axis=1) <= 1)  # tets with a face all on the boundary
-        n = m + n_points
-    f = tets[cand][:, TET_FACES].reshape(-1, 3)
-    owner = np.repeat(cand, 4)
-    if faces is not None:
+        # tet -- inner node links as one CSR graph over tets and nodes, built in place
+        counts = inner.sum(axis=1)
+        indptr = np.zeros(m + n_points + 1, np.int64)
+        np.cumsum(counts, out=indptr[1:m + 1])
+        indptr[m + 1:] = indptr[m]
+        indices = (tets[inner] + m).astype(np.int32)
+        graph = csr_matrix((np.ones(len(indices), np.int8), indices, indptr),
+                           shape=(m + n_points, m + n_points))
+        first = connected_components(graph, directed=False)[1][:m]
+        del graph, indices, indptr
+        cand = np.flatnonzero(counts <= 1)  # tets with a face all on the boundary
+        f = tets[cand][:, TET_FACES].reshape(-1, 3)
+        owner = np.repeat(cand, 4)
         on = on_boundary[f].all(axis=1)
         f, owner = f[on], owner[on]
     # the two copies of a face are adjacent in any sorted order: the faster unstable sort
@@ -71,10 +76,14 @@ def piece_labels(tets: np.ndarray, region: np.ndarray, n_points: int,
     same = np.nonzero(np.all(fs[1:] == fs[:-1], axis=1))[0]
     a, b = owner[order[same]], owner[order[same + 1]]
     keep = region[a] == region[b]
-    a = np.concatenate([links_a, a[keep]])
-    b = np.concatenate([links_b, b[keep]])
-    graph = coo_matrix((np.ones(len(a), np.int8), (a, b)), shape=(n, n))
-    return connected_components(graph, directed=False)[1][:m]
+    a, b = a[keep], b[keep]
+    if first is None:
+        graph = coo_matrix((np.ones(len(a), np.int8), (a, b)), shape=(m, m))
+        return connected_components(graph, directed=False)[1]
+    # the face pairs join the components found through the inner nodes
+    k = int(first.max()) + 1
+    graph = coo_matrix((np.ones(len(a), np.int8), (first[a], first[b])), shape=(k, k))
+    return connected_components(graph, directed=False)[1][first]
 
 
 def tet_volumes(points: np.ndarray, tets: np.ndarray) -> np.ndarray:
@@ -102,10 +111,10 @@ def region_pieces(mesh) -> dict[int, dict]:
     return out
 
 
-def _largest_only(label: np.ndarray, vol: np.ndarray, sel: np.ndarray) -> tuple[np.ndarray, int]:
+def _largest_only(label: np.ndarray, volumes, sel: np.ndarray) -> tuple[np.ndarray, int]:
     """The tets of `sel` outside its largest piece (by volume), and how many pieces that is."""
     lab = label[sel]
-    v = np.bincount(lab, weights=vol[sel])
+    v = np.bincount(lab, weights=volumes(np.flatnonzero(sel)))
     present = np.bincount(lab) > 0
     largest = int(np.argmax(np.where(present, v, -np.inf)))
     out = np.zeros(len(label), bool)
@@ -147,29 +156,34 @@ def keep_largest_pieces(mesh) -> dict:
     nodes only they used); with two (material both), the object's other pieces join the
     complement, then the complement's other pieces (cavities) join the object, so that the box
     stays filled. Returns {region id: pieces removed or joined to the other region}."""
-    out = _reassign(mesh, lambda label, vol, sel: _largest_only(label, vol, sel))
+    out = _reassign(mesh, _largest_only)
     return {r: d["count"] for r, d in out.items()}
 
 
 def drop_small_pieces(mesh, min_volume: float) -> dict:
     """The pieces of each region smaller than ``min_volume``, in place, as ``keep_largest_pieces``
-    removes or joins them; a region's largest piece stays whatever its volume. Returns
+    removes or joins them; a region's largest piece (the one with the most tets) stays
+    whatever its volume. Returns
     {region id: {"count", "tets", "volume"}} of the pieces dropped (volume: the sum)."""
     if not min_volume > 0:
         return {int(r): {"count": 0, "tets": 0, "volume": 0.0} for r in np.unique(mesh.region)}
-    return _reassign(mesh, lambda label, vol, sel: _smaller_than(label, vol, sel, min_volume))
+    return _reassign(mesh, lambda label, volumes, sel: _smaller_than(label, volumes, sel,
+                                                                     min_volume))
 
 
-def _smaller_than(label, vol, sel, min_volume):
-    """The tets of `sel` in its pieces below `min_volume` (never its largest), and their count."""
-    lab = label[sel]
-    v = np.bincount(lab, weights=vol[sel])
-    present = np.bincount(lab) > 0
-    largest = int(np.argmax(np.where(present, v, -np.inf)))
-    small = present & (v < min_volume)
-    small[largest] = False
+def _smaller_than(label, volumes, sel, min_volume):
+    """The tets of `sel` in its pieces below `min_volume` (never the piece with the most tets,
+    its largest), and their count. Only the other pieces' tets are measured: a few."""
+    idx = np.flatnonzero(sel)
+    lab = label[idx]
+    n = np.bincount(lab)
+    biggest = int(np.argmax(n))
+    rest = lab != biggest
+    v = np.bincount(lab[rest], weights=volumes(idx[rest]), minlength=len(n))
+    small = (n > 0) & (v < min_volume)
+    small[biggest] = False
     out = np.zeros(len(label), bool)
-    out[np.nonzero(sel)[0][small[lab]]] = True
+    out[idx[small[lab]]] = True
     return out, int(small.sum())
 
 
@@ -179,7 +193,10 @@ def _reassign(mesh, pick) -> dict:
     after each region's move); returns {region id: {"count", "tets", "volume"}}."""
     pts, tets = mesh.points, mesh.tets
     region = mesh.region.copy()
-    vol = tet_volumes(pts, tets)
+
+    def volumes(idx):
+        return tet_volumes(pts, tets[idx])
+
     regions = [int(r) for r in np.unique(region)]
     changed = {}
     keep = np.ones(len(tets), bool)
@@ -189,8 +206,9 @@ def _reassign(mesh, pick) -> dict:
             sel = np.ones(len(tets), bool)
         # (the faces before any move: the boundary nodes after one are among theirs, and a
         # node wrongly taken for a boundary one only costs its faces' pairing)
-        move, n = pick(piece_labels(tets, region, len(pts), mesh.faces), vol, sel)
-        changed[r] = {"count": n, "tets": int(move.sum()), "volume": float(vol[move].sum())}
+        move, n = pick(piece_labels(tets, region, len(pts), mesh.faces), volumes, sel)
+        changed[r] = {"count": n, "tets": int(move.sum()),
+                      "volume": float(volumes(np.flatnonzero(move)).sum())}
         if len(regions) == 1:
             keep = ~move
         else:
