@@ -17,6 +17,25 @@ namespace nb = nanobind;
 
 namespace {
 
+// Runs a multi-material mesh (run_core's dict) and adds its material, face_material and
+// face_other arrays, which the two-material dict does not have.
+template <class Generate>
+nb::dict run_materials(nb::object progress, Generate generate) {
+  std::vector<int32_t> material, face_material, face_other;
+  nb::dict out = bccbind::run_core(progress, [&](const bcc::Progress& p) {
+    bcc::TetMesh m = generate(p);
+    material = std::move(m.material);
+    face_material = std::move(m.face_material);
+    face_other = std::move(m.face_other);
+    return m;
+  });
+  out["material"] = bccbind::to_numpy(std::move(material));
+  out["face_material"] = bccbind::to_numpy(std::move(face_material));
+  out["face_other"] = bccbind::to_numpy(std::move(face_other));
+  return out;
+}
+
+
 using I32Vol = nb::ndarray<const int32_t, nb::ndim<3>, nb::c_contig, nb::device::cpu>;
 
 nb::dict generate_labels(I32Vol labels, std::vector<double> spacing, std::vector<double> origin,
@@ -32,17 +51,9 @@ nb::dict generate_labels(I32Vol labels, std::vector<double> spacing, std::vector
   for (int32_t l : keep_labels)
     for (std::size_t m = 0; m < values.size(); ++m)
       if (values[m] == l) keep[m] = 1;
-  std::vector<int32_t> material, face_material, face_other;
-  nb::dict out = bccbind::run_core(progress, [&](const bcc::Progress& p) {
-    bcc::TetMesh m = bcc::generate_labels(field, box, opt, keep, p);
-    material = std::move(m.material);
-    face_material = std::move(m.face_material);
-    face_other = std::move(m.face_other);
-    return m;
+  nb::dict out = run_materials(progress, [&](const bcc::Progress& p) {
+    return bcc::generate_labels(field, box, opt, keep, p);
   });
-  out["material"] = bccbind::to_numpy(std::move(material));
-  out["face_material"] = bccbind::to_numpy(std::move(face_material));
-  out["face_other"] = bccbind::to_numpy(std::move(face_other));
   out["label_values"] = values;
   out["voxel_counts"] = field.voxel_counts();
   return out;
@@ -59,17 +70,9 @@ nb::dict generate_objects(nb::list objects, std::vector<double> lo, std::vector<
   std::vector<uint8_t> keep(obj.size() + 1, 0);
   for (int32_t k : keep_idx)
     if (k >= 0 && std::size_t(k) < keep.size()) keep[std::size_t(k)] = 1;
-  std::vector<int32_t> material, face_material, face_other;
-  nb::dict out = bccbind::run_core(progress, [&](const bcc::Progress& p) {
-    bcc::TetMesh m = bcc::generate_objects(obj, box, opt, keep, p);
-    material = std::move(m.material);
-    face_material = std::move(m.face_material);
-    face_other = std::move(m.face_other);
-    return m;
+  nb::dict out = run_materials(progress, [&](const bcc::Progress& p) {
+    return bcc::generate_objects(obj, box, opt, keep, p);
   });
-  out["material"] = bccbind::to_numpy(std::move(material));
-  out["face_material"] = bccbind::to_numpy(std::move(face_material));
-  out["face_other"] = bccbind::to_numpy(std::move(face_other));
   return out;
 }
 
