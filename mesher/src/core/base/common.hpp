@@ -41,7 +41,7 @@ struct Box {
   Vec3 extent() const { return hi - lo; }
 };
 
-// Patch tags of boundary triangles (DESIGN §2 item 6). Python maps them to names.
+// Patch tags of boundary triangles (docs/design.md §2 item 6). Python maps them to names.
 enum Patch : int8_t {
   PATCH_INTERFACE = 0,
   PATCH_XMIN = 1, PATCH_XMAX = 2, PATCH_YMIN = 3, PATCH_YMAX = 4, PATCH_ZMIN = 5, PATCH_ZMAX = 6,

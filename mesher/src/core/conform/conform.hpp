@@ -1,5 +1,5 @@
 // Boundary conformity (paper §3.3): pass 1 shifts nodes onto the boundary, pass 2 splits the
-// tetrahedra still crossing it (Fig. 7; our table of its cases in DESIGN §2 item 4).
+// tetrahedra still crossing it (Fig. 7; our table of its cases in docs/design.md §2 item 4).
 //
 // The boundary of the meshed region is (object surface) ∪ (box faces): the template is clipped
 // by the six box planes first (exact analytic crossing points), then by the object's indicator

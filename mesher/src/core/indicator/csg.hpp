@@ -1,4 +1,4 @@
-// CSG indicator (DESIGN §3): a CSG tree compiled by mesher/csg.py into a flat postfix program
+// CSG indicator (docs/design.md §3): a CSG tree compiled by mesher/csg.py into a flat postfix program
 // that is evaluated per point by a small stack machine, never by recursion into Python.
 //
 // Values are signed distances or conservative bounds of them: |value(p)| <= distance from p to

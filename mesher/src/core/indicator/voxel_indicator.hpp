@@ -1,4 +1,4 @@
-// Voxel indicator (DESIGN §3): a 3-D array indexed [z, y, x] with a spacing (sx, sy, sz) and an
+// Voxel indicator (docs/design.md §3): a 3-D array indexed [z, y, x] with a spacing (sx, sy, sz) and an
 // origin. Voxel (i, j, k) is the cube [origin + (k, j, i) s, origin + (k+1, j+1, i+1) s]; its
 // value sits at the cube centre; between centres the value is interpolated trilinearly, and in
 // the outer half voxel it is clamped (nearest centre). An inside rule turns the interpolated value

@@ -1,4 +1,4 @@
-// The initial BCC mesh (paper §3.1) and the integer lattice frame of the refinement (DESIGN §2).
+// The initial BCC mesh (paper §3.1) and the integer lattice frame of the refinement (docs/design.md §2).
 //
 // With n refinement levels every node is an integer multiple of u = a / 2^(n+1) in the lattice
 // frame x'y'z'. A node is the Morton interleave of its three integer coordinates (20 bits each,

@@ -1,4 +1,4 @@
-// Per-tetrahedron measures for the statistics (DESIGN §2, paper Table III, Fig. 12-13):
+// Per-tetrahedron measures for the statistics (docs/design.md §2, paper Table III, Fig. 12-13):
 // q = 9 (r/R)^2 (quality.hpp), signed volume, smallest and largest dihedral angle, and the
 // element diameter D = longest edge. The same definitions as tests/tools/meshcheck.py.
 #pragma once
@@ -26,7 +26,7 @@ struct TetMetrics {
 TetMetrics tet_metrics(const double* points, std::size_t n_points, const int32_t* tets,
                        std::size_t n_tets, int dihedral_bins, int threads);
 
-// The statistics JSON in one call, without per-tet arrays (DESIGN §4, mesher/stats.py). One
+// The statistics JSON in one call, without per-tet arrays (docs/design.md §4, mesher/stats.py). One
 // parallel pass over the tets measures q, signed volume, dihedral angles and D of each tet with
 // the formulas of tet_metrics (the same values, bit for bit) and accumulates: sums per region,
 // minima and maxima, the histograms, and a fine histogram of q that locates the requested order

@@ -1,4 +1,4 @@
-// Flat open-addressing hash table for 64-bit keys (the node set V of the refinement, DESIGN §2):
+// Flat open-addressing hash table for 64-bit keys (the node set V of the refinement, docs/design.md §2):
 // one array of (key, index) slots, linear probing, capacity a power of two, load at most 1/2.
 // Reserve once with a good estimate; it still grows (doubling) if the estimate was short.
 // The key ~0 is reserved as the empty marker (lattice keys never reach it: 63 bits are used).

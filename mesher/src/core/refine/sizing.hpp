@@ -1,4 +1,4 @@
-// Sizing of the red-green refinement (paper §3.2.1, DESIGN §2 item 3): TooBig(t).
+// Sizing of the red-green refinement (paper §3.2.1, docs/design.md §2 item 3): TooBig(t).
 //
 //   target h(d) = max(h_min, h_surface + grading * d),   d = distance of t from the surface,
 //   estimated as the shortest path of tet edges from t to a surface-crossing edge (paper §3.2.1).
