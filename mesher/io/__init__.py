@@ -185,16 +185,11 @@ def load_csg(path, source: str, threads: int = 0):
     except json.JSONDecodeError as e:
         raise InputError(f"not valid JSON: {e.msg} at line {e.lineno} column {e.colno}",
                          field="spec", source=source) from None
+    domain_class = CsgDomain
     if isinstance(spec, dict) and "materials" in spec:  # objects in priority order (docs/labels.md)
-        from ..csg_materials import CsgMaterialsDomain
-        try:
-            domain = CsgMaterialsDomain(spec, threads=threads)
-        except InputError as e:
-            raise InputError(e.detail, field=e.field, source=source) from None
-        domain.info.setdefault("source", source)
-        return domain
+        from ..csg_materials import CsgMaterialsDomain as domain_class
     try:
-        domain = CsgDomain(spec, threads=threads)
+        domain = domain_class(spec, threads=threads)
     except InputError as e:
         raise InputError(e.detail, field=e.field, source=source) from None
     domain.info.setdefault("source", source)
