@@ -12,24 +12,10 @@ import mesher
 from mesher.io import load_domain
 
 from .components import compare, image_phase
+from .scans import ct_scans
 
 CROP = 64
-
-
-def centre_crop(shape_zyx):
-    return tuple(v for n in shape_zyx for v in ((n - CROP) // 2, (n - CROP) // 2 + CROP))
-
-
-SCANS = {
-    "berea": ("ct/berea_128.tif", {"threshold": 127, "crop": centre_crop((128,) * 3)}),
-    "ketton": ("ct/ketton_128x128x128_uint8.raw",
-               {"threshold": 127, "shape": (128, 128, 128), "dtype": "uint8",
-                "crop": centre_crop((128,) * 3)}),
-    "fiberform": ("ct/fiberform_100.tif", {"threshold": "otsu", "spacing": (1.3, 1.3, 1.3),
-                                           "crop": centre_crop((100,) * 3)}),
-    "soil": ("ct/soil_100x128x128.npy", {"threshold": "otsu", "spacing": (1.0, 1.0, 1.5),
-                                         "crop": centre_crop((100, 128, 128))}),
-}
+SCANS = ct_scans(CROP)
 
 KNOWN_BROKEN = {
     # a throat of the pore space is cut after the refinement (the same split at h_min 0.5 voxel;

@@ -15,23 +15,11 @@ import mesher
 from mesher.io import load_domain
 
 from .guarantees import DIHEDRAL_FLOOR_VOXEL, GROUPS, broken, measure
+from .scans import ct_scans
 
 CROP = 32
-
-
-def centre_crop(shape_zyx):
-    return tuple(v for n in shape_zyx for v in ((n - CROP) // 2, (n - CROP) // 2 + CROP))
-
-
 SCANS = {
-    "berea": ("ct/berea_128.tif", {"threshold": 127, "crop": centre_crop((128,) * 3)}),
-    "ketton": ("ct/ketton_128x128x128_uint8.raw",
-               {"threshold": 127, "shape": (128, 128, 128), "dtype": "uint8",
-                "crop": centre_crop((128,) * 3)}),
-    "fiberform": ("ct/fiberform_100.tif", {"threshold": "otsu", "spacing": (1.3, 1.3, 1.3),
-                                           "crop": centre_crop((100,) * 3)}),
-    "soil": ("ct/soil_100x128x128.npy", {"threshold": "otsu", "spacing": (1.0, 1.0, 1.5),
-                                         "crop": centre_crop((100, 128, 128))}),
+    **ct_scans(CROP),
     "anatomical": ("mri/anatomical.nii", {"threshold": "otsu"}),
     "aniso_vox": ("mri/aniso_vox.nii.gz", {"threshold": "otsu"}),
 }
