@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Optional, Sequence
 import numpy as np
 
 from .errors import InputError
+from .pieces import tet_volumes
 
 if TYPE_CHECKING:
     from .csg_materials import CsgMaterialsDomain
@@ -255,11 +256,6 @@ def label_stats(mesh) -> dict:
         patches[name] = {"id": int(pid), "n_faces": int(sel.sum()), "area": float(areas[sel].sum()),
                          "interface": pid >= FIRST_PAIR_PATCH}
     return {"regions": regions, "patches": patches}
-
-
-def tet_volumes(P: np.ndarray, T: np.ndarray) -> np.ndarray:
-    a, b, c, d = (P[T[:, i]] for i in range(4))
-    return np.einsum("ij,ij->i", np.cross(b - a, c - a), d - a) / 6.0
 
 
 def tet_diameters(P: np.ndarray, T: np.ndarray) -> np.ndarray:
